@@ -1,0 +1,228 @@
+"""The `spectralgrasp` command line. Heavy modules are imported inside the commands."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from spectralgrasp.errors import SpectralGraspError
+
+app = typer.Typer(help="SpectralGrasp: hyperspectral-imaging-guided robotic sorting (PRISM imager + pipeline).",
+                  no_args_is_help=True, pretty_exceptions_enable=False)
+calibrate_app = typer.Typer(help="Calibrate the imager.", no_args_is_help=True)
+experiment_app = typer.Typer(help="Run an experiment; each writes a JSON of figures and a PNG beside it.",
+                             no_args_is_help=True)
+dataset_app = typer.Typer(help="Make or inspect datasets.", no_args_is_help=True)
+app.add_typer(calibrate_app, name="calibrate")
+app.add_typer(experiment_app, name="experiment")
+app.add_typer(dataset_app, name="dataset")
+console = Console(stderr=True)
+
+
+def _fail(e: Exception) -> None:
+    console.print(f"[bold red]error:[/] {e}")
+    raise typer.Exit(2)
+
+
+def _parse_bands(bands: Optional[str]) -> Optional[slice]:
+    if bands is None or bands == "all":
+        return None
+    try:
+        a, b = bands.split(":")
+        return slice(int(a) if a else None, int(b) if b else None)
+    except ValueError:
+        raise typer.BadParameter(f"--bands must look like START:STOP (e.g. 49:399) or 'all', got {bands!r}")
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("out/demo"), "--out", "-o", help="Folder for everything the demo writes."),
+    seed: int = typer.Option(0, help="Seed of the simulated world."),
+    quick: bool = typer.Option(False, help="Smaller sensor (fewer bands, narrower) for a fast run."),
+) -> None:
+    """Run the simulated cell end to end and say what was written."""
+    from spectralgrasp.demo import run_demo
+
+    try:
+        written = run_demo(out, seed=seed, quick=quick, console=console)
+    except SpectralGraspError as e:
+        _fail(e)
+    for label, path in written.items():
+        typer.echo(f"{label}: {path}")
+
+
+@app.command()
+def scan(
+    output: Path = typer.Option(..., "--output", "-o", help="Raw scan file to write (HDF5)."),
+    sim: bool = typer.Option(True, "--sim/--real", help="Simulated PRISM (default) or real hardware."),
+    target: str = typer.Option("panel", help="Simulated scene: panel, dot-grid, checkerboard, usaf, textiles."),
+    seed: int = typer.Option(0, help="Seed of the simulator's noise and scene."),
+    height_mm: Optional[float] = typer.Option(None, help="Working height (default: the reference 348 mm)."),
+    quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
+) -> None:
+    """Acquire one facet sweep with dark and white references."""
+    if not sim:
+        _fail(SpectralGraspError("real hardware: use spectralgrasp.devices with your camera and servo drivers "
+                                 "(see README, 'Plugging in real hardware')"))
+    from spectralgrasp.cube.scanfile import write_scan
+    from spectralgrasp.devices.sim_prism import simulate_scan
+    from spectralgrasp.sim.targets import make_target
+
+    try:
+        scene = make_target(target, seed=seed)
+        raw = simulate_scan(scene, seed=seed, working_height_mm=height_mm, quick=quick)
+        write_scan(output, raw)
+    except SpectralGraspError as e:
+        _fail(e)
+    typer.echo(f"wrote {output}: {raw.n_frames} frames x {raw.n_bands} bands x {raw.width} px")
+
+
+@app.command()
+def reconstruct(
+    scan_file: Path = typer.Argument(..., help="Raw scan (HDF5)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Corrected cube to write (HDF5)."),
+    calibration: Optional[Path] = typer.Option(None, help="Geometric calibration JSON (from `calibrate geometry`)."),
+    model: str = typer.Option("exact", help="Projection model when no calibration is given: exact or paper."),
+    bands: Optional[str] = typer.Option(None, help="Sensor rows to keep, START:STOP (e.g. 49:399), default all."),
+    png: Optional[Path] = typer.Option(None, help="Also write a pseudo-RGB PNG here."),
+    envi: Optional[Path] = typer.Option(None, help="Also export ENVI (path ending in .hdr)."),
+) -> None:
+    """Frames + angles -> calibrated, distortion-corrected reflectance cube on a metric grid."""
+    from spectralgrasp.cube.cubefile import export_envi, pseudo_rgb, save_png, write_cube
+    from spectralgrasp.cube.reconstruct import reconstruct as run_reconstruct
+    from spectralgrasp.cube.scanfile import read_scan
+
+    try:
+        raw = read_scan(scan_file)
+        if calibration is not None:
+            from spectralgrasp.cube.calibration import load_calibration
+
+            proj = load_calibration(calibration).model()
+        else:
+            from spectralgrasp.cube.geometry import make_model
+
+            proj = make_model(raw.geometry, model)  # type: ignore[arg-type]
+        cube = run_reconstruct(raw, model=proj, bands=_parse_bands(bands))
+        cube.attrs.update({"source_scan": str(scan_file), "calibration": str(calibration) if calibration else None})
+        write_cube(output, cube)
+        if png:
+            save_png(png, pseudo_rgb(cube))
+        if envi:
+            export_envi(cube, envi)
+    except (SpectralGraspError, ValueError) as e:
+        _fail(e)
+    h, w, b = cube.shape
+    typer.echo(f"wrote {output}: {h} x {w} x {b}, {cube.valid.mean() * 100:.1f} % valid, "
+               f"grid {cube.pixel_mm[1]:.3f} x {cube.pixel_mm[0]:.3f} mm (x by y)")
+
+
+@calibrate_app.command("geometry")
+def calibrate_geometry_cmd(
+    target_scan: Path = typer.Argument(..., help="Raw scan of a dot-grid target."),
+    output: Path = typer.Option(..., "--output", "-o", help="Calibration JSON to write."),
+    target: Optional[Path] = typer.Option(None, help="Target JSON (default: the scan's `target` attribute)."),
+) -> None:
+    """Fit the projection model (height, facet phase, camera offset, lens) from a target scan."""
+    from spectralgrasp.cube.calibration import calibrate_geometry
+    from spectralgrasp.cube.scanfile import read_scan
+
+    try:
+        raw = read_scan(target_scan)
+        tgt = json.loads(target.read_text()) if target else None
+        cal = calibrate_geometry(raw, tgt)
+        cal.save(output)
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    typer.echo(f"wrote {output}: RMS residual {cal.rms_residual_px:.3f} px over {cal.n_points} dots")
+
+
+def _experiment(name: str, json_path: Path, quick: bool) -> None:
+    import importlib
+
+    mod = importlib.import_module(f"spectralgrasp.experiments.{name}")
+    try:
+        result = mod.run(json_path, quick=quick)
+    except SpectralGraspError as e:
+        _fail(e)
+    typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))
+    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+
+
+@experiment_app.command("resolution")
+def experiment_resolution(
+    json_path: Path = typer.Option(Path("out/resolution.json"), "--json"),
+    quick: bool = typer.Option(False, help="Reduced version for tests."),
+) -> None:
+    """USAF 1951 chart at working heights 330-600 mm: finest resolved element per height."""
+    _experiment("resolution", json_path, quick)
+
+
+@experiment_app.command("geometry")
+def experiment_geometry(
+    json_path: Path = typer.Option(Path("out/geometry.json"), "--json"),
+    quick: bool = typer.Option(False, help="Reduced version for tests."),
+) -> None:
+    """Dot-grid target: position error of the nominal vs the calibrated model."""
+    _experiment("geometry", json_path, quick)
+
+
+@app.command()
+def bench(
+    only: Optional[list[str]] = typer.Option(None, "--only", help="Run only these benchmarks (repeatable)."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Write the results here."),
+) -> None:
+    """Run the benchmarks (median of several runs) and print/write JSON."""
+    from spectralgrasp.bench import run_benchmarks
+    from spectralgrasp.util_io import write_json
+
+    try:
+        result = run_benchmarks(only)
+    except ValueError as e:
+        _fail(e)
+    text = json.dumps(result, indent=2, default=str)
+    typer.echo(text)
+    if json_path:
+        write_json(json_path, result)
+
+
+@dataset_app.command("make")
+def dataset_make(
+    out: Path = typer.Option(..., "--out", help="Dataset folder to create."),
+    scenes: int = typer.Option(10, help="Number of scenes."),
+    seed: int = typer.Option(0),
+    layout: str = typer.Option("mixed", help="discrete, cluttered or mixed."),
+    difficulty: str = typer.Option("realistic", help="Material variability preset."),
+    quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
+) -> None:
+    """Simulated scenes -> corrected cubes + labels, split by physical sample, with a manifest."""
+    from spectralgrasp.datasets.make import make_dataset
+
+    try:
+        manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick)
+    except (SpectralGraspError, ValueError) as e:
+        _fail(e)
+    typer.echo(f"wrote {out}: {manifest['n_scenes']} scenes; manifest {out / 'manifest.json'}")
+
+
+@app.command()
+def pictures(
+    cube_file: Path = typer.Argument(..., help="Corrected cube (or a dataset scene folder)."),
+    out: Path = typer.Option(Path("out/pictures"), "--out", "-o"),
+) -> None:
+    """Pseudo-RGB, RGB render, ground-truth overlay and class spectra as PNGs."""
+    from spectralgrasp.datasets.pictures import make_pictures
+
+    try:
+        written = make_pictures(cube_file, out)
+    except (SpectralGraspError, ValueError) as e:
+        _fail(e)
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

@@ -1,0 +1,143 @@
+"""Record one facet sweep (frames + encoder angles) and the dark/white references."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from spectralgrasp.cube.geometry import PrismGeometry
+from spectralgrasp.cube.scanfile import RawScan
+from spectralgrasp.devices.protocols import Frame, LineCamera, ScanServo, ScanStage
+from spectralgrasp.errors import DeviceError, DeviceTimeout
+
+
+@dataclass(frozen=True)
+class AcquisitionConfig:
+    speed_rpm: float = 3.0  # prism speed (SPEC: 3 rpm -> one facet in ~2 s)
+    exposure_s: float = 0.002
+    n_dark: int = 16
+    n_white: int = 32  # static: frames averaged; sweep: angle bins the sweep is averaged into
+    white_mode: Literal["static", "sweep"] = "sweep"  # sweep: a white panel scanned like a scene
+    run_in_s: float = math.radians(0.5)  # start this far (rad) before the facet, so the servo is at speed
+    grab_timeout_s: float = 1.0
+
+    def line_rate_hz(self, geometry: PrismGeometry) -> float:
+        """One frame per image row at this speed (871 rows in ~2 s -> ~435 lines/s)."""
+        lo, hi = geometry.theta_range_rad
+        sweep_s = (hi - lo) / (self.speed_rpm * 2 * math.pi / 60.0)
+        return (geometry.rows - 1) / sweep_s
+
+
+def bin_reference_sweep(frames: np.ndarray, angle_rad: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Average a reference sweep into `n_bins` equal-count angle bins.
+
+    The lamp's falloff over the table is smooth, so a few dozen bins describe it, and averaging
+    ~30 frames a bin cuts the reference's own noise by ~5x (what a per-row white would add).
+    """
+    order = np.argsort(angle_rad, kind="stable")
+    groups = np.array_split(order, min(n_bins, order.size))
+    white = np.stack([np.rint(frames[g].mean(axis=0)) for g in groups]).astype(np.uint16)
+    return white, np.array([angle_rad[g].mean() for g in groups])
+
+
+def record_frames(camera: LineCamera, n: int, timeout_s: float = 1.0) -> np.ndarray:
+    """`n` frames from a running camera, stacked (n, bands, width) uint16."""
+    camera.start()
+    try:
+        out = [camera.grab(timeout_s).data for _ in range(n)]
+    finally:
+        camera.stop()
+    return np.stack(out).astype(np.uint16, copy=False)
+
+
+def record_sweep(
+    camera: LineCamera, servo: ScanServo, geometry: PrismGeometry, config: AcquisitionConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One facet sweep: (frames, motor_angle_rad, timestamp_s, frame_id).
+
+    The servo runs from just before the facet's largest theta down to just past its smallest,
+    the camera free-runs, and each frame gets the encoder angle interpolated at its timestamp
+    (or its latched angle). Nothing is dropped or reordered here: the reconstruction handles
+    gaps, duplicates and jitter and marks what it cannot fill.
+    """
+    lo, hi = geometry.theta_range_rad
+    speed = config.speed_rpm * 2 * math.pi / 60.0
+    camera.configure(config.exposure_s, config.line_rate_hz(geometry))
+    servo.move_to(hi + config.run_in_s)
+    servo.encoder_samples()  # discard readings from the move
+    frames: list[Frame] = []
+    samples = []
+    camera.start()
+    try:
+        servo.start_sweep(lo - config.run_in_s, speed)
+        deadline = time.monotonic() + 10.0 * (hi - lo + 2 * config.run_in_s) / speed + 5.0
+        while servo.is_moving():
+            try:
+                frames.append(camera.grab(config.grab_timeout_s))
+            except DeviceTimeout:
+                if not servo.is_moving():
+                    break
+                raise
+            samples.extend(servo.encoder_samples())
+            if time.monotonic() > deadline:
+                raise DeviceTimeout("servo", "sweep did not finish in time", "check the servo's speed and limits")
+    finally:
+        camera.stop()
+    samples.extend(servo.encoder_samples())
+    if not frames:
+        raise DeviceError("camera", "no frames during the sweep", "check the camera's trigger and line rate")
+    ts = np.array([f.timestamp_s for f in frames], dtype=np.float64)
+    angle = np.array([np.nan if f.encoder_angle_rad is None else f.encoder_angle_rad for f in frames])
+    need = np.isnan(angle)
+    if need.any():
+        if len(samples) < 2:
+            raise DeviceError("servo", "fewer than 2 encoder samples during the sweep", "check the encoder stream")
+        et = np.array([s.timestamp_s for s in samples])
+        ea = np.array([s.angle_rad for s in samples])
+        order = np.argsort(et, kind="stable")
+        angle[need] = np.interp(ts[need], et[order], ea[order], left=np.nan, right=np.nan)
+    keep = np.isfinite(angle)  # frames outside the encoder's time span have no angle
+    data = np.stack([f.data for f in frames]).astype(np.uint16, copy=False)
+    ids = np.array([f.frame_id for f in frames], dtype=np.int64)
+    return data[keep], angle[keep], ts[keep], ids[keep]
+
+
+def acquire_scan(
+    camera: LineCamera,
+    servo: ScanServo,
+    stage: ScanStage,
+    geometry: PrismGeometry,
+    config: AcquisitionConfig = AcquisitionConfig(),
+    metadata: dict | None = None,
+) -> RawScan:
+    """Dark frames, white reference (static or a sweep), then the scene sweep -> RawScan."""
+    camera.configure(config.exposure_s, config.line_rate_hz(geometry))
+    stage.prepare("dark")
+    dark = record_frames(camera, config.n_dark, config.grab_timeout_s)
+    stage.prepare("white")
+    white_angle = None
+    if config.white_mode == "sweep":
+        w_frames, w_angle, _, _ = record_sweep(camera, servo, geometry, config)
+        white, white_angle = bin_reference_sweep(w_frames, w_angle, config.n_white)
+    else:
+        servo.move_to(geometry.theta_nadir_rad)
+        white = record_frames(camera, config.n_white, config.grab_timeout_s)
+    stage.prepare("scene")
+    frames, angle, ts, ids = record_sweep(camera, servo, geometry, config)
+    lo, hi = geometry.theta_range_rad
+    # The run-in frames before/after the facet are kept only if within the file's margin.
+    inside = (angle >= lo - config.run_in_s) & (angle <= hi + config.run_in_s)
+    meta = {"exposure_s": config.exposure_s, "speed_rpm": config.speed_rpm,
+            "line_rate_hz": config.line_rate_hz(geometry), "frame_id_first": int(ids[0]) if ids.size else None,
+            "white_mode": config.white_mode}
+    meta.update(metadata or {})
+    return RawScan(
+        frames=frames[inside], motor_angle_rad=angle[inside], timestamp_s=ts[inside],
+        wavelength_nm=np.asarray(camera.wavelength_nm, dtype=np.float64), dark=dark, white=white,
+        geometry=geometry, saturation_dn=int(camera.saturation_dn),
+        white_motor_angle_rad=white_angle, metadata=meta,
+    ).validate("acquire_scan")

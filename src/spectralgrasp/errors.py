@@ -1,0 +1,56 @@
+"""Typed errors. Each names the offending field (or device) and says how to fix it.
+
+Bad input must never turn into silent zeros: the reconstruction, the file readers and
+the device drivers raise one of these instead.
+"""
+
+from __future__ import annotations
+
+
+class SpectralGraspError(Exception):
+    """Base class for every error this package raises on purpose."""
+
+
+class FieldError(SpectralGraspError, ValueError):
+    """A named field of a file or a data structure is missing or malformed."""
+
+    def __init__(self, source: str, field: str, problem: str, fix: str = ""):
+        self.source = source
+        self.field = field
+        self.problem = problem
+        self.fix = fix
+        msg = f"{source}: field '{field}': {problem}"
+        if fix:
+            msg += f" (fix: {fix})"
+        super().__init__(msg)
+
+
+class ScanFormatError(FieldError):
+    """A raw scan file (frames + angles + references) is malformed."""
+
+
+class CubeFormatError(FieldError):
+    """A corrected-cube file is malformed."""
+
+
+class CalibrationError(SpectralGraspError):
+    """A geometric or radiometric calibration could not be computed or loaded."""
+
+
+class StreamError(SpectralGraspError, ValueError):
+    """Frames and encoder angles do not form a usable sweep (too few, all outside the facet...)."""
+
+
+class DeviceError(SpectralGraspError):
+    """A device failed (not connected, bad reply)."""
+
+    def __init__(self, device: str, problem: str, fix: str = ""):
+        self.device = device
+        msg = f"{device}: {problem}"
+        if fix:
+            msg += f" (fix: {fix})"
+        super().__init__(msg)
+
+
+class DeviceTimeout(DeviceError, TimeoutError):
+    """A device did not answer in time."""
