@@ -1,0 +1,216 @@
+"""Textile scenes: layouts, top-most labels, reproducibility, spectra."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from matplotlib.path import Path as MplPath
+from scipy.spatial import cKDTree
+
+from spectralgrasp.cube.geometry import ExactModel, PrismGeometry, default_grid
+from spectralgrasp.errors import FieldError
+from spectralgrasp.sim.scene import Scene
+from spectralgrasp.world import materials
+from spectralgrasp.world.scenes import SceneConfig, make_samples, make_scene
+
+WL = np.linspace(400.0, 1000.0, 24)
+GRID = default_grid(ExactModel(PrismGeometry()))
+
+
+@pytest.fixture(scope="module")
+def discrete():
+    return make_scene(seed=11, layout="discrete")
+
+
+@pytest.fixture(scope="module")
+def cluttered():
+    return make_scene(seed=12, layout="cluttered")
+
+
+def _boundary_points(poly: np.ndarray, step_mm: float = 0.2) -> np.ndarray:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    out = []
+    for p, q in zip(a, b):
+        n = max(int(np.ceil(np.hypot(*(q - p)) / step_mm)), 1)
+        out.append(p + np.linspace(0, 1, n, endpoint=False)[:, None] * (q - p))
+    return np.concatenate(out)
+
+
+def _piece_polys(p):
+    return [q for q in (p.front_mm, p.back_mm) if q.shape[0] >= 3]
+
+
+def _inside_any(polys, pts):
+    inside = np.zeros(len(pts), bool)
+    for q in polys:
+        inside |= MplPath(q).contains_points(pts)
+    return inside
+
+
+def test_is_a_scene(discrete):
+    assert isinstance(discrete, Scene)
+    r = discrete.reflectance_at(np.array([0.0, 1e4]), np.array([0.0, 1e4]), WL)
+    assert r.dtype == np.float32 and r.shape == (2, WL.size)
+    table = materials.background_reflectance("table", WL)
+    np.testing.assert_allclose(r[1], table, rtol=1e-6)  # far outside: the table
+
+
+def test_placement_area_is_inside_the_default_grid():
+    x0, x1, y0, y1 = SceneConfig().area_mm
+    assert GRID.x_mm[0] < x0 and x1 < GRID.x_mm[-1] and GRID.y_mm[0] < y0 and y1 < GRID.y_mm[-1]
+
+
+def test_discrete_has_no_overlap_and_keeps_the_gap(discrete):
+    gap = discrete.config.min_gap_mm
+    pts = [np.concatenate([_boundary_points(q) for q in _piece_polys(p)]) for p in discrete.pieces]
+    trees = [cKDTree(p) for p in pts]
+    least = np.inf
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            least = min(least, trees[i].query(pts[j])[0].min())
+            # no boundary point of one piece inside another
+            assert not _inside_any(_piece_polys(discrete.pieces[i]), pts[j]).any()
+    assert least >= gap - 0.2  # boundary sampling step
+    gt = discrete.ground_truth(GRID.x_mm, GRID.y_mm)
+    assert gt.layer_count.max() == 1
+    np.testing.assert_allclose(gt.visible_fraction, 1.0)
+    assert len(discrete.pieces) == SceneConfig().n_pieces_discrete
+    assert set(np.unique(gt.instance_id)) == set(range(-1, len(discrete.pieces)))
+
+
+def test_cluttered_top_most_labels(cluttered):
+    gt0 = cluttered.ground_truth(GRID.x_mm, GRID.y_mm)
+    assert gt0.layer_count.max() >= 3, "a cluttered scene stacks pieces"
+    assert (gt0.visible_fraction < 0.999).sum() >= 3, "pieces hide one another"
+    # Independent top-most rule: the highest layer whose polygon contains the point.
+    pieces = sorted(cluttered.pieces, key=lambda p: p.layer)
+    allv = np.concatenate([p.footprint_mm for p in pieces])
+    xs = np.linspace(allv[:, 0].min(), allv[:, 0].max(), 220)
+    ys = np.linspace(allv[:, 1].min(), allv[:, 1].max(), 260)
+    gt = cluttered.ground_truth(xs, ys)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    expected = np.full(len(pts), -1)
+    for p in pieces:
+        expected[_inside_any(_piece_polys(p), pts)] = p.instance_id
+    edges = cKDTree(np.concatenate([_boundary_points(q, 0.1) for p in pieces for q in _piece_polys(p)]))
+    near_edge = edges.query(pts)[0] < 0.5  # raster cells are 0.25 mm
+    got = gt.instance_id.ravel()
+    assert np.all(got[~near_edge] == expected[~near_edge])
+    cls = np.array([p.class_id for p in pieces])
+    np.testing.assert_array_equal(gt.class_id.ravel()[~near_edge], np.where(expected >= 0, cls[expected], -1)[~near_edge])
+    # A point inside two pieces of different classes, far from every edge: the upper one wins, in
+    # the labels and in the spectrum.
+    spectra = cluttered.surface_spectra(WL)
+    checked = 0
+    far = edges.query(pts)[0] > 2.0
+    for k in np.flatnonzero(far & (gt.layer_count.ravel() >= 2)):
+        stack = gt.instance_stack.reshape(-1, gt.instance_stack.shape[-1])[k]
+        top, below = stack[0], stack[1]
+        if gt.back_side.ravel()[k] or cls[top] == cls[below]:
+            continue
+        assert top == expected[k] and cluttered.pieces[top].layer > cluttered.pieces[below].layer
+        r = cluttered.reflectance_at(pts[k:k + 1, 0], pts[k:k + 1, 1], WL)[0].astype(float)
+
+        def angle(a, b):
+            return np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
+
+        assert angle(r, spectra[top]) < angle(r, spectra[below])
+        checked += 1
+        if checked >= 20:
+            break
+    assert checked >= 5
+
+
+def test_instance_stack_and_heights(cluttered):
+    gt = cluttered.ground_truth(GRID.x_mm, GRID.y_mm)
+    np.testing.assert_array_equal(gt.instance_stack[..., 0], gt.instance_id)
+    np.testing.assert_array_equal((gt.instance_stack >= 0).sum(-1), gt.layer_count)
+    # the stack is ordered from the top down
+    s = gt.instance_stack
+    layers = np.array([p.layer for p in cluttered.pieces])
+    both = (s[..., 0] >= 0) & (s[..., 1] >= 0)
+    assert np.all(layers[s[..., 0][both]] > layers[s[..., 1][both]])
+    # a piece lying on another one is raised by at least one ply
+    under = {}
+    for i, j in zip(s[..., 0][both], s[..., 1][both]):
+        under.setdefault(int(i), set()).add(int(j))
+    t = cluttered.config.fabric_thickness_mm
+    for i, js in under.items():
+        assert cluttered.pieces[i].z_mm >= t - 1e-9
+    # visible fraction agrees with the pixel count on the grid (to the grid's resolution)
+    dy, dx = GRID.pixel_mm
+    vis_px = np.bincount(gt.instance_id[gt.instance_id >= 0], minlength=len(cluttered.pieces)) * dx * dy
+    big = gt.visible_area_mm2 > 200
+    np.testing.assert_allclose(vis_px[big], gt.visible_area_mm2[big], rtol=0.1)
+    assert np.all((gt.visible_fraction >= 0) & (gt.visible_fraction <= 1))
+
+
+def test_same_seed_is_bit_identical_different_seeds_differ():
+    pts_x = np.random.default_rng(0).uniform(-140, 140, 5000)
+    pts_y = np.random.default_rng(1).uniform(-230, 240, 5000)
+    for layout in ("discrete", "cluttered"):
+        a, b = make_scene(seed=5, layout=layout), make_scene(seed=5, layout=layout)
+        assert a.to_dict() == b.to_dict()
+        ga, gb = a.ground_truth(GRID.x_mm, GRID.y_mm), b.ground_truth(GRID.x_mm, GRID.y_mm)
+        for name in ("class_id", "instance_id", "layer_count", "instance_stack", "back_side", "visible_fraction"):
+            np.testing.assert_array_equal(getattr(ga, name), getattr(gb, name))
+        assert np.array_equal(a.reflectance_at(pts_x, pts_y, WL), b.reflectance_at(pts_x, pts_y, WL))
+        c = make_scene(seed=6, layout=layout)
+        assert c.to_dict() != a.to_dict()
+        assert not np.array_equal(c.ground_truth(GRID.x_mm, GRID.y_mm).instance_id, ga.instance_id)
+
+
+def test_folded_corner_shows_the_back():
+    scene = make_scene(seed=3, config=SceneConfig(fold_probability=1.0), fibres=("linen",), dyes=("blue",), n_pieces=4)
+    assert all(p.folded for p in scene.pieces)
+    gt = scene.ground_truth(GRID.x_mm, GRID.y_mm)
+    assert gt.back_side.any()
+    d, g = scene._spectra(WL)
+    front, back = d[0], d[1]
+    assert np.mean(back) > np.mean(front)  # less dye on the back: a lighter shade
+    for p in scene.pieces:
+        # the folded corner is gone from the front and lies on the piece (area conserved)
+        from spectralgrasp.world.scenes import polygon_area
+        np.testing.assert_allclose(polygon_area(p.front_mm) + polygon_area(p.back_mm), polygon_area(p.footprint_mm), rtol=1e-9)
+        assert gt.visible_fraction[p.instance_id] == pytest.approx(1.0)
+
+
+def test_same_physical_sample_in_two_scenes():
+    pool = make_samples(0, ("silk", "wool"), ("black",), n_per_class=3)
+    a = make_scene(seed=1, samples=pool[:4])
+    b = make_scene(seed=2, samples=pool[2:])
+    sa = {p.sample_id: i for i, p in enumerate(a.pieces)}
+    sb = {p.sample_id: i for i, p in enumerate(b.pieces)}
+    shared = set(sa) & set(sb)
+    assert shared == {pool[2].sample_id, pool[3].sample_id}
+    spa, spb = a.surface_spectra(WL), b.surface_spectra(WL)
+    for sid in shared:
+        np.testing.assert_array_equal(spa[sa[sid]], spb[sb[sid]])
+    with pytest.raises(FieldError, match="samples"):
+        make_scene(seed=1, samples=[pool[0], pool[0]])
+
+
+def test_texture_varies_within_a_piece_but_keeps_its_shape():
+    scene = make_scene(seed=4, fibres=("linen",), dyes=("yellow",), n_pieces=1)
+    p = scene.pieces[0]
+    rng = np.random.default_rng(0)
+    pts = p.front_mm.mean(0) + rng.uniform(-10, 10, (400, 2))
+    pts = pts[MplPath(p.front_mm).contains_points(pts)]
+    r = scene.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float)
+    brightness = r.mean(1)
+    assert brightness.std() / brightness.mean() > 0.01  # weave + wrinkles
+    # linen has no gloss: the texture is multiplicative, so all spectra have one shape
+    shape = r / r.mean(1, keepdims=True)
+    assert np.abs(shape - shape.mean(0)).max() < 1e-4
+
+
+def test_errors():
+    with pytest.raises(FieldError, match="layout"):
+        make_scene(layout="heap")
+    with pytest.raises(FieldError, match="n_pieces"):
+        make_scene(seed=0, n_pieces=80, config=SceneConfig(max_placement_attempts=200, placement_restarts=1))
+    with pytest.raises(FieldError, match="fibres"):
+        make_scene(fibres=("kevlar",))
+    with pytest.raises(FieldError, match="min_gap_mm"):
+        SceneConfig(min_gap_mm=-1)
