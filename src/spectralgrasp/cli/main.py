@@ -96,6 +96,7 @@ def reconstruct(
     from spectralgrasp.cube.reconstruct import reconstruct as run_reconstruct
     from spectralgrasp.cube.scanfile import read_scan
 
+    band_slice = _parse_bands(bands)
     try:
         raw = read_scan(scan_file)
         if calibration is not None:
@@ -106,7 +107,7 @@ def reconstruct(
             from spectralgrasp.cube.geometry import make_model
 
             proj = make_model(raw.geometry, model)  # type: ignore[arg-type]
-        cube = run_reconstruct(raw, model=proj, bands=_parse_bands(bands))
+        cube = run_reconstruct(raw, model=proj, bands=band_slice)
         cube.attrs.update({"source_scan": str(scan_file), "calibration": str(calibration) if calibration else None})
         write_cube(output, cube)
         if png:
@@ -170,6 +171,15 @@ def experiment_geometry(
     _experiment("geometry", json_path, quick)
 
 
+@experiment_app.command("textile-separability")
+def experiment_textile_separability(
+    json_path: Path = typer.Option(Path("out/textile_separability.json"), "--json"),
+    quick: bool = typer.Option(False, help="Reduced version for tests."),
+) -> None:
+    """Nearest class mean (spectral angle) on the four black textiles: noise-free, cube, RGB."""
+    _experiment("textile_separability", json_path, quick)
+
+
 @app.command()
 def bench(
     only: Optional[list[str]] = typer.Option(None, "--only", help="Run only these benchmarks (repeatable)."),
@@ -197,12 +207,14 @@ def dataset_make(
     layout: str = typer.Option("mixed", help="discrete, cluttered or mixed."),
     difficulty: str = typer.Option("realistic", help="Material variability preset."),
     quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
+    compression: Optional[str] = typer.Option(None, help="HDF5 compression of the cubes (e.g. gzip, lzf)."),
 ) -> None:
     """Simulated scenes -> corrected cubes + labels, split by physical sample, with a manifest."""
     from spectralgrasp.datasets.make import make_dataset
 
     try:
-        manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick)
+        manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,
+                                compression=compression)
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
     typer.echo(f"wrote {out}: {manifest['n_scenes']} scenes; manifest {out / 'manifest.json'}")

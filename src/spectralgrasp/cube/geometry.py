@@ -138,7 +138,12 @@ class PrismGeometry:
         kinds = {f.name: f.type for f in dataclasses.fields(cls)}
         out = {}
         for k, v in d.items():
-            out[k] = int(v) if kinds[k] in ("int", int) else float(v)
+            if kinds[k] in ("int", int):
+                if float(v) != int(v):
+                    raise CalibrationError(f"geometry parameter {k} must be an integer, got {v!r}")
+                out[k] = int(v)
+            else:
+                out[k] = float(v)
         return cls(**out)
 
 

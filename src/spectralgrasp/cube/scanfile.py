@@ -205,8 +205,15 @@ def read_scan(path: str | os.PathLike) -> RawScan:
                 target = json.loads(h5.attrs["target"])
             except (TypeError, json.JSONDecodeError) as e:
                 raise ScanFormatError(src, "target", f"not valid JSON ({e})") from e
-        metadata = json.loads(h5.attrs["metadata"]) if "metadata" in h5.attrs else {}
-        sat = int(h5.attrs.get("saturation_dn", 4095))
+        try:
+            metadata = json.loads(h5.attrs["metadata"]) if "metadata" in h5.attrs else {}
+        except (TypeError, json.JSONDecodeError) as e:
+            raise ScanFormatError(src, "metadata", f"not valid JSON ({e})", "rewrite the attribute as a JSON object") from e
+        try:
+            sat = int(h5.attrs.get("saturation_dn", 4095))
+        except (TypeError, ValueError) as e:
+            raise ScanFormatError(src, "saturation_dn", f"not an integer ({h5.attrs['saturation_dn']!r})",
+                                  "set it to the camera's DN ceiling, e.g. 4095 for 12 bit") from e
     scan = RawScan(
         frames=data["frames"],
         motor_angle_rad=np.asarray(data["motor_angle_rad"]),

@@ -22,8 +22,9 @@ class AcquisitionConfig:
     n_dark: int = 16
     n_white: int = 32  # static: frames averaged; sweep: angle bins the sweep is averaged into
     white_mode: Literal["static", "sweep"] = "sweep"  # sweep: a white panel scanned like a scene
-    run_in_s: float = math.radians(0.5)  # start this far (rad) before the facet, so the servo is at speed
+    run_in_rad: float = math.radians(0.5)  # start this far before the facet, so the servo is at speed
     grab_timeout_s: float = 1.0
+    sweep_timeout_s: float = 120.0  # wall-clock guard against a servo that never stops
 
     def line_rate_hz(self, geometry: PrismGeometry) -> float:
         """One frame per image row at this speed (871 rows in ~2 s -> ~435 lines/s)."""
@@ -67,14 +68,14 @@ def record_sweep(
     lo, hi = geometry.theta_range_rad
     speed = config.speed_rpm * 2 * math.pi / 60.0
     camera.configure(config.exposure_s, config.line_rate_hz(geometry))
-    servo.move_to(hi + config.run_in_s)
+    servo.move_to(hi + config.run_in_rad)
     servo.encoder_samples()  # discard readings from the move
     frames: list[Frame] = []
     samples = []
     camera.start()
     try:
-        servo.start_sweep(lo - config.run_in_s, speed)
-        deadline = time.monotonic() + 10.0 * (hi - lo + 2 * config.run_in_s) / speed + 5.0
+        servo.start_sweep(lo - config.run_in_rad, speed)
+        deadline = time.monotonic() + config.sweep_timeout_s
         while servo.is_moving():
             try:
                 frames.append(camera.grab(config.grab_timeout_s))
@@ -84,7 +85,8 @@ def record_sweep(
                 raise
             samples.extend(servo.encoder_samples())
             if time.monotonic() > deadline:
-                raise DeviceTimeout("servo", "sweep did not finish in time", "check the servo's speed and limits")
+                raise DeviceTimeout("servo", f"sweep did not finish within {config.sweep_timeout_s} s",
+                                    "check the servo's speed and limits, or raise AcquisitionConfig.sweep_timeout_s")
     finally:
         camera.stop()
     samples.extend(servo.encoder_samples())
@@ -100,21 +102,33 @@ def record_sweep(
         ea = np.array([s.angle_rad for s in samples])
         order = np.argsort(et, kind="stable")
         angle[need] = np.interp(ts[need], et[order], ea[order], left=np.nan, right=np.nan)
-    keep = np.isfinite(angle)  # frames outside the encoder's time span have no angle
-    data = np.stack([f.data for f in frames]).astype(np.uint16, copy=False)
-    ids = np.array([f.frame_id for f in frames], dtype=np.int64)
-    return data[keep], angle[keep], ts[keep], ids[keep]
+    # Frames outside the encoder's time span have no angle. Select before stacking, so the
+    # (large) frame stack is built once.
+    keep = np.flatnonzero(np.isfinite(angle))
+    data = np.stack([frames[k].data for k in keep]).astype(np.uint16, copy=False)
+    ids = np.array([frames[k].frame_id for k in keep], dtype=np.int64)
+    return data, angle[keep], ts[keep], ids
 
 
-def acquire_scan(
-    camera: LineCamera,
-    servo: ScanServo,
-    stage: ScanStage,
-    geometry: PrismGeometry,
+@dataclass(frozen=True)
+class References:
+    """Dark and white reference frames, recorded once per session and reused across scans.
+
+    A sorting cell cannot lay a white panel over the table before every scan, so references are
+    recorded at start-up (and whenever the lamps or exposure change) and passed to each scan.
+    """
+
+    dark: np.ndarray  # uint16 (n_dark, bands, width)
+    white: np.ndarray  # uint16 (n_white, bands, width)
+    white_motor_angle_rad: np.ndarray | None = None  # angle of each white bin (sweep mode)
+    exposure_s: float | None = None
+
+
+def acquire_references(
+    camera: LineCamera, servo: ScanServo, stage: ScanStage, geometry: PrismGeometry,
     config: AcquisitionConfig = AcquisitionConfig(),
-    metadata: dict | None = None,
-) -> RawScan:
-    """Dark frames, white reference (static or a sweep), then the scene sweep -> RawScan."""
+) -> References:
+    """Dark frames (shutter closed), then the white reference: static at nadir, or a sweep."""
     camera.configure(config.exposure_s, config.line_rate_hz(geometry))
     stage.prepare("dark")
     dark = record_frames(camera, config.n_dark, config.grab_timeout_s)
@@ -126,18 +140,40 @@ def acquire_scan(
     else:
         servo.move_to(geometry.theta_nadir_rad)
         white = record_frames(camera, config.n_white, config.grab_timeout_s)
+    return References(dark, white, white_angle, config.exposure_s)
+
+
+def acquire_scan(
+    camera: LineCamera,
+    servo: ScanServo,
+    stage: ScanStage,
+    geometry: PrismGeometry,
+    config: AcquisitionConfig = AcquisitionConfig(),
+    metadata: dict | None = None,
+    references: References | None = None,
+) -> RawScan:
+    """The scene sweep -> RawScan, with `references` (recorded first if not given)."""
+    if references is None:
+        references = acquire_references(camera, servo, stage, geometry, config)
+    elif references.exposure_s is not None and references.exposure_s != config.exposure_s:
+        raise DeviceError("camera", f"references were recorded at exposure {references.exposure_s} s, "
+                          f"the scan uses {config.exposure_s} s", "record new references")
+    camera.configure(config.exposure_s, config.line_rate_hz(geometry))
     stage.prepare("scene")
     frames, angle, ts, ids = record_sweep(camera, servo, geometry, config)
     lo, hi = geometry.theta_range_rad
     # The run-in frames before/after the facet are kept only if within the file's margin.
-    inside = (angle >= lo - config.run_in_s) & (angle <= hi + config.run_in_s)
+    inside = (angle >= lo - config.run_in_rad) & (angle <= hi + config.run_in_rad)
+    if not inside.all():  # copy the frames only when some must go
+        frames, angle, ts, ids = frames[inside], angle[inside], ts[inside], ids[inside]
     meta = {"exposure_s": config.exposure_s, "speed_rpm": config.speed_rpm,
             "line_rate_hz": config.line_rate_hz(geometry), "frame_id_first": int(ids[0]) if ids.size else None,
             "white_mode": config.white_mode}
     meta.update(metadata or {})
     return RawScan(
-        frames=frames[inside], motor_angle_rad=angle[inside], timestamp_s=ts[inside],
-        wavelength_nm=np.asarray(camera.wavelength_nm, dtype=np.float64), dark=dark, white=white,
+        frames=frames, motor_angle_rad=angle, timestamp_s=ts,
+        wavelength_nm=np.asarray(camera.wavelength_nm, dtype=np.float64),
+        dark=references.dark, white=references.white,
         geometry=geometry, saturation_dn=int(camera.saturation_dn),
-        white_motor_angle_rad=white_angle, metadata=meta,
+        white_motor_angle_rad=references.white_motor_angle_rad, metadata=meta,
     ).validate("acquire_scan")

@@ -1,0 +1,39 @@
+"""The geometry experiment (--quick): JSON keys, PNG, and the calibrated model beating the nominal
+ones on a held-out scan."""
+
+import json
+
+import pytest
+
+from spectralgrasp.experiments import geometry
+
+pytest.importorskip("spectralgrasp.devices.sim_prism")
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("geo") / "geometry.json"
+    return out, geometry.run(out, quick=True)
+
+
+def test_writes_json_and_png(result):
+    path, res = result
+    assert path.exists() and path.with_suffix(".png").exists()
+    on_disk = json.loads(path.read_text())
+    assert on_disk["summary"] == res["summary"]
+    for name in ("paper_nominal", "exact_nominal", "calibrated"):
+        m = on_disk["models"][name]
+        for key in ("rms_error_mm", "rms_error_px", "max_error_px", "n_dots"):
+            assert key in m
+    assert on_disk["held_out_target"] != on_disk["training_target"]  # evaluated on another placement
+
+
+def test_calibrated_beats_nominal_on_held_out_dots(result):
+    _, res = result
+    m = res["models"]
+    assert m["calibrated"]["n_dots"] >= 30
+    assert m["calibrated"]["rms_error_px"] < m["exact_nominal"]["rms_error_px"] / 3
+    assert m["calibrated"]["rms_error_px"] < m["paper_nominal"]["rms_error_px"] / 3
+    # the issue's acceptance figures (quick camera: 64 px, ~4.9 mm pixels)
+    assert m["calibrated"]["rms_error_px"] <= 0.3 and m["calibrated"]["max_error_px"] <= 1.0
+    assert res["summary"]["training_rms_residual_px"] > 0  # a real fit, not an exact identity
