@@ -195,38 +195,48 @@ def render_rgb_on_grid(scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray, 
     return out
 
 
-def image_scene(scene: TextileScene, seed: int, quick: bool = False) -> tuple[Any, dict[str, Any]]:
-    """Scan `scene` with the simulated PRISM and reconstruct it -> (corrected Cube, scan metadata)."""
+def image_scene(scene: TextileScene, seed: int, quick: bool = False,
+                references: Any = None) -> tuple[Any, dict[str, Any], Any]:
+    """Scan `scene` with the simulated PRISM and reconstruct it -> (corrected Cube, scan metadata,
+    the references used). Pass the references back in for the next scene: like a real cell, a
+    dataset session records dark and white once, not before every scan."""
     from spectralgrasp.cube.reconstruct import reconstruct
-    from spectralgrasp.devices.sim_prism import simulate_scan
+    from spectralgrasp.devices.sim_prism import scan_references, simulate_scan
 
-    raw = simulate_scan(scene, seed=seed, quick=quick)
+    raw = simulate_scan(scene, seed=seed, quick=quick, references=references)
     cube = reconstruct(raw)
     meta = {"n_frames": raw.n_frames, "n_bands": raw.n_bands, "width_px": raw.width,
             "working_height_mm": raw.geometry.working_height_mm,
+            "references_reused": references is not None,
             **{k: v for k, v in raw.metadata.items() if isinstance(v, (int, float, str, bool))}}
-    return cube, meta
+    return cube, meta, scan_references(raw)
 
 
 def generate_scene(plan: DatasetPlan, index: int, quick: bool = False, rgb: bool = True,
-                   config: SceneConfig | None = None) -> SceneRecord:
-    """Build scene `index` of the plan, scan it with the simulated PRISM and reconstruct it."""
+                   config: SceneConfig | None = None, references: Any = None) -> tuple[SceneRecord, Any]:
+    """Build scene `index` of the plan, scan it with the simulated PRISM and reconstruct it.
+
+    Returns the record and the references used (to pass to the next scene)."""
     config = config or SceneConfig()
     seed = plan.scene_seeds[index]
     layout = plan.scene_layouts[index]
     scene = make_scene(seed=seed, layout=layout, samples=_scene_samples(plan, index, config), config=config)  # type: ignore[arg-type]
-    cube, meta = image_scene(scene, seed, quick)
+    cube, meta, references = image_scene(scene, seed, quick, references)
     gt = scene.ground_truth(cube.x_mm, cube.y_mm)
     picture = render_rgb_on_grid(scene, cube.x_mm, cube.y_mm, seed) if rgb else None
-    return SceneRecord(index, f"scene_{index:04d}", plan.scene_splits[index], seed, layout, scene, cube, gt,
-                       picture, meta)
+    record = SceneRecord(index, f"scene_{index:04d}", plan.scene_splits[index], seed, layout, scene, cube, gt,
+                         picture, meta)
+    return record, references
 
 
 def iter_scenes(plan: DatasetPlan, quick: bool = False, rgb: bool = True,
                 config: SceneConfig | None = None) -> Iterator[SceneRecord]:
-    """Every scene of the plan, one at a time (a full-size cube is ~0.8 GB)."""
+    """Every scene of the plan, one at a time (a full-size cube is ~0.8 GB); the dark and white
+    references of the first scan are reused for the rest of the session."""
+    references = None
     for i in range(len(plan.scene_seeds)):
-        yield generate_scene(plan, i, quick=quick, rgb=rgb, config=config)
+        record, references = generate_scene(plan, i, quick=quick, rgb=rgb, config=config, references=references)
+        yield record
 
 
 # --- labels file -------------------------------------------------------------------------------

@@ -77,9 +77,10 @@ def collect(setup: Setup) -> dict[str, Any]:
     labels, split, scenes = [], [], []
     sample_spectra: dict[str, tuple[int, np.ndarray, str]] = {}
     wl = None
+    references = None  # recorded with the first scene, reused after (one session)
     for i in range(setup.n_scenes):
         t0 = time.perf_counter()
-        rec = generate_scene(plan, i, quick=setup.quick, rgb=True)
+        rec, references = generate_scene(plan, i, quick=setup.quick, rgb=True, references=references)
         cube, gt, scene = rec.cube, rec.ground_truth, rec.scene
         wl = cube.wavelength_nm
         r, c = _interior_pixels(gt, cube.valid, np.random.default_rng([rec.seed, 3]))

@@ -12,7 +12,7 @@ import pytest
 from spectralgrasp.cube.cubefile import Cube
 
 
-def fake_image(scene, seed, quick=False, shape=(120, 70), wl=np.linspace(420.0, 980.0, 12)):
+def fake_image(scene, seed, quick=False, references=None, shape=(120, 70), wl=np.linspace(420.0, 980.0, 12)):
     h, w = shape
     x = np.linspace(-150.0, 150.0, w)
     y = np.linspace(-240.0, 250.0, h)
@@ -22,7 +22,7 @@ def fake_image(scene, seed, quick=False, shape=(120, 70), wl=np.linspace(420.0, 
     valid = np.ones((h, w), bool)
     valid[0, :3] = False  # a few invalid pixels, as real cubes have
     r[~valid] = np.nan
-    return Cube(r.astype(np.float32), x, y, wl.copy(), valid, attrs={"imager": "fake"}), {"imager": "fake"}
+    return Cube(r.astype(np.float32), x, y, wl.copy(), valid, attrs={"imager": "fake"}), {"imager": "fake"}, "refs"
 
 
 @pytest.fixture

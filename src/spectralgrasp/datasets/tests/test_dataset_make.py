@@ -68,7 +68,7 @@ def test_dataset_is_written_atomically(tmp_path, fake_imager, monkeypatch):
     first = make_dataset(out, n_scenes=2, seed=1, layout="discrete", rgb=False)
     calls = {"n": 0}
 
-    def failing(scene, seed, quick=False):
+    def failing(scene, seed, quick=False, references=None):
         calls["n"] += 1
         if calls["n"] == 2:
             raise RuntimeError("simulated crash")

@@ -31,7 +31,7 @@ def test_pictures_of_a_scene_folder(tmp_path, fake_imager):
 
 
 def test_pictures_of_a_lone_cube(tmp_path):
-    cube, _ = fake_image(make_scene(seed=1), seed=1)
+    cube, _, _ = fake_image(make_scene(seed=1), seed=1)
     write_cube(tmp_path / "c.h5", cube)
     written = make_pictures(tmp_path / "c.h5", tmp_path / "pics")
     assert [p.name for p in written] == ["c_pseudo_rgb.png", "c_rgb.png"]
