@@ -167,6 +167,11 @@ class ProjectionModel(Protocol):
 
     def u_for_x(self, x_mm: np.ndarray, theta_rad: np.ndarray) -> np.ndarray: ...
 
+    def on_facet(self, theta_rad: np.ndarray, margin_mm: float = 0.0) -> np.ndarray:
+        """bool: True where the camera's ray meets the facet in use (not beyond its vertex);
+        margin_mm: the beam's half-height at the facet, which must be on the facet too."""
+        ...
+
 
 class _TabulatedInverse:
     """theta_for_y by interpolation in a dense table of y(theta) (y is monotonic in theta)."""
@@ -213,6 +218,10 @@ class PaperModel(_TabulatedInverse):
         g = self.geometry
         return g.optical_center_px + np.asarray(x_mm, dtype=np.float64) / (g.nadir_pixel_mm * self.k(theta_rad))
 
+    def on_facet(self, theta_rad: np.ndarray, margin_mm: float = 0.0) -> np.ndarray:
+        """All True: the paper's formulas have no reflection point, hence no facet edge."""
+        return np.ones(np.shape(theta_rad), dtype=bool)
+
 
 @dataclass
 class ExactModel(_TabulatedInverse):
@@ -229,6 +238,37 @@ class ExactModel(_TabulatedInverse):
         g = self.geometry
         gamma = g.gamma_rad(theta_rad)
         return _reflection_y(g, self._psi(theta_rad)) - _reflection_y(g, -math.pi / 4) + g.working_height_mm * np.tan(gamma)
+
+    def facet_offset_mm(self, theta_rad: np.ndarray) -> np.ndarray:
+        """Signed distance along the facet from its centre to the reflection point of the ray
+        z = z_A: s = -y_m sin(psi) + z_A cos(psi) (the facet's centre a (cos psi, sin psi) is at
+        s = 0), i.e. s = z_A / cos(psi) - a tan(psi)."""
+        g = self.geometry
+        psi = self._psi(theta_rad)
+        return g.camera_axis_height_mm / np.cos(psi) - g.apothem_mm * np.tan(psi)
+
+    def on_facet(self, theta_rad: np.ndarray, margin_mm: float = 0.0) -> np.ndarray:
+        """True where the ray z = camera_axis_height_mm meets the facet in use within its chord:
+        |s| <= r sin(pi/n) (half the facet's length). NaN angles give False.
+
+        margin_mm (default 0: the chief ray only): half the height of the beam where it meets the
+        facet (at most the lens's entrance pupil radius, f / 2N). A height offset dz moves the
+        reflection point by dz / cos(psi) along the facet, so the whole beam is on the facet where
+        |s| + margin_mm / |cos psi| <= r sin(pi/n); nearer the vertex part of the beam reaches the
+        neighbouring facet and the pixel mixes in the far end of the table.
+
+        The nominal sweep [pi/20, pi/4] ends exactly at the vertices, so a tolerance of
+        _ON_FACET_TOL_MM absorbs rounding (theta_for_y's table: ~2e-9 rad, ~3e-7 mm along the facet).
+        """
+        if not (math.isfinite(margin_mm) and margin_mm >= 0):
+            raise ValueError(f"margin_mm must be a finite number >= 0, got {margin_mm}")
+        g = self.geometry
+        half_chord = g.circumradius_mm * math.sin(math.pi / g.facets)
+        reach = np.abs(self.facet_offset_mm(theta_rad))
+        if margin_mm > 0:
+            reach = reach + margin_mm / np.abs(np.cos(self._psi(theta_rad)))
+        with np.errstate(invalid="ignore"):
+            return reach <= half_chord + _ON_FACET_TOL_MM
 
     def path_length_mm(self, theta_rad: np.ndarray) -> np.ndarray:
         """Unfolded length, in the y-z plane, of the ray from the lens to the table."""
@@ -260,6 +300,10 @@ class ExactModel(_TabulatedInverse):
                 t = t - f / (1.0 + 3.0 * g.radial_k1 * t * t)
         return g.optical_center_px + t / self.tan_per_px
 
+
+# Rounding allowance of ExactModel.on_facet, mm along the facet (assumed: 0.1 um, far below any
+# mechanical tolerance, far above float rounding; one row of 871 moves the point by ~50 um).
+_ON_FACET_TOL_MM = 1e-4
 
 ModelName = Literal["paper", "exact"]
 

@@ -13,8 +13,13 @@ interpolated linearly between the sweep's bins at that row's motor angle (see `g
 A sensor element (spectral row b, pixel u) is *dead* when its white - dark signal is too small
 to divide by, or when its dark level is so high that it eats much of the dynamic range (a hot
 pixel), or when the white reference itself saturated there. A raw value at or above
-`saturation_dn` is *saturated*. Neither is silently turned into a number: the reconstruction
-marks the affected pixels invalid (NaN).
+`saturation_dn` is *saturated*. A saturated value is lost (it depends on the scene): the
+reconstruction marks the affected pixels invalid (NaN). A dead element is a fixed defect of the
+sensor, so it is *replaced*, as push-broom cameras do (e.g. Specim's "bad pixel replacement"):
+per frame, by linear interpolation between the nearest good elements of the same spectral row
+(spatial neighbours u- and u+; the one that exists if only one does). `bad_pixel_replacement`
+builds that table once per calibration; the reconstruction reads through it. A spectral row
+with no good element at all cannot be replaced: its pixels stay invalid.
 """
 
 from __future__ import annotations
@@ -93,6 +98,21 @@ class RadiometricCalibration:
     def _gain_cache(self) -> dict:
         return {}
 
+    def replacement(self, bands: np.ndarray | slice | None = None) -> "BadPixelReplacement":
+        """The bad-pixel replacement table of the given spectral rows (cached, like gain_table)."""
+        idx = np.arange(self.dark_dn.shape[0])[bands if bands is not None else slice(None)].astype(np.int64)
+        key = idx.tobytes()
+        cached = self._replacement_cache.get(key)
+        if cached is None:
+            cached = bad_pixel_replacement(self.dead[idx])
+            self._replacement_cache.clear()
+            self._replacement_cache[key] = cached
+        return cached
+
+    @functools.cached_property
+    def _replacement_cache(self) -> dict:
+        return {}
+
     def white_weights(self, theta_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For each angle: (k_lo, k_hi, w) with gain(theta) = (1 - w) gain[k_lo] + w gain[k_hi].
 
@@ -124,12 +144,76 @@ class RadiometricCalibration:
 
     def reflectance(self, raw_dn: np.ndarray, theta_rad: float | None = None) -> np.ndarray:
         """Calibrate one frame or a stack (..., bands, width) at one motor angle: float32 reflectance,
-        clipped to [0, 2], NaN at dead elements and saturated values."""
+        clipped to [0, 2], NaN at dead elements and saturated values (element by element: the
+        bad-pixel replacement happens in the reconstruction)."""
         raw = np.asarray(raw_dn)
         r = (raw.astype(np.float32) - self.dark_dn) * self.gain(theta_rad)
         np.clip(r, REFLECTANCE_MIN, REFLECTANCE_MAX, out=r)
         r[np.broadcast_to(self.dead, r.shape) | saturated(raw, self.saturation_dn)] = np.nan
         return r
+
+
+# Bits of `BadPixelReplacement.column_state` (0: every band of the column is a good element).
+COLUMN_REPAIRED = 1  # some band's element is dead and replaced from its neighbours
+COLUMN_DEAD = 2  # some band's element is dead and its whole spectral row has no good element
+
+
+@dataclass(frozen=True)
+class BadPixelReplacement:
+    """Which elements replace each dead one, for a set of spectral rows (B of them).
+
+    The value used at element (b, u) is (1 - w) value(b, lo) + w value(b, hi), per frame:
+
+    lo_px, hi_px   int64   (B, width)  nearest good columns of the same row below / above u
+                                       ((u, u) for a good element; (-1, -1): none in the row)
+    w              float32 (B, width)  weight of hi_px, (u - lo) / (hi - lo); 0 with one neighbour
+    band_start     int64   (B + 1,)    the dead elements of row b are cols[band_start[b]:band_start[b+1]]
+    cols           int64   (K,)        (a sparse list, so the reconstruction touches only those)
+    column_state   uint8   (width,)    COLUMN_REPAIRED | COLUMN_DEAD bits over the B rows
+    """
+
+    lo_px: np.ndarray
+    hi_px: np.ndarray
+    w: np.ndarray
+    band_start: np.ndarray
+    cols: np.ndarray
+    column_state: np.ndarray
+
+    @property
+    def n_replaced(self) -> int:
+        return int(self.cols.size)
+
+
+def bad_pixel_replacement(dead: np.ndarray) -> BadPixelReplacement:
+    """The replacement table for dead elements `dead` bool (B, width) (see BadPixelReplacement).
+
+    Neighbours are searched along the spatial axis only: the spectral neighbours are other
+    wavelengths, whose reflectance differs, while adjacent pixels of the same band see adjacent
+    table points (the standard choice of push-broom cameras' bad-pixel replacement).
+    """
+    dead = np.asarray(dead, dtype=bool)
+    if dead.ndim != 2:
+        raise CalibrationError(f"dead elements must be (bands, width), got shape {dead.shape}")
+    n_b, width = dead.shape
+    col = np.broadcast_to(np.arange(width, dtype=np.int64), dead.shape)
+    # Nearest good column at or below u (-1: none), at or above u (width: none).
+    below = np.maximum.accumulate(np.where(dead, -1, col), axis=1)
+    above = np.minimum.accumulate(np.where(dead, width, col)[:, ::-1], axis=1)[:, ::-1]
+    has_lo, has_hi = below >= 0, above < width
+    lo = np.where(has_lo, below, above)  # one side only: use it (w = 0)
+    hi = np.where(has_hi, above, below)
+    none = ~(has_lo | has_hi)  # the whole row is dead
+    lo[none] = -1
+    hi[none] = -1
+    both = has_lo & has_hi & dead
+    w = np.zeros(dead.shape, dtype=np.float64)
+    w[both] = (col[both] - lo[both]) / (hi[both] - lo[both])
+    bands, cols = np.nonzero(dead)  # row-major: sorted by band, then column
+    band_start = np.searchsorted(bands, np.arange(n_b + 1)).astype(np.int64)
+    state = (np.where((dead & ~none).any(axis=0), COLUMN_REPAIRED, 0)
+             | np.where(none.any(axis=0), COLUMN_DEAD, 0)).astype(np.uint8)
+    return BadPixelReplacement(np.ascontiguousarray(lo, dtype=np.int64), np.ascontiguousarray(hi, dtype=np.int64),
+                               w.astype(np.float32), band_start, cols.astype(np.int64), state)
 
 
 def saturated(raw_dn: np.ndarray, saturation_dn: int) -> np.ndarray:

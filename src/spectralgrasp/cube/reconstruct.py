@@ -14,7 +14,15 @@ and a frame whose angle is within `duplicate_tolerance_steps` of the previous on
 (the same frame delivered twice). A row is interpolated linearly between the two frames that
 bracket its angle if they are at most `gap_tolerance_steps` angle steps apart; otherwise the
 row is a gap: NaN and `valid` False, never zeros (SPEC, "Known weaknesses": unfilled rows left
-at zero). Masks say why a pixel is invalid: gap, saturated, dead, outside.
+at zero). Masks say why a pixel is invalid: gap, saturated, dead (an element that could not be
+replaced), outside, off_facet (see below); and `repaired`, which does NOT make a pixel invalid:
+it used a dead sensor element, replaced by interpolating its good neighbours along the slit in
+the same band (radiometry.bad_pixel_replacement).
+
+Facet edge: at the ends of a sweep the camera's ray can meet the prism beyond the facet in use
+(across its vertex, when the rig is built with a camera height or encoder offset): that row sees
+the far end of the table through the neighbouring facet. Rows whose motor angle is off the facet
+according to the model (`ProjectionModel.on_facet`) are invalid, `off_facet`.
 
 `StreamingReconstructor` takes frames one at a time during the sweep (a copy into a
 preallocated buffer) and gives the batch result at the end.
@@ -54,11 +62,17 @@ class ReconstructOptions:
     - `duplicate_tolerance_steps`: frames closer in angle than this are the same line twice.
     - `edge_tolerance_steps`: rows beyond the first/last frame by at most this much take that
       frame's value (the sweep's ends); further out they are gaps.
+    - `facet_margin_mm`: rows are off_facet unless the beam's half-height this far around the
+      chief ray also meets the facet in use (`ExactModel.on_facet`). 0 (default): the chief ray
+      decides. A lens of aperture f / N sends a beam up to f / 2N high (~2 mm for an 8 mm f/2
+      lens), and rows within that of a vertex mix in the neighbouring facet's view (the far end
+      of the table) in proportion; a margin up to f / 2N masks them at the cost of rows.
     """
 
     gap_tolerance_steps: float = 2.5
     duplicate_tolerance_steps: float = 0.05
     edge_tolerance_steps: float = 0.5
+    facet_margin_mm: float = 0.0
     radiometry: RadiometryOptions = field(default_factory=RadiometryOptions)
 
 
@@ -168,9 +182,12 @@ def _band_index(n_bands: int, bands: slice | None) -> np.ndarray:
 
 
 def _run(frames: np.ndarray, motor_angle_rad: np.ndarray, geometry: PrismGeometry, cal: RadiometricCalibration,
-         theta_rows: np.ndarray, u: np.ndarray, band_idx: np.ndarray, options: ReconstructOptions
-         ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Shared by every path: frames + per-row angles + per-pixel columns -> (out, flags, info)."""
+         theta_rows: np.ndarray, u: np.ndarray, band_idx: np.ndarray, options: ReconstructOptions,
+         on_facet: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Shared by every path: frames + per-row angles + per-pixel columns -> (out, flags, info).
+
+    on_facet: bool per row (None: all); rows with a finite angle that is off the facet are
+    flagged off_facet."""
     n, _, width = frames.shape
     if width < 2:
         raise StreamError(f"frames are {width} pixel wide; interpolation along the slit needs at least 2")
@@ -180,24 +197,34 @@ def _run(frames: np.ndarray, motor_angle_rad: np.ndarray, geometry: PrismGeometr
         raise StreamError(f"radiometric calibration is for frames {cal.dark_dn.shape}, the scan's are {frames.shape[1:]}")
     order = order_frames(motor_angle_rad, geometry, options)
     f_lo, f_hi, w_f, row_flag = bracket_rows(theta_rows, order, options)
+    if on_facet is not None:
+        off = np.isfinite(theta_rows) & ~np.asarray(on_facet, dtype=bool)
+        row_flag[off] |= _k.FLAG_OFF_FACET
     k_lo, k_hi, w_k = cal.white_weights(theta_rows)
     dark = np.ascontiguousarray(cal.dark_dn[band_idx])
     gain = cal.gain_table(band_idx)
-    dead_u = np.ascontiguousarray(cal.dead[band_idx].any(axis=0))
+    rep = cal.replacement(band_idx)
     h, w = u.shape
     out = np.empty((h, w, band_idx.size), dtype=np.float32)
     flags = np.empty((h, w), dtype=np.uint8)
     _k.reconstruct_kernel(np.ascontiguousarray(frames), band_idx, dark, gain, cal.per_angle,
                           f_lo, f_hi, w_f, k_lo, k_hi, w_k, row_flag, np.ascontiguousarray(u, dtype=np.float64),
-                          dead_u, int(cal.saturation_dn), numba.get_num_threads(), out, flags)
+                          rep.lo_px, rep.hi_px, rep.w, rep.band_start, rep.cols, rep.column_state,
+                          int(cal.saturation_dn), numba.get_num_threads(), out, flags)
     info = {"frames_used": int(order.index.size), "duplicates_dropped": order.n_duplicates,
-            "gap_rows": int((row_flag == _k.FLAG_GAP).sum()), "white": "sweep" if cal.per_angle else "static",
+            "gap_rows": int(((row_flag & _k.FLAG_GAP) != 0).sum()),
+            "off_facet_rows": int(((row_flag & _k.FLAG_OFF_FACET) != 0).sum()),
+            "replaced_elements": rep.n_replaced, "white": "sweep" if cal.per_angle else "static",
             "angle_step_rad": order.step_rad}
     return out, flags, info
 
 
 def _masks(flags: np.ndarray) -> dict[str, np.ndarray]:
     return {name: (flags & bit) != 0 for name, bit in _k.FLAG_NAMES.items()}
+
+
+def _valid(flags: np.ndarray) -> np.ndarray:
+    return (flags & _k.FLAG_INVALID) == 0
 
 
 def reconstruct(
@@ -223,17 +250,21 @@ def reconstruct(
     theta = model.theta_for_y(grid.y_mm)
     # NaN rows give NaN columns; the kernel marks them outside via the row flag.
     u = model.u_for_x(grid.x_mm[None, :], theta[:, None])
-    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options)
+    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options,
+                            on_facet=model.on_facet(theta, options.facet_margin_mm))
     attrs = {"projection_model": model.name, "geometry": model.geometry.to_dict(),
              "bands": [int(band_idx[0]), int(band_idx[-1]) + 1], **info}
     return Cube(out, grid.x_mm.copy(), grid.y_mm.copy(), scan.wavelength_nm[band_idx].astype(np.float64),
-                flags == 0, masks=_masks(flags), attrs=attrs)
+                _valid(flags), masks=_masks(flags), attrs=attrs)
 
 
 def assemble_raw(scan: RawScan, bands: slice | None = None, options: ReconstructOptions | None = None,
                  calibration: RadiometricCalibration | None = None) -> RawImage:
     """Raw scan -> reflectance on the motor-angle grid: rows = geometry.row_theta_rad(), columns =
-    sensor pixels (the paper's reconstructed image, before distortion correction)."""
+    sensor pixels (the paper's reconstructed image, before distortion correction).
+
+    Rows off the facet by the scan's geometry (ExactModel.on_facet) are flagged off_facet: none
+    for a nominal geometry, whose rows span exactly one facet."""
     options = options or ReconstructOptions()
     scan.validate("assemble_raw")
     cal = calibration if calibration is not None else calibration_from_scan(scan, options.radiometry)
@@ -241,8 +272,9 @@ def assemble_raw(scan: RawScan, bands: slice | None = None, options: Reconstruct
     theta = scan.geometry.row_theta_rad()
     u_px = np.arange(scan.width, dtype=np.float64)
     u = np.broadcast_to(u_px, (theta.size, scan.width))
-    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options)
-    return RawImage(out, theta, u_px, scan.wavelength_nm[band_idx].astype(np.float64), flags == 0,
+    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options,
+                            on_facet=ExactModel(scan.geometry).on_facet(theta, options.facet_margin_mm))
+    return RawImage(out, theta, u_px, scan.wavelength_nm[band_idx].astype(np.float64), _valid(flags),
                     masks=_masks(flags), attrs={"bands": [int(band_idx[0]), int(band_idx[-1]) + 1], **info})
 
 

@@ -218,13 +218,19 @@ def test_saturated_and_dead_pixels_are_flagged():
     rows = np.flatnonzero(np.abs(raw.theta_rad - a30) < G.theta_step_rad * 1.0001)
     assert sat[:, 17].any() and set(np.flatnonzero(sat[:, 17])) <= set(rows)
     assert sat.sum() == sat[:, 17].sum()  # only that column
-    assert raw.masks["dead"][:, 5].all() and raw.masks["dead"].sum() == G.rows
-    bad = sat | raw.masks["dead"]
+    # the dead element is replaced from its neighbours (bad-pixel replacement): valid, repaired;
+    # the reflectance is linear in u, so the interpolation of columns 4 and 6 is exact
+    assert raw.masks["repaired"][:, 5].all() and raw.masks["repaired"].sum() == G.rows
+    assert not raw.masks["dead"].any()
+    exp = _linear_r(raw.theta_rad[:, None], raw.u_px[None, :], 1)
+    ok5 = ~sat[:, 5]
+    np.testing.assert_allclose(raw.reflectance[ok5, 5, 1], exp[ok5, 5], atol=2.5e-4)
+    bad = sat
     np.testing.assert_array_equal(raw.valid, ~bad)
     assert np.isnan(raw.reflectance[bad]).all() and np.isfinite(raw.reflectance[~bad]).all()
     # the batch cube agrees: each flagged pixel is NaN and invalid
     cube = reconstruct(s)
-    assert cube.masks["dead"].any() and cube.masks["saturated"].any()
+    assert cube.masks["repaired"].any() and cube.masks["saturated"].any() and not cube.masks["dead"].any()
     np.testing.assert_array_equal(np.isnan(cube.reflectance).any(axis=2), ~cube.valid)
 
 

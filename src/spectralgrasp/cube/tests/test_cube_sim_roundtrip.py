@@ -20,7 +20,7 @@ def panel_scan():
 
 def test_flat_panel_comes_back_at_its_reflectance(panel_scan):
     cube = reconstruct(panel_scan)
-    assert cube.valid.mean() > 0.9  # a few sensor columns are dead / hot in the simulated camera
+    assert cube.valid.mean() > 0.9
     r = cube.reflectance[cube.valid]
     mean = r.mean(axis=0)
     np.testing.assert_allclose(mean, 0.5, rtol=0.01)  # every band within 1 %
@@ -40,9 +40,11 @@ def test_flagged_pixels_are_nan_never_zero(panel_scan):
     assert np.isnan(cube.reflectance[~cube.valid]).all()
     assert (cube.reflectance[cube.valid] > 0).all()
     cal = calibration_from_scan(panel_scan)
-    # the simulated sensor's dead/hot elements are found and their columns masked
+    # the simulated sensor's dead/hot elements are found and replaced (bad-pixel replacement):
+    # the pixels that read them are marked repaired and stay valid, nothing is masked dead
     assert cal.dead.any()
-    assert (cube.masks["dead"] | cube.masks["saturated"]).any()
+    assert cube.masks["repaired"].any() and not cube.masks["dead"].any()
+    assert cube.valid[cube.masks["repaired"]].all()
 
 
 def test_dropped_and_duplicated_frames_from_the_simulator(panel_scan):
