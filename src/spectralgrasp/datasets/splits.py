@@ -17,7 +17,7 @@ All functions are pure and seeded: the same inputs and seed give the same split.
 from __future__ import annotations
 
 import math
-from typing import Hashable, Sequence
+from typing import Callable, Hashable, Sequence
 
 import numpy as np
 
@@ -122,21 +122,27 @@ def _labelled(labels: np.ndarray, background: int | None) -> np.ndarray:
     return ok
 
 
+def _draw_per_class(labels: np.ndarray, background: int | None, seed: int,
+                    n_train: Callable[[int], int]) -> dict[str, np.ndarray]:
+    """Random training pixels per class, `n_train(class size)` of them; the rest is test."""
+    y = np.asarray(labels)
+    ok = _labelled(y, background)
+    rng = np.random.default_rng(seed)
+    train = np.zeros(y.size, dtype=bool)
+    flat_y, flat_ok = y.ravel(), ok.ravel()
+    for c in np.unique(flat_y[flat_ok]):
+        idx = np.flatnonzero(flat_ok & (flat_y == c))
+        train[rng.choice(idx, size=min(n_train(idx.size), idx.size), replace=False)] = True
+    train = train.reshape(y.shape)
+    return {"train": train, "test": ok & ~train}
+
+
 def stratified_fraction(labels: np.ndarray, train_fraction: float, seed: int = 0,
                         background: int | None = 0) -> dict[str, np.ndarray]:
     """A random `train_fraction` of every class's pixels for training (at least one), the rest test."""
     if not 0.0 < train_fraction < 1.0:
         raise FieldError("stratified_fraction", "train_fraction", f"must be in (0, 1), got {train_fraction}")
-    y = np.asarray(labels)
-    ok = _labelled(y, background)
-    rng = np.random.default_rng(seed)
-    train = np.zeros(y.shape, dtype=bool)
-    flat_y, flat_ok = y.ravel(), ok.ravel()
-    for c in np.unique(flat_y[flat_ok]):
-        idx = np.flatnonzero(flat_ok & (flat_y == c))
-        k = max(1, int(round(train_fraction * idx.size)))
-        train.ravel()[rng.choice(idx, size=min(k, idx.size), replace=False)] = True
-    return {"train": train, "test": ok & ~train}
+    return _draw_per_class(labels, background, seed, lambda n: max(1, int(round(train_fraction * n))))
 
 
 def fixed_per_class(labels: np.ndarray, n_per_class: int, seed: int = 0,
@@ -145,16 +151,8 @@ def fixed_per_class(labels: np.ndarray, n_per_class: int, seed: int = 0,
     its pixels (rounded up), so that every class keeps test pixels. The rest is test."""
     if n_per_class < 1:
         raise FieldError("fixed_per_class", "n_per_class", f"must be >= 1, got {n_per_class}")
-    y = np.asarray(labels)
-    ok = _labelled(y, background)
-    rng = np.random.default_rng(seed)
-    train = np.zeros(y.shape, dtype=bool)
-    flat_y, flat_ok = y.ravel(), ok.ravel()
-    for c in np.unique(flat_y[flat_ok]):
-        idx = np.flatnonzero(flat_ok & (flat_y == c))
-        k = n_per_class if idx.size >= 2 * n_per_class else math.ceil(idx.size / 2)
-        train.ravel()[rng.choice(idx, size=k, replace=False)] = True
-    return {"train": train, "test": ok & ~train}
+    return _draw_per_class(labels, background, seed,
+                           lambda n: n_per_class if n >= 2 * n_per_class else math.ceil(n / 2))
 
 
 def spatial_blocks(labels: np.ndarray, block_px: int, train_fraction: float, seed: int = 0,
