@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from spectralgrasp.errors import SpectralGraspError
 
@@ -24,7 +25,8 @@ console = Console(stderr=True)
 
 
 def _fail(e: Exception) -> None:
-    console.print(f"[bold red]error:[/] {e}")
+    # Messages quote user data such as "[x, y]": print them as plain text, not rich markup.
+    console.print("[bold red]error:[/] " + escape(str(e)))
     raise typer.Exit(2)
 
 
@@ -121,6 +123,19 @@ def reconstruct(
                f"grid {cube.pixel_mm[1]:.3f} x {cube.pixel_mm[0]:.3f} mm (x by y)")
 
 
+def _read_target(path: Path) -> dict:
+    from spectralgrasp.errors import CalibrationError
+
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise CalibrationError(f"{path}: cannot read the target file ({e.strerror})") from e
+    except json.JSONDecodeError as e:
+        raise CalibrationError(f"{path}: field 'target': not valid JSON ({e}); expected "
+                               '{"kind": "dot_grid", "rows": R, "cols": C, "pitch_mm": P, '
+                               '"dot_diameter_mm": D, "center_mm": [x, y]}') from e
+
+
 @calibrate_app.command("geometry")
 def calibrate_geometry_cmd(
     target_scan: Path = typer.Argument(..., help="Raw scan of a dot-grid target."),
@@ -133,7 +148,7 @@ def calibrate_geometry_cmd(
 
     try:
         raw = read_scan(target_scan)
-        tgt = json.loads(target.read_text()) if target else None
+        tgt = _read_target(target) if target else None
         cal = calibrate_geometry(raw, tgt)
         cal.save(output)
     except (SpectralGraspError, ValueError, OSError) as e:

@@ -105,6 +105,9 @@ def read_cube(path: str | os.PathLike) -> Cube:
     except OSError as e:
         raise CubeFormatError(src, "(file)", f"not a readable HDF5 file ({e})") from e
     with h5:
+        if "reflectance" not in h5 and "frames" in h5:
+            raise CubeFormatError(src, "reflectance", "this is a raw scan (frames + angles), not a corrected cube",
+                                  f"run `spectralgrasp reconstruct {src} -o cube.h5` first")
         for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid"):
             if n not in h5:
                 raise CubeFormatError(src, n, "dataset missing")

@@ -34,6 +34,9 @@ from spectralgrasp.errors import CalibrationError
 
 REFLECTANCE_MIN = 0.0  # SPEC.md: reflectance clipped to [0, 2]
 REFLECTANCE_MAX = 2.0
+# More unusable elements than this means the references themselves are wrong (lamps off, panel
+# missing, white saturated), not a few bad pixels: refuse instead of writing an empty cube.
+MAX_DEAD_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -286,6 +289,11 @@ def calibrate_radiometry(
         if rho.shape != (bands,) or not np.all(np.isfinite(rho)) or np.any(rho <= 0):
             raise CalibrationError(f"white_reflectance must be {bands} positive finite values, got shape {rho.shape}")
     dead = dead_elements(dark_dn, white_dn, saturation_dn, options)
+    if dead.mean() > MAX_DEAD_FRACTION:
+        raise CalibrationError(
+            f"fields 'white' and 'dark': {dead.mean() * 100:.0f} % of the sensor elements are unusable "
+            "(white saturated, or white not brighter than dark); re-record the references with the panel "
+            "in view, the lamps on and an exposure that keeps the white below saturation")
     return RadiometricCalibration(dark_dn, white_dn, angle, rho, dead, int(saturation_dn))
 
 

@@ -11,6 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from spectralgrasp.util_io import atomic_path  # noqa: E402
+
 from spectralgrasp.world import materials as mat  # noqa: E402
 
 BLACKS = ("linen", "wool", "silk", "acetate")
@@ -52,7 +54,8 @@ def plot_spectra(out_dir: str | Path, n_samples: int = 40, seed: int = 0) -> lis
     fig.suptitle(f"mean ± std over {n_samples} samples per fibre, sample_variation(rng, 'realistic'), "
                  f"seed {seed}", fontsize=10)
     p_black = out / "spectra_black.png"
-    fig.savefig(p_black, dpi=120)
+    with atomic_path(p_black) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
     plt.close(fig)
 
     fig, axes = plt.subplots(3, 3, figsize=(13, 10), sharex=True, sharey=True, constrained_layout=True)
@@ -69,7 +72,8 @@ def plot_spectra(out_dir: str | Path, n_samples: int = 40, seed: int = 0) -> lis
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("nominal samples of every fibre x dye (SampleVariation())")
     p_all = out / "spectra_all.png"
-    fig.savefig(p_all, dpi=100)
+    with atomic_path(p_all) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
     return [p_black, p_all]
 

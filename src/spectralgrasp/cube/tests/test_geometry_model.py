@@ -26,6 +26,8 @@ def test_paper_width_scale_is_the_papers_formula():
     theta = np.linspace(*G.theta_range_rad, 11)
     k_paper = np.sqrt(1 + 1 / np.tan(math.pi / 5 + 2 * theta) ** 2)
     np.testing.assert_allclose(PaperModel(G).k(theta), k_paper, rtol=1e-12)
+    # and it is the secant of the scanned angle, as the paper's geometry implies
+    np.testing.assert_allclose(k_paper, 1 / np.cos(3 * math.pi / 10 - 2 * theta), rtol=1e-12)
 
 
 def _vector_trace(g: PrismGeometry, theta: float, u: float) -> tuple[float, float]:

@@ -37,3 +37,13 @@ def test_calibrated_beats_nominal_on_held_out_dots(result):
     # the issue's acceptance figures (quick camera: 64 px, ~4.9 mm pixels)
     assert m["calibrated"]["rms_error_px"] <= 0.3 and m["calibrated"]["max_error_px"] <= 1.0
     assert res["summary"]["training_rms_residual_px"] > 0  # a real fit, not an exact identity
+
+
+@pytest.mark.slow
+def test_full_size_acceptance(tmp_path):
+    """The issue's targets on the full VNIR sensor (0.6 mm grid cells), held-out scan."""
+    res = geometry.run(tmp_path / "geometry.json", quick=False)
+    cal = res["models"]["calibrated"]
+    assert cal["n_dots"] >= 90
+    assert cal["rms_error_px"] <= 0.3 and cal["max_error_px"] <= 1.0
+    assert cal["rms_error_mm"] <= 0.3 * 0.61
