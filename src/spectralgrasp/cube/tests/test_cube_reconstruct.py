@@ -335,6 +335,7 @@ def test_dot_positions_are_recovered_through_an_independent_ray_trace():
     t = parse_target(tgt)
     node, dist = t.nearest_dot(x, y)
     assert len(dots) >= 30  # most of the 45 dots are inside the swath
+    assert np.unique(node).size == node.size  # one detection per dot: no aliasing onto a neighbour
     dy, dx = cube.pixel_mm
     err_px = np.hypot((x - t.positions_mm()[node, 0]) / dx, (y - t.positions_mm()[node, 1]) / dy)
     assert np.sqrt(np.mean(err_px**2)) < 0.15 and err_px.max() < 0.4

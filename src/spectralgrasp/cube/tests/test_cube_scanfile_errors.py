@@ -106,7 +106,7 @@ def test_missing_geometry_attribute_is_named(good):
         read_scan(good)
 
 
-def test_bad_geometry_value_and_target_json(good):
+def test_bad_geometry_value_is_named(good):
     _edit(good, "working_height_mm", -5.0, attr=True)
     with pytest.raises(ScanFormatError, match="working_height_mm"):
         read_scan(good)
@@ -136,7 +136,10 @@ def test_group_instead_of_dataset(good):
 
 def test_unknown_geometry_attribute_is_ignored_but_known_ones_kept(good):
     _edit(good, "theta_offset_rad", 0.001, attr=True)
-    assert read_scan(good).geometry.theta_offset_rad == pytest.approx(0.001)
+    _edit(good, "lens_serial_number", "ABC-123", attr=True)  # not a geometry field: ignored
+    scan = read_scan(good)
+    assert scan.geometry.theta_offset_rad == pytest.approx(0.001)
+    assert not hasattr(scan.geometry, "lens_serial_number")
 
 
 def test_bad_metadata_json_is_named(good):
