@@ -345,6 +345,9 @@ def _fresh_folder(out: Path) -> tuple[Path, Path | None]:
                              "choose an empty or new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)  # mkdtemp's folders are private; the dataset should not be
     return tmp, (out if out.exists() else None)
 
 

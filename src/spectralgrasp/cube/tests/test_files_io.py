@@ -113,3 +113,12 @@ def test_pseudo_rgb(tmp_path):
     from PIL import Image
 
     assert Image.open(tmp_path / "p.png").size == (10, 8)
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    import os
+
+    write_scan(tmp_path / "s.h5", _scan())
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "s.h5").stat().st_mode & 0o777 == 0o666 & ~mask
