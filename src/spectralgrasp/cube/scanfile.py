@@ -11,6 +11,8 @@ File layout (HDF5, documented in the README):
   white_motor_angle_rad  float64 (n_refs,)    optional: the white reference is a sweep over a
                                               white panel; each reference frame's angle
   white_reflectance      float64 (n_spectral_rows,)  optional: the panel's own reflectance
+  frame_id               int64   (n_frames,)  optional: the camera's frame counter (a skipped
+                                              number is a dropped frame, a repeat a duplicate)
   attrs: the PrismGeometry fields (facets, circumradius_mm, working_height_mm, nadir_pixel_mm,
          optical_center_px, ...), saturation_dn, and free-form metadata (camera, exposure_s...);
          `target`: a calibration-target JSON string, when the scan is of a target.
@@ -53,6 +55,7 @@ class RawScan:
     saturation_dn: int = 4095
     white_motor_angle_rad: np.ndarray | None = None
     white_reflectance: np.ndarray | None = None
+    frame_id: np.ndarray | None = None
     target: dict | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
@@ -121,6 +124,10 @@ class RawScan:
             wr = self.white_reflectance
             if wr.shape != (b,) or not np.all(np.isfinite(wr)) or np.any(wr <= 0):
                 raise err("white_reflectance", f"expected {b} positive finite values, got shape {wr.shape}")
+        if self.frame_id is not None:
+            fid = self.frame_id
+            if fid.shape != (n,) or not np.issubdtype(fid.dtype, np.integer):
+                raise err("frame_id", f"expected {n} integers (one per frame), got {fid.dtype} {fid.shape}")
         if self.geometry.width_px != w:
             raise err("width_px", f"geometry says {self.geometry.width_px} pixels but frames have {w}",
                       "set the width_px attribute to the frame width")
@@ -130,7 +137,7 @@ class RawScan:
 
 
 _REQUIRED = ("frames", "motor_angle_rad", "timestamp_s", "wavelength_nm", "dark", "white")
-_OPTIONAL = ("white_motor_angle_rad", "white_reflectance")
+_OPTIONAL = ("white_motor_angle_rad", "white_reflectance", "frame_id")
 _GEOMETRY_FIELDS = tuple(f.name for f in dataclasses.fields(PrismGeometry))
 # The spec's minimum geometry attributes; the rest default to the reference configuration.
 _REQUIRED_ATTRS = ("facets", "circumradius_mm", "working_height_mm", "nadir_pixel_mm", "optical_center_px")
@@ -225,6 +232,7 @@ def read_scan(path: str | os.PathLike) -> RawScan:
         saturation_dn=sat,
         white_motor_angle_rad=data.get("white_motor_angle_rad"),
         white_reflectance=data.get("white_reflectance"),
+        frame_id=data.get("frame_id"),
         target=target,
         metadata=metadata,
     )

@@ -175,5 +175,5 @@ def acquire_scan(
         wavelength_nm=np.asarray(camera.wavelength_nm, dtype=np.float64),
         dark=references.dark, white=references.white,
         geometry=geometry, saturation_dn=int(camera.saturation_dn),
-        white_motor_angle_rad=references.white_motor_angle_rad, metadata=meta,
+        white_motor_angle_rad=references.white_motor_angle_rad, frame_id=ids, metadata=meta,
     ).validate("acquire_scan")

@@ -85,3 +85,30 @@ def test_calibration_on_a_simulated_dot_grid(tmp_path):
         abs(scan.geometry.optical_center_px - truth["optical_center_px"]) / 3
     cal.save(tmp_path / "cal.json")
     assert load_calibration(tmp_path / "cal.json").geometry == cal.geometry
+
+
+def test_gaps_are_where_the_camera_counter_skipped():
+    """The camera's frame counter, not the angles, says which frames were lost: rows are gaps
+    exactly where two or more consecutive frames are missing (one lost frame is bridged, SPEC's
+    tolerance of 2.5 angle steps), and nowhere else."""
+    from spectralgrasp.cube.reconstruct import assemble_raw
+
+    s = sim_prism.simulate_scan(targets.FlatPanel(reflectance=0.5), seed=11, quick=True,
+                                drop_rate=0.08, duplicate_rate=0.03)
+    ids, first = np.unique(s.frame_id, return_index=True)  # duplicates share their id
+    angle = s.motor_angle_rad[first]
+    missing = np.setdiff1d(np.arange(ids[0], ids[-1] + 1), ids)
+    assert missing.size >= 3 and np.unique(s.frame_id).size < s.n_frames
+    # runs of consecutive missing ids; the frames on both sides of a run bound its angle span
+    runs = np.split(missing, np.flatnonzero(np.diff(missing) > 1) + 1)
+    spans = [(angle[ids == r[0] - 1][0], angle[ids == r[-1] + 1][0]) for r in runs if r.size >= 2]
+    assert spans, "seed should give at least one run of two lost frames"
+    raw = assemble_raw(s)
+    expect = np.zeros(raw.theta_rad.size, bool)
+    for a, b in spans:
+        lo, hi = min(a, b), max(a, b)
+        expect |= (raw.theta_rad > lo) & (raw.theta_rad < hi)
+    gap_rows = raw.masks["gap"].any(axis=1)
+    inside = (raw.theta_rad > angle.min()) & (raw.theta_rad < angle.max())
+    np.testing.assert_array_equal(gap_rows[inside], expect[inside])
+    assert np.isnan(raw.reflectance[gap_rows]).all()
