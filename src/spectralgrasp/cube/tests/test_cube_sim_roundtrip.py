@@ -112,3 +112,19 @@ def test_gaps_are_where_the_camera_counter_skipped():
     inside = (raw.theta_rad > angle.min()) & (raw.theta_rad < angle.max())
     np.testing.assert_array_equal(gap_rows[inside], expect[inside])
     assert np.isnan(raw.reflectance[gap_rows]).all()
+
+
+@pytest.mark.slow
+def test_flat_panel_full_vnir_sensor():
+    """The acceptance round trip on the full 448 x 512 VNIR sensor (not the high-SNR quick
+    camera): every band's mean within 1 % of the panel, every row's within 3 % (the 32-bin white
+    sweep cannot follow the lamp's steep falloff at the sweep ends: ~2 % there)."""
+    s = sim_prism.simulate_scan(targets.FlatPanel(reflectance=0.5), seed=5)
+    cube = reconstruct(s)
+    assert cube.shape == (871, 512, 448) and cube.valid.mean() > 0.98
+    r = cube.reflectance[cube.valid]
+    np.testing.assert_allclose(r.mean(axis=0), 0.5, rtol=0.01)
+    np.testing.assert_allclose(np.nanmean(cube.reflectance, axis=(1, 2)), 0.5, rtol=0.03)
+    # the noise is the sensor's: largest in the blue (weak halogen, low QE), smallest mid-band
+    sd = r.std(axis=0)
+    assert sd[0] > 2 * sd[200] and sd.max() < 0.1
