@@ -64,6 +64,7 @@ def scan(
     target: str = typer.Option("panel", help="Simulated scene: panel, dot-grid, checkerboard, usaf, textiles."),
     seed: int = typer.Option(0, help="Seed of the simulator's noise and scene."),
     height_mm: Optional[float] = typer.Option(None, help="Working height (default: the reference 348 mm)."),
+    layout: str = typer.Option("discrete", help="Textile scenes only: discrete or cluttered."),
     quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
 ) -> None:
     """Acquire one facet sweep with dark and white references."""
@@ -75,10 +76,15 @@ def scan(
     from spectralgrasp.sim.targets import make_target
 
     try:
-        scene = make_target(target, seed=seed)
+        if target == "textiles":
+            from spectralgrasp.world.scenes import make_scene
+
+            scene = make_scene(seed=seed, layout=layout)
+        else:
+            scene = make_target(target, seed=seed)
         raw = simulate_scan(scene, seed=seed, working_height_mm=height_mm, quick=quick)
         write_scan(output, raw)
-    except SpectralGraspError as e:
+    except (SpectralGraspError, ValueError) as e:
         _fail(e)
     typer.echo(f"wrote {output}: {raw.n_frames} frames x {raw.n_bands} bands x {raw.width} px")
 
