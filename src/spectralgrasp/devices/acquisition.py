@@ -26,11 +26,14 @@ class AcquisitionConfig:
     grab_timeout_s: float = 1.0
     sweep_timeout_s: float = 120.0  # wall-clock guard against a servo that never stops
 
+    @property
+    def speed_rad_s(self) -> float:
+        return self.speed_rpm * 2 * math.pi / 60.0
+
     def line_rate_hz(self, geometry: PrismGeometry) -> float:
         """One frame per image row at this speed (871 rows in ~2 s -> ~435 lines/s)."""
         lo, hi = geometry.theta_range_rad
-        sweep_s = (hi - lo) / (self.speed_rpm * 2 * math.pi / 60.0)
-        return (geometry.rows - 1) / sweep_s
+        return (geometry.rows - 1) / ((hi - lo) / self.speed_rad_s)
 
 
 def bin_reference_sweep(frames: np.ndarray, angle_rad: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +69,6 @@ def record_sweep(
     gaps, duplicates and jitter and marks what it cannot fill.
     """
     lo, hi = geometry.theta_range_rad
-    speed = config.speed_rpm * 2 * math.pi / 60.0
     camera.configure(config.exposure_s, config.line_rate_hz(geometry))
     servo.move_to(hi + config.run_in_rad)
     servo.encoder_samples()  # discard readings from the move
@@ -74,7 +76,7 @@ def record_sweep(
     samples = []
     camera.start()
     try:
-        servo.start_sweep(lo - config.run_in_rad, speed)
+        servo.start_sweep(lo - config.run_in_rad, config.speed_rad_s)
         deadline = time.monotonic() + config.sweep_timeout_s
         while servo.is_moving():
             try:
@@ -158,7 +160,6 @@ def acquire_scan(
     elif references.exposure_s is not None and references.exposure_s != config.exposure_s:
         raise DeviceError("camera", f"references were recorded at exposure {references.exposure_s} s, "
                           f"the scan uses {config.exposure_s} s", "record new references")
-    camera.configure(config.exposure_s, config.line_rate_hz(geometry))
     stage.prepare("scene")
     frames, angle, ts, ids = record_sweep(camera, servo, geometry, config)
     lo, hi = geometry.theta_range_rad
