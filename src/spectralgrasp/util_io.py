@@ -41,6 +41,22 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def open_hdf5(path: str | os.PathLike, error: type, empty_fix: str = ""):
+    """Open an HDF5 file for reading, or raise `error` (a FieldError subclass) naming the file:
+    missing, empty, or not HDF5. The caller closes the returned h5py.File (use `with`)."""
+    import h5py
+
+    src = str(path)
+    if not os.path.exists(src):
+        raise error(src, "(file)", "does not exist")
+    if os.path.getsize(src) == 0:
+        raise error(src, "(file)", "is empty", empty_fix)
+    try:
+        return h5py.File(src, "r")
+    except OSError as e:
+        raise error(src, "(file)", f"not a readable HDF5 file ({e})") from e
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write `obj` as indented JSON, atomically."""
     with atomic_path(path) as tmp:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from spectralgrasp.errors import CubeFormatError
-from spectralgrasp.util_io import atomic_path
+from spectralgrasp.util_io import atomic_path, open_hdf5
 
 FORMAT_NAME = "spectralgrasp.corrected_cube"
 FORMAT_VERSION = 1
@@ -93,18 +93,8 @@ def write_cube(path: str | os.PathLike, cube: Cube, compression: str | None = No
 
 def read_cube(path: str | os.PathLike) -> Cube:
     """Read and validate a corrected cube file (CubeFormatError names the bad field)."""
-    import h5py
-
     src = str(path)
-    if not os.path.exists(src):
-        raise CubeFormatError(src, "(file)", "does not exist")
-    if os.path.getsize(src) == 0:
-        raise CubeFormatError(src, "(file)", "is empty")
-    try:
-        h5 = h5py.File(src, "r")
-    except OSError as e:
-        raise CubeFormatError(src, "(file)", f"not a readable HDF5 file ({e})") from e
-    with h5:
+    with open_hdf5(src, CubeFormatError) as h5:
         if "reflectance" not in h5 and "frames" in h5:
             raise CubeFormatError(src, "reflectance", "this is a raw scan (frames + angles), not a corrected cube",
                                   f"run `spectralgrasp reconstruct {src} -o cube.h5` first")

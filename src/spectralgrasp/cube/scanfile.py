@@ -33,7 +33,7 @@ import numpy as np
 
 from spectralgrasp.cube.geometry import PrismGeometry
 from spectralgrasp.errors import ScanFormatError
-from spectralgrasp.util_io import atomic_path
+from spectralgrasp.util_io import atomic_path, open_hdf5
 
 FORMAT_NAME = "spectralgrasp.raw_scan"
 FORMAT_VERSION = 1
@@ -173,15 +173,7 @@ def read_scan(path: str | os.PathLike) -> RawScan:
     import h5py
 
     src = str(path)
-    if not os.path.exists(src):
-        raise ScanFormatError(src, "(file)", "does not exist")
-    if os.path.getsize(src) == 0:
-        raise ScanFormatError(src, "(file)", "is empty", "re-record the scan")
-    try:
-        h5 = h5py.File(src, "r")
-    except OSError as e:
-        raise ScanFormatError(src, "(file)", f"not a readable HDF5 file ({e})") from e
-    with h5:
+    with open_hdf5(src, ScanFormatError, "re-record the scan") as h5:
         missing = [n for n in _REQUIRED if n not in h5]
         if missing:
             raise ScanFormatError(src, missing[0], "dataset missing",

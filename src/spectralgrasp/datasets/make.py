@@ -44,7 +44,7 @@ import numpy as np
 
 from spectralgrasp.datasets import splits
 from spectralgrasp.errors import FieldError
-from spectralgrasp.util_io import atomic_path, write_json
+from spectralgrasp.util_io import atomic_path, open_hdf5, write_json
 from spectralgrasp.world import materials
 from spectralgrasp.world.scenes import (
     PAPER_FIBRES,
@@ -278,16 +278,8 @@ def write_labels(path: str | os.PathLike, record: SceneRecord, sample_split: dic
 
 def read_labels(path: str | os.PathLike) -> Labels:
     """Read a labels.h5 file; FieldError names a missing or malformed field."""
-    import h5py
-
     src = str(path)
-    if not os.path.exists(src):
-        raise FieldError(src, "(file)", "does not exist")
-    try:
-        h5 = h5py.File(src, "r")
-    except OSError as e:
-        raise FieldError(src, "(file)", f"not a readable HDF5 file ({e})") from e
-    with h5:
+    with open_hdf5(src, FieldError, "regenerate the scene") as h5:
         if h5.attrs.get("format") != LABELS_FORMAT:
             raise FieldError(src, "format", f"expected {LABELS_FORMAT!r}, got {h5.attrs.get('format')!r}",
                              "this is not a labels file of a spectralgrasp dataset")
