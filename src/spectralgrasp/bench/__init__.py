@@ -18,6 +18,10 @@ _REGISTRY: dict[str, Callable[[], dict[str, Any]]] = {}
 _MODULES = (
     "spectralgrasp.bench.reconstruction",
     "spectralgrasp.bench.scenes",
+    "spectralgrasp.bench.perception",
+    "spectralgrasp.bench.motion",
+    "spectralgrasp.bench.cell",
+    "spectralgrasp.bench.cluster",
 )
 
 

@@ -1,33 +1,30 @@
-"""The `spectralgrasp` command line. Heavy modules are imported inside the commands."""
+"""The `spectralgrasp` command line. Heavy modules are imported inside the commands.
+
+The imager's commands live here; each later stage keeps its commands in a module of its own
+(`cli/perception.py`, `cli/cell.py`, `cli/hw.py`, ...) listed in `_COMMAND_MODULES`, which
+registers them on the apps of `cli/common.py`.
+"""
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.markup import escape
 
+from spectralgrasp.cli.common import _fail, app, calibrate_app, console, dataset_app, experiment_app
 from spectralgrasp.errors import SpectralGraspError
 
-app = typer.Typer(help="SpectralGrasp: hyperspectral-imaging-guided robotic sorting (PRISM imager + pipeline).",
-                  no_args_is_help=True, pretty_exceptions_enable=False)
-calibrate_app = typer.Typer(help="Calibrate the imager.", no_args_is_help=True)
-experiment_app = typer.Typer(help="Run an experiment; each writes a JSON of figures and a PNG beside it.",
-                             no_args_is_help=True)
-dataset_app = typer.Typer(help="Make or inspect datasets.", no_args_is_help=True)
-app.add_typer(calibrate_app, name="calibrate")
-app.add_typer(experiment_app, name="experiment")
-app.add_typer(dataset_app, name="dataset")
-console = Console(stderr=True)
-
-
-def _fail(e: Exception) -> None:
-    # Messages quote user data such as "[x, y]": print them as plain text, not rich markup.
-    console.print("[bold red]error:[/] " + escape(str(e)))
-    raise typer.Exit(2)
+# Command modules of the later stages; each registers its commands when imported.
+_COMMAND_MODULES = (
+    "spectralgrasp.cli.perception",
+    "spectralgrasp.cli.motion",
+    "spectralgrasp.cli.cell",
+    "spectralgrasp.cli.hw",
+    "spectralgrasp.cli.cluster",
+)
 
 
 def _parse_bands(bands: Optional[str]) -> Optional[slice]:
@@ -256,6 +253,17 @@ def pictures(
     for p in written:
         typer.echo(f"wrote {p}")
 
+
+def _load_command_modules() -> None:
+    for m in _COMMAND_MODULES:
+        try:
+            importlib.import_module(m)
+        except ModuleNotFoundError as e:
+            if e.name != m:  # a missing dependency inside the module is a real error
+                raise
+
+
+_load_command_modules()
 
 if __name__ == "__main__":  # pragma: no cover
     app()

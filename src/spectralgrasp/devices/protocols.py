@@ -93,3 +93,19 @@ class ScanStage(Protocol):
     shutter or asks the operator to place the white panel."""
 
     def prepare(self, kind: ReferenceKind) -> None: ...
+
+
+@runtime_checkable
+class SuctionCup(Protocol):
+    """The Bernoulli cup's air valve (ravens' `Suction` shape). `is_active` reads the state back
+    from the device (the relay's coil), not from what was last asked."""
+
+    def connect(self) -> None: ...
+
+    def disconnect(self) -> None: ...
+
+    def activate(self) -> None: ...
+
+    def release(self) -> None: ...
+
+    def is_active(self) -> bool: ...
