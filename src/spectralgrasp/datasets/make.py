@@ -343,6 +343,80 @@ def _fresh_folder(out: Path) -> tuple[Path, Path | None]:
     return tmp, (out if out.exists() else None)
 
 
+def write_scene(folder: Path, rec: SceneRecord, sample_split: dict[str, str], dataset_seed: int,
+                compression: str | None = None) -> dict[str, Any]:
+    """Write one scene's files into `folder` -> its manifest entry (paths relative to the dataset)."""
+    from spectralgrasp.cube.cubefile import save_png, write_cube
+
+    folder = Path(folder)
+    rec.cube.attrs.update({"scene_id": rec.scene_id, "scene_seed": rec.seed, "dataset_seed": dataset_seed})
+    write_cube(folder / "cube.h5", rec.cube, compression=compression)
+    write_labels(folder / "labels.h5", rec, sample_split)
+    files = {"cube": f"{rec.scene_id}/cube.h5", "labels": f"{rec.scene_id}/labels.h5",
+             "scene": f"{rec.scene_id}/scene.json"}
+    if rec.rgb is not None:
+        save_png(folder / "rgb.png", rec.rgb)
+        files["rgb"] = f"{rec.scene_id}/rgb.png"
+    write_json(folder / "scene.json", rec.scene.to_dict())
+    gt = rec.ground_truth
+    return {
+        "id": rec.scene_id, "index": rec.index, "split": rec.split, "seed": rec.seed, "layout": rec.layout,
+        "files": files, "sample_ids": [p.sample_id for p in rec.scene.pieces],
+        "n_pieces": len(rec.scene.pieces), "cube_shape": list(rec.cube.shape),
+        "valid_fraction": float(rec.cube.valid.mean()),
+        "max_layers": int(gt.layer_count.max()),
+        "mean_visible_fraction": float(np.mean(gt.visible_fraction)) if gt.visible_fraction.size else None,
+        "scan": rec.scan_metadata,
+    }
+
+
+def dataset_manifest(plan: DatasetPlan, scenes: list[dict[str, Any]], *, seed: int, layout: str, difficulty: str,
+                     quick: bool, samples_per_class: Sequence[int], rgb: bool, compression: str | None,
+                     config: SceneConfig) -> dict[str, Any]:
+    """The manifest of a dataset from its plan and the scene entries of `write_scene`, in scene order."""
+    classes_used = sorted({s.class_id for s in plan.samples.values()})
+    return _json_ready({
+        "format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+        "n_scenes": len(scenes), "seed": seed, "layout": layout, "difficulty": difficulty, "quick": quick,
+        "class_names": list(materials.CLASS_NAMES), "classes_used": classes_used,
+        "background_class": -1,
+        "splits": {name: [s["id"] for s in scenes if s["split"] == name] for name in splits.SPLITS},
+        "sample_split": plan.sample_split,
+        "samples": {sid: {"fibre": s.fibre, "dye": s.dye, "class_id": s.class_id, "split": plan.sample_split[sid]}
+                    for sid, s in plan.samples.items()},
+        "scenes": scenes,
+        "parameters": {
+            "scene_config": dataclasses.asdict(config),
+            "samples_per_class": {"train": samples_per_class[0], "validation": samples_per_class[1],
+                                  "test": samples_per_class[2]},
+            "scene_split_fractions": list(SCENE_FRACTIONS),
+            "difficulty": dataclasses.asdict(materials.DIFFICULTY[difficulty]),
+            "rgb_camera": {"lamp_k": RGB_LAMP_K, "wavelength_nm": [float(RGB_WAVELENGTH_NM[0]),
+                                                                   float(RGB_WAVELENGTH_NM[-1]), 5.0]} if rgb else None,
+            "cube_compression": compression,
+        },
+        "software": _versions(),
+    })
+
+
+def publish_dataset(tmp: Path, out: Path, previous: Path | None, plan: DatasetPlan, manifest: dict[str, Any]) -> None:
+    """Write the folder-level files into the build folder `tmp` (the manifest last) and rename it to
+    `out`, replacing the `previous` dataset there; the caller removes `tmp` if this raises."""
+    from spectralgrasp.datasets.card import dataset_card
+
+    write_json(tmp / "samples.json", [dict(s.to_dict(), split=plan.sample_split[sid]) for sid, s in plan.samples.items()])
+    with atomic_path(tmp / "README.md") as p:
+        p.write_text(dataset_card(manifest))
+    write_json(tmp / "manifest.json", manifest)
+    if previous is not None:
+        trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+        os.replace(previous, trash / "old")
+        os.replace(tmp, out)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
 def make_dataset(out: Path, n_scenes: int, seed: int, layout: str = "mixed", difficulty: str = "realistic",
                  quick: bool = False, *, fibres: Sequence[str] | None = None, dyes: Sequence[str] | None = None,
                  samples_per_class: Sequence[int] = SAMPLES_PER_CLASS, rgb: bool = True,
@@ -352,9 +426,6 @@ def make_dataset(out: Path, n_scenes: int, seed: int, layout: str = "mixed", dif
     The folder is built beside `out` and renamed into place at the end, so `out` is either the
     previous dataset or the complete new one, never half of it.
     """
-    from spectralgrasp.cube.cubefile import save_png, write_cube
-    from spectralgrasp.datasets.card import dataset_card
-
     config = config or SceneConfig()
     plan = plan_dataset(n_scenes, seed, layout, difficulty, fibres, dyes, samples_per_class, config=config)
     out = Path(out)
@@ -362,61 +433,12 @@ def make_dataset(out: Path, n_scenes: int, seed: int, layout: str = "mixed", dif
     try:
         scenes = []
         for rec in iter_scenes(plan, quick=quick, rgb=rgb, config=config):
-            folder = tmp / rec.scene_id
-            rec.cube.attrs.update({"scene_id": rec.scene_id, "scene_seed": rec.seed, "dataset_seed": seed})
-            write_cube(folder / "cube.h5", rec.cube, compression=compression)
-            write_labels(folder / "labels.h5", rec, plan.sample_split)
-            files = {"cube": f"{rec.scene_id}/cube.h5", "labels": f"{rec.scene_id}/labels.h5",
-                     "scene": f"{rec.scene_id}/scene.json"}
-            if rec.rgb is not None:
-                save_png(folder / "rgb.png", rec.rgb)
-                files["rgb"] = f"{rec.scene_id}/rgb.png"
-            write_json(folder / "scene.json", rec.scene.to_dict())
-            gt = rec.ground_truth
-            scenes.append({
-                "id": rec.scene_id, "index": rec.index, "split": rec.split, "seed": rec.seed, "layout": rec.layout,
-                "files": files, "sample_ids": [p.sample_id for p in rec.scene.pieces],
-                "n_pieces": len(rec.scene.pieces), "cube_shape": list(rec.cube.shape),
-                "valid_fraction": float(rec.cube.valid.mean()),
-                "max_layers": int(gt.layer_count.max()),
-                "mean_visible_fraction": float(np.mean(gt.visible_fraction)) if gt.visible_fraction.size else None,
-                "scan": rec.scan_metadata,
-            })
+            scenes.append(write_scene(tmp / rec.scene_id, rec, plan.sample_split, seed, compression))
             del rec
-        classes_used = sorted({s.class_id for s in plan.samples.values()})
-        manifest = _json_ready({
-            "format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-            "n_scenes": n_scenes, "seed": seed, "layout": layout, "difficulty": difficulty, "quick": quick,
-            "class_names": list(materials.CLASS_NAMES), "classes_used": classes_used,
-            "background_class": -1,
-            "splits": {name: [s["id"] for s in scenes if s["split"] == name] for name in splits.SPLITS},
-            "sample_split": plan.sample_split,
-            "samples": {sid: {"fibre": s.fibre, "dye": s.dye, "class_id": s.class_id, "split": plan.sample_split[sid]}
-                        for sid, s in plan.samples.items()},
-            "scenes": scenes,
-            "parameters": {
-                "scene_config": dataclasses.asdict(config),
-                "samples_per_class": {"train": samples_per_class[0], "validation": samples_per_class[1],
-                                      "test": samples_per_class[2]},
-                "scene_split_fractions": list(SCENE_FRACTIONS),
-                "difficulty": dataclasses.asdict(materials.DIFFICULTY[difficulty]),
-                "rgb_camera": {"lamp_k": RGB_LAMP_K, "wavelength_nm": [float(RGB_WAVELENGTH_NM[0]),
-                                                                       float(RGB_WAVELENGTH_NM[-1]), 5.0]} if rgb else None,
-                "cube_compression": compression,
-            },
-            "software": _versions(),
-        })
-        write_json(tmp / "samples.json", [dict(s.to_dict(), split=plan.sample_split[sid]) for sid, s in plan.samples.items()])
-        with atomic_path(tmp / "README.md") as p:
-            p.write_text(dataset_card(manifest))
-        write_json(tmp / "manifest.json", manifest)
-        if previous is not None:
-            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-            os.replace(previous, trash / "old")
-            os.replace(tmp, out)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        manifest = dataset_manifest(plan, scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,
+                                    samples_per_class=samples_per_class, rgb=rgb, compression=compression,
+                                    config=config)
+        publish_dataset(tmp, out, previous, plan, manifest)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -443,4 +465,5 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
 
 
 __all__ = ["make_dataset", "read_manifest", "read_labels", "write_labels", "plan_dataset", "iter_scenes",
+           "write_scene", "dataset_manifest", "publish_dataset",
            "generate_scene", "image_scene", "render_rgb_on_grid", "DatasetPlan", "SceneRecord", "Labels"]
