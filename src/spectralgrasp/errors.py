@@ -54,3 +54,17 @@ class DeviceError(SpectralGraspError):
 
 class DeviceTimeout(DeviceError, TimeoutError):
     """A device did not answer in time."""
+
+
+class ClusterError(SpectralGraspError):
+    """A distributed run failed: no cluster at the address, a task that failed after its retries,
+    or results a node wrote where the driver cannot see them."""
+
+    def __init__(self, where: str, problem: str, fix: str = ""):
+        self.where = where
+        self.problem = problem
+        self.fix = fix
+        msg = f"{where}: {problem}"
+        if fix:
+            msg += f" (fix: {fix})"
+        super().__init__(msg)

@@ -1,0 +1,98 @@
+"""`dataset make --ray` on a real local Ray cluster (`ray start --head` on loopback, 2 worker slots,
+stopped at the end): the same bytes as the in-process run, a failed scene reported with nothing
+written, a crashed worker retried. Quick-camera scenes; ~1-2 min on 2 shared cores, hence slow."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from spectralgrasp.cluster.datasets import make_dataset_ray
+from spectralgrasp.cluster.ray_runtime import LocalRayHead, import_ray
+from spectralgrasp.datasets.make import make_dataset, read_manifest
+from spectralgrasp.errors import ClusterError
+
+pytestmark = pytest.mark.slow
+
+N_SCENES, SEED = 3, 5
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    with LocalRayHead(num_cpus=2, object_store_bytes=200_000_000) as head:
+        ray = import_ray()
+        ray.init(address=head.address, logging_level="WARNING", log_to_driver=False)
+        try:
+            yield head.address
+        finally:
+            ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory):
+    out = tmp_path_factory.mktemp("single") / "ds"
+    return out, make_dataset(out, n_scenes=N_SCENES, seed=SEED, quick=True)
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _assert_same_dataset(a: Path, b: Path) -> None:
+    fa, fb = _files(a), _files(b)
+    assert sorted(fa) == sorted(fb)
+    differ = [k for k in fa if fa[k] != fb[k]]
+    assert not differ, f"files differ from the in-process run: {differ}"
+
+
+def test_ray_dataset_is_byte_identical_to_in_process(ray_cluster, in_process, tmp_path):
+    single, manifest = in_process
+    seen = []
+    m = make_dataset_ray(tmp_path / "ds", N_SCENES, SEED, quick=True, address=ray_cluster,
+                         progress=lambda done, total, sid: seen.append((done, total, sid)))
+    assert m == manifest == read_manifest(tmp_path / "ds")
+    _assert_same_dataset(single, tmp_path / "ds")
+    assert [d for d, _, _ in seen] == [1, 2, 3] and {s for _, _, s in seen} == {"scene_0000", "scene_0001", "scene_0002"}
+    assert seen[0][2] == "scene_0000"  # the references' scan comes first
+    assert [p.name for p in tmp_path.iterdir()] == ["ds"]  # no build or staging folder left
+
+
+def test_failed_scene_is_reported_and_nothing_is_written(ray_cluster, in_process, tmp_path):
+    single, manifest = in_process
+    out = tmp_path / "ds"
+    shutil.copytree(single, out)  # an earlier dataset in the output folder
+
+    def fails_on_scene_1(plan, index, **kw):
+        if index == 1:
+            raise ValueError("simulated bad scene")
+        from spectralgrasp.datasets.make import generate_scene
+
+        return generate_scene(plan, index, **kw)
+
+    with pytest.raises(ClusterError, match=r"scene_0001 .*ValueError: simulated bad scene"):
+        make_dataset_ray(out, N_SCENES, SEED + 1, quick=True, address=ray_cluster, generate=fails_on_scene_1)
+    assert read_manifest(out) == manifest  # the previous dataset, untouched
+    _assert_same_dataset(single, out)
+    assert [p.name for p in tmp_path.iterdir()] == ["ds"]
+
+
+def test_crashed_worker_is_retried(ray_cluster, in_process, tmp_path):
+    single, manifest = in_process
+    marker = tmp_path / "crashed-once"
+
+    def crashes_once_on_scene_2(plan, index, **kw):
+        import os
+
+        from spectralgrasp.datasets.make import generate_scene
+
+        if index == 2 and not marker.exists():
+            marker.touch()
+            os._exit(1)  # the worker process dies, as on a kill or out-of-memory
+        return generate_scene(plan, index, **kw)
+
+    out = tmp_path / "ds"
+    m = make_dataset_ray(out, N_SCENES, SEED, quick=True, address=ray_cluster, generate=crashes_once_on_scene_2)
+    assert marker.exists() and m == manifest
+    _assert_same_dataset(single, out)
