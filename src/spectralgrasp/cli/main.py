@@ -226,9 +226,16 @@ def dataset_make(
     difficulty: str = typer.Option("realistic", help="Material variability preset."),
     quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
     compression: Optional[str] = typer.Option(None, help="HDF5 compression of the cubes (e.g. gzip, lzf)."),
+    ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS|auto",
+                                      help="One Ray task per scene on this cluster (docs/cluster.md)."),
 ) -> None:
     """Simulated scenes -> corrected cubes + labels, split by physical sample, with a manifest."""
     from spectralgrasp.datasets.make import make_dataset
+
+    if ray is not None:
+        from spectralgrasp.cli.cluster import dataset_make_ray
+
+        return dataset_make_ray(out, scenes, seed, layout, difficulty, quick, compression, ray)
 
     try:
         manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,

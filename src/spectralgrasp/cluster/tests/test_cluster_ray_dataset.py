@@ -47,15 +47,19 @@ def _assert_same_dataset(a: Path, b: Path) -> None:
     assert not differ, f"files differ from the in-process run: {differ}"
 
 
-def test_ray_dataset_is_byte_identical_to_in_process(ray_cluster, in_process, tmp_path):
+def test_cli_ray_dataset_is_byte_identical_to_in_process(ray_cluster, in_process, tmp_path):
+    from typer.testing import CliRunner
+
+    from spectralgrasp.cli.main import app
+
     single, manifest = in_process
-    seen = []
-    m = make_dataset_ray(tmp_path / "ds", N_SCENES, SEED, quick=True, address=ray_cluster,
-                         progress=lambda done, total, sid: seen.append((done, total, sid)))
-    assert m == manifest == read_manifest(tmp_path / "ds")
-    _assert_same_dataset(single, tmp_path / "ds")
-    assert [d for d, _, _ in seen] == [1, 2, 3] and {s for _, _, s in seen} == {"scene_0000", "scene_0001", "scene_0002"}
-    assert seen[0][2] == "scene_0000"  # the references' scan comes first
+    out = tmp_path / "ds"
+    r = CliRunner().invoke(app, ["dataset", "make", "--out", str(out), "--scenes", str(N_SCENES), "--seed", str(SEED),
+                                 "--quick", "--ray", ray_cluster])
+    assert r.exit_code == 0, r.output
+    assert f"wrote {out}: {N_SCENES} scenes on Ray" in r.output
+    assert read_manifest(out) == manifest
+    _assert_same_dataset(single, out)
     assert [p.name for p in tmp_path.iterdir()] == ["ds"]  # no build or staging folder left
 
 
@@ -93,6 +97,11 @@ def test_crashed_worker_is_retried(ray_cluster, in_process, tmp_path):
         return generate_scene(plan, index, **kw)
 
     out = tmp_path / "ds"
-    m = make_dataset_ray(out, N_SCENES, SEED, quick=True, address=ray_cluster, generate=crashes_once_on_scene_2)
+    seen = []
+    m = make_dataset_ray(out, N_SCENES, SEED, quick=True, address=ray_cluster, generate=crashes_once_on_scene_2,
+                         progress=lambda done, total, sid: seen.append((done, total, sid)))
     assert marker.exists() and m == manifest
     _assert_same_dataset(single, out)
+    assert [d for d, _, _ in seen] == [1, 2, 3] and {t for _, t, _ in seen} == {3}
+    assert [s for _, _, s in seen] == ["scene_0000", "scene_0001", "scene_0002"]  # references first; 2 retried last
+    assert not list(out.glob(".scene_*"))  # the dead worker's staging folder is gone

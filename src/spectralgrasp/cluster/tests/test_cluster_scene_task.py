@@ -79,3 +79,13 @@ def test_addresses_accepted(address):
 def test_bad_address_names_the_expected_form(address):
     with pytest.raises(ClusterError, match="expected 'auto' or HOST:PORT"):
         _check_address(address)
+
+
+def test_cli_rejects_a_bad_ray_address_before_writing(tmp_path):
+    from typer.testing import CliRunner
+
+    from spectralgrasp.cli.main import app
+
+    r = CliRunner().invoke(app, ["dataset", "make", "--out", str(tmp_path / "ds"), "--quick", "--ray", "headnode"])
+    assert r.exit_code == 2 and "expected 'auto' or HOST:PORT" in r.output
+    assert not (tmp_path / "ds").exists()
