@@ -29,6 +29,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -56,9 +57,10 @@ def _limit_threads() -> None:
 
 def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool, rgb: bool,
                 config: SceneConfig, compression: str | None, dataset_seed: int, references: Any,
-                generate: Callable[..., Any] | None) -> tuple[dict[str, Any], Any, str]:
+                generate: Callable[..., Any] | None) -> tuple[dict[str, Any], Any, dict[str, Any]]:
     """Make scene `index` and write its folder into `build_dir` -> (manifest entry, the references
-    its scan recorded (None when they were given), this node's name)."""
+    its scan recorded (None when they were given), {node, wall_s, cpu_s} of this task)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     _limit_threads()
     gen = generate or dmake.generate_scene
     rec, used = gen(plan, index, quick=quick, rgb=rgb, config=config, references=references)
@@ -76,7 +78,8 @@ def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    return entry, (used if references is None else None), os.uname().nodename
+    info = {"node": os.uname().nodename, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return entry, (used if references is None else None), info
 
 
 def _failure(plan: dmake.DatasetPlan, index: int, err: BaseException) -> ClusterError:
@@ -93,10 +96,12 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
                      samples_per_class: Sequence[int] = dmake.SAMPLES_PER_CLASS, rgb: bool = True,
                      compression: str | None = None, config: SceneConfig | None = None,
                      max_retries: int = 2, progress: Progress | None = None,
-                     generate: Callable[..., Any] | None = None) -> dict[str, Any]:
+                     generate: Callable[..., Any] | None = None,
+                     task_info: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:
     """`datasets.make.make_dataset` with one Ray task per scene on the cluster at `address`;
     returns the manifest (equal to the in-process one). `generate` replaces
-    `datasets.make.generate_scene` in the tasks (same signature; for tests and custom imagers)."""
+    `datasets.make.generate_scene` in the tasks (same signature; for tests and custom imagers).
+    `task_info`, if given, receives {scene index: {node, wall_s, cpu_s}} (benchmarks)."""
     from spectralgrasp.cluster.ray_runtime import ray_session
 
     config = config or SceneConfig()
@@ -110,19 +115,19 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
             plan_ref = ray.put(plan)
             args = (str(tmp), quick, rgb, config, compression, seed)
             entries: dict[int, dict[str, Any]] = {}
-            nodes: dict[int, str] = {}
+            infos: dict[int, dict[str, Any]] = task_info if task_info is not None else {}
 
-            def done(index: int, entry: dict[str, Any], node: str) -> None:
-                entries[index], nodes[index] = entry, node
+            def done(index: int, entry: dict[str, Any], info: dict[str, Any]) -> None:
+                entries[index], infos[index] = entry, info
                 if progress is not None:
                     progress(len(entries), n_scenes, entry["id"])
 
             # Scene 0 first: its scan records the session's dark and white references.
             try:
-                entry, references, node = ray.get(task.remote(plan_ref, 0, *args, None, generate))
+                entry, references, info = ray.get(task.remote(plan_ref, 0, *args, None, generate))
             except Exception as e:
                 raise _failure(plan, 0, e) from e
-            done(0, entry, node)
+            done(0, entry, info)
             pending = {}
             if n_scenes > 1:
                 refs_ref = ray.put(references)
@@ -132,15 +137,15 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
                     ready, _ = ray.wait(list(pending), num_returns=1)
                     index = pending.pop(ready[0])
                     try:
-                        entry, _, node = ray.get(ready[0])
+                        entry, _, info = ray.get(ready[0])
                     except Exception as e:
                         raise _failure(plan, index, e) from e
-                    done(index, entry, node)
+                    done(index, entry, info)
             finally:
                 for ref in pending:  # a failure: stop the rest, the dataset will not be written
                     ray.cancel(ref, force=True)
             scenes = [entries[i] for i in range(n_scenes)]
-            _check_visible(tmp, scenes, nodes)
+            _check_visible(tmp, scenes, {i: v["node"] for i, v in infos.items()})
             for leftover in tmp.glob(".scene_*.partial"):  # staging folders of workers that died
                 shutil.rmtree(leftover, ignore_errors=True)
             manifest = dmake.dataset_manifest(plan, scenes, seed=seed, layout=layout, difficulty=difficulty,

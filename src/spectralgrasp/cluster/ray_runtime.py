@@ -40,6 +40,8 @@ from typing import Any, Iterator
 
 from spectralgrasp.errors import ClusterError
 
+# One token for every head this process starts: Ray's driver caches the first token it loads.
+_PROCESS_TOKEN = secrets.token_hex(32)
 START_HINT = "start one with `ray start --head` (docs/cluster.md), or give its address, e.g. --ray 10.0.0.1:6379"
 
 
@@ -122,7 +124,7 @@ class LocalRayHead:
         # A short path: Ray's unix sockets live under it (limit ~107 characters).
         self._dir = Path(tempfile.mkdtemp(prefix="sg-ray-"))
         token = self._dir / "auth_token"
-        token.write_text(secrets.token_hex(32))
+        token.write_text(_PROCESS_TOKEN)
         token.chmod(0o600)
         env = {"RAY_AUTH_TOKEN_PATH": str(token), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
                "RAY_USAGE_STATS_ENABLED": "0"}

@@ -26,8 +26,8 @@ def test_task_writes_the_scene_the_in_process_builder_writes(tmp_path, fake_imag
     plan = dmake.plan_dataset(2, seed=11, layout="discrete")
     build = tmp_path / "build"
     build.mkdir()
-    entry, refs, node = _task(plan, 1, build)
-    assert refs == "refs" and node  # no references given: the task hands back the ones it recorded
+    entry, refs, info = _task(plan, 1, build)
+    assert refs == "refs" and info["node"] and info["cpu_s"] > 0  # no references given: the task hands back the ones it recorded
     rec, _ = dmake.generate_scene(plan, 1, rgb=True)
     expected = dmake.write_scene(tmp_path / "direct" / rec.scene_id, rec, plan.sample_split, 11)
     assert entry == expected

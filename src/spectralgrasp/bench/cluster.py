@@ -1,0 +1,106 @@
+"""Benchmarks of the scale-out paths (docs/cluster.md).
+
+`dataset_generate_parallel`: scenes per minute of `dataset make` in-process and on a local Ray
+cluster (LocalRayHead: `ray start --head` on loopback) with 1 and with 2 worker slots, for the same
+plan. Every configuration first makes a small warm-up dataset (imports, numba's cache, Ray's
+worker processes), then one timed dataset of `n_scenes`. The Ray figure is the whole
+`make_dataset_ray` call with the driver already connected: the serial first scene (it records the
+session's dark/white references), the fan-out, the driver's checks and the manifest. Reported
+beside it: the first scene alone (the serial part) and the per-scene time of the fan-out, which is
+what N workers divide. Head start-up and connection are reported separately (paid once per
+cluster / per command, not per scene). On a shared machine the wall times follow the load
+(`load_avg_1min`, before and after each timed run); the CPU seconds per scene (in-process: the
+whole process, all numba threads; Ray: inside each task) do not, and are what a quiet N-core
+node divides.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from spectralgrasp.bench import benchmark
+
+
+def _load() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def _in_process(root: Path, n_scenes: int, quick: bool, seed: int) -> dict[str, Any]:
+    from spectralgrasp.datasets.make import make_dataset
+
+    make_dataset(root / "warm", n_scenes=1, seed=seed + 1, quick=quick)
+    load0 = _load()
+    t0, c0 = time.perf_counter(), time.process_time()
+    make_dataset(root / "single", n_scenes=n_scenes, seed=seed, quick=quick)
+    total_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    return {"total_s": total_s, "scenes_per_min": n_scenes / total_s * 60.0, "cpu_s_per_scene": cpu_s / n_scenes,
+            "load_avg_1min": [load0, _load()]}
+
+
+def _on_ray(root: Path, workers: int, n_scenes: int, quick: bool, seed: int) -> dict[str, Any]:
+    from spectralgrasp.cluster.datasets import make_dataset_ray
+    from spectralgrasp.cluster.ray_runtime import LocalRayHead, import_ray
+
+    with LocalRayHead(num_cpus=workers, object_store_bytes=200_000_000) as head:
+        ray = import_ray()
+        t0 = time.perf_counter()
+        ray.init(address=head.address, logging_level="WARNING", log_to_driver=False)
+        connect_s = time.perf_counter() - t0
+        try:
+            make_dataset_ray(root / f"warm{workers}", max(2, workers + 1), seed + 1, quick=quick, address=head.address)
+            stamps: list[float] = []
+            info: dict[int, dict[str, Any]] = {}
+            load0 = _load()
+            t0 = time.perf_counter()
+            make_dataset_ray(root / f"ray{workers}", n_scenes, seed, quick=quick, address=head.address,
+                             progress=lambda done, total, sid: stamps.append(time.perf_counter()), task_info=info)
+            total_s = time.perf_counter() - t0
+            load1 = _load()
+        finally:
+            ray.shutdown()
+    first_s = stamps[0] - t0
+    fan_out_s = stamps[-1] - stamps[0]
+    return {"workers": workers, "total_s": total_s, "scenes_per_min": n_scenes / total_s * 60.0,
+            "first_scene_s": first_s, "fan_out_s": fan_out_s,
+            "fan_out_s_per_scene": fan_out_s / max(n_scenes - 1, 1),
+            "task_wall_s_median": statistics.median(v["wall_s"] for v in info.values()),
+            "task_cpu_s_median": statistics.median(v["cpu_s"] for v in info.values()),
+            "head_startup_s": head.startup_s, "connect_s": connect_s, "load_avg_1min": [load0, load1]}
+
+
+def _same_bytes(a: Path, b: Path) -> bool:
+    fa = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    fb = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    return fa == fb and all((a / f).read_bytes() == (b / f).read_bytes() for f in fa)
+
+
+@benchmark("dataset_generate_parallel")
+def dataset_generate_parallel(n_scenes: int = 8, quick: bool = True, workers: tuple[int, ...] = (1, 2),
+                              seed: int = 0) -> dict[str, Any]:
+    root = Path(tempfile.mkdtemp(prefix="sg-bench-cluster-"))
+    try:
+        single = _in_process(root, n_scenes, quick, seed)
+        ray_runs = [_on_ray(root, w, n_scenes, quick, seed) for w in workers]
+        identical = all(_same_bytes(root / "single", root / f"ray{w}") for w in workers)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    by_w = {r["workers"]: r for r in ray_runs}
+    out: dict[str, Any] = {
+        "n_scenes": n_scenes, "quick": quick,
+        "cores": os.cpu_count(), "in_process": single, "ray": ray_runs, "identical_to_in_process": identical,
+        # timed() keys, for the bench table: the Ray run with the most workers
+        "median_s": ray_runs[-1]["total_s"], "min_s": ray_runs[-1]["total_s"], "max_s": ray_runs[-1]["total_s"],
+        "runs": 1,
+    }
+    for w, r in by_w.items():
+        out[f"speedup_ray{w}_vs_in_process"] = single["total_s"] / r["total_s"]
+    if 1 in by_w and len(by_w) > 1:
+        w = max(by_w)
+        out[f"fan_out_speedup_{w}_vs_1_workers"] = by_w[1]["fan_out_s_per_scene"] / by_w[w]["fan_out_s_per_scene"]
+    return out
