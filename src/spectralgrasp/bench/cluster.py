@@ -2,8 +2,9 @@
 
 `dataset_generate_parallel`: scenes per minute of `dataset make` in-process and on a local Ray
 cluster (LocalRayHead: `ray start --head` on loopback) with 1 and with 2 worker slots, for the same
-plan. Every configuration first makes a small warm-up dataset (imports, numba's cache, Ray's
-worker processes), then one timed dataset of `n_scenes`. The Ray figure is the whole
+plan. Every configuration first makes a small warm-up dataset of quick scenes (imports, numba's
+cache, Ray's worker processes; numba compiles per type, not per size), then one timed dataset of
+`n_scenes`. The Ray figure is the whole
 `make_dataset_ray` call with the driver already connected: the serial first scene (it records the
 session's dark/white references), the fan-out, the driver's checks and the manifest. Reported
 beside it: the first scene alone (the serial part) and the per-scene time of the fan-out, which is
@@ -34,7 +35,7 @@ def _load() -> float:
 def _in_process(root: Path, n_scenes: int, quick: bool, seed: int) -> dict[str, Any]:
     from spectralgrasp.datasets.make import make_dataset
 
-    make_dataset(root / "warm", n_scenes=1, seed=seed + 1, quick=quick)
+    make_dataset(root / "warm", n_scenes=1, seed=seed + 1, quick=True)
     load0 = _load()
     t0, c0 = time.perf_counter(), time.process_time()
     make_dataset(root / "single", n_scenes=n_scenes, seed=seed, quick=quick)
@@ -53,11 +54,11 @@ def _on_ray(root: Path, workers: int, n_scenes: int, quick: bool, seed: int) -> 
         ray.init(address=head.address, logging_level="WARNING", log_to_driver=False)
         connect_s = time.perf_counter() - t0
         try:
-            make_dataset_ray(root / f"warm{workers}", max(2, workers + 1), seed + 1, quick=quick, address=head.address)
+            make_dataset_ray(root / f"warm{workers}", max(2, workers + 1), seed + 1, quick=True, address=head.address)
             stamps: list[float] = []
             info: dict[int, dict[str, Any]] = {}
             load0 = _load()
-            t0 = time.perf_counter()
+            wall0, t0 = time.time(), time.perf_counter()
             make_dataset_ray(root / f"ray{workers}", n_scenes, seed, quick=quick, address=head.address,
                              progress=lambda done, total, sid: stamps.append(time.perf_counter()), task_info=info)
             total_s = time.perf_counter() - t0
@@ -71,7 +72,12 @@ def _on_ray(root: Path, workers: int, n_scenes: int, quick: bool, seed: int) -> 
             "fan_out_s_per_scene": fan_out_s / max(n_scenes - 1, 1),
             "task_wall_s_median": statistics.median(v["wall_s"] for v in info.values()),
             "task_cpu_s_median": statistics.median(v["cpu_s"] for v in info.values()),
-            "head_startup_s": head.startup_s, "connect_s": connect_s, "load_avg_1min": [load0, load1]}
+            "task_cpu_s_sum": sum(v["cpu_s"] for v in info.values()),
+            "task_wall_s_max": max(v["wall_s"] for v in info.values()),
+            "head_startup_s": head.startup_s, "connect_s": connect_s, "load_avg_1min": [load0, load1],
+            # per scene: worker pid, start and end (s after the call began), task CPU s
+            "timeline": [[v["pid"], round(v["started_at"] - wall0, 3), round(v["ended_at"] - wall0, 3),
+                          round(v["cpu_s"], 3)] for _, v in sorted(info.items())]}
 
 
 def _same_bytes(a: Path, b: Path) -> bool:

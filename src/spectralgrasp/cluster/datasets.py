@@ -59,8 +59,8 @@ def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool
                 config: SceneConfig, compression: str | None, dataset_seed: int, references: Any,
                 generate: Callable[..., Any] | None) -> tuple[dict[str, Any], Any, dict[str, Any]]:
     """Make scene `index` and write its folder into `build_dir` -> (manifest entry, the references
-    its scan recorded (None when they were given), {node, wall_s, cpu_s} of this task)."""
-    t0, c0 = time.perf_counter(), time.process_time()
+    its scan recorded (None when they were given), {node, pid, wall_s, cpu_s, started_at, ended_at} of this task)."""
+    t0, c0, started = time.perf_counter(), time.process_time(), time.time()
     _limit_threads()
     gen = generate or dmake.generate_scene
     rec, used = gen(plan, index, quick=quick, rgb=rgb, config=config, references=references)
@@ -78,7 +78,8 @@ def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    info = {"node": os.uname().nodename, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    info = {"node": os.uname().nodename, "pid": os.getpid(), "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0, "started_at": started, "ended_at": time.time()}
     return entry, (used if references is None else None), info
 
 
@@ -101,7 +102,7 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
     """`datasets.make.make_dataset` with one Ray task per scene on the cluster at `address`;
     returns the manifest (equal to the in-process one). `generate` replaces
     `datasets.make.generate_scene` in the tasks (same signature; for tests and custom imagers).
-    `task_info`, if given, receives {scene index: {node, wall_s, cpu_s}} (benchmarks)."""
+    `task_info`, if given, receives {scene index: the task's info (`_scene_task`)} (benchmarks)."""
     from spectralgrasp.cluster.ray_runtime import ray_session
 
     config = config or SceneConfig()

@@ -54,10 +54,9 @@ def launched_by_torchrun() -> bool:
 def init_distributed(device: str | None = None) -> DistContext:
     """Join the torchrun job this process belongs to (gloo on CPU, nccl on GPU), or return the
     one-process context. `device` 'cpu' forces gloo even where there is a GPU."""
-    import torch
-
     if not launched_by_torchrun():
         return DistContext(device=device or "cpu")
+    import torch
     import torch.distributed as dist
 
     rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
