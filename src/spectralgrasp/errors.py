@@ -54,3 +54,20 @@ class DeviceError(SpectralGraspError):
 
 class DeviceTimeout(DeviceError, TimeoutError):
     """A device did not answer in time."""
+
+
+class MotionError(SpectralGraspError, ValueError):
+    """A motion could not be planned (bad waypoints, a limit that cannot be met)."""
+
+
+class UnreachableError(MotionError):
+    """A waypoint (or a sample between waypoints) has no joint solution for a downward tool."""
+
+    def __init__(self, what: str, xyz_mm, reason: str, index: int | None = None):
+        self.what = what
+        self.index = index
+        self.xyz_mm = tuple(float(v) for v in xyz_mm)
+        self.reason = reason
+        xyz = ", ".join(f"{v:.1f}" for v in self.xyz_mm)
+        super().__init__(f"{what} [{xyz}] mm is unreachable: {reason} "
+                         "(fix: move it into the arm's workspace, see docs/motion.md)")

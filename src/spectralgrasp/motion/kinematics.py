@@ -178,7 +178,7 @@ class DownwardIK:
             return IKResult(q, True, "", err_mm, err_rad, it)
         at_limit = [JOINT_NAMES[i] for i in range(6)
                     if min(q[i] - JOINT_LIMITS_RAD[i, 0], JOINT_LIMITS_RAD[i, 1] - q[i]) < 1e-3]
-        why = f" ({', '.join(at_limit)} at its limit)" if at_limit else ""
+        why = f" (at the joint limit: {', '.join(at_limit)})" if at_limit else ""
         return IKResult(q, False, f"no joint solution from this seed{why}: {err_mm:.2f} mm / "
                                   f"{math.degrees(err_rad):.2f} deg left after {it} steps", err_mm, err_rad, it)
 
