@@ -1,0 +1,92 @@
+"""Motion commands: `spectralgrasp trajectory` and `spectralgrasp calibrate robot`.
+
+    spectralgrasp trajectory waypoints.json -o traj.json
+        waypoints.json: {"waypoints_mm": [[x, y, z], ...]}, robot base frame, tool pointing down;
+        the first waypoint is where the tool starts. traj.json: rate_hz, time_from_start_s (N),
+        xyz_mm (N x 3), joint_names, positions_rad (N x 6), velocities_rad_s (N x 6).
+    spectralgrasp calibrate robot points.json -o robot.json
+        points.json: {"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...], "weights": [...]}
+        (the same marks in the imager's table frame and touched by the robot's tool centre in its
+        base frame, row by row; weights optional). robot.json: see motion/calibration.py.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from spectralgrasp.cli.common import _fail, app, calibrate_app
+from spectralgrasp.errors import FieldError, SpectralGraspError
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise FieldError(str(path), "(file)", f"cannot read the {what} ({e.strerror})") from e
+    except json.JSONDecodeError as e:
+        raise FieldError(str(path), "(file)", f"not valid JSON ({e})") from e
+
+
+@app.command()
+def trajectory(
+    waypoints_file: Path = typer.Argument(..., help='JSON {"waypoints_mm": [[x, y, z], ...]} in the robot base frame.'),
+    output: Path = typer.Option(..., "--output", "-o", help="Trajectory JSON to write."),
+    yaw_deg: float = typer.Option(0.0, help="Tool yaw about the base z (the tool points down)."),
+    tool_length_mm: float = typer.Option(100.0, help="Flange face to the cup's face."),
+    max_speed_mm_s: float = typer.Option(1000.0, help="Tool speed limit."),
+    max_accel_mm_s2: float = typer.Option(5000.0, help="Tool acceleration limit."),
+    max_jerk_mm_s3: float = typer.Option(100000.0, help="Tool jerk limit."),
+) -> None:
+    """Sparse waypoints -> LQT (100 Hz) -> IK per sample -> ROS-style joint trajectory."""
+    import math
+
+    import numpy as np
+
+    from spectralgrasp.motion.timing import CartesianLimits
+    from spectralgrasp.motion.trajectory import plan_trajectory
+    from spectralgrasp.util_io import write_json
+
+    try:
+        doc = _read_json(waypoints_file, "waypoints")
+        if not isinstance(doc, dict) or "waypoints_mm" not in doc:
+            raise FieldError(str(waypoints_file), "waypoints_mm", "missing",
+                             '{"waypoints_mm": [[x, y, z], ...]} in mm, robot base frame')
+        try:
+            W = np.asarray(doc["waypoints_mm"], dtype=float)
+        except (TypeError, ValueError) as e:
+            raise FieldError(str(waypoints_file), "waypoints_mm", f"not a list of [x, y, z] numbers ({e})") from e
+        if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] < 2:
+            raise FieldError(str(waypoints_file), "waypoints_mm", f"expected at least two [x, y, z] points, "
+                             f"got shape {W.shape}")
+        limits = CartesianLimits(max_speed_mm_s, max_accel_mm_s2, max_jerk_mm_s3)
+        traj = plan_trajectory(W, yaw_rad=math.radians(yaw_deg), tool_length_mm=tool_length_mm,
+                               cartesian_limits=limits)
+        write_json(output, traj.to_dict())
+    except (SpectralGraspError, ValueError) as e:
+        _fail(e)
+    cr, jr = traj.cartesian_report, traj.joint_report
+    typer.echo(f"wrote {output}: {traj.time_from_start_s.size} samples at {traj.rate_hz:.0f} Hz, "
+               f"{traj.duration_s:.2f} s; peak tool speed {cr.peak['velocity']:.0f} mm/s; "
+               f"joints at {max(jr.ratio.values()) * 100:.0f} % of their limits"
+               + (f"; segments re-timed by ruckig: {list(traj.retimed_segments)}" if traj.retimed_segments else ""))
+
+
+@calibrate_app.command("robot")
+def calibrate_robot(
+    points_file: Path = typer.Argument(..., help='JSON {"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...]}.'),
+    output: Path = typer.Option(..., "--output", "-o", help="Robot calibration JSON to write."),
+) -> None:
+    """Fit the table-frame -> robot-base transform (Kabsch) from point pairs; report the residual."""
+    from spectralgrasp.motion.calibration import fit_table_to_robot, parse_points
+
+    try:
+        P, Q, w = parse_points(_read_json(points_file, "points"), str(points_file))
+        cal = fit_table_to_robot(P, Q, w, source=str(points_file))
+        cal.save(output)
+    except (SpectralGraspError, ValueError) as e:
+        _fail(e)
+    typer.echo(f"wrote {output}: {cal.n_points} pairs, RMS residual {cal.rms_residual_mm:.3f} mm, "
+               f"worst {cal.max_residual_mm:.3f} mm")

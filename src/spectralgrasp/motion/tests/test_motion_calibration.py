@@ -1,0 +1,73 @@
+"""Camera (table frame) -> robot base calibration recovers a known transform from noisy pairs."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from spectralgrasp.errors import CalibrationError
+from spectralgrasp.motion.calibration import RobotCalibration, fit_table_to_robot, load_robot_calibration, parse_points
+
+
+def _truth():
+    R = Rotation.from_euler("zyx", [172.0, 1.5, -0.8], degrees=True).as_matrix()
+    t = np.array([420.0, -35.0, -12.0])
+    return R, t
+
+
+def _marks(n, rng):
+    # Marks on the table (z ~ 0, a few mm of relief), spread over the field of view.
+    return np.column_stack([rng.uniform(-200, 200, n), rng.uniform(-150, 150, n), rng.uniform(0, 5, n)])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_recovers_a_known_transform_from_noisy_points(seed):
+    rng = np.random.default_rng(seed)
+    R, t = _truth()
+    P = _marks(12, rng)
+    sigma = 0.3  # mm per axis: a careful touch-up with the tool centre
+    Q = P @ R.T + t + rng.normal(0, sigma, P.shape)
+    cal = fit_table_to_robot(P, Q)
+    angle = Rotation.from_matrix(cal.rotation @ R.T).magnitude()
+    assert np.degrees(angle) < 0.2
+    assert np.linalg.norm(cal.translation_mm - t) < 1.0
+    # The residual is what the noise predicts (sigma * sqrt(3 - 6/n)), not zero and not more.
+    assert 0.4 * sigma * np.sqrt(3 - 6 / 12) < cal.rms_residual_mm < 1.6 * sigma * np.sqrt(3 - 6 / 12)
+    # And the fit maps new table points to within the noise of the truth.
+    test = _marks(50, rng)
+    assert np.abs(cal.table_to_robot(test) - (test @ R.T + t)).max() < 1.5
+    assert np.allclose(cal.robot_to_table(cal.table_to_robot(test)), test)
+
+
+def test_a_mismatched_pair_shows_in_the_residual():
+    rng = np.random.default_rng(5)
+    R, t = _truth()
+    P = _marks(10, rng)
+    Q = P @ R.T + t
+    Q[3] += [25.0, 0.0, 0.0]  # a pair swapped or mis-touched
+    cal = fit_table_to_robot(P, Q)
+    assert cal.max_residual_mm > 10.0 and int(np.argmax(cal.points[:, 6])) == 3
+
+
+def test_collinear_or_too_few_points_are_refused():
+    P = np.array([[0, 0, 0], [10, 0, 0], [20, 0, 0], [30, 0, 0]], float)
+    with pytest.raises(CalibrationError, match="collinear"):
+        fit_table_to_robot(P, P + 1)
+    with pytest.raises(CalibrationError, match="at least 3"):
+        fit_table_to_robot(P[:2], P[:2])
+    with pytest.raises(CalibrationError, match="robot_mm"):
+        parse_points({"table_mm": [[0, 0, 0]]})
+
+
+def test_save_and_load_round_trip(tmp_path):
+    rng = np.random.default_rng(9)
+    R, t = _truth()
+    P = _marks(6, rng)
+    cal = fit_table_to_robot(*parse_points({"table_mm": P.tolist(), "robot_mm": (P @ R.T + t).tolist()})[:2])
+    cal.save(tmp_path / "robot.json")
+    back = load_robot_calibration(tmp_path / "robot.json")
+    assert isinstance(back, RobotCalibration)
+    assert np.allclose(back.rotation, cal.rotation) and np.allclose(back.translation_mm, cal.translation_mm)
+    assert back.n_points == 6 and back.points.shape == (6, 7)
+    (tmp_path / "bad.json").write_text('{"format": "other"}')
+    with pytest.raises(CalibrationError, match="format"):
+        load_robot_calibration(tmp_path / "bad.json")
