@@ -163,6 +163,28 @@ class _Segment:
     ruckig: CartesianLimits | None = None  # re-timed with ruckig under these limits
 
 
+def _schedule(W, dwell, limits: CartesianLimits, rate_hz: float) -> list[_Segment]:
+    move_t = segment_times_s(W, limits, rate_hz)
+    segments: list[_Segment] = []
+    for i in range(W.shape[0]):
+        if dwell[i] > 0:
+            segments.append(_Segment(i, i, float(np.ceil(dwell[i] * rate_hz - 1e-9) / rate_hz)))
+        if i < W.shape[0] - 1:
+            segments.append(_Segment(i, i + 1, float(move_t[i])))
+    return segments
+
+
+def lqt_schedule(waypoints_mm, dwell_s=None, limits: CartesianLimits = CartesianLimits(),
+                 rate_hz: float = DEFAULT_RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
+    """The LQT's input for these waypoints, as `plan_trajectory` builds it: the points (a dwell
+    repeats its waypoint) and their times (s), from the segment-time rule."""
+    W = np.asarray(waypoints_mm, float)
+    dwell = np.zeros(W.shape[0]) if dwell_s is None else np.asarray(dwell_s, float)
+    segments = _schedule(W, dwell, limits, rate_hz)
+    times = np.concatenate([[0.0], np.cumsum([s.duration_s for s in segments])])
+    return np.array([W[segments[0].start]] + [W[s.end] for s in segments]), times
+
+
 def _sample_segments(W, segments, weights, rate_hz):
     """LQT over every segment, ruckig pieces spliced in. Returns p, v, a, jerk (stacked samples) and
     the first sample index of every segment."""
@@ -217,13 +239,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
         q_way.append(q)
 
     # 2. Segments: moves between waypoints, holds at waypoints with a dwell.
-    move_t = segment_times_s(W, cartesian_limits, rate_hz)
-    segments: list[_Segment] = []
-    for i in range(M):
-        if dwell[i] > 0:
-            segments.append(_Segment(i, i, float(np.ceil(dwell[i] * rate_hz - 1e-9) / rate_hz)))
-        if i < M - 1:
-            segments.append(_Segment(i, i + 1, float(move_t[i])))
+    segments = _schedule(W, dwell, cartesian_limits, rate_hz)
 
     for _round in range(max_retime_rounds + 1):
         p, v, a, jerk, starts = _sample_segments(W, segments, weights, rate_hz)
