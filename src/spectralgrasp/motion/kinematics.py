@@ -12,7 +12,9 @@ converged answer is exact to the tolerance.
 The target is a tool-centre point (mm, robot base frame) with the tool's z axis straight down and its
 x axis at `yaw_rad` about the base z (the cup is round; yaw only keeps J6 where we want it). The
 answer's posture (elbow, wrist flip) is the one the iteration reaches from `q_init`: seed from the
-previous sample along a trajectory and the branch stays put.
+previous sample along a trajectory and the branch stays put. A seed that stalls (a far one, the
+iteration running into a joint limit) gets one retry from the ready pose turned about J1 to face
+the target (the arm is planar about J1, so that seed is on the right side of the base).
 
 Before iterating, cheap checks say why a target cannot work, so the caller can skip it with a reason:
 not finite; outside the cell's workspace box (`Workspace`); wrist centre beyond the arm's reach or
@@ -107,6 +109,16 @@ def reach_violation(target_xyz_mm: np.ndarray, tool_length_mm: float) -> str:
     return ""
 
 
+def azimuth_seed(target_xyz_mm, yaw_rad: float = 0.0) -> np.ndarray:
+    """The ready pose turned about J1 to face the target, J6 turned to keep the tool's yaw."""
+    theta = math.atan2(target_xyz_mm[1], target_xyz_mm[0])
+    q = READY_Q_RAD.copy()
+    q[0] = theta
+    # At the ready pose the tool x axis is at yaw J1 - J6.
+    q[5] = math.remainder(theta - yaw_rad, 2 * math.pi)
+    return np.clip(q, JOINT_LIMITS_RAD[:, 0] + 1e-6, JOINT_LIMITS_RAD[:, 1] - 1e-6)
+
+
 class DownwardIK:
     """IK of the arm alone (its world frame is the robot base frame) for a downward tool.
 
@@ -146,16 +158,27 @@ class DownwardIK:
     def solve(self, target_xyz_mm, yaw_rad: float = 0.0, q_init=None, tol_mm: float = 0.01,
               tol_rad: float = 1e-4, max_iters: int = 60) -> IKResult:
         """Joint angles putting the tool centre at `target_xyz_mm` (base frame), tool down, yaw
-        `yaw_rad`, starting from `q_init` (default `READY_Q_RAD`)."""
+        `yaw_rad`, starting from `q_init` (default: the ready pose turned to face the target); if
+        that seed stalls, once more from the latter."""
         p = np.asarray(target_xyz_mm, dtype=float).reshape(-1)
-        q0 = READY_Q_RAD if q_init is None else np.asarray(q_init, dtype=float).reshape(-1)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            return IKResult(q0.copy(), False, f"target {target_xyz_mm!r} is not a finite (x, y, z) in mm", math.inf)
+            return IKResult(READY_Q_RAD.copy(), False, f"target {target_xyz_mm!r} is not a finite (x, y, z) in mm",
+                            math.inf)
+        q0 = azimuth_seed(p, yaw_rad) if q_init is None else np.asarray(q_init, dtype=float).reshape(-1)
         if q0.shape != (6,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"q_init: expected 6 finite joint angles in rad, got {q_init!r}")
         for reason in (self.workspace.violation(p), reach_violation(p, self.tool_length_mm)):
             if reason:
                 return IKResult(q0.copy(), False, reason, math.inf)
+        first = self._iterate(p, yaw_rad, q0, tol_mm, tol_rad, max_iters)
+        if first.ok or q_init is None:
+            return first
+        # A far seed can stall on a joint limit; the arm is planar about J1, so the ready posture
+        # turned towards the target is a seed on the right side of the base.
+        retry = self._iterate(p, yaw_rad, azimuth_seed(p, yaw_rad), tol_mm, tol_rad, max_iters)
+        return retry if retry.ok or retry.error_mm < first.error_mm else first
+
+    def _iterate(self, p, yaw_rad, q0, tol_mm, tol_rad, max_iters) -> IKResult:
         # mink's limits assume a start inside them: clip the seed (a hair inside).
         q = np.clip(q0, JOINT_LIMITS_RAD[:, 0] + 1e-6, JOINT_LIMITS_RAD[:, 1] - 1e-6)
         mink = self._mink
@@ -191,7 +214,8 @@ def _solver(tool_length_mm: float, workspace: Workspace) -> DownwardIK:
 def solve_ik(target_xyz_mm, yaw_rad: float = 0.0, q_init=None, *, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
              workspace: Workspace = DEFAULT_WORKSPACE, tol_mm: float = 0.01, max_iters: int = 60) -> IKResult:
     """IK for a downward tool: joint angles (rad, J1..J6) that put the tool centre at `target_xyz_mm`
-    (robot base frame, mm) with yaw `yaw_rad`, seeded from `q_init` (default: the ready pose).
+    (robot base frame, mm) with yaw `yaw_rad`, seeded from `q_init` (default: the ready pose turned
+    to face the target).
 
     Never raises for an unreachable target: returns `ok=False` and a `reason` (outside the
     workspace, beyond reach, joint limit in the way). Uses one cached solver per tool length and
@@ -205,5 +229,5 @@ def forward_tool_mm(q_rad, *, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM) ->
     return _solver(float(tool_length_mm), DEFAULT_WORKSPACE).forward(q_rad)[0]
 
 
-__all__ = ["DEFAULT_WORKSPACE", "DownwardIK", "IKResult", "READY_Q_RAD", "Workspace", "forward_tool_mm",
+__all__ = ["DEFAULT_WORKSPACE", "DownwardIK", "azimuth_seed", "IKResult", "READY_Q_RAD", "Workspace", "forward_tool_mm",
            "reach_violation", "solve_ik", "tool_down_rotation"]

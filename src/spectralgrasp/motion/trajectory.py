@@ -234,7 +234,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
     for i, w in enumerate(W):
         res = ik.solve(w, yaw_rad, q)
         if not res.ok:
-            raise UnreachableError(names[i] if labels is not None else f"waypoint {i}", w, res.reason, i)
+            raise UnreachableError(names[i], w, res.reason, i)
         q = res.q
         q_way.append(q)
 

@@ -3,6 +3,8 @@ the same quadratic problem."""
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spectralgrasp.motion.lqt import LQTWeights, discrete_model, track_waypoints
 from spectralgrasp.motion.timing import CartesianLimits, check_cartesian, segment_times_s
@@ -88,6 +90,22 @@ def test_lqt_equals_least_squares(stops):
     assert np.abs(res.jerk_mm_s3 - U).max() < 1e-8 * scale
     assert np.abs(res.p_mm - X[:, 0, :]).max() < 1e-8
     assert np.abs(res.v_mm_s - X[:, 1, :]).max() < 1e-7
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 32 - 1))
+def test_lqt_equals_least_squares_on_random_problems(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 5))
+    W = rng.uniform(-100, 100, (m, 3))
+    steps = np.concatenate([[0], np.cumsum(rng.integers(3, 15, m - 1))])
+    stops = rng.random(m) < 0.7
+    stops[-1] = True
+    weights = LQTWeights(position_per_mm2=10 ** rng.uniform(-1, 1), jerk_s5_per_mm2=10 ** rng.uniform(-13, -10))
+    res = track_waypoints(W, steps / 100.0, stops=stops, weights=weights)
+    U, X = _brute_force(W, res.waypoint_steps, stops, weights, 0.01)
+    assert np.abs(res.jerk_mm_s3 - U).max() <= 1e-7 * max(np.abs(U).max(), 1.0)
+    assert np.abs(res.p_mm - X[:, 0, :]).max() < 1e-7
 
 
 def test_bad_times_are_refused():

@@ -80,6 +80,12 @@ def test_unreachable_waypoint_is_named():
         plan_pick(START, PICK, [-320.0, 0.0, 60.0])  # behind the base, J1 cannot turn there
 
 
+def test_a_path_through_the_base_column_is_named():
+    # Both ends reachable, the straight line between them passes over the base.
+    with pytest.raises(UnreachableError, match=r"the path from waypoint 0 to waypoint 1 at t = .* from the J1 axis"):
+        plan_trajectory([[200.0, 100.0, 150.0], [-200.0, -100.0, 150.0]])
+
+
 def test_joint_limit_violation_is_retimed_with_ruckig():
     # A J1 speed limit far below the catalogue's: the transit segment breaks it and must be slowed.
     slow = JointLimits(velocity_rad_s=(0.8, 8, 9, 9, 9, 15))
