@@ -30,9 +30,9 @@ def lqt_pick_trajectory(runs: int = 20) -> dict[str, Any]:
     from spectralgrasp.motion.trajectory import lqt_schedule, pick_waypoints, plan_pick
 
     plan = pick_waypoints(START, PICK, RELEASE)
-    points, times = lqt_schedule(plan.waypoints_mm, plan.dwell_s)
-    result = timed(lambda: track_waypoints(points, times), runs=runs, warmup=2)  # warm-up: numba load
-    path = track_waypoints(points, times)
+    points, times, stops = lqt_schedule(plan.waypoints_mm, plan.dwell_s, stops=plan.stops)
+    result = timed(lambda: track_waypoints(points, times, stops), runs=runs, warmup=2)  # warm-up: numba load
+    path = track_waypoints(points, times, stops)
 
     ik = _solver(100.0, DEFAULT_WORKSPACE)
     q0 = ik.solve(path.p_mm[0], 0.0, READY_Q_RAD).q

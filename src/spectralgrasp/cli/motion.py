@@ -71,7 +71,8 @@ def trajectory(
     typer.echo(f"wrote {output}: {traj.time_from_start_s.size} samples at {traj.rate_hz:.0f} Hz, "
                f"{traj.duration_s:.2f} s; peak tool speed {cr.peak['velocity']:.0f} mm/s; "
                f"joints at {max(jr.ratio.values()) * 100:.0f} % of their limits"
-               + (f"; segments re-timed by ruckig: {list(traj.retimed_segments)}" if traj.retimed_segments else ""))
+               + (f"; slowed down for a limit between waypoints {list(traj.retimed_segments)}"
+                  if traj.retimed_segments else ""))
 
 
 @calibrate_app.command("robot")

@@ -143,12 +143,41 @@ def segment_time_s(distance_mm: float, limits: CartesianLimits, min_segment_s: f
 
 
 def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), rate_hz: float = 100.0,
-                    min_segment_s: float = 0.1) -> np.ndarray:
-    """Duration of each segment between consecutive waypoints (M-1,), on the sample grid."""
+                    min_segment_s: float = 0.1, stops=None) -> np.ndarray:
+    """Duration of each segment between consecutive waypoints (M-1,), on the sample grid.
+
+    `stops` (M,) bool, default all: the motion comes to rest there. A run of segments between two
+    stops through pass-through waypoints is timed as one minimum-jerk motion along its arc length L
+    (time `segment_time_s(L)`), each pass-through waypoint reached when the quintic profile has
+    covered its share of L; so passing through a via-point costs no stop."""
     W = np.asarray(waypoints_mm, float)
     d = np.linalg.norm(np.diff(W, axis=0), axis=1)
-    T = np.array([segment_time_s(x, limits, min_segment_s) for x in d])
-    return np.ceil(T * rate_hz - 1e-9) / rate_hz
+    stop = np.ones(W.shape[0], bool) if stops is None else np.asarray(stops, bool).copy()
+    stop[0] = stop[-1] = True
+    grid = 1.0 / rate_hz
+    out = np.zeros(d.shape[0])
+    run = [0]
+    for i in range(1, W.shape[0]):
+        run.append(i)
+        if not stop[i]:
+            continue
+        legs = d[run[0]:run[-1]]
+        L = float(legs.sum())
+        T = segment_time_s(L, limits, min_segment_s)
+        if len(legs) == 1:
+            out[run[0]] = math.ceil(T * rate_hz - 1e-9) * grid
+        else:
+            # Invert the quintic distance profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (monotone).
+            tau = np.linspace(0.0, 1.0, 2001)
+            frac = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+            share = np.cumsum(legs) / L if L > 0 else np.linspace(0, 1, len(legs) + 1)[1:]
+            t_cum = np.ceil(np.interp(share, frac, tau) * T * rate_hz - 1e-9)
+            t_cum[0] = max(t_cum[0], 1.0)
+            for k in range(1, len(t_cum)):  # at least one sample per leg
+                t_cum[k] = max(t_cum[k], t_cum[k - 1] + 1)
+            out[run[0]:run[-1]] = np.diff(np.concatenate([[0.0], t_cum])) * grid
+        run = [i]
+    return out
 
 
 def ruckig_segment(start_mm, end_mm, limits: CartesianLimits, rate_hz: float = 100.0):

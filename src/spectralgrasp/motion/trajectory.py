@@ -20,11 +20,13 @@ velocities_rad_s (N x 6).
 
 `pick_waypoints` builds the pick of the sorting cell: start -> above the target -> descend to the
 cup's hover gap (cup on, dwell) -> lift -> transit over the bin -> lower to the release point
-(cup off, dwell) -> retreat up.
+(cup off, dwell) -> retreat up. A horizontal move that would pass over the base column goes round
+it through via-points that the arm passes without stopping.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,7 +69,7 @@ class JointTrajectory:
     rate_hz: float
     events: tuple[TrajectoryEvent, ...] = ()
     waypoint_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # arrival at each waypoint
-    retimed_segments: tuple[int, ...] = ()  # segments ruckig re-timed (index i: waypoint i -> i+1)
+    retimed_segments: tuple[tuple[int, int], ...] = ()  # (from, to) waypoint pairs slowed down for a limit
     cartesian_report: LimitReport | None = None
     joint_report: LimitReport | None = None
 
@@ -121,17 +123,55 @@ class PickMotion:
     transit_z_mm: float | None = None  # absolute transit height; default: the higher of lift/retreat
     grip_dwell_s: float = 0.3
     release_dwell_s: float = 0.3
+    # Horizontal moves keep the tool this far from the J1 axis: a straight line from one side of the
+    # base to the other would take the wrist over the base column, so such a move goes round it
+    # through pass-through via-points on an arc (the arm turns on J1 instead).
+    base_clearance_mm: float = 140.0
 
 
 @dataclass(frozen=True)
 class PickPlan:
-    """Waypoints of one pick (M, 3; robot base frame, mm), what each is, the hold at each (s), and the
-    cup events fired on arrival at a waypoint (index, 'cup_on' | 'cup_off')."""
+    """Waypoints of one pick (M, 3; robot base frame, mm), what each is, the hold at each (s), the
+    cup events fired on arrival at a waypoint (index, 'cup_on' | 'cup_off'), and which waypoints the
+    arm stops at (via-points round the base are passed through)."""
 
     waypoints_mm: np.ndarray
     labels: tuple[str, ...]
     dwell_s: np.ndarray
     events: tuple[tuple[int, str], ...]
+    stops: np.ndarray | None = None
+
+
+def _clearance_xy(a, b) -> float:
+    """Closest approach of the segment a -> b (xy) to the J1 axis (the origin)."""
+    a, b = np.asarray(a[:2], float), np.asarray(b[:2], float)
+    d = b - a
+    t = 0.0 if not d.any() else float(np.clip(-(a @ d) / (d @ d), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * d))
+
+
+def around_base(a_mm, b_mm, clearance_mm: float) -> list[np.ndarray]:
+    """Via-points (possibly none) that take a move from a to b round the J1 axis at least
+    `clearance_mm` from it: on an arc at the mean radius, turning the way that does not pass behind
+    the base (azimuth +-180 deg, where J1 cannot go), z interpolated."""
+    a, b = np.asarray(a_mm, float), np.asarray(b_mm, float)
+    # An end inside the circle cannot be helped: keep just inside the nearer end instead.
+    clearance_mm = min(clearance_mm, 0.95 * math.hypot(a[0], a[1]), 0.95 * math.hypot(b[0], b[1]))
+    if _clearance_xy(a, b) >= clearance_mm:
+        return []
+    phi_a, phi_b = math.atan2(a[1], a[0]), math.atan2(b[1], b[0])
+    sweep = phi_b - phi_a  # in (-2 pi, 2 pi), never crossing +-pi
+    r = max(0.5 * (math.hypot(a[0], a[1]) + math.hypot(b[0], b[1])), clearance_mm * 1.15)
+    for k in range(2, 13):
+        vias = []
+        for i in range(1, k):
+            f = i / k
+            phi = phi_a + sweep * f
+            vias.append(np.array([r * math.cos(phi), r * math.sin(phi), a[2] + (b[2] - a[2]) * f]))
+        path = [a, *vias, b]
+        if all(_clearance_xy(p, q) >= clearance_mm for p, q in zip(path[:-1], path[1:])):
+            return vias
+    return vias
 
 
 def pick_waypoints(start_mm, pick_mm, release_mm, motion: PickMotion = PickMotion()) -> PickPlan:
@@ -148,11 +188,19 @@ def pick_waypoints(start_mm, pick_mm, release_mm, motion: PickMotion = PickMotio
     lift[2] = max(lift[2], z_transit)
     transit = np.array([r[0], r[1], z_transit])
     retreat[2] = max(retreat[2], z_transit)
-    W = np.array([s, above, grip, lift, transit, r, retreat])
-    labels = ("start", "above", "grip", "lift", "transit", "release", "retreat")
+    route = [("start", s, True)]
+    route += [(f"via {i + 1} to above", v, False) for i, v in enumerate(around_base(s, above, motion.base_clearance_mm))]
+    route += [("above", above, True), ("grip", grip, True), ("lift", lift, True)]
+    route += [(f"via {i + 1} to transit", v, False)
+              for i, v in enumerate(around_base(lift, transit, motion.base_clearance_mm))]
+    route += [("transit", transit, True), ("release", r, True), ("retreat", retreat, True)]
+    labels = tuple(name for name, _, _ in route)
+    W = np.array([p for _, p, _ in route])
+    stops = np.array([st for _, _, st in route])
     dwell = np.zeros(len(W))
-    dwell[2], dwell[5] = motion.grip_dwell_s, motion.release_dwell_s
-    return PickPlan(W, labels, dwell, ((2, "cup_on"), (5, "cup_off")))
+    i_grip, i_release = labels.index("grip"), labels.index("release")
+    dwell[i_grip], dwell[i_release] = motion.grip_dwell_s, motion.release_dwell_s
+    return PickPlan(W, labels, dwell, ((i_grip, "cup_on"), (i_release, "cup_off")), stops)
 
 
 @dataclass
@@ -163,8 +211,8 @@ class _Segment:
     ruckig: CartesianLimits | None = None  # re-timed with ruckig under these limits
 
 
-def _schedule(W, dwell, limits: CartesianLimits, rate_hz: float) -> list[_Segment]:
-    move_t = segment_times_s(W, limits, rate_hz)
+def _schedule(W, dwell, stops, limits: CartesianLimits, rate_hz: float) -> list[_Segment]:
+    move_t = segment_times_s(W, limits, rate_hz, stops=stops)
     segments: list[_Segment] = []
     for i in range(W.shape[0]):
         if dwell[i] > 0:
@@ -174,23 +222,37 @@ def _schedule(W, dwell, limits: CartesianLimits, rate_hz: float) -> list[_Segmen
     return segments
 
 
+def _stops(M: int, stops, dwell) -> np.ndarray:
+    st = np.ones(M, bool) if stops is None else np.asarray(stops, bool).copy()
+    if st.shape != (M,):
+        raise MotionError(f"stops: expected {M} booleans, got shape {st.shape}")
+    st[0] = st[-1] = True
+    st[np.asarray(dwell) > 0] = True  # a hold is a stop
+    return st
+
+
+def _lqt_points(W, segments, stops):
+    pts = np.array([W[segments[0].start]] + [W[s.end] for s in segments])
+    st = np.array([True] + [bool(stops[s.end]) or s.start == s.end for s in segments])
+    times = np.concatenate([[0.0], np.cumsum([s.duration_s for s in segments])])
+    return pts, times, st
+
+
 def lqt_schedule(waypoints_mm, dwell_s=None, limits: CartesianLimits = CartesianLimits(),
-                 rate_hz: float = DEFAULT_RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
+                 rate_hz: float = DEFAULT_RATE_HZ, stops=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The LQT's input for these waypoints, as `plan_trajectory` builds it: the points (a dwell
-    repeats its waypoint) and their times (s), from the segment-time rule."""
+    repeats its waypoint), their times (s, from the segment-time rule) and which are stops."""
     W = np.asarray(waypoints_mm, float)
     dwell = np.zeros(W.shape[0]) if dwell_s is None else np.asarray(dwell_s, float)
-    segments = _schedule(W, dwell, limits, rate_hz)
-    times = np.concatenate([[0.0], np.cumsum([s.duration_s for s in segments])])
-    return np.array([W[segments[0].start]] + [W[s.end] for s in segments]), times
+    st = _stops(W.shape[0], stops, dwell)
+    return _lqt_points(W, _schedule(W, dwell, st, limits, rate_hz), st)
 
 
-def _sample_segments(W, segments, weights, rate_hz):
+def _sample_segments(W, segments, stops, weights, rate_hz):
     """LQT over every segment, ruckig pieces spliced in. Returns p, v, a, jerk (stacked samples) and
     the first sample index of every segment."""
-    times = np.concatenate([[0.0], np.cumsum([s.duration_s for s in segments])])
-    pts = np.array([W[segments[0].start]] + [W[s.end] for s in segments])
-    lqt = track_waypoints(pts, times, weights=weights, rate_hz=rate_hz)
+    pts, times, st = _lqt_points(W, segments, stops)
+    lqt = track_waypoints(pts, times, stops=st, weights=weights, rate_hz=rate_hz)
     ps, vs, as_, js, starts = [], [], [], [], []
     n = 0
     for i, seg in enumerate(segments):
@@ -208,13 +270,14 @@ def _sample_segments(W, segments, weights, rate_hz):
     return np.vstack(ps), np.vstack(vs), np.vstack(as_), np.vstack(js), np.array(starts)
 
 
-def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s=None, events=(),
+def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s=None, events=(), stops=None,
                     cartesian_limits: CartesianLimits = CartesianLimits(), joint_limits: JointLimits = JointLimits(),
                     rate_hz: float = DEFAULT_RATE_HZ, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
                     workspace: Workspace = DEFAULT_WORKSPACE, weights: LQTWeights = LQTWeights(),
                     labels=None, max_retime_rounds: int = 4, ik: DownwardIK | None = None) -> JointTrajectory:
     """Plan a tool-down motion through `waypoints_mm` (M >= 2, robot base frame; the first is where
-    the tool is now), stopping at each, holding `dwell_s[i]` at waypoint i, firing `events`
+    the tool is now), stopping at each (or passing through where `stops[i]` is False; the first,
+    the last and any with a dwell are stops), holding `dwell_s[i]` at waypoint i, firing `events`
     ((waypoint index, name), ...) on arrival. Raises `UnreachableError` naming the first unreachable
     waypoint (label or index), `MotionError` if a limit cannot be met."""
     W = np.asarray(waypoints_mm, dtype=float)
@@ -239,10 +302,12 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
         q_way.append(q)
 
     # 2. Segments: moves between waypoints, holds at waypoints with a dwell.
-    segments = _schedule(W, dwell, cartesian_limits, rate_hz)
+    stop = _stops(M, stops, dwell)
+    segments = _schedule(W, dwell, stop, cartesian_limits, rate_hz)
 
+    retimed: set[int] = set()
     for _round in range(max_retime_rounds + 1):
-        p, v, a, jerk, starts = _sample_segments(W, segments, weights, rate_hz)
+        p, v, a, jerk, starts = _sample_segments(W, segments, stop, weights, rate_hz)
         # 4. IK per sample, warm-started.
         Q = np.empty((p.shape[0], 6))
         qk = q_way[0]
@@ -276,8 +341,30 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             raise MotionError(f"segment {names[segments[i].start]} -> {names[segments[i].end]}: "
                               f"{cart.describe('tool') if not cart.ok else joint.describe('joint')} after "
                               f"{max_retime_rounds} rounds of time scaling")
+        stretched: set[int] = set()
         for i, cart, joint in bad:
             s = segments[i]
+            if not (stop[s.start] and stop[s.end]):
+                # Part of a run through pass-through waypoints: slow the whole run down uniformly
+                # (a ruckig piece, at rest at both ends, would break the velocity at the via-points).
+                lo, hi = s.start, s.end
+                while not stop[lo]:
+                    lo -= 1
+                while not stop[hi]:
+                    hi += 1
+                run = [j for j, o in enumerate(segments) if lo <= o.start and o.end <= hi and o.start != o.end]
+                if stretched.intersection(run):
+                    continue
+                c = max(cart.stretch(), joint.stretch()) * 1.05
+                # Scale the run's cumulative times (not each leg's), so the time law keeps its shape.
+                cum = np.ceil(np.cumsum([segments[j].duration_s for j in run]) * c * rate_hz - 1e-9)
+                for m in range(1, cum.size):
+                    cum[m] = max(cum[m], cum[m - 1] + 1)
+                for j, n_steps in zip(run, np.diff(np.concatenate([[0.0], cum]))):
+                    segments[j].duration_s = float(n_steps / rate_hz)
+                stretched.update(run)
+                retimed.update(run)
+                continue
             k0, k1 = starts[i], starts[i + 1] + 1
             # Limits the segment reached, lowered by the worse of the two violation ratios.
             peak = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], CartesianLimits(1.0, 1.0, 1.0), dt).peak
@@ -289,6 +376,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             rj = max(cart.ratio["jerk"], joint.ratio.get("jerk", 0.0), 1.0) * 1.05
             s.ruckig = base.scaled(1.0 / rv, 1.0 / ra, 1.0 / rj)
             s.duration_s = ruckig_segment(W[s.start], W[s.end], s.ruckig, rate_hz)[4]
+            retimed.add(i)
 
     t = np.arange(p.shape[0]) * dt
     vel = np.gradient(Q, dt, axis=0)
@@ -302,7 +390,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
     return JointTrajectory(
         joint_names=JOINT_NAMES, time_from_start_s=t, positions_rad=Q, velocities_rad_s=vel, xyz_mm=p,
         rate_hz=float(rate_hz), events=tuple(sorted(ev, key=lambda e: e.time_s)), waypoint_times_s=arrive,
-        retimed_segments=tuple(i for i, s in enumerate(segments) if s.ruckig is not None),
+        retimed_segments=tuple((segments[i].start, segments[i].end) for i in sorted(retimed)),
         cartesian_report=check_cartesian(v, a, jerk, cartesian_limits, dt),
         joint_report=check_joints(Q, dt, joint_limits),
     )
@@ -313,4 +401,4 @@ def plan_pick(start_mm, pick_mm, release_mm, *, motion: PickMotion = PickMotion(
     """`pick_waypoints` + `plan_trajectory`: the whole pick as one trajectory with its cup events."""
     plan = pick_waypoints(start_mm, pick_mm, release_mm, motion)
     return plan_trajectory(plan.waypoints_mm, yaw_rad=yaw_rad, q_start=q_start, dwell_s=plan.dwell_s,
-                           events=plan.events, labels=plan.labels, **kwargs)
+                           events=plan.events, stops=plan.stops, labels=plan.labels, **kwargs)

@@ -8,6 +8,7 @@ from spectralgrasp.motion.arm import JOINT_LIMITS_RAD, JOINT_NAMES, dh_forward
 from spectralgrasp.motion.timing import CartesianLimits, JointLimits, check_joints
 from spectralgrasp.motion.trajectory import (
     TRAJECTORY_FIELDS,
+    around_base,
     JointTrajectory,
     PickMotion,
     pick_waypoints,
@@ -53,11 +54,11 @@ def test_pick_passes_its_waypoints_and_fires_the_cup_at_the_grip_and_release(pic
     on, off = pick.events
     assert (on.name, off.name) == ("cup_on", "cup_off") and on.time_s < off.time_s
     k_on = round(on.time_s * pick.rate_hz)
-    assert np.linalg.norm(pick.xyz_mm[k_on] - plan.waypoints_mm[2]) < 0.05
+    assert np.linalg.norm(pick.xyz_mm[k_on] - plan.waypoints_mm[plan.labels.index("grip")]) < 0.05
     # The cup holds still over the piece for the grip dwell, then leaves straight up.
     hold = pick.xyz_mm[k_on:k_on + round(0.3 * pick.rate_hz)]
     assert np.ptp(hold, axis=0).max() < 0.05
-    lift = pick.xyz_mm[k_on:round(pick.waypoint_times_s[3] * pick.rate_hz)]
+    lift = pick.xyz_mm[k_on:round(pick.waypoint_times_s[plan.labels.index("lift")] * pick.rate_hz)]
     assert np.abs(lift[:, :2] - PICK[:2]).max() < 0.1
 
 
@@ -103,3 +104,40 @@ def test_cartesian_limits_shape_the_duration():
     slow = plan_trajectory([[300, 0, 150], [300, 200, 150]], cartesian_limits=CartesianLimits(250, 1000, 1e4))
     assert slow.duration_s > 2 * fast.duration_s
     assert slow.cartesian_report.peak["velocity"] <= 250.0
+
+
+def test_a_move_across_the_base_goes_round_it_without_stopping():
+    # From the +y side of the base to a bin on the -y side, behind the J1 axis's x.
+    start, pick, release = [150.0, 250.0, 150.0], [200.0, 180.0, 5.0], [-120.0, -280.0, 120.0]
+    plan = pick_waypoints(start, pick, release, PickMotion(base_clearance_mm=140.0))
+    vias = [i for i, name in enumerate(plan.labels) if name.startswith("via")]
+    assert vias and not plan.stops[vias].any()
+    route = plan.waypoints_mm
+    traj = plan_pick(start, pick, release)
+    r = np.hypot(traj.xyz_mm[:, 0], traj.xyz_mm[:, 1])
+    assert r.min() > 130.0  # the straight transit would pass 40 mm from the axis
+    speed = np.linalg.norm(np.gradient(traj.xyz_mm, 0.01, axis=0), axis=1)
+    at_via = np.rint(traj.waypoint_times_s[vias] * traj.rate_hz).astype(int)
+    assert speed[at_via].min() > 100.0  # passed through, not stopped at
+    assert traj.cartesian_report.ok and traj.joint_report.ok
+    assert np.linalg.norm(traj.xyz_mm[np.rint(traj.waypoint_times_s * 100).astype(int)] - route, axis=1).max() < 0.05
+
+
+def test_around_base_leaves_clear_moves_alone_and_keeps_off_the_back():
+    assert around_base([300.0, 100.0, 150.0], [300.0, -100.0, 150.0], 140.0) == []
+    vias = around_base([100.0, 200.0, 150.0], [100.0, -200.0, 120.0], 140.0)
+    assert vias and all(v[0] > 0 for v in vias)  # round the front (azimuth 0), not behind the base
+    assert all(120.0 <= v[2] <= 150.0 for v in vias)
+
+
+@pytest.mark.slow
+def test_picks_over_a_table_to_bins_on_both_sides_all_plan():
+    # The layout of the cell helper's default (table frame -> base: x + 280): every pick to every bin.
+    bins = [(190.0, -350.0), (190.0, 360.0), (-120.0, -280.0), (-120.0, 290.0)]
+    start = np.array([30.0, -300.0, 150.0])
+    for px in (165.0, 280.0, 395.0):
+        for py in (-205.0, 0.0, 215.0):
+            for bx, by in bins:
+                traj = plan_pick(start, [px, py, 2.0], [bx, by, 120.0])
+                assert traj.cartesian_report.ok and traj.joint_report.ok
+                start = traj.xyz_mm[-1]
