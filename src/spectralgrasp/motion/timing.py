@@ -12,7 +12,8 @@ Three pieces:
        speed 1.875 d/T,  acceleration 5.7735 d/T^2,  jerk 60 d/T^3
    so the shortest T that keeps all three under the limits is the largest of
        1.875 d / v_max,  sqrt(5.7735 d / a_max),  cbrt(60 d / j_max)
-   (rounded up to the sample grid, at least `min_segment_s`).
+   (rounded up to the sample grid, at least `min_segment_s`). Through pass-through waypoints the
+   same rule times the whole run between two stops by its arc length.
 
 3. `ruckig_segment`: time scaling where a limit is still violated (typically the
    joints near a wrist singularity, where a modest tool speed needs a fast J4/J6): the violating

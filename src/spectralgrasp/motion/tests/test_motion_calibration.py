@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from spectralgrasp.errors import CalibrationError
@@ -71,3 +73,15 @@ def test_save_and_load_round_trip(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "other"}')
     with pytest.raises(CalibrationError, match="format"):
         load_robot_calibration(tmp_path / "bad.json")
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2 ** 32 - 1), st.integers(4, 20))
+def test_noise_free_pairs_give_the_transform_exactly(seed, n):
+    rng = np.random.default_rng(seed)
+    R = Rotation.random(random_state=seed).as_matrix()
+    t = rng.uniform(-1000, 1000, 3)
+    P = _marks(n, rng)
+    cal = fit_table_to_robot(P, P @ R.T + t)
+    assert np.allclose(cal.rotation, R, atol=1e-9) and np.allclose(cal.translation_mm, t, atol=1e-6)
+    assert cal.rms_residual_mm < 1e-6 and np.linalg.det(cal.rotation) > 0
