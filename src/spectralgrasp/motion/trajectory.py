@@ -33,7 +33,7 @@ import numpy as np
 
 from spectralgrasp.errors import FieldError, MotionError, UnreachableError
 from spectralgrasp.motion.arm import DEFAULT_TOOL_LENGTH_MM, JOINT_NAMES
-from spectralgrasp.motion.kinematics import DEFAULT_WORKSPACE, READY_Q_RAD, DownwardIK, Workspace, _solver
+from spectralgrasp.motion.kinematics import DEFAULT_WORKSPACE, DownwardIK, Workspace, _solver
 from spectralgrasp.motion.lqt import DEFAULT_RATE_HZ, LQTWeights, track_waypoints
 from spectralgrasp.motion.timing import (
     CartesianLimits,
@@ -44,6 +44,9 @@ from spectralgrasp.motion.timing import (
     ruckig_segment,
     segment_times_s,
 )
+
+# A sample-to-sample joint change this large is a posture flip, not motion (~1150 deg/s at 100 Hz).
+_MAX_JOINT_STEP_RAD = 0.2
 
 TRAJECTORY_FIELDS = ("rate_hz", "time_from_start_s", "xyz_mm", "joint_names", "positions_rad", "velocities_rad_s")
 
@@ -291,8 +294,13 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
     ik = ik or _solver(float(tool_length_mm), workspace)
     dt = 1.0 / rate_hz
 
-    # 1. Every waypoint reachable, each IK seeded by the previous answer.
-    q = np.asarray(READY_Q_RAD if q_start is None else q_start, float)
+    for i, name in events:
+        if not 0 <= int(i) < M:
+            raise MotionError(f"events: event {name!r} at waypoint {i}, but there are {M} waypoints")
+
+    # 1. Every waypoint reachable, each IK seeded by the previous answer (the first by q_start, or
+    # the ready pose facing it).
+    q = None if q_start is None else np.asarray(q_start, float)
     q_way = []
     for i, w in enumerate(W):
         res = ik.solve(w, yaw_rad, q)
@@ -321,6 +329,11 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
                 s = segments[min(seg, len(segments) - 1)]
                 raise UnreachableError(f"the path from {names[s.start]} to {names[s.end]} at t = {k * dt:.2f} s",
                                        p[k], res.reason)
+            jump = float(np.max(np.abs(res.q - qk)))
+            if jump > _MAX_JOINT_STEP_RAD:
+                raise MotionError(f"at t = {k * dt:.2f} s, tool at {np.round(p[k], 1).tolist()} mm, the arm would "
+                                  f"change posture (a joint jumps {np.degrees(jump):.0f} deg in one sample): the "
+                                  "path passes a singularity or a joint limit (fix: move the waypoints)")
             qk = res.q
             Q[k] = qk
         bad = []
