@@ -51,10 +51,11 @@ class LQTWeights:
     position_per_mm2: squared position error at a waypoint's instant;
     velocity_s2_per_mm2, acceleration_s4_per_mm2: squared velocity / acceleration at a stop;
     jerk_s5_per_mm2: integral of squared jerk (per second of motion).
-    Defaults make the waypoint error ~1e-3 mm on pick-sized segments while keeping the path the
-    minimum-jerk one in between (chosen, not tuned to any test: a 1e-12 jerk weight is 1e12
-    times cheaper than a mm of error, and (1 mm/s)^2 at a stop costs what (10 um)^2 of position
-    does)."""
+    Defaults make the waypoint error ~1e-5 mm and the speed at a stop ~1e-2 mm/s on pick-sized
+    segments (`spectralgrasp bench --only lqt_pick_trajectory` reports the error) while keeping
+    the path the minimum-jerk one in between (chosen, not tuned to any test: (1 mm/s^3)^2 of jerk
+    for a second is 1e12 times cheaper than a mm of error, and (1 mm/s)^2 at a stop costs what
+    (10 um)^2 of position does)."""
 
     position_per_mm2: float = 1.0
     velocity_s2_per_mm2: float = 1e-4
