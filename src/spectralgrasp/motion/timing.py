@@ -143,16 +143,26 @@ def segment_time_s(distance_mm: float, limits: CartesianLimits, min_segment_s: f
                math.cbrt(MIN_JERK_PEAK_JERK * d / limits.jerk_mm_s3))
 
 
+def _tightest(limits: list[CartesianLimits]) -> CartesianLimits:
+    return CartesianLimits(min(x.velocity_mm_s for x in limits), min(x.acceleration_mm_s2 for x in limits),
+                           min(x.jerk_mm_s3 for x in limits))
+
+
 def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), rate_hz: float = 100.0,
-                    min_segment_s: float = 0.1, stops=None) -> np.ndarray:
+                    min_segment_s: float = 0.1, stops=None, segment_limits=None) -> np.ndarray:
     """Duration of each segment between consecutive waypoints (M-1,), on the sample grid.
 
     `stops` (M,) bool, default all: the motion comes to rest there. A run of segments between two
     stops through pass-through waypoints is timed as one minimum-jerk motion along its arc length L
     (time `segment_time_s(L)`), each pass-through waypoint reached when the quintic profile has
-    covered its share of L; so passing through a via-point costs no stop."""
+    covered its share of L; so passing through a via-point costs no stop. `segment_limits` (M-1,)
+    of CartesianLimits or None: a segment's own limits (a slow descent), `limits` where None; a run
+    takes the tightest of its segments'."""
     W = np.asarray(waypoints_mm, float)
     d = np.linalg.norm(np.diff(W, axis=0), axis=1)
+    seg_lim = [limits] * d.shape[0] if segment_limits is None else [x or limits for x in segment_limits]
+    if len(seg_lim) != d.shape[0]:
+        raise ValueError(f"segment_limits: expected {d.shape[0]} entries (one per segment), got {len(seg_lim)}")
     stop = np.ones(W.shape[0], bool) if stops is None else np.asarray(stops, bool).copy()
     stop[0] = stop[-1] = True
     grid = 1.0 / rate_hz
@@ -164,7 +174,7 @@ def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), r
             continue
         legs = d[run[0]:run[-1]]
         L = float(legs.sum())
-        T = segment_time_s(L, limits, min_segment_s)
+        T = segment_time_s(L, _tightest(seg_lim[run[0]:run[-1]]), min_segment_s)
         if len(legs) == 1:
             out[run[0]] = math.ceil(T * rate_hz - 1e-9) * grid
         else:

@@ -73,7 +73,7 @@ class JointTrajectory:
     events: tuple[TrajectoryEvent, ...] = ()
     waypoint_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # arrival at each waypoint
     retimed_segments: tuple[tuple[int, int], ...] = ()  # (from, to) waypoint pairs slowed down for a limit
-    cartesian_report: LimitReport | None = None
+    cartesian_report: LimitReport | None = None  # the whole path against the planner's cartesian_limits
     joint_report: LimitReport | None = None
 
     @property
@@ -214,8 +214,8 @@ class _Segment:
     ruckig: CartesianLimits | None = None  # re-timed with ruckig under these limits
 
 
-def _schedule(W, dwell, stops, limits: CartesianLimits, rate_hz: float) -> list[_Segment]:
-    move_t = segment_times_s(W, limits, rate_hz, stops=stops)
+def _schedule(W, dwell, stops, limits: CartesianLimits, rate_hz: float, segment_limits=None) -> list[_Segment]:
+    move_t = segment_times_s(W, limits, rate_hz, stops=stops, segment_limits=segment_limits)
     segments: list[_Segment] = []
     for i in range(W.shape[0]):
         if dwell[i] > 0:
@@ -242,13 +242,14 @@ def _lqt_points(W, segments, stops):
 
 
 def lqt_schedule(waypoints_mm, dwell_s=None, limits: CartesianLimits = CartesianLimits(),
-                 rate_hz: float = DEFAULT_RATE_HZ, stops=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 rate_hz: float = DEFAULT_RATE_HZ, stops=None,
+                 segment_limits=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The LQT's input for these waypoints, as `plan_trajectory` builds it: the points (a dwell
     repeats its waypoint), their times (s, from the segment-time rule) and which are stops."""
     W = np.asarray(waypoints_mm, float)
     dwell = np.zeros(W.shape[0]) if dwell_s is None else np.asarray(dwell_s, float)
     st = _stops(W.shape[0], stops, dwell)
-    return _lqt_points(W, _schedule(W, dwell, st, limits, rate_hz), st)
+    return _lqt_points(W, _schedule(W, dwell, st, limits, rate_hz, segment_limits), st)
 
 
 def _sample_segments(W, segments, stops, weights, rate_hz):
@@ -274,15 +275,18 @@ def _sample_segments(W, segments, stops, weights, rate_hz):
 
 
 def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s=None, events=(), stops=None,
-                    cartesian_limits: CartesianLimits = CartesianLimits(), joint_limits: JointLimits = JointLimits(),
+                    cartesian_limits: CartesianLimits = CartesianLimits(), segment_limits=None,
+                    joint_limits: JointLimits = JointLimits(),
                     rate_hz: float = DEFAULT_RATE_HZ, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
                     workspace: Workspace = DEFAULT_WORKSPACE, weights: LQTWeights = LQTWeights(),
                     labels=None, max_retime_rounds: int = 4, ik: DownwardIK | None = None) -> JointTrajectory:
     """Plan a tool-down motion through `waypoints_mm` (M >= 2, robot base frame; the first is where
     the tool is now), stopping at each (or passing through where `stops[i]` is False; the first,
     the last and any with a dwell are stops), holding `dwell_s[i]` at waypoint i, firing `events`
-    ((waypoint index, name), ...) on arrival. Raises `UnreachableError` naming the first unreachable
-    waypoint (label or index), `MotionError` if a limit cannot be met."""
+    ((waypoint index, name), ...) on arrival. `segment_limits` (M-1,): CartesianLimits for the move
+    from waypoint i to i+1 (e.g. a slow final descent), None for `cartesian_limits`. Raises
+    `UnreachableError` naming the first unreachable waypoint (label or index), `MotionError` if a
+    limit cannot be met."""
     W = np.asarray(waypoints_mm, dtype=float)
     if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] < 2:
         raise MotionError(f"waypoints_mm: expected at least two [x, y, z] points, got shape {W.shape}")
@@ -311,7 +315,11 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
 
     # 2. Segments: moves between waypoints, holds at waypoints with a dwell.
     stop = _stops(M, stops, dwell)
-    segments = _schedule(W, dwell, stop, cartesian_limits, rate_hz)
+    if segment_limits is not None and len(segment_limits) != M - 1:
+        raise MotionError(f"segment_limits: expected {M - 1} entries (one per move), got {len(segment_limits)}")
+    seg_lim = [cartesian_limits] * (M - 1) if segment_limits is None else \
+        [x or cartesian_limits for x in segment_limits]
+    segments = _schedule(W, dwell, stop, cartesian_limits, rate_hz, seg_lim)
 
     retimed: set[int] = set()
     for _round in range(max_retime_rounds + 1):
@@ -341,7 +349,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             if s.start == s.end:
                 continue
             k0, k1 = starts[i], starts[i + 1] + 1
-            cart = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], cartesian_limits, dt)
+            cart = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], seg_lim[s.start], dt)
             # Pad with the neighbours so the finite differences at the joins are the real ones.
             j0, j1 = max(0, k0 - 2), min(Q.shape[0], k1 + 2)
             joint = check_joints(Q[j0:j1], dt, joint_limits)
@@ -381,9 +389,10 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             k0, k1 = starts[i], starts[i + 1] + 1
             # Limits the segment reached, lowered by the worse of the two violation ratios.
             peak = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], CartesianLimits(1.0, 1.0, 1.0), dt).peak
-            base = s.ruckig or CartesianLimits(min(peak["velocity"], cartesian_limits.velocity_mm_s),
-                                               min(peak["acceleration"], cartesian_limits.acceleration_mm_s2),
-                                               min(peak["jerk"], cartesian_limits.jerk_mm_s3))
+            lim = seg_lim[s.start]
+            base = s.ruckig or CartesianLimits(min(peak["velocity"], lim.velocity_mm_s),
+                                               min(peak["acceleration"], lim.acceleration_mm_s2),
+                                               min(peak["jerk"], lim.jerk_mm_s3))
             rv = max(cart.ratio["velocity"], joint.ratio["velocity"], 1.0) * 1.05
             ra = max(cart.ratio["acceleration"], joint.ratio["acceleration"], 1.0) * 1.05
             rj = max(cart.ratio["jerk"], joint.ratio.get("jerk", 0.0), 1.0) * 1.05

@@ -141,3 +141,14 @@ def test_picks_over_a_table_to_bins_on_both_sides_all_plan():
                 traj = plan_pick(start, [px, py, 2.0], [bx, by, 120.0])
                 assert traj.cartesian_report.ok and traj.joint_report.ok
                 start = traj.xyz_mm[-1]
+
+
+def test_a_segment_can_have_its_own_slower_limits():
+    W = [[300.0, 0.0, 150.0], [300.0, 0.0, 40.0], [300.0, 0.0, 5.0], [300.0, 0.0, 150.0]]
+    slow = CartesianLimits(velocity_mm_s=20.0, acceleration_mm_s2=200.0, jerk_mm_s3=5000.0)
+    traj = plan_trajectory(W, segment_limits=[None, slow, None])
+    k0, k1 = np.rint(traj.waypoint_times_s[1:3] * traj.rate_hz).astype(int)
+    speed = np.linalg.norm(np.gradient(traj.xyz_mm, 0.01, axis=0), axis=1)
+    assert speed[k0:k1 + 1].max() <= 20.0 * 1.01  # the gentle final descent
+    assert speed[:k0].max() > 200.0  # the approach above it is fast
+    assert traj.waypoint_times_s[2] - traj.waypoint_times_s[1] > 35.0 / 20.0
