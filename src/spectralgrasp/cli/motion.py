@@ -32,7 +32,7 @@ def _read_json(path: Path, what: str) -> dict:
 
 @app.command()
 def trajectory(
-    waypoints_file: Path = typer.Argument(..., help='JSON {"waypoints_mm": [[x, y, z], ...]} in the robot base frame.'),
+    waypoints_file: Path = typer.Argument(..., help='JSON with "waypoints_mm": a list of x, y, z points (mm, robot base frame, tool down).'),
     output: Path = typer.Option(..., "--output", "-o", help="Trajectory JSON to write."),
     yaw_deg: float = typer.Option(0.0, help="Tool yaw about the base z (the tool points down)."),
     tool_length_mm: float = typer.Option(100.0, help="Flange face to the cup's face."),
@@ -77,7 +77,7 @@ def trajectory(
 
 @calibrate_app.command("robot")
 def calibrate_robot(
-    points_file: Path = typer.Argument(..., help='JSON {"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...]}.'),
+    points_file: Path = typer.Argument(..., help='JSON with "table_mm" and "robot_mm": the same marks as lists of x, y, z (mm).'),
     output: Path = typer.Option(..., "--output", "-o", help="Robot calibration JSON to write."),
 ) -> None:
     """Fit the table-frame -> robot-base transform (Kabsch) from point pairs; report the residual."""

@@ -201,9 +201,9 @@ class DownwardIK:
             return IKResult(q, True, "", err_mm, err_rad, it)
         at_limit = [JOINT_NAMES[i] for i in range(6)
                     if min(q[i] - JOINT_LIMITS_RAD[i, 0], JOINT_LIMITS_RAD[i, 1] - q[i]) < 1e-3]
-        why = f" (at the joint limit: {', '.join(at_limit)})" if at_limit else ""
-        return IKResult(q, False, f"no joint solution from this seed{why}: {err_mm:.2f} mm / "
-                                  f"{math.degrees(err_rad):.2f} deg left after {it} steps", err_mm, err_rad, it)
+        why = f" ({', '.join(at_limit)} at the joint limit)" if at_limit else ""
+        return IKResult(q, False, f"no joint solution reached{why}: {err_mm:.2f} mm / "
+                                  f"{math.degrees(err_rad):.2f} deg short after {it} steps", err_mm, err_rad, it)
 
 
 @lru_cache(maxsize=4)

@@ -63,7 +63,7 @@ def test_unreachable_target_is_skipped_with_a_reason(target, words):
 def test_target_behind_the_base_fails_on_the_j1_limit():
     # Within the reach sphere but straight behind the base: J1 would need 180 deg (range +-170).
     r = solve_ik([-300.0, 0.0, 50.0], 0.0, tool_length_mm=TOOL_MM)
-    assert not r.ok and "no joint solution" in r.reason and r.error_mm > 1.0
+    assert not r.ok and "no joint solution" in r.reason and "J1 at the joint limit" in r.reason and r.error_mm > 1.0
 
 
 def test_custom_workspace_bounds_the_table():
