@@ -125,3 +125,16 @@ def dh_forward(q_rad, tool_length_mm: float = 0.0) -> np.ndarray:
         tool[2, 3] = tool_length_mm
         T = T @ tool
     return T
+
+
+def position_command(model, q_ref_rad, qdot_ref_rad_s=None, prefix: str = "") -> np.ndarray:
+    """The ctrl values (J1..J6 position actuators named prefix + "J1", ...) that make MuJoCo's
+    position servo, force = kp (ctrl - q) - kv qdot, act as PD on the tracking error with velocity
+    feed-forward: ctrl = q_ref + (kv / kp) qdot_ref. Gains are read from `model`."""
+    q = np.asarray(q_ref_rad, float)
+    if qdot_ref_rad_s is None:
+        return q.copy()
+    ids = [model.actuator(prefix + n).id for n in JOINT_NAMES]
+    kp = model.actuator_gainprm[ids, 0]
+    kv = -model.actuator_biasprm[ids, 2]
+    return q + kv / kp * np.asarray(qdot_ref_rad_s, float)

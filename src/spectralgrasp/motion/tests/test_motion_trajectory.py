@@ -152,3 +152,25 @@ def test_a_segment_can_have_its_own_slower_limits():
     assert speed[k0:k1 + 1].max() <= 20.0 * 1.01  # the gentle final descent
     assert speed[:k0].max() > 200.0  # the approach above it is fast
     assert traj.waypoint_times_s[2] - traj.waypoint_times_s[1] > 35.0 / 20.0
+
+
+def test_the_arm_model_tracks_a_planned_pick_in_mujoco(pick):
+    import mujoco
+
+    from spectralgrasp.motion.arm import arm_model, position_command
+
+    model = arm_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = pick.positions_rad[0]
+    mujoco.mj_forward(model, data)
+    sub = round(1 / (pick.rate_hz * model.opt.timestep))
+    err = []
+    for q, qd, p in zip(pick.positions_rad, pick.velocities_rad_s, pick.xyz_mm):
+        data.ctrl[:] = position_command(model, q, qd)
+        for _ in range(sub):
+            mujoco.mj_step(model, data)
+        err.append(np.linalg.norm(data.site("tool").xpos * 1000.0 - p))
+    err = np.array(err)
+    assert np.all(np.isfinite(err)) and err.max() < 8.0  # the servo lags a little while moving fast
+    k_on = round(pick.events[0].time_s * pick.rate_hz)
+    assert err[k_on + 10] < 0.5  # and has settled over the piece 0.1 s into the grip hold
