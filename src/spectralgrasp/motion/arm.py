@@ -26,7 +26,8 @@ The model itself is `assets/mz04.xml` (MJCF, metres); `arm_spec()` loads it and 
 length, `attach_arm()` puts it into a bigger scene with MjSpec attach. Sites: "flange" (centre of the
 J6 flange, z out of it) and "tool" (the cup's face, `tool_length_mm` further along the flange z). The
 tool points down when the tool site's z axis is world -z. Joint (and position-actuator) names are
-J1..J6, prefixed when attached with a prefix.
+J1..J6, prefixed when attached with a prefix. The bodies are gravity-compensated and the servos'
+gains are in the MJCF; `position_command` turns a trajectory sample (q, qdot) into their ctrl.
 """
 
 from __future__ import annotations
