@@ -1,0 +1,142 @@
+"""Perception commands: `train`, `classify`, `experiment classifiers`.
+
+Heavy modules (torch, onnxruntime) are imported inside the commands.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from spectralgrasp.cli.common import _fail, app, console, experiment_app
+from spectralgrasp.errors import SpectralGraspError
+
+
+def _command_line() -> str:
+    return "spectralgrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+@app.command()
+def train(
+    model: str = typer.Option("ours", help="ours, hu2015, li2017, mei2019 or boulch2017."),
+    data: Path = typer.Option(..., "--data", help="Dataset folder (split by sample from its manifest), or a "
+                              "labelled .mat / ENVI .hdr file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Model dir to write."),
+    gt: Optional[Path] = typer.Option(None, "--gt", help="Ground-truth file of a .mat / ENVI cube (if separate)."),
+    split: str = typer.Option("random:0.1", help="Labelled files only: random:F, per-class:N or blocks:PX[:F]."),
+    epochs: Optional[int] = typer.Option(None, help="Maximum epochs (early stopping on validation)."),
+    seed: int = typer.Option(0, help="Seed of the split, the pixel draw, the weights and the batches."),
+    quick: bool = typer.Option(False, help="Small pixel pools and few epochs, for a fast run."),
+    threads: int = typer.Option(2, help="Torch threads."),
+) -> None:
+    """Train a pixel classifier: labelled cubes in, a model dir (MNF, weights, ONNX, card) out."""
+    import time
+
+    import torch
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from spectralgrasp.perception.pixels import open_source
+    from spectralgrasp.perception.train import TrainConfig, save_result, train_model
+
+    torch.set_num_threads(threads)
+    kw = {"model": model, "seed": seed}
+    if epochs is not None:
+        kw["epochs"] = epochs
+    cfg = TrainConfig.quick(**kw) if quick else TrainConfig(**kw)
+    t0 = time.perf_counter()
+    try:
+        source = open_source(data, split, seed, gt)
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=console, transient=False) as progress:
+            task = progress.add_task(f"{model}: preparing", total=cfg.epochs + (cfg.pretrain_epochs if model == "mei2019" else 0))
+
+            def on_epoch(h):
+                desc = f"{model} {h['phase']} epoch {h['epoch']}: loss {h['loss']:.4f}"
+                if "val_aa" in h:
+                    desc += f", validation AA {h['val_aa']:.4f}"
+                progress.update(task, advance=1, description=desc)
+
+            result = train_model(source, cfg, on_epoch=on_epoch,
+                                 on_stage=lambda s: progress.update(task, description=f"{model}: {s}"))
+            progress.update(task, completed=progress.tasks[0].total)
+        save_result(out, result, source, _command_line())
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    t = result.test
+    msg = f"wrote {out}: {model}, {result.mnf.n_components} MNF components, best epoch {result.fit.best_epoch}"
+    if t:
+        msg += (f"; test OA {t['oa']:.4f} (95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}), AA {t['aa']:.4f}, "
+                f"kappa {t['kappa']:.4f} over {t['n']} pixels")
+    typer.echo(msg + f"; {time.perf_counter() - t0:.1f} s")
+
+
+@app.command()
+def classify(
+    cube_file: Path = typer.Argument(..., help="Corrected cube (HDF5)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Model dir (default: the shipped textile model)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Labels file to write (HDF5)."),
+    png: Optional[Path] = typer.Option(None, help="Also write a colour label picture here."),
+    mask: Optional[Path] = typer.Option(None, help="Classify only inside this mask (.npy bool H x W)."),
+    runtime: str = typer.Option("onnx", help="onnx (ONNX Runtime) or torch."),
+    threads: int = typer.Option(2, help="Threads of the runtime."),
+) -> None:
+    """Per-pixel class probabilities of the valid pixels of a cube (or inside a mask)."""
+    import time
+
+    import numpy as np
+
+    from spectralgrasp.cube.cubefile import read_cube
+    from spectralgrasp.perception.classify import load_classifier
+    from spectralgrasp.perception.labelsfile import label_picture, write_probabilities
+
+    try:
+        cube = read_cube(cube_file)
+        clf = load_classifier(model, runtime=runtime, threads=threads)
+        m = np.load(mask) if mask else None
+        t0 = time.perf_counter()
+        probs = clf.predict_proba(cube, m)
+        dt = time.perf_counter() - t0
+        write_probabilities(out, probs, cube, {"model": str(clf.model_dir.path), "runtime": runtime,
+                                               "cube": str(cube_file)})
+        if png:
+            from spectralgrasp.cube.cubefile import save_png
+
+            save_png(png, label_picture(probs))
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    n = int(probs.mask.sum())
+    counts = np.bincount(probs.label_image()[probs.mask].astype(np.int64), minlength=len(probs.labels))
+    share = ", ".join(f"{lab} {c / max(n, 1):.1%}" for lab, c in zip(probs.labels, counts))
+    typer.echo(f"wrote {out}: {n} pixels classified in {dt:.2f} s ({n / max(dt, 1e-9) / 1e6:.2f} Mpx/s, {runtime}); {share}")
+
+
+@experiment_app.command("classifiers")
+def experiment_classifiers(
+    json_path: Path = typer.Option(Path("out/classifiers.json"), "--json"),
+    data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder (default: the standard simulated one)."),
+    cube: Optional[Path] = typer.Option(None, "--cube", help="A labelled .mat / ENVI cube instead of a dataset."),
+    gt: Optional[Path] = typer.Option(None, "--gt", help="Its ground truth, if in a separate file."),
+    split: str = typer.Option("random:0.1", help="--cube only: random:F, per-class:N or blocks:PX[:F]."),
+    models: str = typer.Option("ours,hu2015,li2017,mei2019,boulch2017", help="Comma-separated model names."),
+    seed: int = typer.Option(0),
+    cache: Optional[Path] = typer.Option(None, help="Where the standard dataset is made or reused "
+                                          "(default ~/.cache/spectralgrasp/standard-10-seed0)."),
+    quick: bool = typer.Option(False, help="Tiny dataset and pools, for a test."),
+    threads: int = typer.Option(2, help="Torch / ONNX Runtime threads."),
+) -> None:
+    """All classifiers on the same split, same machine, same run: accuracy, training and inference time."""
+    import json
+
+    from spectralgrasp.experiments.classifiers import run
+
+    try:
+        result = run(json_path, data=data, cube=cube, gt=gt, split=split, models=models.split(","), seed=seed,
+                     cache=cache, quick=quick, threads=threads, console=console)
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    typer.echo(json.dumps(result["summary"], indent=2, default=str))
+    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")

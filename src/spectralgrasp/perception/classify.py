@@ -1,0 +1,122 @@
+"""Cube (+ mask) -> per-pixel class probabilities, through ONNX Runtime or torch.
+
+The work, per cube: the saved MNF (one float32 matrix multiply, `B -> k`) on the pixels to classify,
+then the network on the k features (spectrum models) or on the p x p neighbourhood of features
+around each pixel (patch models; features of pixels outside the mask are zero, the training mean,
+as in training). Pixels are processed in row blocks, so memory stays at a few blocks beyond the
+cube itself, and only pixels in the mask are touched: background and invalid pixels are never
+classified and come back NaN.
+
+Runtime: ONNX Runtime runs the exported graph (`model.onnx`); torch runs the saved weights. Both
+are measured by `spectralgrasp bench --only classifier_throughput`; the default is `DEFAULT_RUNTIME`,
+the faster one on the 2-core machine (see docs/perception-classifiers.md for the figures).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.mnf import MNFTransform
+from spectralgrasp.perception.types import PixelProbabilities
+
+DEFAULT_RUNTIME = "onnx"
+BLOCK_ROWS = 32
+BATCH = 65536
+WAVELENGTH_TOL_NM = 0.5
+
+
+def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int = BLOCK_ROWS) -> np.ndarray:
+    """float32 (H, W, k): MNF features where `mask`, 0 elsewhere (block by block)."""
+    h, w, _ = spectra.shape
+    out = np.zeros((h, w, mnf.n_components), np.float32)
+    a = mnf.matrix.astype(np.float32)
+    b = mnf.offset.astype(np.float32)
+    for r0 in range(0, h, rows):
+        m = mask[r0:r0 + rows]
+        if m.any():
+            x = spectra[r0:r0 + rows][m]
+            f = x @ a
+            f += b
+            out[r0:r0 + rows][m] = f
+    return out
+
+
+def patches_at(features: np.ndarray, rows: np.ndarray, cols: np.ndarray, patch_px: int) -> np.ndarray:
+    """(n, k, p, p) neighbourhoods of features (H, W, k) centred on (rows, cols); zero outside."""
+    r = patch_px // 2
+    padded = np.pad(features, ((r, r), (r, r), (0, 0)))
+    win = np.lib.stride_tricks.sliding_window_view(padded, (patch_px, patch_px), axis=(0, 1))  # (H, W, k, p, p)
+    return np.ascontiguousarray(win[rows, cols])
+
+
+def predict_features(features: np.ndarray, mask: np.ndarray, run: Callable[[np.ndarray], np.ndarray],
+                     n_classes: int, input_kind: str, patch_px: int = 1, batch: int = BATCH) -> np.ndarray:
+    """float32 (H, W, C) probabilities where `mask`, NaN elsewhere. `run` maps a batch of inputs
+    (n, k) or (n, k, p, p) to probabilities (n, C)."""
+    h, w, _ = features.shape
+    out = np.full((h, w, n_classes), np.nan, np.float32)
+    rr, cc = np.nonzero(mask)
+    if input_kind == "spectrum":
+        x_all = features[rr, cc]
+    for s in range(0, rr.size, batch):
+        sl = slice(s, s + batch)
+        x = x_all[sl] if input_kind == "spectrum" else patches_at(features, rr[sl], cc[sl], patch_px)
+        out[rr[sl], cc[sl]] = run(x)
+    return out
+
+
+class Classifier:
+    """A trained model dir ready to classify cubes; implements perception.types.PixelClassifier."""
+
+    def __init__(self, model_dir, runtime: str = DEFAULT_RUNTIME, threads: int | None = None):
+        from spectralgrasp.perception.modeldir import ModelDir
+
+        self.model_dir: ModelDir = model_dir
+        self.labels: tuple[str, ...] = tuple(model_dir.labels)
+        self.mnf = model_dir.mnf
+        self.input_kind = model_dir.config["input"]
+        self.patch_px = int(model_dir.config.get("patch_px", 1))
+        if runtime not in ("onnx", "torch"):
+            raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", "choose onnx or torch")
+        self.runtime = runtime
+        self._run = model_dir.onnx_runner(threads) if runtime == "onnx" else model_dir.torch_runner(threads)
+
+    def check_cube(self, n_bands: int, wavelength_nm: np.ndarray | None, source: str = "cube") -> None:
+        if n_bands != self.mnf.n_bands:
+            raise FieldError(source, "n_bands", f"the cube has {n_bands} bands, model {self.model_dir.path} expects "
+                             f"{self.mnf.n_bands}", "classify cubes of the camera the model was trained on, or retrain")
+        if wavelength_nm is not None:
+            wl = np.asarray(wavelength_nm, np.float64)
+            if wl.shape != self.mnf.wavelength_nm.shape or \
+                    np.max(np.abs(wl - self.mnf.wavelength_nm)) > WAVELENGTH_TOL_NM:
+                d = np.max(np.abs(wl - self.mnf.wavelength_nm)) if wl.shape == self.mnf.wavelength_nm.shape else None
+                raise FieldError(source, "wavelength_nm", f"the cube's wavelength grid differs from the model's "
+                                 f"(max difference {d} nm, tolerance {WAVELENGTH_TOL_NM} nm)",
+                                 "resample the cube to the model's grid or retrain")
+
+    def predict_array(self, spectra: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        feats = mnf_features(spectra, mask, self.mnf)
+        return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
+
+    def predict_proba(self, cube, mask: np.ndarray | None = None) -> PixelProbabilities:
+        self.check_cube(cube.reflectance.shape[2], cube.wavelength_nm)
+        m = cube.valid.copy()
+        if mask is not None:
+            mask = np.asarray(mask, bool)
+            if mask.shape != m.shape:
+                raise FieldError("classify", "mask", f"shape {mask.shape} differs from the cube's {m.shape}")
+            m &= mask
+        return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
+
+
+def load_classifier(model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None) -> Classifier:
+    """The classifier of `model_dir`, or the shipped default textile model when None."""
+    from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, ModelDir
+
+    return Classifier(ModelDir.load(DEFAULT_MODEL_DIR if model_dir is None else model_dir), runtime, threads)
+
+
+__all__ = ["Classifier", "load_classifier", "mnf_features", "patches_at", "predict_features", "DEFAULT_RUNTIME"]

@@ -1,0 +1,200 @@
+"""A trained model on disk: everything needed to classify a cube, checked before it is used.
+
+  MODEL_DIR/config.json   format, model name, input kind, patch size, n_bands, n_features, labels,
+                          training configuration, data and split, figures
+  MODEL_DIR/labels.json   class names, index = output channel
+  MODEL_DIR/mnf.npz       the MNF transform fitted on the training pixels (perception/mnf.py),
+                          with the wavelength grid it was fitted on
+  MODEL_DIR/weights.pt    torch state_dict
+  MODEL_DIR/model.onnx    the same network, MNF features -> probabilities (softmax included),
+                          batch dimension dynamic
+  MODEL_DIR/README.md     the model card: data, split, figures, how it was made
+
+The folder is written beside its destination and renamed into place, so a reader sees the old
+model or the complete new one. `ModelDir.load` refuses a folder with a missing file or files that
+disagree (other band count, other wavelength grid, other label set, other feature count), naming
+the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.mnf import MNFTransform
+
+FORMAT_NAME = "spectralgrasp.model_dir"
+FORMAT_VERSION = 1
+FILES = ("config.json", "labels.json", "mnf.npz", "weights.pt", "model.onnx", "README.md")
+DEFAULT_MODEL_DIR = Path(__file__).parent / "default_model"
+ONNX_OPSET = 17
+
+
+def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
+    """Export `model` (logits) with a softmax, dynamic batch, to `path`."""
+    import torch
+
+    class WithSoftmax(torch.nn.Module):
+        def __init__(self, m):
+            super().__init__()
+            self.m = m
+
+        def forward(self, x):
+            return torch.softmax(self.m(x), dim=1)
+
+    net = WithSoftmax(model).eval()
+    dummy = torch.zeros((2,) + tuple(input_shape))
+    torch.onnx.export(net, (dummy,), str(path), input_names=["features"], output_names=["probabilities"],
+                      dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}}, opset_version=ONNX_OPSET,
+                      dynamo=False)
+
+
+def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: tuple[str, ...], mnf: MNFTransform,
+                    model, card: str) -> Path:
+    """Write a complete model dir atomically (see module docstring). Only rank 0 of a
+    distributed run should call this."""
+    import torch
+
+    from spectralgrasp.util_io import write_json
+
+    out = Path(path)
+    if out.exists() and any(out.iterdir()) and not (out / "config.json").exists():
+        raise FieldError(str(out), "(path)", "exists, is not empty and is not a model dir", "choose another -o")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o777 & ~mask)
+        cfg = dict(config, format=FORMAT_NAME, format_version=FORMAT_VERSION, labels=list(labels),
+                   n_bands=mnf.n_bands, n_features=mnf.n_components)
+        write_json(tmp / "config.json", cfg)
+        write_json(tmp / "labels.json", list(labels))
+        np.savez(tmp / "mnf.npz", **mnf.to_arrays())
+        model = model.eval()
+        torch.save(model.state_dict(), tmp / "weights.pt")
+        shape = (mnf.n_components,) if cfg["input"] == "spectrum" else (mnf.n_components, cfg["patch_px"], cfg["patch_px"])
+        export_onnx(model, tmp / "model.onnx", shape)
+        (tmp / "README.md").write_text(card)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+            os.replace(out, old / "old")
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+@dataclass(frozen=True)
+class ModelDir:
+    path: Path
+    config: dict[str, Any]
+    labels: tuple[str, ...]
+    mnf: MNFTransform
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ModelDir":
+        p = Path(path)
+        if not p.is_dir():
+            raise FieldError(str(p), "(path)", "is not a folder", "point --model to a folder made by `spectralgrasp train`")
+        for f in FILES:
+            if not (p / f).is_file():
+                raise FieldError(str(p), f, "file missing", "retrain or copy the complete model dir")
+        try:
+            cfg = json.loads((p / "config.json").read_text())
+            labels = tuple(json.loads((p / "labels.json").read_text()))
+        except json.JSONDecodeError as e:
+            raise FieldError(str(p), "config.json/labels.json", f"not valid JSON ({e})") from e
+        if cfg.get("format") != FORMAT_NAME:
+            raise FieldError(str(p / "config.json"), "format", f"expected {FORMAT_NAME!r}, got {cfg.get('format')!r}")
+        for k in ("model", "input", "labels", "n_bands", "n_features"):
+            if k not in cfg:
+                raise FieldError(str(p / "config.json"), k, "missing", "retrain the model")
+        if tuple(cfg["labels"]) != labels:
+            raise FieldError(str(p / "labels.json"), "labels", f"{list(labels)} differ from config.json's {cfg['labels']}")
+        with np.load(p / "mnf.npz", allow_pickle=False) as z:
+            mnf = MNFTransform.from_arrays(z, str(p / "mnf.npz"))
+        if mnf.n_bands != cfg["n_bands"]:
+            raise FieldError(str(p / "mnf.npz"), "n_bands", f"MNF fitted on {mnf.n_bands} bands, config says "
+                             f"{cfg['n_bands']}", "the files come from different models: retrain")
+        if mnf.n_components != cfg["n_features"]:
+            raise FieldError(str(p / "mnf.npz"), "n_features", f"MNF keeps {mnf.n_components} components, config "
+                             f"says {cfg['n_features']}", "the files come from different models: retrain")
+        if "wavelength_nm" in cfg:
+            wl = np.asarray(cfg["wavelength_nm"], np.float64)
+            if wl.shape != mnf.wavelength_nm.shape or not np.allclose(wl, mnf.wavelength_nm, atol=1e-6):
+                raise FieldError(str(p / "mnf.npz"), "wavelength_nm", "the MNF's wavelength grid differs from "
+                                 "config.json's", "the files come from different models: retrain")
+        return cls(p, cfg, labels, mnf)
+
+    # --- the network ------------------------------------------------------------------------
+
+    def input_shape(self) -> tuple[int, ...]:
+        k = self.mnf.n_components
+        return (k,) if self.config["input"] == "spectrum" else (k, self.config["patch_px"], self.config["patch_px"])
+
+    def torch_model(self):
+        import torch
+
+        from spectralgrasp.perception.models import build_model
+
+        model = build_model(self.config["model"], self.mnf.n_components, len(self.labels))
+        try:
+            state = torch.load(self.path / "weights.pt", map_location="cpu", weights_only=True)
+            model.load_state_dict(state)
+        except (RuntimeError, KeyError, EOFError) as e:
+            raise FieldError(str(self.path / "weights.pt"), "weights", f"do not fit model {self.config['model']!r} "
+                             f"with {self.mnf.n_components} features and {len(self.labels)} classes ({e})",
+                             "retrain the model") from e
+        return model.eval()
+
+    def torch_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        import torch
+
+        if threads:
+            torch.set_num_threads(threads)
+        model = self.torch_model()
+
+        def run(x: np.ndarray) -> np.ndarray:
+            with torch.inference_mode():
+                return torch.softmax(model(torch.from_numpy(np.ascontiguousarray(x, np.float32))), dim=1).numpy()
+        return run
+
+    def onnx_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        try:
+            sess = ort.InferenceSession(str(self.path / "model.onnx"), opts, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own unrelated types for bad files
+            raise FieldError(str(self.path / "model.onnx"), "model.onnx", f"not a loadable ONNX model ({e})",
+                             "retrain the model") from e
+        inp = sess.get_inputs()[0]
+        want = tuple(self.input_shape())
+        got = tuple(inp.shape[1:])
+        if got != want:
+            raise FieldError(str(self.path / "model.onnx"), "n_features", f"ONNX input {got} differs from "
+                             f"MNF + config's {want}", "the files come from different models: retrain")
+        name = inp.name
+
+        def run(x: np.ndarray) -> np.ndarray:
+            return sess.run(None, {name: np.ascontiguousarray(x, np.float32)})[0]
+        return run
+
+
+__all__ = ["ModelDir", "write_model_dir", "export_onnx", "DEFAULT_MODEL_DIR", "FILES"]

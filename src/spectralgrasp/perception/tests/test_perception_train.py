@@ -1,0 +1,134 @@
+"""Training from a dataset folder, the model dir and its checks, classification through both runtimes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from spectralgrasp.cube.cubefile import read_cube
+from spectralgrasp.datasets.make import read_manifest
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.classify import Classifier, load_classifier
+from spectralgrasp.perception.modeldir import FILES, ModelDir
+from spectralgrasp.perception.pixels import UNLABELLED, UNUSED, open_source
+from spectralgrasp.perception.train import BalancedSampler, TrainConfig, gather_pool
+
+
+def test_dataset_source_labels_fibres_by_sample_split(tiny_dataset):
+    src = open_source(tiny_dataset)
+    m = read_manifest(tiny_dataset)
+    assert src.labels == ("linen", "wool", "silk", "acetate")  # fibres, not fibre/dye
+    for split, images in src.images.items():
+        assert [im.name for im in images] == m["splits"][split]
+        for im in images:
+            # background (table) and invalid pixels are never a class
+            assert np.all(im.targets[0, :5] == UNUSED)
+            assert set(np.unique(im.targets)) <= {UNUSED, UNLABELLED, 0, 1, 2, 3}
+
+
+def test_pool_is_capped_per_class_and_sampler_is_balanced(tiny_dataset):
+    from spectralgrasp.perception.train import fit_source_mnf
+
+    src = open_source(tiny_dataset)
+    cfg = TrainConfig.quick()
+    mnf = fit_source_mnf(src, cfg)
+    pool, unl = gather_pool(src.images["train"], 4, mnf, 50, 30, seed=0, input_kind="spectrum")
+    assert np.all(np.bincount(pool.y, minlength=4) <= 50) and len(unl) <= 30
+    again, _ = gather_pool(src.images["train"], 4, mnf, 50, 30, seed=0, input_kind="spectrum")
+    np.testing.assert_array_equal(pool.x, again.x)
+    y = np.array([0] * 90 + [1] * 10)
+    batches = BalancedSampler(y, 100, 20, seed=1).epoch(0)
+    frac = np.mean(y[np.concatenate(batches)] == 1)
+    assert 0.45 < frac < 0.55  # the rare class is drawn as often as the common one
+    # two ranks split one epoch's indices without overlap
+    a = np.concatenate(BalancedSampler(y, 50, 20, 1, rank=0, world_size=2).epoch(3))
+    b = np.concatenate(BalancedSampler(y, 50, 20, 1, rank=1, world_size=2).epoch(3))
+    full = np.concatenate(BalancedSampler(y, 100, 20, 1).epoch(3))
+    np.testing.assert_array_equal(np.sort(np.concatenate([a, b])), np.sort(full))
+
+
+def test_model_dir_round_trip_and_runtimes_agree(tiny_model, tiny_dataset):
+    path, result, src = tiny_model
+    for f in FILES:
+        assert (path / f).is_file()
+    md = ModelDir.load(path)
+    assert md.labels == src.labels and md.config["n_bands"] == 16
+    scene = read_manifest(tiny_dataset)["splits"]["test"][0]
+    cube = read_cube(tiny_dataset / scene / "cube.h5")
+    p_onnx = load_classifier(path, "onnx").predict_proba(cube)
+    p_torch = load_classifier(path, "torch").predict_proba(cube)
+    assert p_onnx.labels == src.labels
+    np.testing.assert_array_equal(p_onnx.mask, cube.valid)
+    assert np.isnan(p_onnx.probabilities[~cube.valid]).all()
+    np.testing.assert_allclose(p_onnx.probabilities[cube.valid], p_torch.probabilities[cube.valid], atol=1e-5)
+    np.testing.assert_allclose(p_onnx.probabilities[cube.valid].sum(-1), 1, atol=1e-5)
+    # only inside a given mask
+    sub = np.zeros_like(cube.valid)
+    sub[10:20, 10:20] = True
+    p = load_classifier(path).predict_proba(cube, sub)
+    assert p.mask.sum() == (sub & cube.valid).sum() and np.isnan(p.probabilities[~p.mask]).all()
+    # the test split was evaluated on labelled pixels only, and the model learned something
+    assert result.test["n"] == sum(int(np.sum(im.targets >= 0)) for im in src.images["test"])
+    assert result.test["oa"] > 0.5
+
+
+@pytest.mark.parametrize("missing", ["mnf.npz", "model.onnx", "labels.json", "weights.pt"])
+def test_model_dir_with_a_missing_file_is_refused(tiny_model, tmp_path, missing):
+    path = tmp_path / "m"
+    shutil.copytree(tiny_model[0], path)
+    (path / missing).unlink()
+    with pytest.raises(FieldError, match=missing):
+        ModelDir.load(path)
+
+
+def test_model_dir_with_mismatched_files_is_refused(tiny_model, tmp_path):
+    path = tmp_path / "m"
+    shutil.copytree(tiny_model[0], path)
+    cfg = json.loads((path / "config.json").read_text())
+    cfg["n_bands"] = 17
+    (path / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(FieldError, match="n_bands"):
+        ModelDir.load(path)
+    cfg["n_bands"] = 16
+    cfg["wavelength_nm"] = [w + 3.0 for w in cfg["wavelength_nm"]]
+    (path / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(FieldError, match="wavelength_nm"):
+        ModelDir.load(path)
+    cfg["wavelength_nm"] = [w - 3.0 for w in cfg["wavelength_nm"]]
+    cfg["labels"] = ["a", "b", "c", "d"]
+    (path / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(FieldError, match="labels"):
+        ModelDir.load(path)
+
+
+def test_cube_with_other_bands_or_grid_is_refused(tiny_model, tiny_dataset):
+    clf = Classifier(ModelDir.load(tiny_model[0]))
+    scene = read_manifest(tiny_dataset)["splits"]["test"][0]
+    cube = read_cube(tiny_dataset / scene / "cube.h5")
+    cube.reflectance = cube.reflectance[..., :-1].copy()
+    cube.wavelength_nm = cube.wavelength_nm[:-1]
+    with pytest.raises(FieldError, match="n_bands"):
+        clf.predict_proba(cube)
+    cube = read_cube(tiny_dataset / scene / "cube.h5")
+    cube.wavelength_nm = cube.wavelength_nm + 2.0
+    with pytest.raises(FieldError, match="wavelength_nm"):
+        clf.predict_proba(cube)
+
+
+def test_same_seed_same_weights(tiny_dataset):
+    import torch
+
+    from spectralgrasp.perception.train import train_model
+
+    torch.set_num_threads(1)
+    src = open_source(tiny_dataset)
+    cfg = TrainConfig.quick(model="ours", epochs=2, steps_per_epoch=10, max_train_per_class=300)
+    a = train_model(src, cfg, evaluate_test=False).model.state_dict()
+    b = train_model(src, cfg, evaluate_test=False).model.state_dict()
+    c = train_model(src, TrainConfig.quick(model="ours", epochs=2, steps_per_epoch=10, max_train_per_class=300,
+                                           seed=1), evaluate_test=False).model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a if a[k].dtype.is_floating_point)

@@ -1,0 +1,413 @@
+"""Training: a PixelSource -> MNF fitted on the training pixels -> a trained network -> a model dir.
+
+The steps are separate functions so that a distributed run (torchrun DDP) reuses them as they are:
+
+1. `fit_source_mnf`  streams the training images once in row blocks and accumulates the signal
+   and neighbour-difference statistics (float64 sums; memory O(bands^2), not O(pixels)).
+2. `gather_pool`     streams each split's images again, applies the MNF and keeps a seeded,
+   per-class capped draw of pixels (features, or patches of features for patch models) plus a
+   capped draw of unlabelled pixels for the unsupervised losses. The cap bounds memory whatever
+   the dataset's size (10 full-size scenes, ~8 GB of cubes, fit in a few hundred MB).
+3. `build_model` / `make_optimizer` construct the network and its optimiser from the seed.
+4. `BalancedSampler` draws class-balanced batches (every class equally often, with replacement),
+   seeded per epoch, and splits each epoch's indices over `world_size` ranks.
+5. `fit`             pre-training (models with `pretrain_loss`), then supervised epochs with early
+   stopping on the validation split's average accuracy; keeps the best epoch's weights.
+6. `evaluate`        classifies every labelled test pixel (whole images, streamed) -> OA, AA, kappa.
+7. `train_model`     runs 1-6; only rank 0 writes the model dir (`modeldir.write_model_dir`).
+
+Same seed, same data, same thread count -> the same weights (a test checks it).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.classify import mnf_features, patches_at, predict_features
+from spectralgrasp.perception.mnf import CovarianceAccumulator, MNFTransform, fit_mnf, neighbour_differences
+from spectralgrasp.perception.pixels import UNLABELLED, LabelledImage, PixelSource
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: str = "ours"
+    seed: int = 0
+    epochs: int = 40
+    patience: int = 6  # epochs without a better validation AA before stopping
+    batch_size: int = 256
+    steps_per_epoch: int = 200
+    lr: float = 2e-3  # Adam
+    weight_decay: float = 1e-4
+    pretrain_epochs: int = 5  # models with pretrain_loss only
+    max_train_per_class: int = 20000
+    max_validation_per_class: int = 4000
+    max_unlabelled: int = 20000
+    n_components: int | float | None = None  # MNF rule of perception/mnf.py when None
+    block_rows: int = 32
+
+    @classmethod
+    def quick(cls, **kw) -> "TrainConfig":
+        base = dict(epochs=6, patience=3, steps_per_epoch=40, pretrain_epochs=2, max_train_per_class=2000,
+                    max_validation_per_class=500, max_unlabelled=2000)
+        base.update(kw)
+        return cls(**base)
+
+
+@dataclass
+class PixelPool:
+    x: np.ndarray  # float32 (N, k) or (N, k, p, p)
+    y: np.ndarray  # int64 (N,), UNLABELLED for unlabelled pixels
+
+    def __len__(self) -> int:
+        return int(self.y.size)
+
+
+@dataclass
+class FitResult:
+    state: dict[str, Any]
+    history: list[dict[str, float]] = field(default_factory=list)
+    best_epoch: int = -1
+    best_val_aa: float = float("nan")
+    train_s: float = 0.0
+
+
+# --- 1. MNF over the training images ------------------------------------------------------------
+
+def fit_source_mnf(source: PixelSource, cfg: TrainConfig) -> MNFTransform:
+    b = source.n_bands
+    sig, noi = CovarianceAccumulator(b), CovarianceAccumulator(b)
+    for im in source.images["train"]:
+        for _, x, t in im.blocks(cfg.block_rows):
+            lab = t >= 0
+            s = x[lab]
+            sig.add(s[np.all(np.isfinite(s), axis=1)])
+            noi.add(neighbour_differences(x, np.where(lab, t, -1)))
+    wl = source.wavelength_nm if source.wavelength_nm is not None else np.arange(b, dtype=np.float64)
+    return fit_mnf(sig, noi, wl, n_components=cfg.n_components)
+
+
+# --- 2. pools of MNF features -------------------------------------------------------------------
+
+def _draw(counts: list[np.ndarray], cap: int, rng: np.random.Generator) -> list[list[np.ndarray]]:
+    """For every class, `min(cap, total)` pixel ranks drawn without replacement over all images;
+    returned per image and class as sorted ranks within that image's pixels of the class."""
+    n_img, n_cls = len(counts), counts[0].size if counts else 0
+    out = [[np.zeros(0, np.int64) for _ in range(n_cls)] for _ in range(n_img)]
+    for c in range(n_cls):
+        per = np.array([cnt[c] for cnt in counts], np.int64)
+        total = int(per.sum())
+        if total == 0:
+            continue
+        pick = np.sort(rng.choice(total, size=min(cap, total), replace=False))
+        starts = np.concatenate([[0], np.cumsum(per)])
+        for i in range(n_img):
+            sel = pick[(pick >= starts[i]) & (pick < starts[i + 1])] - starts[i]
+            out[i][c] = sel
+    return out
+
+
+def _image_features(im: LabelledImage, mnf: MNFTransform, rows: int) -> np.ndarray:
+    """(H, W, k) MNF features of the image's usable pixels (0 elsewhere), streamed by row blocks."""
+    h, w, _ = im.shape
+    out = np.zeros((h, w, mnf.n_components), np.float32)
+    for r0, x, t in im.blocks(rows):
+        m = (t != -2) & np.all(np.isfinite(x), axis=2)
+        out[r0:r0 + x.shape[0]] = mnf_features(x, m, mnf, rows)
+    return out
+
+
+def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, cap_per_class: int,
+                cap_unlabelled: int, seed: int, input_kind: str, patch_px: int = 1,
+                rows: int = 32) -> tuple[PixelPool, PixelPool]:
+    """(labelled pool, unlabelled pool) of seeded per-class capped draws from `images`."""
+    rng = np.random.default_rng(seed)
+    counts = [np.bincount(im.targets[im.targets >= 0].astype(np.int64), minlength=n_classes) for im in images]
+    draws = _draw(counts, cap_per_class, rng)
+    n_unl = [np.array([np.sum(im.targets == UNLABELLED)]) for im in images]
+    draws_u = _draw(n_unl, cap_unlabelled, rng)
+    xs, ys, xu = [], [], []
+    for i, im in enumerate(images):
+        feats = _image_features(im, mnf, rows)
+        flat_t = im.targets.ravel()
+        take = lambda idx: (feats.reshape(-1, feats.shape[2])[idx] if input_kind == "spectrum"  # noqa: E731
+                            else patches_at(feats, idx // im.shape[1], idx % im.shape[1], patch_px))
+        for c in range(n_classes):
+            idx = np.flatnonzero(flat_t == c)[draws[i][c]]
+            if idx.size:
+                xs.append(take(idx))
+                ys.append(np.full(idx.size, c, np.int64))
+        idx = np.flatnonzero(flat_t == UNLABELLED)[draws_u[i][0]]
+        if idx.size:
+            xu.append(take(idx))
+        del feats
+    shape = (mnf.n_components,) if input_kind == "spectrum" else (mnf.n_components, patch_px, patch_px)
+    cat = lambda parts: np.concatenate(parts).astype(np.float32) if parts else np.zeros((0,) + shape, np.float32)  # noqa: E731
+    lab = PixelPool(cat(xs), np.concatenate(ys) if ys else np.zeros(0, np.int64))
+    unl = PixelPool(cat(xu), np.full(sum(len(a) for a in xu), UNLABELLED, np.int64))
+    return lab, unl
+
+
+# --- 3-4. model, optimiser, sampler ---------------------------------------------------------------
+
+def make_optimizer(model, cfg: TrainConfig):
+    import torch
+
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+@dataclass(frozen=True)
+class BalancedSampler:
+    """Class-balanced batches: each batch position picks a class uniformly (from a shuffled equal
+    tiling), then a pixel of that class uniformly, with replacement. Seeded by (seed, epoch); a
+    distributed run gives every rank the slice [rank::world_size] of the same epoch's indices."""
+
+    y: np.ndarray
+    batch_size: int
+    steps: int
+    seed: int
+    rank: int = 0
+    world_size: int = 1
+
+    def epoch(self, epoch: int) -> list[np.ndarray]:
+        rng = np.random.default_rng([self.seed, epoch, 7])
+        classes = np.unique(self.y)
+        by_class = [np.flatnonzero(self.y == c) for c in classes]
+        n = self.steps * self.batch_size * self.world_size
+        pick_class = rng.permutation(np.resize(np.arange(classes.size), n))
+        idx = np.empty(n, np.int64)
+        for k, members in enumerate(by_class):
+            sel = pick_class == k
+            idx[sel] = members[rng.integers(0, members.size, size=int(sel.sum()))]
+        idx = idx[self.rank::self.world_size]
+        return [idx[i:i + self.batch_size] for i in range(0, idx.size, self.batch_size)]
+
+
+# --- 5. the loop ---------------------------------------------------------------------------------
+
+def _accuracy_stats(confusion: np.ndarray) -> dict[str, float]:
+    n = confusion.sum()
+    if n == 0:
+        return {"oa": float("nan"), "aa": float("nan"), "kappa": float("nan"), "oa_ci95": [float("nan")] * 2, "n": 0}
+    oa = float(np.trace(confusion) / n)
+    rows = confusion.sum(axis=1)
+    per = np.diag(confusion)[rows > 0] / rows[rows > 0]
+    pe = float(np.sum(rows * confusion.sum(axis=0)) / n**2)
+    kappa = (oa - pe) / (1 - pe) if pe < 1 else float("nan")
+    # Wilson interval over pixels: it treats pixels as independent, which neighbouring pixels of one
+    # sample are not, so it is narrower than the sample-to-sample spread.
+    z = 1.959964
+    centre = (oa + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(oa * (1 - oa) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return {"oa": oa, "aa": float(per.mean()), "kappa": float(kappa), "oa_ci95": [centre - half, centre + half],
+            "n": int(n), "per_class_accuracy": [float(v) for v in np.diag(confusion) / np.maximum(rows, 1)]}
+
+
+def _predict_pool(model, x: np.ndarray, batch: int = 8192) -> np.ndarray:
+    import torch
+
+    model.eval()
+    out = []
+    with torch.inference_mode():
+        for s in range(0, len(x), batch):
+            out.append(model(torch.from_numpy(x[s:s + batch])).argmax(1).numpy())
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: TrainConfig,
+        n_classes: int, rank: int = 0, world_size: int = 1,
+        on_epoch: Callable[[dict[str, float]], None] | None = None, wrap=None) -> FitResult:
+    """Train `model` in place; returns the best epoch's state. `wrap(model)` (e.g. DDP) is applied
+    for the forward/backward passes; hooks are called on the bare model."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    t0 = time.perf_counter()
+    net = wrap(model) if wrap else model
+    opt = make_optimizer(model, cfg)
+    res = FitResult(state=copy.deepcopy(model.state_dict()))
+    if len(train) == 0:
+        raise FieldError("train", "pixels", "no labelled training pixels", "check the dataset and the split")
+    unl_x = np.concatenate([unlabelled.x, train.x]) if len(unlabelled) else train.x
+    rng = np.random.default_rng([cfg.seed, 99])
+    if hasattr(model, "pretrain_loss") and cfg.pretrain_epochs > 0:
+        for ep in range(cfg.pretrain_epochs):
+            model.train()
+            total = 0.0
+            for _ in range(cfg.steps_per_epoch):
+                xb = torch.from_numpy(unl_x[rng.integers(0, len(unl_x), cfg.batch_size)])
+                opt.zero_grad()
+                loss = model.pretrain_loss(xb)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach())
+            res.history.append({"phase": "pretrain", "epoch": ep, "loss": total / cfg.steps_per_epoch})
+            if on_epoch:
+                on_epoch(res.history[-1])
+        opt = make_optimizer(model, cfg)
+    sampler = BalancedSampler(train.y, cfg.batch_size, cfg.steps_per_epoch, cfg.seed, rank, world_size)
+    ce = torch.nn.CrossEntropyLoss()
+    best, since = -1.0, 0
+    for ep in range(cfg.epochs):
+        model.train()
+        total = 0.0
+        batches = sampler.epoch(ep)
+        for bi in batches:
+            xb, yb = torch.from_numpy(train.x[bi]), torch.from_numpy(train.y[bi])
+            opt.zero_grad()
+            loss = ce(net(xb), yb)
+            if hasattr(model, "aux_loss"):
+                loss = loss + model.aux_loss(torch.from_numpy(unl_x[rng.integers(0, len(unl_x), cfg.batch_size)]))
+            loss.backward()
+            opt.step()
+            total += float(loss.detach())
+        pred = _predict_pool(model, val.x)
+        conf = np.zeros((n_classes, n_classes), np.int64)
+        np.add.at(conf, (val.y, pred), 1)
+        st = _accuracy_stats(conf)
+        rec = {"phase": "train", "epoch": ep, "loss": total / max(1, len(batches)), "val_oa": st["oa"],
+               "val_aa": st["aa"]}
+        res.history.append(rec)
+        if on_epoch:
+            on_epoch(rec)
+        score = st["aa"] if len(val) else -float(rec["loss"])
+        if score > best + 1e-6:
+            best, since = score, 0
+            res.state, res.best_epoch, res.best_val_aa = copy.deepcopy(model.state_dict()), ep, st["aa"]
+        else:
+            since += 1
+            if since >= cfg.patience:
+                break
+    model.load_state_dict(res.state)
+    model.eval()
+    res.train_s = time.perf_counter() - t0
+    return res
+
+
+# --- 6. evaluation on whole images ---------------------------------------------------------------
+
+def evaluate(images: list[LabelledImage], mnf: MNFTransform, run: Callable[[np.ndarray], np.ndarray],
+             n_classes: int, input_kind: str, patch_px: int = 1, rows: int = 32) -> dict[str, Any]:
+    """Confusion and figures over every labelled pixel (targets >= 0) of `images`. For patch
+    models the neighbourhood features come from every usable pixel of the image, as at inference."""
+    conf = np.zeros((n_classes, n_classes), np.int64)
+    for im in images:
+        feats = _image_features(im, mnf, rows)
+        lab = im.targets >= 0
+        probs = predict_features(feats, lab, run, n_classes, input_kind, patch_px)
+        pred = np.argmax(probs[lab], axis=1)
+        np.add.at(conf, (im.targets[lab].astype(np.int64), pred), 1)
+        del feats, probs
+    out = _accuracy_stats(conf)
+    out["confusion"] = conf.tolist()
+    return out
+
+
+def torch_run(model) -> Callable[[np.ndarray], np.ndarray]:
+    import torch
+
+    def run(x: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return torch.softmax(model(torch.from_numpy(np.ascontiguousarray(x, np.float32))), 1).numpy()
+    return run
+
+
+# --- 7. all of it ----------------------------------------------------------------------------------
+
+@dataclass
+class TrainResult:
+    model: Any
+    mnf: MNFTransform
+    labels: tuple[str, ...]
+    fit: FitResult
+    pools: dict[str, int]
+    mnf_s: float
+    pool_s: float
+    test: dict[str, Any] | None
+    config: TrainConfig
+
+
+def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = True, rank: int = 0,
+                world_size: int = 1, on_epoch=None, on_stage: Callable[[str], None] | None = None,
+                mnf: MNFTransform | None = None) -> TrainResult:
+    from spectralgrasp.perception.models import build_model, get_spec
+
+    spec = get_spec(cfg.model)
+    say = on_stage or (lambda s: None)
+    t0 = time.perf_counter()
+    if mnf is None:
+        say("fitting MNF on the training pixels")
+        mnf = fit_source_mnf(source, cfg)
+    t1 = time.perf_counter()
+    n_cls = len(source.labels)
+    say(f"gathering pixels ({mnf.n_components} MNF components)")
+    train, unl = gather_pool(source.images["train"], n_cls, mnf, cfg.max_train_per_class, cfg.max_unlabelled,
+                             cfg.seed, spec.input, spec.patch_px, cfg.block_rows)
+    val, _ = gather_pool(source.images.get("validation", []), n_cls, mnf, cfg.max_validation_per_class, 0,
+                         cfg.seed + 1, spec.input, spec.patch_px, cfg.block_rows) \
+        if source.images.get("validation") else (PixelPool(train.x[:0], train.y[:0]), None)
+    t2 = time.perf_counter()
+    model = build_model(cfg.model, mnf.n_components, n_cls, cfg.seed)
+    say(f"training {cfg.model} on {len(train)} pixels ({len(unl)} unlabelled), validating on {len(val)}")
+    res = fit(model, train, val, unl, cfg, n_cls, rank, world_size, on_epoch)
+    test = None
+    if evaluate_test and source.images.get("test"):
+        say("evaluating on the test split")
+        test = evaluate(source.images["test"], mnf, torch_run(model), n_cls, spec.input, spec.patch_px, cfg.block_rows)
+    return TrainResult(model, mnf, source.labels, res, {"train": len(train), "validation": len(val),
+                                                        "unlabelled": len(unl)}, t1 - t0, t2 - t1, test, cfg)
+
+
+def model_card(result: TrainResult, source: PixelSource, command: str | None = None) -> str:
+    from spectralgrasp.perception.models import get_spec
+
+    spec = get_spec(result.config.model)
+    t = result.test
+    lines = [f"# Model card: {spec.name}", "", f"- Network: {spec.summary}. Source: {spec.source}.",
+             f"- Input: {spec.input} of {result.mnf.n_components} MNF components"
+             + (f", {spec.patch_px} x {spec.patch_px} patches" if spec.input == "patch" else "")
+             + f" (MNF fitted once on the training pixels: {result.mnf.rule}; regularisation {result.mnf.regularisation:g}).",
+             f"- Labels: {', '.join(result.labels)} ({source.description.get('label', '')}).",
+             f"- Data: {source.description.get('data')}", f"- Split: {source.description.get('split')}",
+             f"- Training pixels (per-class capped draw): {result.pools}; seed {result.config.seed}; "
+             f"best epoch {result.fit.best_epoch} (validation AA {result.fit.best_val_aa:.4f}); "
+             f"training {result.fit.train_s:.1f} s + MNF {result.mnf_s:.1f} s + pixel gathering {result.pool_s:.1f} s.",
+             ]
+    if t:
+        lines.append(f"- Test split (every labelled pixel of the test images, {t['n']} pixels): OA {t['oa']:.4f} "
+                     f"(95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}, pixels treated as independent), "
+                     f"AA {t['aa']:.4f}, kappa {t['kappa']:.4f}.")
+    if command:
+        lines += ["", "Made by:", "", f"    {command}"]
+    lines += ["", "Training configuration:", "", "```", str(asdict(result.config)), "```", ""]
+    return "\n".join(lines)
+
+
+def save_result(out: str | Path, result: TrainResult, source: PixelSource, command: str | None = None,
+                rank: int = 0) -> Path | None:
+    """Write the model dir (rank 0 only; other ranks return None)."""
+    if rank != 0:
+        return None
+    from spectralgrasp.perception.models import get_spec
+    from spectralgrasp.perception.modeldir import write_model_dir
+
+    spec = get_spec(result.config.model)
+    config = {"model": spec.name, "input": spec.input, "patch_px": spec.patch_px, "source": spec.source,
+              "wavelength_nm": [float(v) for v in result.mnf.wavelength_nm], "train": asdict(result.config),
+              "data": source.description.get("data"), "split": source.description.get("split"),
+              "pools": result.pools, "best_epoch": result.fit.best_epoch, "train_s": result.fit.train_s,
+              "history": result.fit.history,
+              "test": {k: v for k, v in (result.test or {}).items()}, "command": command}
+    return write_model_dir(out, config=config, labels=result.labels, mnf=result.mnf, model=result.model,
+                           card=model_card(result, source, command))
+
+
+__all__ = ["TrainConfig", "PixelPool", "FitResult", "TrainResult", "BalancedSampler", "fit_source_mnf",
+           "gather_pool", "make_optimizer", "fit", "evaluate", "train_model", "save_result", "model_card", "torch_run"]
