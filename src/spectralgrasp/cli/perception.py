@@ -31,7 +31,8 @@ def train(
     epochs: Optional[int] = typer.Option(None, help="Maximum epochs (early stopping on validation)."),
     seed: int = typer.Option(0, help="Seed of the split, the pixel draw, the weights and the batches."),
     quick: bool = typer.Option(False, help="Small pixel pools and few epochs, for a fast run."),
-    threads: int = typer.Option(2, help="Torch threads."),
+    threads: int = typer.Option(1, help="Torch threads. The models are too small to gain from more; on the "
+                                "shared 2-core machine 2 threads made a training step 20x slower."),
 ) -> None:
     """Train a pixel classifier: labelled cubes in, a model dir (MNF, weights, ONNX, card) out."""
     import time
@@ -77,7 +78,8 @@ def train(
 @app.command()
 def classify(
     cube_file: Path = typer.Argument(..., help="Corrected cube (HDF5)."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Model dir (default: the shipped textile model)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Model dir (default: the shipped textile model "
+                                         "for the cube's band count)."),
     out: Path = typer.Option(..., "--out", "-o", help="Labels file to write (HDF5)."),
     png: Optional[Path] = typer.Option(None, help="Also write a colour label picture here."),
     mask: Optional[Path] = typer.Option(None, help="Classify only inside this mask (.npy bool H x W)."),
@@ -95,7 +97,8 @@ def classify(
 
     try:
         cube = read_cube(cube_file)
-        clf = load_classifier(model, runtime=runtime, threads=threads)
+        clf = load_classifier(model, runtime=runtime, threads=threads,
+                              n_bands=None if model else cube.reflectance.shape[2])
         m = np.load(mask) if mask else None
         t0 = time.perf_counter()
         probs = clf.predict_proba(cube, m)

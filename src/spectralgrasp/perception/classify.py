@@ -26,6 +26,7 @@ DEFAULT_RUNTIME = "onnx"
 BLOCK_ROWS = 32
 BATCH = 65536
 WAVELENGTH_TOL_NM = 0.5
+DENSE_FRACTION = 0.5
 
 
 def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int = BLOCK_ROWS) -> np.ndarray:
@@ -36,9 +37,19 @@ def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows:
     b = mnf.offset.astype(np.float32)
     for r0 in range(0, h, rows):
         m = mask[r0:r0 + rows]
-        if m.any():
-            x = spectra[r0:r0 + rows][m]
-            f = x @ a
+        frac = m.mean()
+        if frac == 0:
+            continue
+        blk = spectra[r0:r0 + rows]
+        if frac > DENSE_FRACTION:
+            # most of the block is wanted: one GEMM on the contiguous block (no gather copy), then
+            # drop the rest (their NaN spectra give NaN features, never used)
+            f = blk.reshape(-1, blk.shape[2]) @ a
+            f += b
+            f = f.reshape(blk.shape[0], w, -1)
+            out[r0:r0 + rows] = np.where(m[..., None], f, 0.0)
+        else:
+            f = blk[m] @ a
             f += b
             out[r0:r0 + rows][m] = f
     return out
@@ -112,11 +123,13 @@ class Classifier:
         return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
 
 
-def load_classifier(model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None) -> Classifier:
-    """The classifier of `model_dir`, or the shipped default textile model when None."""
-    from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, ModelDir
+def load_classifier(model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None,
+                    n_bands: int | None = None) -> Classifier:
+    """The classifier of `model_dir`, or when None the shipped default textile model: the full
+    sensor's (448 bands), or the one for `n_bands`-band cubes (e.g. 24: the quick sensor)."""
+    from spectralgrasp.perception.modeldir import ModelDir, default_model_dir
 
-    return Classifier(ModelDir.load(DEFAULT_MODEL_DIR if model_dir is None else model_dir), runtime, threads)
+    return Classifier(ModelDir.load(default_model_dir(n_bands) if model_dir is None else model_dir), runtime, threads)
 
 
 __all__ = ["Classifier", "load_classifier", "mnf_features", "patches_at", "predict_features", "DEFAULT_RUNTIME"]

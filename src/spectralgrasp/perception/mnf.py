@@ -45,32 +45,49 @@ MIN_SNR = 1.0
 
 @dataclass
 class CovarianceAccumulator:
-    """Running sum, sum of outer products and count of row vectors (float64), so statistics over
-    a dataset far larger than memory are accumulated block by block."""
+    """Running sum, sum of outer products and count of row vectors, so statistics over a dataset
+    far larger than memory are accumulated block by block. Each block's products are computed in
+    float32 (twice the speed of float64) on data shifted by the first block's mean, so the sums stay
+    small and the float32 rounding does not swamp a variance that is tiny next to the mean
+    (reflectance noise ~1e-3 on a mean ~0.5); the sums themselves are float64."""
 
     n_bands: int
     count: int = 0
+    shift: np.ndarray | None = None
     total: np.ndarray | None = None
     outer: np.ndarray | None = None
+    centred: bool = True  # False: the data is known to have zero mean (differences); no shift
 
     def add(self, x: np.ndarray) -> None:
-        x = np.asarray(x, dtype=np.float64).reshape(-1, self.n_bands)
+        x = np.asarray(x, dtype=np.float32).reshape(-1, self.n_bands)
         if x.shape[0] == 0:
             return
         if self.total is None:
+            self.shift = x.mean(axis=0, dtype=np.float64) if self.centred else np.zeros(self.n_bands)
             self.total = np.zeros(self.n_bands)
             self.outer = np.zeros((self.n_bands, self.n_bands))
+        xs = x - self.shift.astype(np.float32)
         self.count += x.shape[0]
-        self.total += x.sum(axis=0)
-        self.outer += x.T @ x
+        self.total += xs.sum(axis=0, dtype=np.float64)
+        self.outer += (xs.T @ xs).astype(np.float64)
 
     def mean_cov(self) -> tuple[np.ndarray, np.ndarray]:
         if self.count < 2 or self.total is None:
             raise FieldError("mnf", "pixels", f"need at least 2 samples to estimate a covariance, got {self.count}",
                              "give the fit more training pixels")
-        mean = self.total / self.count
-        cov = (self.outer - self.count * np.outer(mean, mean)) / (self.count - 1)
-        return mean, (cov + cov.T) / 2
+        m = self.total / self.count
+        cov = (self.outer - self.count * np.outer(m, m)) / (self.count - 1)
+        return self.shift + m, (cov + cov.T) / 2
+
+    def second_moment(self) -> np.ndarray:
+        """E[x x'] about zero (for differences, whose mean is zero by construction)."""
+        if self.count < 2 or self.total is None:
+            raise FieldError("mnf", "noise", f"need neighbouring same-class pixel pairs, got {self.count}",
+                             "give the fit larger labelled regions")
+        s, m = self.shift, self.total / self.count
+        # sum (xs + s)(xs + s)' = outer + n s m' + n m s' + n s s'
+        mom = self.outer / self.count + np.outer(s, m) + np.outer(m, s) + np.outer(s, s)
+        return (mom + mom.T) / 2
 
 
 def neighbour_differences(spectra: np.ndarray, labels: np.ndarray) -> np.ndarray:
@@ -160,11 +177,7 @@ def fit_mnf(signal: CovarianceAccumulator, noise: CovarianceAccumulator, wavelen
     `noise` accumulates the raw differences x_i - x_j; the noise covariance is half their second
     moment (the differences have zero mean by construction, so it is not subtracted)."""
     mean, s_cov = signal.mean_cov()
-    if noise.count < 2 or noise.outer is None:
-        raise FieldError("mnf", "noise", f"need neighbouring same-class pixel pairs, got {noise.count}",
-                         "give the fit larger labelled regions")
-    n_cov = noise.outer / noise.count / 2.0
-    n_cov = (n_cov + n_cov.T) / 2
+    n_cov = noise.second_moment() / 2.0
     b = mean.size
     scale = max(float(np.trace(n_cov)) / b, np.finfo(np.float64).tiny)
     n_reg = n_cov + regularisation * scale * np.eye(b)
@@ -188,7 +201,7 @@ def fit_mnf(signal: CovarianceAccumulator, noise: CovarianceAccumulator, wavelen
 def fit_mnf_image(spectra: np.ndarray, labels: np.ndarray, wavelength_nm: np.ndarray, **kw) -> MNFTransform:
     """Convenience for one labelled image in memory: (H, W, B) + (H, W) labels (>= 0 used)."""
     b = spectra.shape[-1]
-    sig, noi = CovarianceAccumulator(b), CovarianceAccumulator(b)
+    sig, noi = CovarianceAccumulator(b), CovarianceAccumulator(b, centred=False)
     x = spectra[labels >= 0]
     sig.add(x[np.all(np.isfinite(x), axis=1)])
     noi.add(neighbour_differences(spectra, labels))

@@ -34,7 +34,25 @@ from spectralgrasp.perception.mnf import MNFTransform
 FORMAT_NAME = "spectralgrasp.model_dir"
 FORMAT_VERSION = 1
 FILES = ("config.json", "labels.json", "mnf.npz", "weights.pt", "model.onnx", "README.md")
+# The shipped textile models (fibre labels, the paper's four fibres), one per simulated sensor:
+# the full PRISM sensor (871 x 512 x 448 cubes) and the quick one (`--quick`, 24 bands). How each
+# was made is in its README.md and in docs/perception-classifiers.md.
 DEFAULT_MODEL_DIR = Path(__file__).parent / "default_model"
+DEFAULT_QUICK_MODEL_DIR = Path(__file__).parent / "default_model_quick"
+
+
+def default_model_dir(n_bands: int | None = None) -> Path:
+    """The shipped model for cubes of `n_bands` bands (the full sensor's when None)."""
+    if n_bands is None:
+        return DEFAULT_MODEL_DIR
+    for d in (DEFAULT_MODEL_DIR, DEFAULT_QUICK_MODEL_DIR):
+        try:
+            if json.loads((d / "config.json").read_text()).get("n_bands") == n_bands:
+                return d
+        except (OSError, json.JSONDecodeError):
+            continue
+    raise FieldError("default model", "n_bands", f"no shipped model for {n_bands}-band cubes (the shipped ones are "
+                     "for the simulated full and quick sensors)", "train one: `spectralgrasp train --data ... -o DIR`")
 ONNX_OPSET = 17
 
 
@@ -50,11 +68,16 @@ def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
         def forward(self, x):
             return torch.softmax(self.m(x), dim=1)
 
+    import warnings
+
     net = WithSoftmax(model).eval()
     dummy = torch.zeros((2,) + tuple(input_shape))
-    torch.onnx.export(net, (dummy,), str(path), input_names=["features"], output_names=["probabilities"],
-                      dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}}, opset_version=ONNX_OPSET,
-                      dynamo=False)
+    with warnings.catch_warnings():
+        # the TorchScript exporter is deprecated in favour of torch.export; it needs no onnxscript
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(net, (dummy,), str(path), input_names=["features"], output_names=["probabilities"],
+                          dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}}, opset_version=ONNX_OPSET,
+                          dynamo=False)
 
 
 def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: tuple[str, ...], mnf: MNFTransform,
@@ -79,10 +102,12 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
         write_json(tmp / "config.json", cfg)
         write_json(tmp / "labels.json", list(labels))
         np.savez(tmp / "mnf.npz", **mnf.to_arrays())
+        from spectralgrasp.perception.models import get_spec
+
         model = model.eval()
         torch.save(model.state_dict(), tmp / "weights.pt")
         shape = (mnf.n_components,) if cfg["input"] == "spectrum" else (mnf.n_components, cfg["patch_px"], cfg["patch_px"])
-        export_onnx(model, tmp / "model.onnx", shape)
+        export_onnx(get_spec(cfg["model"]).for_inference(model, mnf.n_components), tmp / "model.onnx", shape)
         (tmp / "README.md").write_text(card)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
@@ -165,7 +190,9 @@ class ModelDir:
 
         if threads:
             torch.set_num_threads(threads)
-        model = self.torch_model()
+        from spectralgrasp.perception.models import get_spec
+
+        model = get_spec(self.config["model"]).for_inference(self.torch_model(), self.mnf.n_components)
 
         def run(x: np.ndarray) -> np.ndarray:
             with torch.inference_mode():
@@ -197,4 +224,5 @@ class ModelDir:
         return run
 
 
-__all__ = ["ModelDir", "write_model_dir", "export_onnx", "DEFAULT_MODEL_DIR", "FILES"]
+__all__ = ["ModelDir", "write_model_dir", "export_onnx", "DEFAULT_MODEL_DIR", "DEFAULT_QUICK_MODEL_DIR",
+           "default_model_dir", "FILES"]

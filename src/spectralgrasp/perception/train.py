@@ -83,7 +83,7 @@ class FitResult:
 
 def fit_source_mnf(source: PixelSource, cfg: TrainConfig) -> MNFTransform:
     b = source.n_bands
-    sig, noi = CovarianceAccumulator(b), CovarianceAccumulator(b)
+    sig, noi = CovarianceAccumulator(b), CovarianceAccumulator(b, centred=False)
     for im in source.images["train"]:
         for _, x, t in im.blocks(cfg.block_rows):
             lab = t >= 0

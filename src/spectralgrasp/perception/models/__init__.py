@@ -30,6 +30,12 @@ class ModelSpec:
     source: str  # the paper
     build: Callable[..., object]  # build(n_features, n_classes) -> torch.nn.Module
     summary: str
+    # inference_module(trained model, n_features) -> an equivalent module that runs faster (exported
+    # to ONNX and used by the torch runtime); None: the model itself
+    inference: Callable[..., object] | None = None
+
+    def for_inference(self, model, n_features: int):
+        return self.inference(model, n_features) if self.inference else model.eval()
 
 
 def _specs() -> dict[str, ModelSpec]:

@@ -1,0 +1,187 @@
+"""Experiment 4: our pixel classifier against the four published ones, same split, same machine, same run.
+
+Every model gets the same MNF transform (fitted once on the training pixels, perception/mnf.py),
+the same class-balanced pixel pools (perception/train.py, same seed), the same early-stopping rule
+on the validation split, and is scored on every labelled pixel of the test split (by physical
+sample for our datasets; the --split spec for a benchmark file). Reported per model:
+
+  oa, aa, kappa       pixel overall / average accuracy and Cohen's kappa on the test split
+  oa_ci95             Wilson interval over test pixels (treats pixels as independent: optimistic)
+  train_s             pixel gathering + training (early stopping included); the shared MNF fit is
+                      `mnf_fit_s` at the top level
+  infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
+                      default runtime (ONNX Runtime), `threads` threads; median of a few runs
+  pixels_per_s        valid pixels of that image / infer_s_per_image
+  params              trainable parameters
+
+Without --data or --cube it makes (or reuses) the standard simulated dataset in a cache folder:
+what `spectralgrasp dataset make --scenes 10 --seed 0` makes (mixed discrete and cluttered
+scenes, full-size 871 x 512 x 448 cubes, 6 / 2 / 2 scenes and 6 / 2 / 3 samples per class for
+train / validation / test). --quick uses the quick sensor and small pools (a test of the
+machinery, not a result).
+
+The PNG puts the measured table beside the paper's (its times are for a GPU and its own data;
+they are context, not targets).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spectralgrasp.util_io import atomic_path, write_json
+
+PAPER = {  # the paper's Table (Comparative Experiments): training time, inference per image, accuracy
+    "ours": {"train_h": 1.41, "infer_s": 21.0, "accuracy": 0.9802},
+    "mei2019": {"train_h": 84.0, "infer_s": 785.0, "accuracy": 0.966},
+    "li2017": {"train_h": 2.85, "infer_s": 27.6, "accuracy": 0.9852},
+    "boulch2017": {"train_h": 1.52, "infer_s": 22.1, "accuracy": 0.9867},
+}
+DEFAULT_CACHE = Path.home() / ".cache" / "spectralgrasp"
+STANDARD = {"scenes": 10, "seed": 0}
+QUICK_STANDARD = {"scenes": 5, "seed": 0}
+
+
+def standard_dataset(cache: Path | None, quick: bool, console=None) -> Path:
+    """The standard simulated dataset, made once into the cache folder and reused."""
+    from spectralgrasp.datasets.make import make_dataset
+
+    std = QUICK_STANDARD if quick else STANDARD
+    root = Path(cache) if cache else DEFAULT_CACHE
+    folder = root / (f"standard-{std['scenes']}-seed{std['seed']}" + ("-quick" if quick else ""))
+    if not (folder / "manifest.json").exists():
+        if console:
+            console.print(f"making the standard dataset in {folder} (once; reused afterwards)")
+        make_dataset(folder, n_scenes=std["scenes"], seed=std["seed"], quick=quick)
+    return folder
+
+
+def _timing_image(source) -> tuple[np.ndarray, np.ndarray, str]:
+    split = "test" if source.images.get("test") else "train"
+    im = source.images[split][0]
+    spectra = im.read_rows(0, im.shape[0])
+    return spectra, np.isfinite(spectra).all(axis=2), im.name
+
+
+def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 3.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    rows = [[n, f"{m['oa'] * 100:.2f} [{m['oa_ci95'][0] * 100:.2f}, {m['oa_ci95'][1] * 100:.2f}]",
+             f"{m['aa'] * 100:.2f}", f"{m['kappa']:.4f}", f"{m['train_s']:.0f}", f"{m['infer_s_per_image']:.2f}",
+             f"{m['pixels_per_s'] / 1e6:.3f}", f"{m['params']}"] for n, m in models.items()]
+    t = axes[0].table(cellText=rows, colLabels=["model", "OA % [95 % CI]", "AA %", "kappa", "train s",
+                                                "infer s / image", "Mpx/s", "params"], loc="center")
+    t.auto_set_font_size(False)
+    t.set_fontsize(8)
+    t.auto_set_column_width(list(range(8)))
+    t.scale(1, 1.4)
+    axes[0].set_title("measured here (CPU): " + caption, fontsize=8)
+    prow = [[n, f"{p['train_h']:.2f}", f"{p['infer_s']:.1f}", f"{p['accuracy'] * 100:.2f}"] for n, p in PAPER.items()]
+    t2 = axes[1].table(cellText=prow, colLabels=["model", "train h", "infer s / image", "accuracy %"], loc="center")
+    t2.auto_set_font_size(False)
+    t2.set_fontsize(8)
+    t2.scale(1, 1.4)
+    axes[1].set_title("paper (GPU, its own data)", fontsize=8)
+    for a in axes:
+        a.axis("off")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+
+
+def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, gt: Path | None = None,
+        split: str = "random:0.1", models: list[str] | None = None, seed: int = 0, cache: Path | None = None,
+        quick: bool = False, threads: int = 2, train_threads: int = 1, console=None) -> dict[str, Any]:
+    import torch
+
+    from spectralgrasp.bench import machine_info
+    from spectralgrasp.perception.classify import Classifier
+    from spectralgrasp.perception.models import MODEL_NAMES, get_spec
+    from spectralgrasp.perception.modeldir import ModelDir
+    from spectralgrasp.perception.pixels import labelled_image_source, open_source
+    from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, save_result, train_model
+
+    json_path = Path(json_path)
+    names = [m.strip() for m in (models or MODEL_NAMES) if m.strip()]
+    for n in names:
+        get_spec(n)
+    say = console.print if console else (lambda *a, **k: None)
+    t_start = time.perf_counter()
+    if cube is not None:
+        from spectralgrasp.datasets.loaders import load_labeled
+
+        source = labelled_image_source(load_labeled(cube, gt), split, seed)
+    else:
+        source = open_source(data if data is not None else standard_dataset(cache, quick, console))
+    cfg_of = (lambda n: TrainConfig.quick(model=n, seed=seed)) if quick else (lambda n: TrainConfig(model=n, seed=seed))
+    torch.set_num_threads(train_threads)
+    say(f"fitting MNF on the training pixels ({source.n_bands} bands)")
+    t0 = time.perf_counter()
+    mnf = fit_source_mnf(source, cfg_of("ours"))
+    mnf_s = time.perf_counter() - t0
+    spectra, mask, image_name = _timing_image(source)
+    models_dir = json_path.parent / (json_path.stem + "_models")
+    out: dict[str, dict[str, Any]] = {}
+    for n in names:
+        say(f"[{n}] training")
+        torch.set_num_threads(train_threads)
+        t0 = time.perf_counter()
+        res = train_model(source, cfg_of(n), mnf=mnf)
+        train_s = time.perf_counter() - t0
+        path = save_result(models_dir / n, res, source, f"spectralgrasp experiment classifiers (model {n})")
+        clf = Classifier(ModelDir.load(path), "onnx", threads=threads)
+        torch.set_num_threads(threads)
+        clf.predict_array(spectra, mask)  # warm-up
+        times = []
+        for _ in range(1 if quick else 3):
+            t1 = time.perf_counter()
+            clf.predict_array(spectra, mask)
+            times.append(time.perf_counter() - t1)
+        infer = statistics.median(times)
+        t = res.test or {}
+        out[n] = {"oa": t.get("oa"), "aa": t.get("aa"), "kappa": t.get("kappa"), "oa_ci95": t.get("oa_ci95"),
+                  "train_s": train_s, "infer_s_per_image": infer, "pixels_per_s": float(mask.sum()) / infer,
+                  "params": int(sum(p.numel() for p in res.model.parameters())), "best_epoch": res.fit.best_epoch,
+                  "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
+                  "test_pixels": t.get("n"), "per_class_accuracy": t.get("per_class_accuracy"),
+                  "confusion": t.get("confusion"), "source": get_spec(n).source}
+        say(f"[{n}] OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
+            f"{infer:.2f} s / image")
+    best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
+    summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
+                   "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
+    if "ours" in out and "li2017" in out:
+        summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
+        summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]
+    result = {
+        "experiment": "classifiers", "quick": bool(quick),
+        "data": source.description.get("data"), "split": source.description.get("split"),
+        "labels": list(source.labels), "seed": seed,
+        "image": {"name": image_name, "shape": list(spectra.shape), "valid_pixels": int(mask.sum()),
+                  "bands": int(spectra.shape[2])},
+        "mnf": {"n_components": mnf.n_components, "rule": mnf.rule, "regularisation": mnf.regularisation},
+        "mnf_fit_s": mnf_s, "machine": dict(machine_info(), torch_threads_train=train_threads,
+                                            inference_threads=threads),
+        "models": out, "summary": summary, "paper": PAPER,
+        "notes": "All models on the same MNF features and pools; times on a shared CPU, not the paper's GPU. "
+                 "The paper's figures are context, not targets; nothing was tuned to them or to the test split.",
+        "runtime_s": time.perf_counter() - t_start,
+    }
+    write_json(json_path, result)
+    d = result["data"] or {}
+    caption = (f"{d.get('kind')} {d.get('path', '')}, split {result['split'].get('kind') if result['split'] else ''}, "
+               f"seed {seed}, image {spectra.shape[0]}x{spectra.shape[1]}x{spectra.shape[2]}")
+    _figure(json_path.with_suffix(".png"), out, caption)
+    return result
+
+
+__all__ = ["run", "standard_dataset", "PAPER"]

@@ -1,0 +1,37 @@
+"""`classify` on the command line with a trained model dir; `train` errors name the problem."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+from typer.testing import CliRunner
+
+from spectralgrasp.cli.main import app
+from spectralgrasp.datasets.make import read_manifest
+
+runner = CliRunner()
+
+
+def test_classify_command_writes_probabilities_and_png(tiny_model, tiny_dataset, tmp_path):
+    scene = read_manifest(tiny_dataset)["splits"]["test"][0]
+    out, png = tmp_path / "labels.h5", tmp_path / "labels.png"
+    res = runner.invoke(app, ["classify", str(tiny_dataset / scene / "cube.h5"), "--model", str(tiny_model[0]),
+                              "-o", str(out), "--png", str(png), "--threads", "1"])
+    assert res.exit_code == 0, res.output
+    assert "pixels classified" in res.output and png.stat().st_size > 0
+    with h5py.File(out) as h5:
+        p = h5["probabilities"][()]
+        m = h5["mask"][()]
+        assert p.shape[2] == 4 and np.isnan(p[~m]).all() and np.allclose(p[m].sum(-1), 1, atol=1e-5)
+
+
+def test_classify_refuses_a_cube_of_another_camera(tiny_dataset, tmp_path):
+    scene = read_manifest(tiny_dataset)["splits"]["test"][0]
+    res = runner.invoke(app, ["classify", str(tiny_dataset / scene / "cube.h5"), "-o", str(tmp_path / "x.h5")])
+    # the shipped default model is for the full 448-band sensor; the tiny cube has 16 bands
+    assert res.exit_code == 2 and "n_bands" in res.output
+
+
+def test_train_refuses_a_folder_without_data(tmp_path):
+    res = runner.invoke(app, ["train", "--data", str(tmp_path), "-o", str(tmp_path / "m")])
+    assert res.exit_code == 2 and "error" in res.output

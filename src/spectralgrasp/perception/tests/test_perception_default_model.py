@@ -1,0 +1,54 @@
+"""The shipped default textile models load and classify freshly generated, unseen scenes.
+
+Fresh: a new dataset plan (seed 2024, not the seed the models were trained on) draws new physical
+samples; a test-split scene of it is simulated and scored on its labelled pixels (fibre labels;
+background and invalid pixels not counted). Bounds stated here, below what the model cards report
+on their own test splits (quick 0.70, full 0.85) to leave room for scene-to-scene spread.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from spectralgrasp.perception.classify import load_classifier
+from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, DEFAULT_QUICK_MODEL_DIR, ModelDir
+
+QUICK_BOUND = 0.70
+FULL_BOUND = 0.85
+
+
+def _fresh_scene_oa(quick: bool) -> float:
+    from spectralgrasp.datasets.make import generate_scene, plan_dataset
+    from spectralgrasp.world import materials
+
+    plan = plan_dataset(n_scenes=3, seed=2024)
+    rec, _ = generate_scene(plan, plan.scene_splits.index("test"), quick=quick, rgb=False)
+    cube = rec.cube
+    clf = load_classifier(n_bands=cube.reflectance.shape[2], threads=1)
+    probs = clf.predict_proba(cube)
+    cls = rec.ground_truth.class_id
+    fibre = np.array([clf.labels.index(n.split("/")[0]) if n.split("/")[0] in clf.labels else -1
+                      for n in materials.CLASS_NAMES])
+    lab = cube.valid & (cls >= 0)
+    truth = fibre[cls[lab]]
+    pred = probs.label_image()[lab]
+    assert (truth >= 0).all()
+    return float(np.mean(pred == truth))
+
+
+def test_default_models_load_and_are_small():
+    for d, bands in ((DEFAULT_MODEL_DIR, 448), (DEFAULT_QUICK_MODEL_DIR, 24)):
+        md = ModelDir.load(d)
+        assert md.labels == ("linen", "wool", "silk", "acetate") and md.config["n_bands"] == bands
+        assert sum(f.stat().st_size for f in d.iterdir()) < 1_000_000
+    assert load_classifier().model_dir.path == DEFAULT_MODEL_DIR
+
+
+def test_default_quick_model_scores_on_a_fresh_scene():
+    assert _fresh_scene_oa(quick=True) > QUICK_BOUND
+
+
+@pytest.mark.slow
+def test_default_full_model_scores_on_a_fresh_full_size_scene():
+    assert _fresh_scene_oa(quick=False) > FULL_BOUND

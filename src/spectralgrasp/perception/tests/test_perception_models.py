@@ -1,0 +1,63 @@
+"""Every model: learns a tiny synthetic problem, exports to ONNX with the same probabilities, is seeded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from spectralgrasp.perception.models import MODEL_NAMES, build_model, get_spec
+from spectralgrasp.perception.modeldir import export_onnx
+from spectralgrasp.perception.train import PixelPool, TrainConfig, fit
+
+K, C = 12, 3
+
+
+def _problem(input_kind: str, patch_px: int, n: int = 240, seed: int = 0):
+    """Three classes with different mean feature profiles and noise; patches repeat the centre
+    pixel's class with a little spatial noise."""
+    rng = np.random.default_rng(seed)
+    y = np.repeat(np.arange(C), n // C)
+    means = rng.normal(0, 1.0, (C, K))
+    x = means[y] + rng.normal(0, 0.5, (y.size, K))
+    if input_kind == "patch":
+        x = x[:, :, None, None] + rng.normal(0, 0.2, (y.size, K, patch_px, patch_px))
+    return PixelPool(x.astype(np.float32), y.astype(np.int64))
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_model_overfits_tiny_problem_and_onnx_matches_torch(name, tmp_path):
+    torch.set_num_threads(1)
+    spec = get_spec(name)
+    pool = _problem(spec.input, spec.patch_px)
+    cfg = TrainConfig(model=name, epochs=25, patience=25, steps_per_epoch=10, batch_size=64, lr=5e-3,
+                      pretrain_epochs=2, weight_decay=0.0)
+    model = build_model(name, K, C, seed=0)
+    res = fit(model, pool, pool, PixelPool(pool.x[:0], pool.y[:0]), cfg, C)
+    with torch.inference_mode():
+        pred = model(torch.from_numpy(pool.x)).argmax(1).numpy()
+    assert np.mean(pred == pool.y) >= 0.97, (name, res.history[-1])
+    # ONNX export: same probabilities as torch
+    import onnxruntime as ort
+
+    path = tmp_path / "m.onnx"
+    export_onnx(spec.for_inference(model, K), path, pool.x.shape[1:])
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    p_onnx = sess.run(None, {"features": pool.x[:50]})[0]
+    with torch.inference_mode():
+        p_torch = torch.softmax(model(torch.from_numpy(pool.x[:50])), 1).numpy()
+    np.testing.assert_allclose(p_onnx, p_torch, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_same_seed_same_initial_weights_and_training(name):
+    torch.set_num_threads(1)
+    spec = get_spec(name)
+    pool = _problem(spec.input, spec.patch_px, n=60)
+    cfg = TrainConfig(model=name, epochs=2, patience=5, steps_per_epoch=3, batch_size=16, pretrain_epochs=1)
+    states = []
+    for _ in range(2):
+        m = build_model(name, K, C, seed=4)
+        fit(m, pool, pool, PixelPool(pool.x[:0], pool.y[:0]), cfg, C)
+        states.append(m.state_dict())
+    assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
