@@ -34,16 +34,27 @@ def train(
     threads: int = typer.Option(1, help="Torch threads. The models are too small to gain from more; on the "
                                 "shared 2-core machine 2 threads made a training step 20x slower."),
 ) -> None:
-    """Train a pixel classifier: labelled cubes in, a model dir (MNF, weights, ONNX, card) out."""
+    """Train a pixel classifier: labelled cubes in, a model dir (MNF, weights, ONNX, card) out.
+
+    Runs unchanged under `torchrun --nproc_per_node N` (DDP, docs/cluster.md): --threads is then
+    per process, and only rank 0 shows progress and writes the model dir."""
     import time
 
     import torch
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from spectralgrasp.cluster import ddp
     from spectralgrasp.perception.pixels import open_source
     from spectralgrasp.perception.train import TrainConfig, save_result, train_model
 
     torch.set_num_threads(threads)
+    try:
+        ctx = ddp.init_distributed()
+    except (RuntimeError, ValueError) as e:
+        _fail(SpectralGraspError(f"torchrun: cannot join the process group ({e})"))
+    dist_kw = {"rank": ctx.rank, "world_size": ctx.world_size, "evaluate_test": ctx.is_writer,
+               "wrap": lambda m: ddp.wrap_model(m, ctx), "sync": lambda v: ddp.all_reduce_mean(v, ctx)} \
+        if ctx.distributed else {}
     kw = {"model": model, "seed": seed}
     if epochs is not None:
         kw["epochs"] = epochs
@@ -52,7 +63,7 @@ def train(
     try:
         source = open_source(data, split, seed, gt)
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      TimeElapsedColumn(), console=console, transient=False) as progress:
+                      TimeElapsedColumn(), console=console, transient=False, disable=not ctx.is_writer) as progress:
             task = progress.add_task(f"{model}: preparing", total=cfg.epochs + (cfg.pretrain_epochs if model == "mei2019" else 0))
 
             def on_epoch(h):
@@ -62,17 +73,25 @@ def train(
                 progress.update(task, advance=1, description=desc)
 
             result = train_model(source, cfg, on_epoch=on_epoch,
-                                 on_stage=lambda s: progress.update(task, description=f"{model}: {s}"))
+                                 on_stage=lambda s: progress.update(task, description=f"{model}: {s}"), **dist_kw)
             progress.update(task, completed=progress.tasks[0].total)
-        save_result(out, result, source, _command_line())
+        command = _command_line()
+        if ctx.distributed:
+            command = f"torchrun (world size {ctx.world_size}, {ctx.backend}) " + command
+        save_result(out, result, source, command, rank=ctx.rank)
     except (SpectralGraspError, ValueError, OSError) as e:
         _fail(e)
+    finally:
+        ddp.shutdown(ctx)
+    if not ctx.is_writer:
+        return
     t = result.test
     msg = f"wrote {out}: {model}, {result.mnf.n_components} MNF components, best epoch {result.fit.best_epoch}"
     if t:
         msg += (f"; test OA {t['oa']:.4f} (95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}), AA {t['aa']:.4f}, "
                 f"kappa {t['kappa']:.4f} over {t['n']} pixels")
-    typer.echo(msg + f"; {time.perf_counter() - t0:.1f} s")
+    procs = f" on {ctx.world_size} processes" if ctx.distributed else ""
+    typer.echo(msg + f"; {time.perf_counter() - t0:.1f} s{procs}")
 
 
 @app.command()

@@ -223,9 +223,18 @@ def _predict_pool(model, x: np.ndarray, batch: int = 8192) -> np.ndarray:
 
 def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: TrainConfig,
         n_classes: int, rank: int = 0, world_size: int = 1,
-        on_epoch: Callable[[dict[str, float]], None] | None = None, wrap=None) -> FitResult:
+        on_epoch: Callable[[dict[str, float]], None] | None = None, wrap=None,
+        sync: Callable[[float], float] | None = None) -> FitResult:
     """Train `model` in place; returns the best epoch's state. `wrap(model)` (e.g. DDP) is applied
-    for the forward/backward passes; hooks are called on the bare model."""
+    for the forward/backward passes; hooks are called on the bare model. `sync(value)` makes the
+    ranks of a distributed run agree on the validation score (their mean), so all stop at the same
+    epoch: each rank's BatchNorm running statistics are its own, so the scores can differ.
+
+    `cfg.batch_size` is the global batch: with `world_size` ranks each takes 1/world_size of it
+    (the sampler gives rank r every world_size-th index of the epoch's sequence, so at every step
+    the ranks together hold exactly the pixels of the one-process batch) and DDP averages the
+    gradients, so N processes take the same optimiser steps on the same pixels as one process;
+    only BatchNorm's batch statistics (per rank, over B/N pixels) differ."""
     import torch
 
     torch.manual_seed(cfg.seed)
@@ -252,7 +261,10 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
             if on_epoch:
                 on_epoch(res.history[-1])
         opt = make_optimizer(model, cfg)
-    sampler = BalancedSampler(train.y, cfg.batch_size, cfg.steps_per_epoch, cfg.seed, rank, world_size)
+    if cfg.batch_size % world_size:
+        raise FieldError("train", "batch_size", f"{cfg.batch_size} is not divisible by the {world_size} processes",
+                         "use a process count that divides the batch size")
+    sampler = BalancedSampler(train.y, cfg.batch_size // world_size, cfg.steps_per_epoch, cfg.seed, rank, world_size)
     ce = torch.nn.CrossEntropyLoss()
     best, since = -1.0, 0
     for ep in range(cfg.epochs):
@@ -278,6 +290,8 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
         if on_epoch:
             on_epoch(rec)
         score = st["aa"] if len(val) else -float(rec["loss"])
+        if sync is not None:
+            score = sync(score)
         if score > best + 1e-6:
             best, since = score, 0
             res.state, res.best_epoch, res.best_val_aa = copy.deepcopy(model.state_dict()), ep, st["aa"]
@@ -336,7 +350,7 @@ class TrainResult:
 
 def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = True, rank: int = 0,
                 world_size: int = 1, on_epoch=None, on_stage: Callable[[str], None] | None = None,
-                mnf: MNFTransform | None = None) -> TrainResult:
+                mnf: MNFTransform | None = None, wrap=None, sync: Callable[[float], float] | None = None) -> TrainResult:
     from spectralgrasp.perception.models import build_model, get_spec
 
     spec = get_spec(cfg.model)
@@ -356,7 +370,7 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
     t2 = time.perf_counter()
     model = build_model(cfg.model, mnf.n_components, n_cls, cfg.seed)
     say(f"training {cfg.model} on {len(train)} pixels ({len(unl)} unlabelled), validating on {len(val)}")
-    res = fit(model, train, val, unl, cfg, n_cls, rank, world_size, on_epoch)
+    res = fit(model, train, val, unl, cfg, n_cls, rank, world_size, on_epoch, wrap=wrap, sync=sync)
     test = None
     if evaluate_test and source.images.get("test"):
         say("evaluating on the test split")

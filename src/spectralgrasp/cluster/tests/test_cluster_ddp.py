@@ -64,6 +64,20 @@ def test_without_torchrun_every_helper_is_a_no_op(monkeypatch):
     ddp.shutdown(ctx)
 
 
+def test_two_ranks_together_take_exactly_the_one_process_batch():
+    """What `perception.train.fit` relies on when it gives each of N ranks batch_size / N."""
+    import numpy as np
+
+    from spectralgrasp.perception.train import BalancedSampler
+
+    y = np.repeat(np.arange(4), [50, 30, 20, 10])
+    one = BalancedSampler(y, 64, 5, seed=3).epoch(2)
+    ranks = [BalancedSampler(y, 32, 5, seed=3, rank=r, world_size=2).epoch(2) for r in (0, 1)]
+    assert len(one) == len(ranks[0]) == len(ranks[1]) == 5  # the same number of optimiser steps
+    for step in range(5):
+        np.testing.assert_array_equal(np.sort(np.concatenate([ranks[0][step], ranks[1][step]])), np.sort(one[step]))
+
+
 @pytest.mark.slow
 def test_two_gloo_processes_keep_identical_replicas_and_split_the_data(tmp_path):
     script = tmp_path / "train_toy.py"
