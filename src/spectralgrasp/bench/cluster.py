@@ -110,3 +110,59 @@ def dataset_generate_parallel(n_scenes: int = 8, quick: bool = True, workers: tu
         w = max(by_w)
         out[f"fan_out_speedup_{w}_vs_1_workers"] = by_w[1]["fan_out_s_per_scene"] / by_w[w]["fan_out_s_per_scene"]
     return out
+
+
+def _train_cmd(processes: int) -> list[str]:
+    import sys
+
+    exe = str(Path(sys.executable).with_name("spectralgrasp"))
+    if processes == 1:
+        return [exe]
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(processes), exe]
+
+
+@benchmark("train_ddp")
+def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int = 0) -> dict[str, Any]:
+    """`spectralgrasp train --quick` (ours) on a quick-sensor dataset of `n_scenes` simulated scenes,
+    as one process and under `torchrun --standalone --nproc_per_node N` (gloo, 1 torch thread per
+    process). Timed: the whole command (wall_s: start-up, MNF, pixel pools, training, rank 0's test
+    evaluation and model dir) and the training loop alone (fit_s, rank 0's `train_s`)."""
+    import json
+    import subprocess
+
+    from spectralgrasp.datasets.make import make_dataset
+
+    root = Path(tempfile.mkdtemp(prefix="sg-bench-ddp-"))
+    try:
+        make_dataset(root / "ds", n_scenes=n_scenes, seed=seed, quick=True, rgb=False)
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+            env.pop(k, None)
+        runs = []
+        for n in processes:
+            out = root / f"model{n}"
+            load0 = _load()
+            t0 = time.perf_counter()
+            r = subprocess.run(_train_cmd(n) + ["train", "--data", str(root / "ds"), "-o", str(out), "--quick",
+                                                "--seed", str(seed), "--threads", "1"],
+                               env=env, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if r.returncode != 0:
+                raise RuntimeError(f"train with {n} processes failed:\n{r.stderr[-3000:]}")
+            cfg = json.loads((out / "config.json").read_text())
+            runs.append({"processes": n, "wall_s": wall, "fit_s": cfg["train_s"], "test_oa": cfg["test"]["oa"],
+                         "best_epoch": cfg["best_epoch"], "epochs_run": sum(h["phase"] == "train" for h in cfg["history"]),
+                         "load_avg_1min": [load0, _load()]})
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    base = runs[0]
+    out_d: dict[str, Any] = {"n_scenes": n_scenes, "model": "ours", "quick": True, "cores": os.cpu_count(),
+                             "configs": runs, "median_s": runs[-1]["wall_s"], "min_s": runs[-1]["wall_s"],
+                             "max_s": runs[-1]["wall_s"], "runs": 1}
+    for r in runs[1:]:
+        out_d[f"wall_speedup_{r['processes']}_vs_1"] = base["wall_s"] / r["wall_s"]
+        out_d[f"fit_speedup_{r['processes']}_vs_1"] = base["fit_s"] / r["fit_s"]
+        # per epoch: early stopping may end the runs after different epoch counts
+        out_d[f"fit_per_epoch_speedup_{r['processes']}_vs_1"] = (base["fit_s"] / base["epochs_run"]) / \
+            (r["fit_s"] / r["epochs_run"])
+    return out_d

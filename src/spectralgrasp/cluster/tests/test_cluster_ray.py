@@ -1,9 +1,11 @@
-"""`dataset make --ray` on a real local Ray cluster (`ray start --head` on loopback, 2 worker slots,
-stopped at the end): the same bytes as the in-process run, a failed scene reported with nothing
-written, a crashed worker retried. Quick-camera scenes; ~1-2 min on 2 shared cores, hence slow."""
+"""`dataset make --ray` and `classify-batch --ray` on a real local Ray cluster (`ray start --head` on
+loopback, 2 worker slots, stopped at the end): the same bytes as the in-process run, a failed scene
+reported with nothing written, a crashed worker retried. Quick-camera scenes; ~3 min on 2 shared
+cores, hence slow."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -105,3 +107,25 @@ def test_crashed_worker_is_retried(ray_cluster, in_process, tmp_path):
     assert [d for d, _, _ in seen] == [1, 2, 3] and {t for _, t, _ in seen} == {3}
     assert [s for _, _, s in seen] == ["scene_0000", "scene_0001", "scene_0002"]  # references first; 2 retried last
     assert not list(out.glob(".scene_*"))  # the dead worker's staging folder is gone
+
+
+def test_classify_batch_on_ray_is_identical_to_in_process(ray_cluster, in_process, tmp_path):
+    """The in-process dataset's quick cubes, the shipped quick-sensor model, ONNX Runtime with one
+    thread in both runs (a Ray task gets one CPU): the same probabilities files, byte for byte."""
+    from typer.testing import CliRunner
+
+    from spectralgrasp.cli.main import app
+    from spectralgrasp.cluster.perception import classify_batch
+
+    single, manifest = in_process
+    local = classify_batch(single, tmp_path / "local", threads=1)
+    r = CliRunner().invoke(app, ["classify-batch", str(single), "-o", str(tmp_path / "ray"), "--ray", ray_cluster])
+    assert r.exit_code == 0, r.output
+    assert f"classify-batch: {N_SCENES} cubes, ray" in r.output and "wrote 3 probabilities files" in r.output
+    on_ray = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert [c["cube"] for c in on_ray["cubes"]] == [c["cube"] for c in local["cubes"]] == \
+        [s["files"]["cube"] for s in manifest["scenes"]]
+    for row in local["cubes"]:
+        rel = Path(row["cube"]).with_name("cube.classes.h5")
+        assert (tmp_path / "ray" / rel).read_bytes() == (tmp_path / "local" / rel).read_bytes(), rel
+    assert all(c["pixels"] > 0 for c in on_ray["cubes"])
