@@ -4,8 +4,14 @@
                    head (`LocalRayHead`) for tests and benchmarks
   datasets.py      `dataset make --ray`: one Ray task per scene, each writing its own scene folder
                    into the build folder; the manifest is assembled by the driver at the end
+  perception.py    `classify-batch`: every cube of a folder classified, in-process or one Ray task
+                   per cube
+  ddp.py           what `spectralgrasp train` needs to run under torchrun (DDP, gloo / nccl)
 
-Nothing here changes what is computed: a scene made by a Ray task is byte-for-byte the scene the
-in-process `datasets.make.make_dataset` writes for the same seed (tests/test_ray_dataset.py).
-Ray is imported inside the functions, so importing this package costs nothing.
+Nothing here changes what is computed: a scene or a probabilities file made by a Ray task is
+byte-for-byte the one the in-process run writes (tests/test_cluster_ray.py), and a model trained
+on N processes takes the one-process optimiser steps on the same pixels, up to BatchNorm's
+per-rank batch statistics (tests/test_cluster_train_ddp.py).
+Ray and torch are imported inside the functions, so importing this package costs nothing.
+See docs/cluster.md.
 """
