@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
+from typing import Optional
 
 import typer
+from rich.console import Console
 
 from spectralgrasp.cli.common import _fail, hw_app
 from spectralgrasp.errors import SpectralGraspError
@@ -37,3 +40,39 @@ def suction(
     except SpectralGraspError as e:
         _fail(e)
     typer.echo(f"{cup.device}: coil is {'ON' if active else 'OFF'} (read back)")
+
+
+@hw_app.command("check")
+def check(
+    config: Path = typer.Argument(..., help="Hardware configuration (TOML; see docs/hardware.md)."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the reports here."),
+) -> None:
+    """Connect to each configured device (simulated ones too) and report model, firmware, latency.
+
+    Exit status: 0 all reachable, 1 some device not reachable, 2 the configuration is invalid."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from spectralgrasp.devices.check import check_devices
+    from spectralgrasp.devices.config import load_config
+    from spectralgrasp.util_io import write_json
+
+    _quiet_pymodbus()
+    try:
+        cfg = load_config(config)
+    except SpectralGraspError as e:
+        _fail(e)
+    reports = check_devices(cfg)
+    table = Table(title=f"hardware check: {config}")
+    for col in ("device", "kind", "where", "reachable", "model", "firmware", "latency", "found"):
+        table.add_column(col)
+    for r in reports:
+        ok = {True: "[green]yes[/]", False: "[bold red]NO[/]", None: "-"}[r.reachable]
+        lat = f"{r.latency_ms:.3f} ms" if r.latency_ms is not None else ""
+        table.add_row(r.section, r.kind, escape(r.target), ok, escape(r.model), escape(r.firmware), lat,
+                      escape(r.error or r.detail))
+    Console(width=200).print(table)
+    if json_path:
+        write_json(json_path, {"config": str(config), "devices": [r.to_dict() for r in reports]})
+    if any(r.reachable is False for r in reports):
+        raise typer.Exit(1)

@@ -280,6 +280,15 @@ class AravisLineCamera:
                 continue
         return {k: str(v) for k, v in info.items() if v is not None}
 
+    def read_line_rate_hz(self) -> float:
+        """The camera's line rate as it reports it now (one register read over the control channel)."""
+        cam = self._need_camera()
+        try:
+            return float(cam.get_frame_rate())
+        except Exception as e:
+            raise DeviceError(self.device, f"cannot read the line rate: {_gerror(e)}",
+                              "check the link; connect() again") from None
+
     def _to_frame(self, buf) -> Frame:
         h, w = self._shape
         fmt_ok = buf.get_image_width() == w and buf.get_image_height() == h

@@ -1,0 +1,194 @@
+"""Build the drivers a hardware configuration names, and check each device: `spectralgrasp hw check`.
+
+For each device the check connects, asks it who it is (model, firmware, where the protocol has a
+way to say so), times a few request/reply round trips that reach the device itself (the median is
+the latency reported), reads one harmless value (a frame, the encoder angle, the coil state) and
+disconnects. It never moves the prism or switches the valve. Simulated devices go through the same
+calls, so a configuration can be tried before the hardware is there.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any, Callable
+
+import numpy as np
+
+from spectralgrasp.devices.config import DeviceConfig, HardwareConfig
+from spectralgrasp.errors import SpectralGraspError
+
+LATENCY_SAMPLES = 5
+
+
+@dataclass(frozen=True)
+class DeviceReport:
+    section: str  # camera, servo, suction, robot
+    kind: str  # sim, aravis, tcp, modbus
+    target: str  # where it was looked for
+    reachable: bool | None  # None: not checked here (said why in detail)
+    model: str = ""
+    firmware: str = ""
+    latency_ms: float | None = None  # median request/reply round trip
+    detail: str = ""
+    error: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _package_version() -> str:
+    try:
+        return version("spectralgrasp")
+    except PackageNotFoundError:  # running from a source tree without metadata
+        return "source"
+
+
+def make_sim_prism(camera: DeviceConfig):
+    """The simulated PRISM of a `camera.kind = "sim"` section, looking at a flat grey panel."""
+    from spectralgrasp.devices.sim_prism import SimulatedPrism
+    from spectralgrasp.sim.rig import QUICK, as_built
+    from spectralgrasp.sim.targets import FlatPanel
+
+    rig = as_built()
+    if camera.get("quick"):
+        rig = rig.with_camera(QUICK)
+    return SimulatedPrism(FlatPanel(reflectance=0.5), rig=rig, seed=int(camera.get("seed") or 0))
+
+
+def camera_wavelengths_nm(cfg: DeviceConfig) -> np.ndarray:
+    if cfg.get("wavelength_nm") is not None:
+        return np.asarray(cfg.get("wavelength_nm"), dtype=np.float64)
+    first, last = cfg.get("wavelength_range_nm")
+    return np.linspace(float(first), float(last), int(cfg.get("region")[3]))
+
+
+def open_device(cfg: DeviceConfig, sim_prism=None):
+    """The driver object for one validated section (not connected). Sim camera/servo come from
+    `sim_prism` (one SimulatedPrism for both; made here if not given)."""
+    if cfg.section in ("camera", "servo") and cfg.kind == "sim":
+        prism = sim_prism if sim_prism is not None else make_sim_prism(cfg)
+        return prism.camera if cfg.section == "camera" else prism.servo
+    if (cfg.section, cfg.kind) == ("camera", "aravis"):
+        from spectralgrasp.devices.camera_aravis import AravisLineCamera
+
+        region = cfg.get("region")
+        return AravisLineCamera(cfg.get("device"), wavelength_nm=camera_wavelengths_nm(cfg),
+                                pixel_format=cfg.get("pixel_format"), region=tuple(region) if region else None,
+                                timestamp=cfg.get("timestamp"), timestamp_offset_s=float(cfg.get("timestamp_offset_s")),
+                                saturation_dn=cfg.get("saturation_dn"))
+    if (cfg.section, cfg.kind) == ("servo", "tcp"):
+        from spectralgrasp.devices.servo_tcp import TcpScanServo
+
+        return TcpScanServo(cfg.get("host"), cfg.get("port"), timeout_s=float(cfg.get("timeout_s")))
+    if (cfg.section, cfg.kind) == ("suction", "modbus"):
+        from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
+
+        return ModbusSuctionCup(cfg.get("url"), device_id=cfg.get("device_id"), coil=cfg.get("coil"),
+                                timeout_s=float(cfg.get("timeout_s")), retries=cfg.get("retries"))
+    if (cfg.section, cfg.kind) == ("suction", "sim"):
+        from spectralgrasp.devices.sim_suction import SimulatedSuctionCup
+
+        return SimulatedSuctionCup()
+    raise ValueError(f"no driver for {cfg.section}.kind = {cfg.kind!r}")  # config validation rules this out
+
+
+def _target(cfg: DeviceConfig) -> str:
+    s = cfg.settings
+    if cfg.kind == "sim":
+        return "simulator"
+    if cfg.kind == "aravis":
+        return s.get("device") or "(first camera found)"
+    if cfg.kind == "modbus":
+        return f"{s['url']} id {s['device_id']} coil {s['coil']}"
+    return f"{s.get('host')}:{s.get('port')}"
+
+
+def _latency_ms(call: Callable[[], Any]) -> float:
+    times = []
+    for _ in range(LATENCY_SAMPLES):
+        t0 = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def _check_camera(cfg: DeviceConfig, cam) -> dict[str, Any]:
+    cam.connect()
+    try:
+        if cfg.kind == "sim":
+            model, firmware = f"simulated PRISM camera: {cam.rig.camera.name}", f"spectralgrasp {_package_version()}"
+            latency = _latency_ms(lambda: cam.width_px)
+        else:
+            info = cam.identify()
+            model = " ".join(v for v in (info.get("vendor"), info.get("model")) if v)
+            model += f" (serial {info['serial']})" if info.get("serial") else ""
+            firmware = info.get("firmware", "")
+            latency = _latency_ms(cam.read_line_rate_hz)
+        # The simulator knows the exposure that fills its sensor; for a real camera 2 ms is a guess that
+        # only has to give a frame (the detail line shows how full it is).
+        cam.configure(exposure_s=float(getattr(cam, "default_exposure_s", 0.002)), line_rate_hz=100.0)
+        cam.start()
+        try:
+            frame = cam.grab(2.0)
+        finally:
+            cam.stop()
+        wl = np.asarray(cam.wavelength_nm)
+        detail = (f"frame {frame.data.shape[0]} bands x {frame.data.shape[1]} px, {wl[0]:.0f}-{wl[-1]:.0f} nm, "
+                  f"max {int(frame.data.max())} of {cam.saturation_dn} DN")
+    finally:
+        cam.disconnect()
+    return {"model": model, "firmware": firmware, "latency_ms": latency, "detail": detail}
+
+
+def _check_servo(cfg: DeviceConfig, servo) -> dict[str, Any]:
+    servo.connect()
+    try:
+        if cfg.kind == "sim":
+            model, firmware = "simulated PRISM servo + encoder", f"spectralgrasp {_package_version()}"
+            latency = _latency_ms(servo.read_angle)
+            detail = f"encoder at {servo.read_angle().angle_rad:.5f} rad"
+        else:
+            from spectralgrasp.devices.servo_tcp import PROTOCOL
+
+            model, firmware = f"{PROTOCOL} controller", "not reported by SGSERVO/1"
+            latency = _latency_ms(servo.controller_time_s)
+            detail = f"encoder at {servo.read_angle().angle_rad:.5f} rad, streaming at {servo.stream_rate_hz:g} Hz"
+    finally:
+        servo.disconnect()
+    return {"model": model, "firmware": firmware, "latency_ms": latency, "detail": detail}
+
+
+def _check_suction(cfg: DeviceConfig, cup) -> dict[str, Any]:
+    cup.connect()
+    try:
+        info = cup.identify()
+        model = " ".join(v for v in (info.get("vendor"), info.get("product_code")) if v) or \
+            "relay board (does not report its identity: Modbus function 43 unsupported)"
+        firmware = info.get("revision", "")
+        latency = _latency_ms(cup.is_active)
+        detail = f"coil is {'ON' if cup.is_active() else 'OFF'} (left as it was)"
+    finally:
+        cup.disconnect()
+    return {"model": model, "firmware": firmware, "latency_ms": latency, "detail": detail}
+
+
+def check_device(cfg: DeviceConfig, sim_prism=None) -> DeviceReport:
+    """Connect to one device and report; a failure is reported (with its fix), not raised."""
+    target = _target(cfg)
+    if cfg.section == "robot":
+        return DeviceReport("robot", cfg.kind, target, None, detail="the simulated arm is built by the sorting "
+                            "cell from its scene; nothing to connect to")
+    try:
+        dev = open_device(cfg, sim_prism)
+        found = {"camera": _check_camera, "servo": _check_servo, "suction": _check_suction}[cfg.section](cfg, dev)
+    except SpectralGraspError as e:
+        return DeviceReport(cfg.section, cfg.kind, target, False, error=str(e))
+    return DeviceReport(cfg.section, cfg.kind, target, True, **found)
+
+
+def check_devices(config: HardwareConfig) -> list[DeviceReport]:
+    prism = make_sim_prism(config.camera) if config.camera.kind == "sim" else None
+    return [check_device(d, prism) for d in config.devices()]
