@@ -134,12 +134,6 @@ def test_identity_and_refusals(fake_camera):
         _camera(fake_camera, pixel_format="Mono12").connect()
 
 
-@needs_aravis
-def test_no_camera_there():
-    with pytest.raises(DeviceError, match="cannot open.*arv-tool-0.8"):
-        AravisLineCamera("192.0.2.1", wavelength_nm=WL).connect()  # TEST-NET-1: nobody there
-
-
 def test_frame_id_unwrap():
     assert unwrap_frame_id(7, None, None) == 7
     assert unwrap_frame_id(65535, 65534, 100) == 101
@@ -179,15 +173,17 @@ def test_acquire_scan_with_the_aravis_camera_and_the_tcp_servo(fake_camera):
     config = AcquisitionConfig(speed_rpm=3.0, exposure_s=0.003, n_dark=4, n_white=4, white_mode="static")
     with FakeServoServer(lifetime_s=60.0) as srv, TcpScanServo("127.0.0.1", srv.port) as servo:
         offset_s = servo.clock_offset_s()  # controller clock - host monotonic clock
-        with _camera(fake_camera, timestamp="host", timestamp_offset_s=offset_s) as cam:
+        # 512 buffers (~0.6 s at this line rate): a busy test machine must not make the camera drop frames
+        with _camera(fake_camera, timestamp="host", timestamp_offset_s=offset_s, n_buffers=512) as cam:
             scan = acquire_scan(cam, servo, _NoStage(), geometry, config)
     lo, hi = geometry.theta_range_rad
     sweep_s = (hi - lo) / config.speed_rad_s
     rate_hz = config.line_rate_hz(geometry)
     assert scan.frames.shape[1:] == (BANDS, WIDTH) and scan.dark.shape == (4, BANDS, WIDTH)
-    assert scan.n_frames > 0.8 * sweep_s * rate_hz
+    assert scan.n_frames > 0.8 * sweep_s * rate_hz, (scan.n_frames, sweep_s * rate_hz)
     # every frame's angle came from the controller's encoder at the frame's time, so angles follow time
-    assert np.all(np.diff(scan.timestamp_s) > 0) and np.all(np.diff(scan.motor_angle_rad) < 0)
+    assert np.all(np.diff(scan.timestamp_s) > 0), np.diff(scan.timestamp_s).min()
+    assert np.all(np.diff(scan.motor_angle_rad) < 0), np.diff(scan.motor_angle_rad).max()
     slope = np.polyfit(scan.timestamp_s, scan.motor_angle_rad, 1)[0]
-    assert slope == pytest.approx(-config.speed_rad_s, rel=0.05)
+    assert slope == pytest.approx(-config.speed_rad_s, rel=0.05), (slope, scan.n_frames)
     assert scan.metadata["frame_id_first"] == int(scan.frame_id[0])

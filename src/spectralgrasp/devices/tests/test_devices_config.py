@@ -133,12 +133,18 @@ def test_hw_check_unreachable_devices_say_why_and_exit_1(tmp_path):
                    'wavelength_nm = [500.0, 600.0]\n'
                    '[servo]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\ntimeout_s = 0.2\n'
                    '[suction]\nkind = "modbus"\nurl = "rtu+tcp://127.0.0.1:9"\ntimeout_s = 0.2\n')
-    reports = {r.section: r for r in check_devices(load_config(cfg))}
-    assert not reports["servo"].reachable and "refused" in reports["servo"].error
-    assert not reports["suction"].reachable and "cannot open the link" in reports["suction"].error
-    assert not reports["camera"].reachable and reports["camera"].error
-    res = runner.invoke(app, ["hw", "check", str(cfg)])
+    out = tmp_path / "report.json"
+    res = runner.invoke(app, ["hw", "check", str(cfg), "--json", str(out)])
     assert res.exit_code == 1 and "NO" in res.output
+    reports = {r["section"]: r for r in json.loads(out.read_text())["devices"]}
+    assert not reports["servo"]["reachable"] and "refused" in reports["servo"]["error"]
+    assert not reports["suction"]["reachable"] and "cannot open the link" in reports["suction"]["error"]
+    cam = reports["camera"]
+    assert not cam["reachable"]
+    if NO_ARAVIS is None:  # TEST-NET-1 address: nobody answers the discovery
+        assert "cannot open" in cam["error"] and "arv-tool-0.8" in cam["error"]
+    else:
+        assert "Aravis 0.8 is not importable" in cam["error"]
 
 
 def test_hw_check_rejects_an_invalid_configuration(tmp_path):
