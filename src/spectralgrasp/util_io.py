@@ -57,6 +57,35 @@ def open_hdf5(path: str | os.PathLike, error: type, empty_fix: str = ""):
         raise error(src, "(file)", f"not a readable HDF5 file ({e})") from e
 
 
+# What h5py raises on a damaged file varies with where the damage is (object headers, B-trees, heaps).
+HDF5_DAMAGE_ERRORS = (OSError, KeyError, ValueError, TypeError, RuntimeError, OverflowError, SystemError)
+
+
+def checksummed_text(text: str):
+    """A string attribute of fixed length: HDF5 keeps it in the object header, which the 1.10 format
+    checksums, whereas h5py's default variable-length strings live in the global heap, which has no
+    checksum. Read back, it is bytes (json.loads takes them as they are)."""
+    import numpy as np
+
+    return np.bytes_(text.encode("utf-8"))
+
+
+def read_dataset(h5, name: str, error: type, source: str):
+    """The whole dataset `name`; a failed Fletcher-32 chunk checksum (or other damage) raises `error`
+    (a FieldError subclass) naming the dataset instead of h5py's OSError."""
+    try:
+        return h5[name][()]
+    except HDF5_DAMAGE_ERRORS as e:
+        if isinstance(e, error):
+            raise
+        # h5py reports a failed Fletcher-32 check as "filter returned failure during read"
+        if "checksum" in str(e).lower() or ("filter" in str(e).lower() and getattr(h5[name], "fletcher32", False)):
+            raise error(source, name, "checksum mismatch: the stored data is corrupt (flipped bits on disk "
+                        "or in a copy)", "copy the file again from its source, or re-record it") from None
+        raise error(source, name, f"unreadable ({type(e).__name__}: {e})", "the file is damaged: copy it again") \
+            from None
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write `obj` as indented JSON, atomically."""
     with atomic_path(path) as tmp:

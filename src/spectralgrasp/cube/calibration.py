@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spectralgrasp.cube.dots import DotGridTarget, band_mean, detect_dots, parse_target
-from spectralgrasp.cube.geometry import ExactModel, PrismGeometry, ProjectionModel, default_grid
+from spectralgrasp.cube.geometry import ExactModel, PrismGeometry, ProjectionModel, default_grid, implausible_field
 from spectralgrasp.cube.reconstruct import assemble_raw
 from spectralgrasp.cube.scanfile import RawScan
 from spectralgrasp.errors import CalibrationError
@@ -138,6 +138,8 @@ def load_calibration(path: str | os.PathLike) -> GeometryCalibration:
         text = open(src, encoding="utf-8").read()
     except OSError as e:
         raise CalibrationError(f"{src}: cannot read the calibration file ({e})") from e
+    except UnicodeDecodeError as e:
+        raise CalibrationError(f"{src}: not a text (UTF-8 JSON) file ({e})") from e
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
@@ -168,11 +170,16 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
         if not isinstance(g, dict):
             raise CalibrationError(f"{source}: key '{key}' must be an object of PrismGeometry fields")
         try:
-            return PrismGeometry.from_dict(g)
+            geo = PrismGeometry.from_dict(g)
         except CalibrationError as e:
             raise CalibrationError(f"{source}: key '{key}': {e}") from e
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:
             raise CalibrationError(f"{source}: key '{key}': {e}") from e
+        bad = implausible_field(geo)
+        if bad is not None:
+            raise CalibrationError(f"{source}: key '{key}.{bad[0]}': {bad[1]} (a damaged file or a typo: "
+                                   "recalibrate with `spectralgrasp calibrate geometry`)")
+        return geo
 
     fit = d["fit"]
     if not isinstance(fit, dict):
@@ -192,20 +199,40 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
             raise CalibrationError(f"{source}: key 'fit.{key}' must be a number, got {v!r}")
         return v
 
+    def count(key: str) -> int:
+        v = num(key, 0)
+        if not (math.isfinite(v) and v == int(v) and v >= 0):
+            raise CalibrationError(f"{source}: key 'fit.{key}' must be a count (integer >= 0), got {v!r}")
+        return int(v)
+
+    def of_type(key: str, kind: type, default):
+        v = fit.get(key, default)
+        if not isinstance(v, kind):
+            raise CalibrationError(f"{source}: key 'fit.{key}' must be a JSON {'object' if kind is dict else 'list'}, "
+                                   f"got {v!r}")
+        return v
+
+    params = of_type("parameters", list, [])
+    if not all(isinstance(p, str) for p in params):
+        raise CalibrationError(f"{source}: key 'fit.parameters' must list parameter names, got {params!r}")
+    grid = of_type("grid_pixel_mm", list, [math.nan, math.nan])
+    if len(grid) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in grid):
+        raise CalibrationError(f"{source}: key 'fit.grid_pixel_mm' must be [dy, dx] in mm, got {grid!r}")
+
     return GeometryCalibration(
         geometry=geometry("geometry"),
         model_name=d["model_name"],
         rms_residual_px=float(num("rms_residual_px")),
         rms_residual_mm=float(num("rms_residual_mm")),
         max_residual_px=float(num("max_residual_px")),
-        n_points=int(num("n_points", 0)),
-        n_detected=int(num("n_detected", 0)),
-        n_rejected=int(num("n_rejected", 0)),
-        parameters=tuple(fit.get("parameters", ())),
-        uncertainty=dict(fit.get("uncertainty", {})),
-        prior_sigma=dict(fit.get("priors_sigma", {})),
-        grid_pixel_mm=tuple(fit.get("grid_pixel_mm", (math.nan, math.nan))),
-        residual_px_percentiles=dict(fit.get("residual_px_percentiles", {})),
+        n_points=count("n_points"),
+        n_detected=count("n_detected"),
+        n_rejected=count("n_rejected"),
+        parameters=tuple(params),
+        uncertainty=dict(of_type("uncertainty", dict, {})),
+        prior_sigma=dict(of_type("priors_sigma", dict, {})),
+        grid_pixel_mm=(float(grid[0]), float(grid[1])),
+        residual_px_percentiles=dict(of_type("residual_px_percentiles", dict, {})),
         nominal_geometry=geometry("nominal_geometry"),
         target=target,
         points=points,

@@ -9,6 +9,10 @@ HDF5 layout (documented in the README):
   valid          bool    (H, W)
   masks/<name>   bool    (H, W)          optional: why a pixel is invalid (gap, saturated, dead...)
   attrs          provenance (source scan, projection model, calibration file...)
+
+Every dataset carries HDF5's Fletcher-32 chunk checksum and the file is in the HDF5 1.10 format
+(checksummed object headers), so corrupt data or attributes are refused on reading (older files
+without checksums still read).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from spectralgrasp.errors import CubeFormatError
-from spectralgrasp.util_io import atomic_path, open_hdf5
+from spectralgrasp.util_io import HDF5_DAMAGE_ERRORS, atomic_path, checksummed_text, open_hdf5, read_dataset
 
 FORMAT_NAME = "spectralgrasp.corrected_cube"
 FORMAT_VERSION = 1
@@ -56,8 +60,8 @@ class Cube:
             raise err("reflectance", f"expected float32, got {r.dtype}")
         h, w, b = r.shape
         for name, arr, n in (("x_mm", self.x_mm, w), ("y_mm", self.y_mm, h), ("wavelength_nm", self.wavelength_nm, b)):
-            if arr.shape != (n,):
-                raise err(name, f"expected shape ({n},), got {arr.shape}")
+            if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.number):
+                raise err(name, f"expected shape ({n},) of numbers, got {arr.dtype} {arr.shape}")
             if not np.all(np.isfinite(arr)) or (n > 1 and np.any(np.diff(arr) <= 0)):
                 raise err(name, "must be finite and strictly increasing")
         for name, arr in (("x_mm", self.x_mm), ("y_mm", self.y_mm)):
@@ -79,21 +83,34 @@ def write_cube(path: str | os.PathLike, cube: Cube, compression: str | None = No
 
     cube.validate("write_cube")
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as h5:
+        with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
             h5.attrs["format"] = FORMAT_NAME
             h5.attrs["format_version"] = FORMAT_VERSION
             kw = {"compression": compression} if compression else {}
-            h5.create_dataset("reflectance", data=cube.reflectance, chunks=(1,) + cube.reflectance.shape[1:], **kw)
+            h5.create_dataset("reflectance", data=cube.reflectance, chunks=(1,) + cube.reflectance.shape[1:],
+                              fletcher32=True, **kw)
             for name in ("x_mm", "y_mm", "wavelength_nm", "valid"):
-                h5.create_dataset(name, data=getattr(cube, name))
+                h5.create_dataset(name, data=getattr(cube, name), fletcher32=True)
             for k, m in cube.masks.items():
-                h5.create_dataset(f"masks/{k}", data=m)
-            h5.attrs["provenance"] = json.dumps(cube.attrs, default=str)
+                h5.create_dataset(f"masks/{k}", data=m, fletcher32=True)
+            h5.attrs["provenance"] = checksummed_text(json.dumps(cube.attrs, default=str))
 
 
 def read_cube(path: str | os.PathLike) -> Cube:
     """Read and validate a corrected cube file (CubeFormatError names the bad field)."""
     src = str(path)
+    try:
+        return _read_cube(src)
+    except CubeFormatError:
+        raise
+    except HDF5_DAMAGE_ERRORS as e:  # damaged HDF5 structure: h5py's error depends on where
+        raise CubeFormatError(src, "(file)", f"damaged HDF5 structure ({type(e).__name__}: {e})",
+                              "copy the file again from its source, or reconstruct it again") from None
+
+
+def _read_cube(src: str) -> Cube:
+    import h5py
+
     with open_hdf5(src, CubeFormatError) as h5:
         if "reflectance" not in h5 and "frames" in h5:
             raise CubeFormatError(src, "reflectance", "this is a raw scan (frames + angles), not a corrected cube",
@@ -101,16 +118,26 @@ def read_cube(path: str | os.PathLike) -> Cube:
         for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid"):
             if n not in h5:
                 raise CubeFormatError(src, n, "dataset missing")
-        masks = {k: h5["masks"][k][()] for k in h5["masks"]} if "masks" in h5 else {}
-        cube = Cube(
-            reflectance=h5["reflectance"][()],
-            x_mm=h5["x_mm"][()],
-            y_mm=h5["y_mm"][()],
-            wavelength_nm=h5["wavelength_nm"][()],
-            valid=h5["valid"][()],
-            masks=masks,
-            attrs=json.loads(h5.attrs.get("provenance", "{}")),
-        )
+            if not isinstance(h5[n], h5py.Dataset):
+                raise CubeFormatError(src, n, "is a group, expected a dataset")
+        masks = {}
+        if "masks" in h5:
+            if not isinstance(h5["masks"], h5py.Group):
+                raise CubeFormatError(src, "masks", "is a dataset, expected a group of bool masks")
+            masks = {k: read_dataset(h5, f"masks/{k}", CubeFormatError, src) for k in h5["masks"]}
+        try:
+            attrs = json.loads(h5.attrs.get("provenance", "{}"))
+        except (TypeError, json.JSONDecodeError) as e:
+            raise CubeFormatError(src, "provenance", f"not valid JSON ({e})", "rewrite the attribute as a JSON object") \
+                from None
+        if not isinstance(attrs, dict):
+            raise CubeFormatError(src, "provenance", f"is a JSON {type(attrs).__name__}, expected an object")
+        arrays = {n: read_dataset(h5, n, CubeFormatError, src)
+                  for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid")}
+        for n, a in arrays.items():
+            if not isinstance(a, np.ndarray):
+                raise CubeFormatError(src, n, "is a scalar, expected an array")
+        cube = Cube(**arrays, masks=masks, attrs=attrs)
     return cube.validate(src)
 
 

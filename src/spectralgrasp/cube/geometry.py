@@ -139,12 +139,39 @@ class PrismGeometry:
         out = {}
         for k, v in d.items():
             if kinds[k] in ("int", int):
-                if float(v) != int(v):
+                if not math.isfinite(float(v)) or float(v) != int(v):
                     raise CalibrationError(f"geometry parameter {k} must be an integer, got {v!r}")
                 out[k] = int(v)
             else:
                 out[k] = float(v)
         return cls(**out)
+
+
+# What a PRISM-class imager can physically be (bench or sorting cell). A value outside is not another
+# rig but a broken file: wrong units, a flipped bit, a typo. Generous on purpose: they refuse nonsense
+# such as a 10^12 mm working height, not unusual rigs. (lo, hi, unit).
+PLAUSIBLE_RANGES: dict[str, tuple[float, float, str]] = {
+    "facets": (3, 64, ""),
+    "circumradius_mm": (1.0, 2000.0, "mm"),
+    "camera_axis_height_mm": (-2000.0, 2000.0, "mm"),
+    "camera_distance_mm": (1.0, 10000.0, "mm"),
+    "working_height_mm": (10.0, 10000.0, "mm"),
+    "nadir_pixel_mm": (1e-4, 100.0, "mm"),
+    "width_px": (1, 65535, "px"),
+    "optical_center_px": (-65535, 131070, "px"),  # may lie off a small sensor (off-axis lens), not 10^6 px
+    "rows": (2, 1_000_000, ""),
+    "theta_offset_rad": (-0.5, 0.5, "rad"),
+    "radial_k1": (-10.0, 10.0, ""),
+}
+
+
+def implausible_field(g: PrismGeometry) -> tuple[str, str] | None:
+    """(field, problem with the plausible range) for the first implausible field of `g`, else None."""
+    for name, (lo, hi, unit) in PLAUSIBLE_RANGES.items():
+        v, u = getattr(g, name), f" {unit}" if unit else ""
+        if not (math.isfinite(v) and lo <= v <= hi):
+            return name, f"{v!r}{u} is not physically plausible (plausible: {lo:g} .. {hi:g}{u})"
+    return None
 
 
 def _reflection_y(g: PrismGeometry, psi: np.ndarray | float) -> np.ndarray:

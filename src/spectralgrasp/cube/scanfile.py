@@ -17,7 +17,12 @@ File layout (HDF5, documented in the README):
          optical_center_px, ...), saturation_dn, and free-form metadata (camera, exposure_s...);
          `target`: a calibration-target JSON string, when the scan is of a target.
 
-Reading validates everything and raises ScanFormatError naming the field and the fix.
+Every dataset is written with HDF5's Fletcher-32 checksum per chunk, and the file in the HDF5 1.10
+format, whose object headers (where the attributes live) carry checksums too: a flipped bit anywhere
+is refused on reading, or falls in unused bytes (tested). Files written before, in the 1.8 format
+without checksums, still read; reading needs HDF5 >= 1.10 (any h5py since 2017). Reading validates
+everything, including that the geometry attributes are physically plausible, and raises
+ScanFormatError naming the field and the fix.
 """
 
 from __future__ import annotations
@@ -31,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from spectralgrasp.cube.geometry import PrismGeometry
-from spectralgrasp.errors import ScanFormatError
-from spectralgrasp.util_io import atomic_path, open_hdf5
+from spectralgrasp.cube.geometry import PrismGeometry, implausible_field
+from spectralgrasp.errors import CalibrationError, ScanFormatError
+from spectralgrasp.util_io import HDF5_DAMAGE_ERRORS, atomic_path, checksummed_text, open_hdf5, read_dataset
 
 FORMAT_NAME = "spectralgrasp.raw_scan"
 FORMAT_VERSION = 1
@@ -74,6 +79,10 @@ class RawScan:
     def validate(self, source: str = "raw scan") -> "RawScan":
         """Check shapes, dtypes and values; raise ScanFormatError naming the first bad field."""
         err = lambda f, p, fix="": ScanFormatError(source, f, p, fix)  # noqa: E731
+        bad_geometry = implausible_field(self.geometry)  # first: the angle checks below depend on it
+        if bad_geometry is not None:
+            raise err(bad_geometry[0], bad_geometry[1], "check the attribute's units (mm, rad) against the rig; "
+                      "a value this far off is a damaged file or a typo")
         f = self.frames
         if not isinstance(f, np.ndarray) or f.ndim != 3:
             raise err("frames", f"expected a 3-D array (n_frames, n_spectral_rows, width), got shape {getattr(f, 'shape', None)}")
@@ -105,8 +114,8 @@ class RawScan:
                       "angles must be radians in the paper's convention (gamma = 3pi/10 - 2 theta); "
                       "convert from degrees, or from the release's -45..-9 deg convention with theta = -angle")
         wl = self.wavelength_nm
-        if wl.ndim != 1 or wl.shape[0] != b:
-            raise err("wavelength_nm", f"expected shape ({b},) (one per spectral row), got {wl.shape}")
+        if wl.ndim != 1 or wl.shape[0] != b or not np.issubdtype(wl.dtype, np.number):
+            raise err("wavelength_nm", f"expected shape ({b},) (one number per spectral row), got {wl.dtype} {wl.shape}")
         if not np.all(np.isfinite(wl)) or np.any(np.diff(wl) <= 0):
             raise err("wavelength_nm", "must be finite and strictly increasing")
         for name, ref in (("dark", self.dark), ("white", self.white)):
@@ -149,30 +158,40 @@ def write_scan(path: str | os.PathLike, scan: RawScan, compression: str | None =
 
     scan.validate("write_scan")
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as h5:
+        with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
             h5.attrs["format"] = FORMAT_NAME
             h5.attrs["format_version"] = FORMAT_VERSION
             kw = {"compression": compression} if compression else {}
-            h5.create_dataset("frames", data=scan.frames, chunks=(1,) + scan.frames.shape[1:], **kw)
+            h5.create_dataset("frames", data=scan.frames, chunks=(1,) + scan.frames.shape[1:], fletcher32=True, **kw)
             for name in _REQUIRED[1:]:
-                h5.create_dataset(name, data=getattr(scan, name))
+                h5.create_dataset(name, data=getattr(scan, name), fletcher32=True)
             for name in _OPTIONAL:
                 v = getattr(scan, name)
                 if v is not None:
-                    h5.create_dataset(name, data=v)
+                    h5.create_dataset(name, data=v, fletcher32=True)
             for k, v in scan.geometry.to_dict().items():
                 h5.attrs[k] = v
             h5.attrs["saturation_dn"] = int(scan.saturation_dn)
             if scan.target is not None:
-                h5.attrs["target"] = json.dumps(scan.target)
-            h5.attrs["metadata"] = json.dumps(scan.metadata, default=str)
+                h5.attrs["target"] = checksummed_text(json.dumps(scan.target))
+            h5.attrs["metadata"] = checksummed_text(json.dumps(scan.metadata, default=str))
 
 
 def read_scan(path: str | os.PathLike) -> RawScan:
     """Read and validate a raw scan file; ScanFormatError names the bad field."""
+    src = str(path)
+    try:
+        return _read_scan(src)
+    except ScanFormatError:
+        raise
+    except HDF5_DAMAGE_ERRORS as e:  # damaged HDF5 structure: h5py's error depends on where
+        raise ScanFormatError(src, "(file)", f"damaged HDF5 structure ({type(e).__name__}: {e})",
+                              "copy the file again from its source, or re-record the scan") from None
+
+
+def _read_scan(src: str) -> RawScan:
     import h5py
 
-    src = str(path)
     with open_hdf5(src, ScanFormatError, "re-record the scan") as h5:
         missing = [n for n in _REQUIRED if n not in h5]
         if missing:
@@ -184,7 +203,7 @@ def read_scan(path: str | os.PathLike) -> RawScan:
                 obj = h5[n]
                 if not isinstance(obj, h5py.Dataset):
                     raise ScanFormatError(src, n, "is a group, expected a dataset")
-                data[n] = obj[()]
+                data[n] = read_dataset(h5, n, ScanFormatError, src)
         if data["frames"].ndim != 3:
             raise ScanFormatError(src, "frames", f"expected 3-D (n_frames, n_spectral_rows, width), got shape {data['frames'].shape}")
         missing_attrs = [a for a in _REQUIRED_ATTRS if a not in h5.attrs]
@@ -196,7 +215,7 @@ def read_scan(path: str | os.PathLike) -> RawScan:
         geo_kw.setdefault("width_px", int(data["frames"].shape[2]))
         try:
             geometry = PrismGeometry.from_dict(geo_kw)
-        except (ValueError, TypeError) as e:
+        except (ValueError, TypeError, OverflowError, CalibrationError) as e:
             raise ScanFormatError(src, "geometry attributes", str(e)) from e
         target = None
         if "target" in h5.attrs:

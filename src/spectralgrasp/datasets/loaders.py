@@ -305,7 +305,7 @@ def _open_envi(hdr: Path, what: str):
             raise CubeFormatError(src, k, "missing in the ENVI header", "add it (see the ENVI header format)")
     try:
         dtype = _ENVI_DTYPES[int(meta["data type"])]
-    except (KeyError, ValueError):
+    except (KeyError, ValueError, TypeError):
         raise CubeFormatError(src, "data type", f"unsupported ENVI data type {meta['data type']!r}",
                               "use a real numeric type (1-5, 12-15)") from None
     try:
@@ -314,7 +314,12 @@ def _open_envi(hdr: Path, what: str):
         raise CubeFormatError(src, "(data file)", f"cannot open the data file ({type(e).__name__}: {e})",
                               "put the data file beside the header, named like it (.img, .dat, .raw or no suffix)") from e
     data_file = Path(img.filename)
-    expected = int(meta.get("header offset", 0)) + int(meta["samples"]) * int(meta["lines"]) * int(meta["bands"]) * np.dtype(dtype).itemsize
+    try:
+        expected = (int(meta.get("header offset", 0))
+                    + int(meta["samples"]) * int(meta["lines"]) * int(meta["bands"]) * np.dtype(dtype).itemsize)
+    except (TypeError, ValueError):
+        raise CubeFormatError(src, "samples/lines/bands", "not integers in the header",
+                              "write them as plain integers, e.g. samples = 512") from None
     size = data_file.stat().st_size
     if size < expected:
         raise CubeFormatError(str(data_file), "(data file)", f"truncated: {size} bytes, the header needs {expected}",

@@ -232,7 +232,7 @@ def parse_config(doc: Any, source: str = "hardware configuration") -> HardwareCo
         raise FieldError(source, "(top level)", "is not a table", "start with [camera], [servo], ...")
     for name in doc:
         if name not in SECTIONS:
-            raise FieldError(source, name, "unknown section", f"{_suggest(name, SECTIONS)}sections: "
+            raise FieldError(source, name or '""', "unknown section", f"{_suggest(name, SECTIONS)}sections: "
                              f"{', '.join(SECTIONS)}")
     got = {name: _section(source, name, doc[name]) for name in SECTIONS if name in doc}
     cfg = HardwareConfig(**got, source=source)
