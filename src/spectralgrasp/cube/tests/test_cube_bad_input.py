@@ -25,7 +25,8 @@ from spectralgrasp.cube.geometry import PLAUSIBLE_RANGES, PrismGeometry
 from spectralgrasp.cube.scanfile import RawScan, read_scan, write_scan
 from spectralgrasp.errors import CalibrationError, CubeFormatError, ScanFormatError, SpectralGraspError
 
-FUZZ = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# A few dozen examples per property in the fast suite; the slow one below flips 2000 single bits.
+FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 G = PrismGeometry(width_px=16, optical_center_px=7.5, rows=20)
 
 
@@ -161,6 +162,22 @@ def test_any_bit_flip_in_a_cube_is_refused_or_harmless(flips):
     finally:
         path.unlink()
     assert _same_cube(cube, _cube())
+
+
+@pytest.mark.slow
+@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 7))
+def test_every_single_bit_flip_is_refused_or_harmless_at_length(pos, bit):
+    for data, reader, err, same, ref in ((SCAN_BYTES, read_scan, ScanFormatError, _same_scan, _scan()),
+                                         (CUBE_BYTES, read_cube, CubeFormatError, _same_cube, _cube())):
+        path = _flipped(data, [(pos, bit)])
+        try:
+            obj = reader(path)
+        except err:
+            continue
+        finally:
+            path.unlink()
+        assert same(obj, ref)
 
 
 @FUZZ

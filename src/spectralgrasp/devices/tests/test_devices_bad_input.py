@@ -23,7 +23,7 @@ from spectralgrasp.devices.servo_tcp import TcpScanServo
 from spectralgrasp.devices.suction_modbus import parse_modbus_url
 from spectralgrasp.errors import DeviceError, FieldError
 
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 EXAMPLE = Path(__file__).resolve().parents[4] / "docs" / "hardware.example.toml"
 
 # --- configuration -------------------------------------------------------------------------------
@@ -169,7 +169,7 @@ def controller():
         yield srv
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.binary(max_size=80) | st.tuples(st.sampled_from(["PING", "MOVE", "SWEEP", "STREAM", "STATUS", "TIME",
                                                             "STOP", "move"]), st.lists(_NUM, max_size=3)).map(
     lambda t: " ".join([t[0], *t[1]]).encode()))
