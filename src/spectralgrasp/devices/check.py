@@ -3,7 +3,7 @@
 For each device the check connects, asks it who it is (model, firmware, where the protocol has a
 way to say so), times a few request/reply round trips that reach the device itself (the median is
 the latency reported), reads one harmless value (a frame, the encoder angle, the coil state) and
-disconnects. It never moves the prism or switches the valve. Simulated devices go through the same
+disconnects. It never moves the prism or the arm, nor switches the valve. Simulated devices go through the same
 calls, so a configuration can be tried before the hardware is there.
 """
 
@@ -88,6 +88,11 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
 
         return ModbusSuctionCup(cfg.get("url"), device_id=cfg.get("device_id"), coil=cfg.get("coil"),
                                 timeout_s=float(cfg.get("timeout_s")), retries=cfg.get("retries"))
+    if (cfg.section, cfg.kind) == ("robot", "tcp"):
+        from spectralgrasp.devices.robot_tcp import TcpRobot
+
+        return TcpRobot(cfg.get("host"), cfg.get("port"), timeout_s=float(cfg.get("timeout_s")),
+                        state_timeout_s=float(cfg.get("state_timeout_s")))
     if (cfg.section, cfg.kind) == ("suction", "sim"):
         from spectralgrasp.devices.sim_suction import SimulatedSuctionCup
 
@@ -175,15 +180,33 @@ def _check_suction(cfg: DeviceConfig, cup) -> dict[str, Any]:
     return {"model": model, "firmware": firmware, "latency_ms": latency, "detail": detail}
 
 
+def _check_robot(cfg: DeviceConfig, robot) -> dict[str, Any]:
+    robot.connect()
+    try:
+        from spectralgrasp.devices.robot_tcp import PROTOCOL
+
+        latency = _latency_ms(robot.fault_reason)
+        obs = robot.get_observation()
+        fault = robot.fault_reason()
+        q = ", ".join(f"{v:.3f}" for v in obs.joint_positions_rad)
+        detail = (f"joints [{q}] rad, state at {robot.stream_rate_hz:g} Hz, "
+                  f"{'FAULT ' + fault if fault else 'no fault'} (not moved)")
+        return {"model": f"{robot.model} ({PROTOCOL})", "firmware": robot.firmware, "latency_ms": latency,
+                "detail": detail}
+    finally:
+        robot.disconnect()
+
+
 def check_device(cfg: DeviceConfig, sim_prism=None) -> DeviceReport:
     """Connect to one device and report; a failure is reported (with its fix), not raised."""
     target = _target(cfg)
-    if cfg.section == "robot":
+    if (cfg.section, cfg.kind) == ("robot", "sim"):
         return DeviceReport("robot", cfg.kind, target, None, detail="the simulated arm is built by the sorting "
                             "cell from its scene; nothing to connect to")
     try:
         dev = open_device(cfg, sim_prism)
-        found = {"camera": _check_camera, "servo": _check_servo, "suction": _check_suction}[cfg.section](cfg, dev)
+        check = {"camera": _check_camera, "servo": _check_servo, "suction": _check_suction, "robot": _check_robot}
+        found = check[cfg.section](cfg, dev)
     except SpectralGraspError as e:
         return DeviceReport(cfg.section, cfg.kind, target, False, error=str(e))
     return DeviceReport(cfg.section, cfg.kind, target, True, **found)

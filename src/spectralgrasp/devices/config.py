@@ -20,7 +20,9 @@
     coil = 0
 
     [robot]                        # the arm
-    kind = "sim"                   # the cell's simulated arm
+    kind = "tcp"                   # "sim" (the cell's simulated arm) | "tcp" (SGARM/1)
+    host = "192.168.10.40"
+    port = 5030
 
 Every section is optional (default: `kind = "sim"`). `load_config` reads and validates the file;
 every error is a FieldError naming the key (`servo.port`), what is wrong, and the fix (for a
@@ -129,6 +131,12 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
         "retries": _Key((int,), 2, _int_range(0, 10), "2"),
     },
     ("robot", "sim"): {},
+    ("robot", "tcp"): {
+        "host": _Key((str,), None, None, '"192.168.10.40"', required=True),
+        "port": _Key((int,), None, _port, "5030", required=True),
+        "timeout_s": _Key(_NUM, 0.5, _positive(60.0), "0.5"),
+        "state_timeout_s": _Key(_NUM, 0.1, _positive(10.0), "0.1"),
+    },
 }
 
 

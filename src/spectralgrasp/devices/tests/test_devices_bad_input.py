@@ -1,4 +1,4 @@
-"""Bad input to the device layer: configuration files and the SGSERVO/1 wire protocol, both directions.
+"""Bad input to the device layer: configuration files, Modbus URLs, SGSERVO/1 (both directions), SGARM/1.
 
 Property: whatever arrives, the code returns a valid result or raises the project's typed errors
 (FieldError for configuration, DeviceError for a device); never another exception, never a hang.
@@ -13,6 +13,7 @@ import threading
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -102,8 +103,8 @@ _GOOD = {b"PING": b"OK PONG SGSERVO/1\n", b"STREAM": b"OK STREAM ON 1000\n",
 class _ScriptedController:
     """A TCP peer answering the k-th command with script[k] (the rest: a correct answer, or silence)."""
 
-    def __init__(self, script: list[bytes]):
-        self.script = script
+    def __init__(self, script: list[bytes], good: dict[bytes, bytes] = _GOOD):
+        self.script, self.good = script, good
         self.listener = socket.create_server(("127.0.0.1", 0))
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
@@ -126,7 +127,7 @@ class _ScriptedController:
                 buf += chunk
                 while b"\n" in buf:
                     line, buf = buf.split(b"\n", 1)
-                    reply = self.script[k] if k < len(self.script) else _GOOD.get(line.split(b" ")[0], b"")
+                    reply = self.script[k] if k < len(self.script) else self.good.get(line.split(b" ")[0], b"")
                     k += 1
                     try:
                         conn.sendall(reply)
@@ -154,6 +155,37 @@ def test_any_controller_reply_is_a_result_or_a_device_error(script):
         pass
     finally:
         servo.disconnect()
+        peer.close()
+
+
+_ARM_STATE = b"STATE 1.0 " + b"0.1 " * 12 + b"100 200 300 0\n"
+_ARM_GOOD = {b"PING": b"OK PONG SGARM/1 6\n", b"INFO": b"OK INFO X 1\n",
+             b"LIMITS": b"OK LIMITS " + b"-3 " * 6 + b"3 " * 6 + b"1 " * 5 + b"1\n",
+             b"STREAM": b"OK STREAM ON 100\n" + _ARM_STATE, b"FAULT": b"OK FAULT 0\n" + _ARM_STATE}
+_ARM_LINE = st.one_of(
+    st.binary(max_size=60),
+    st.tuples(st.sampled_from(["OK PONG SGARM/1", "OK INFO", "OK LIMITS", "OK STREAM ON", "OK FAULT", "STATE", "ERR"]),
+              st.lists(_NUM, max_size=18)).map(lambda t: " ".join([t[0], *t[1]]).encode()),
+)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # each can wait 0.05 s
+@given(st.lists(st.lists(_ARM_LINE, max_size=3).map(lambda ls: b"".join(ln + b"\n" for ln in ls)),
+                min_size=1, max_size=5))
+def test_any_arm_controller_reply_is_a_result_or_a_device_error(script):
+    from spectralgrasp.devices.robot_tcp import TcpRobot
+
+    peer = _ScriptedController(script, _ARM_GOOD)
+    robot = TcpRobot("127.0.0.1", peer.listener.getsockname()[1], timeout_s=0.05, state_timeout_s=0.05)
+    try:
+        robot.connect()
+        obs = robot.get_observation()
+        assert obs.joint_positions_rad.shape == (6,) and np.all(np.isfinite(obs.tool_xyz_mm))
+        assert isinstance(robot.fault_reason(), str)
+    except DeviceError:
+        pass
+    finally:
+        robot.disconnect()
         peer.close()
 
 

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from spectralgrasp.cli.main import app
 from spectralgrasp.devices.check import check_devices
 from spectralgrasp.devices.config import load_config, parse_config
+from spectralgrasp.devices.fake_robot_controller import FakeRobotController
 from spectralgrasp.devices.fake_servo_server import FakeServoServer
 from spectralgrasp.devices.tests.test_devices_camera_aravis import WHY as NO_ARAVIS
 from spectralgrasp.devices.tests.test_devices_camera_aravis import fake_camera  # noqa: F401 - fixture
@@ -23,7 +24,7 @@ runner = CliRunner()
 
 def test_the_documented_example_is_valid():
     cfg = load_config(EXAMPLE)
-    assert [d.kind for d in cfg.devices()] == ["aravis", "tcp", "modbus", "sim"]
+    assert [d.kind for d in cfg.devices()] == ["aravis", "tcp", "modbus", "tcp"]
     assert cfg.suction.get("coil") == 0 and cfg.suction.get("retries") == 2
     assert cfg.camera.get("region") == [0, 0, 640, 224] and cfg.camera.get("timestamp") == "host"
 
@@ -88,7 +89,7 @@ def test_file_errors(tmp_path):
 def test_hw_check_reports_every_device_on_loopback(tmp_path, request):
     """Real drivers against their loopback peers: SGSERVO/1 fake controller, pymodbus relay, Aravis fake camera."""
     cam_address = request.getfixturevalue("fake_camera") if NO_ARAVIS is None else "127.0.0.1"
-    with FakeServoServer(lifetime_s=60.0) as srv, relay() as url:
+    with FakeServoServer(lifetime_s=60.0) as srv, relay() as url, FakeRobotController(lifetime_s=60.0) as arm:
         cfg = tmp_path / "hw.toml"
         cfg.write_text(f"""
 [camera]
@@ -105,6 +106,10 @@ port = {srv.port}
 kind = "modbus"
 url = "{url}"
 coil = 3
+[robot]
+kind = "tcp"
+host = "127.0.0.1"
+port = {arm.port}
 """)
         out = tmp_path / "report.json"
         res = runner.invoke(app, ["hw", "check", str(cfg), "--json", str(out)])
@@ -113,9 +118,11 @@ coil = 3
     assert "streaming at 1000 Hz" in reports["servo"]["detail"]
     assert reports["suction"]["reachable"] and reports["suction"]["model"] == "SpectralGrasp FAKE-RELAY-8"
     assert reports["suction"]["firmware"] == "1.0" and "coil is OFF" in reports["suction"]["detail"]
-    for r in (reports["servo"], reports["suction"]):
+    robot = reports["robot"]
+    assert robot["reachable"] and robot["model"] == "FAKE-ARM-6 (SGARM/1)" and robot["firmware"] == "1.0"
+    assert "state at 100 Hz, no fault (not moved)" in robot["detail"]
+    for r in (reports["servo"], reports["suction"], robot):
         assert 0 < r["latency_ms"] < 100
-    assert reports["robot"]["reachable"] is None
     if NO_ARAVIS is None:
         assert res.exit_code == 0, res.output
         cam = reports["camera"]
@@ -124,7 +131,7 @@ coil = 3
     else:  # the report says why the camera cannot be used here
         assert res.exit_code == 1 and not reports["camera"]["reachable"]
         assert "Aravis 0.8 is not importable" in reports["camera"]["error"]
-    assert "FAKE-RELAY-8" in res.output and "SGSERVO/1" in res.output
+    assert "FAKE-RELAY-8" in res.output and "SGSERVO/1" in res.output and "SGARM/1" in res.output
 
 
 def test_hw_check_unreachable_devices_say_why_and_exit_1(tmp_path):
@@ -132,13 +139,15 @@ def test_hw_check_unreachable_devices_say_why_and_exit_1(tmp_path):
     cfg.write_text('[camera]\nkind = "aravis"\ndevice = "192.0.2.1"\nregion = [0, 0, 8, 2]\n'
                    'wavelength_nm = [500.0, 600.0]\n'
                    '[servo]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\ntimeout_s = 0.2\n'
-                   '[suction]\nkind = "modbus"\nurl = "rtu+tcp://127.0.0.1:9"\ntimeout_s = 0.2\n')
+                   '[suction]\nkind = "modbus"\nurl = "rtu+tcp://127.0.0.1:9"\ntimeout_s = 0.2\n'
+                   '[robot]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\n')
     out = tmp_path / "report.json"
     res = runner.invoke(app, ["hw", "check", str(cfg), "--json", str(out)])
     assert res.exit_code == 1 and "NO" in res.output
     reports = {r["section"]: r for r in json.loads(out.read_text())["devices"]}
     assert not reports["servo"]["reachable"] and "refused" in reports["servo"]["error"]
     assert not reports["suction"]["reachable"] and "cannot open the link" in reports["suction"]["error"]
+    assert not reports["robot"]["reachable"] and "refused" in reports["robot"]["error"]
     cam = reports["camera"]
     assert not cam["reachable"]
     if NO_ARAVIS is None:  # TEST-NET-1 address: nobody answers the discovery
