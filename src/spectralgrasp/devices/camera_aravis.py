@@ -280,14 +280,17 @@ class AravisLineCamera:
                 continue
         return {k: str(v) for k, v in info.items() if v is not None}
 
-    def read_line_rate_hz(self) -> float:
-        """The camera's line rate as it reports it now (one register read over the control channel)."""
+    def read_bootstrap_register(self) -> int:
+        """Read register 0 (GigE Vision: the bootstrap version; USB3 Vision: the ABRM's GenCP version).
+        Feature reads may be answered from Aravis' GenICam cache; this one always goes to the camera,
+        so its round trip is the control channel's latency."""
         cam = self._need_camera()
         try:
-            return float(cam.get_frame_rate())
+            value = cam.get_device().read_register(0x0000)
         except Exception as e:
-            raise DeviceError(self.device, f"cannot read the line rate: {_gerror(e)}",
+            raise DeviceError(self.device, f"cannot read register 0: {_gerror(e)}",
                               "check the link; connect() again") from None
+        return int(value[1] if isinstance(value, tuple) else value)
 
     def _to_frame(self, buf) -> Frame:
         h, w = self._shape

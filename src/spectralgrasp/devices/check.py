@@ -131,7 +131,7 @@ def _check_camera(cfg: DeviceConfig, cam) -> dict[str, Any]:
             model = " ".join(v for v in (info.get("vendor"), info.get("model")) if v)
             model += f" (serial {info['serial']})" if info.get("serial") else ""
             firmware = info.get("firmware", "")
-            latency = _latency_ms(cam.read_line_rate_hz)
+            latency = _latency_ms(cam.read_bootstrap_register)  # uncached: goes to the camera
         # The simulator knows the exposure that fills its sensor; for a real camera 2 ms is a guess that
         # only has to give a frame (the detail line shows how full it is).
         cam.configure(exposure_s=float(getattr(cam, "default_exposure_s", 0.002)), line_rate_hz=100.0)

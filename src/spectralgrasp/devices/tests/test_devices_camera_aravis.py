@@ -113,6 +113,7 @@ def test_identity_and_refusals(fake_camera):
         info = cam.identify()
         assert info["vendor"] == "Aravis" and info["model"] == "Fake" and info["serial"] == "SGTEST"
         assert info["firmware"]
+        assert isinstance(cam.read_bootstrap_register(), int)  # a register read that reaches the camera
         with pytest.raises(FieldError, match="exposure_s.*line period"):
             cam.configure(exposure_s=0.02, line_rate_hz=100.0)
         with pytest.raises(DeviceError, match="line rate 5000.0 Hz outside"):
