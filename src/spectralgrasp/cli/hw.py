@@ -1,4 +1,4 @@
-"""`spectralgrasp hw ...`: talk to real hardware (switch the suction relay, check a configuration)."""
+"""`spectralgrasp hw ...`: talk to real hardware (check a configuration, scan, switch the suction relay)."""
 
 from __future__ import annotations
 
@@ -76,3 +76,26 @@ def check(
         write_json(json_path, {"config": str(config), "devices": [r.to_dict() for r in reports]})
     if any(r.reachable is False for r in reports):
         raise typer.Exit(1)
+
+
+@hw_app.command("scan")
+def scan(
+    config: Path = typer.Argument(..., help="Hardware configuration (TOML) naming the camera and the servo."),
+    output: Path = typer.Option(..., "--output", "-o", help="Raw scan file to write (HDF5)."),
+    prompt: bool = typer.Option(True, "--prompt/--no-prompt",
+                                help="Ask the operator to cover the lens / lay the white panel / place the scene."),
+) -> None:
+    """Record dark and white references and one facet sweep on the configured rig; write the raw scan."""
+    from spectralgrasp.cube.scanfile import write_scan
+    from spectralgrasp.devices.check import OperatorStage, acquire_configured_scan
+    from spectralgrasp.devices.config import load_config
+
+    try:
+        cfg = load_config(config)
+        ask = (lambda text: typer.prompt(text, default="", show_default=False)) if prompt else None
+        stage = OperatorStage(ask)
+        raw = acquire_configured_scan(cfg, stage)
+        write_scan(output, raw)
+    except SpectralGraspError as e:
+        _fail(e)
+    typer.echo(f"wrote {output}: {raw.n_frames} frames x {raw.n_bands} bands x {raw.width} px")

@@ -107,6 +107,11 @@ def record_sweep(
     # Frames outside the encoder's time span have no angle. Select before stacking, so the
     # (large) frame stack is built once.
     keep = np.flatnonzero(np.isfinite(angle))
+    if keep.size == 0:
+        raise DeviceError("camera", f"none of the {len(frames)} frames' timestamps ({ts.min():.3f}..{ts.max():.3f} s) "
+                          f"falls within the encoder's ({et.min():.3f}..{et.max():.3f} s): the clocks differ",
+                          "put frames and encoder on one clock: PTP, a trigger, or host timestamps with the "
+                          "servo's clock offset (camera timestamp = \"servo\" in the hardware configuration)")
     data = np.stack([frames[k].data for k in keep]).astype(np.uint16, copy=False)
     ids = np.array([frames[k].frame_id for k in keep], dtype=np.int64)
     return data, angle[keep], ts[keep], ids

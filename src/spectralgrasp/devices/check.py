@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from spectralgrasp.devices.config import DeviceConfig, HardwareConfig
-from spectralgrasp.errors import SpectralGraspError
+from spectralgrasp.errors import DeviceError, SpectralGraspError
 
 LATENCY_SAMPLES = 5
 
@@ -77,7 +77,8 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
         region = cfg.get("region")
         return AravisLineCamera(cfg.get("device"), wavelength_nm=camera_wavelengths_nm(cfg),
                                 pixel_format=cfg.get("pixel_format"), region=tuple(region) if region else None,
-                                timestamp=cfg.get("timestamp"), timestamp_offset_s=float(cfg.get("timestamp_offset_s")),
+                                timestamp="host" if cfg.get("timestamp") == "servo" else cfg.get("timestamp"),
+                                timestamp_offset_s=float(cfg.get("timestamp_offset_s")),
                                 saturation_dn=cfg.get("saturation_dn"))
     if (cfg.section, cfg.kind) == ("servo", "tcp"):
         from spectralgrasp.devices.servo_tcp import TcpScanServo
@@ -215,3 +216,88 @@ def check_device(cfg: DeviceConfig, sim_prism=None) -> DeviceReport:
 def check_devices(config: HardwareConfig) -> list[DeviceReport]:
     prism = make_sim_prism(config.camera) if config.camera.kind == "sim" else None
     return [check_device(d, prism) for d in config.devices()]
+
+
+# --- a scan on the configured rig (`spectralgrasp hw scan`) --------------------------------------
+
+_GEOMETRY_KEYS = ("facets", "circumradius_mm", "camera_axis_height_mm", "camera_distance_mm", "working_height_mm",
+                  "nadir_pixel_mm", "optical_center_px", "rows")
+
+
+def prism_geometry(config: HardwareConfig, width_px: int):
+    """The nominal geometry of [prism] (defaults: the reference rig) for a camera `width_px` wide."""
+    import dataclasses
+
+    from spectralgrasp.cube.geometry import PrismGeometry, implausible_field
+    from spectralgrasp.errors import FieldError
+
+    kw = {k: config.prism[k] for k in _GEOMETRY_KEYS if k in config.prism}
+    kw.setdefault("optical_center_px", 0.5 * (width_px - 1))
+    try:
+        g = dataclasses.replace(PrismGeometry(), width_px=int(width_px), **kw)
+    except ValueError as e:
+        raise FieldError(config.source, "prism", str(e), "fix the geometry in [prism]") from None
+    bad = implausible_field(g)
+    if bad is not None:
+        raise FieldError(config.source, f"prism.{bad[0]}", bad[1], "check the units against the rig's drawing")
+    return g
+
+
+def acquisition_config(config: HardwareConfig):
+    from spectralgrasp.devices.acquisition import AcquisitionConfig
+
+    p = config.prism
+    return AcquisitionConfig(speed_rpm=float(p["speed_rpm"]), exposure_s=float(p["exposure_s"]),
+                             n_dark=int(p["n_dark"]), n_white=int(p["n_white"]), white_mode=p["white_mode"])
+
+
+class OperatorStage:
+    """ScanStage of a real rig without motorised shutter or panel: asks the operator (or, with
+    `ask=None`, assumes it is done, e.g. for loopback stand-ins or a rig that does it itself)."""
+
+    PROMPTS = {"dark": "Cover the lens (or close the shutter) for the dark reference",
+               "white": "Lay the white reference panel under the scanner",
+               "scene": "Remove the panel and put the scene on the table"}
+
+    def __init__(self, ask: Callable[[str], Any] | None = None):
+        self.ask = ask
+        self.prepared: list[str] = []
+
+    def prepare(self, kind: str) -> None:
+        if self.ask is not None:
+            self.ask(f"{self.PROMPTS[kind]}, then press Enter")
+        self.prepared.append(kind)
+
+
+def acquire_configured_scan(config: HardwareConfig, stage=None):
+    """Dark + white references and one scene sweep on the configured camera and servo -> RawScan."""
+    from spectralgrasp.devices.acquisition import acquire_scan
+
+    prism = make_sim_prism(config.camera) if config.camera.kind == "sim" else None
+    camera, servo = open_device(config.camera, prism), open_device(config.servo, prism)
+    if prism is not None:
+        stage = prism.stage  # the simulator's panel/scene swapper
+    stage = stage if stage is not None else OperatorStage()
+    camera.connect()
+    try:
+        servo.connect()
+        try:
+            if config.camera.get("timestamp") == "servo":  # host stamps onto the controller's clock
+                if not hasattr(servo, "clock_offset_s"):
+                    raise DeviceError(servo.device, "cannot tell its clock offset", 'use camera timestamp "device"')
+                camera.timestamp_offset_s += servo.clock_offset_s()
+            acq = acquisition_config(config)
+            if prism is not None:  # the simulator knows the exposure that fills its sensor
+                import dataclasses
+
+                acq = dataclasses.replace(acq, exposure_s=prism.camera.default_exposure_s)
+            geometry = prism.geometry if prism is not None else prism_geometry(config, camera.width_px)
+            meta = {"hardware_config": config.source, "camera": f"{config.camera.kind}: {_target(config.camera)}",
+                    "servo": f"{config.servo.kind}: {_target(config.servo)}"}
+            if hasattr(camera, "identify"):
+                meta["camera_identity"] = camera.identify()
+            return acquire_scan(camera, servo, stage, geometry, acq, metadata=meta)
+        finally:
+            servo.disconnect()
+    finally:
+        camera.disconnect()

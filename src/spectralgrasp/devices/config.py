@@ -6,7 +6,8 @@
     pixel_format = "Mono12"
     region = [0, 0, 640, 224]      # offset_x, offset_y, width, height (height = number of bands)
     wavelength_range_nm = [935.0, 1720.0]   # or wavelength_nm = [...], one per band
-    timestamp = "host"             # "device" (PTP camera clock) | "host"
+    timestamp = "servo"            # "device" (PTP camera clock) | "host" | "servo" (host, mapped to the
+                                   # servo controller's clock at connect: TcpScanServo.clock_offset_s)
 
     [servo]                        # the prism's servo + encoder
     kind = "tcp"                   # "sim" | "tcp" (SGSERVO/1)
@@ -18,6 +19,10 @@
     url = "serial:///dev/ttyUSB0?baudrate=38400&parity=E"
     device_id = 1
     coil = 0
+
+    [prism]                        # optional: nominal geometry (cube/geometry.py) + acquisition
+    working_height_mm = 348.0
+    speed_rpm = 3.0
 
     [robot]                        # the arm
     kind = "tcp"                   # "sim" (the cell's simulated arm) | "tcp" (SGARM/1)
@@ -47,6 +52,7 @@ from typing import Any
 from spectralgrasp.errors import FieldError
 
 SECTIONS = ("camera", "servo", "suction", "robot")
+PRISM = "prism"  # optional: the rig's nominal geometry and the acquisition settings for `hw scan`
 
 
 def _port(v: Any) -> str | None:
@@ -111,7 +117,7 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
         "region": _Key((list,), None, _region, "[0, 0, 640, 224]"),
         "wavelength_nm": _Key((list,), None, _wl_list, "[935.0, 938.5, ...] one per band"),
         "wavelength_range_nm": _Key((list,), None, _wl_range, "[935.0, 1720.0] (bands spread evenly)"),
-        "timestamp": _Key((str,), "host", _one_of("device", "host"), '"host"'),
+        "timestamp": _Key((str,), "host", _one_of("device", "host", "servo"), '"servo"'),
         "timestamp_offset_s": _Key(_NUM, 0.0, _finite, "0.0"),
         "saturation_dn": _Key((int,), None, _int_range(1, 65535), "4095"),
     },
@@ -140,6 +146,24 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
 }
 
 
+# [prism]: PrismGeometry fields (width_px comes from the camera) and AcquisitionConfig fields.
+PRISM_KEYS: dict[str, _Key] = {
+    "facets": _Key((int,), None, _int_range(3, 64), "10"),
+    "circumradius_mm": _Key(_NUM, None, _positive(2000.0), "73.5"),
+    "camera_axis_height_mm": _Key(_NUM, None, _finite, "-51.97"),
+    "camera_distance_mm": _Key(_NUM, None, _positive(10000.0), "150.0"),
+    "working_height_mm": _Key(_NUM, None, _positive(10000.0), "348.0"),
+    "nadir_pixel_mm": _Key(_NUM, None, _positive(100.0), "0.6067"),
+    "optical_center_px": _Key(_NUM, None, _finite, "319.5 (default: the middle column)"),
+    "rows": _Key((int,), None, _int_range(2, 1_000_000), "871"),
+    "speed_rpm": _Key(_NUM, 3.0, _positive(60.0), "3.0"),
+    "exposure_s": _Key(_NUM, 0.002, _positive(1.0), "0.002"),
+    "n_dark": _Key((int,), 16, _int_range(1, 10000), "16"),
+    "n_white": _Key((int,), 32, _int_range(1, 10000), "32"),
+    "white_mode": _Key((str,), "static", _one_of("static", "sweep"), '"static"'),
+}
+
+
 @dataclass(frozen=True)
 class DeviceConfig:
     """One validated section: which driver (`kind`) and its settings (defaults filled in)."""
@@ -159,6 +183,8 @@ class HardwareConfig:
     suction: DeviceConfig = DeviceConfig("suction", "sim")
     robot: DeviceConfig = DeviceConfig("robot", "sim")
     source: str = "(defaults)"
+    prism: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType(
+        {k: v.default for k, v in PRISM_KEYS.items() if v.default is not None}))
 
     def devices(self) -> tuple[DeviceConfig, ...]:
         return (self.camera, self.servo, self.suction, self.robot)
@@ -183,17 +209,28 @@ def _section(src: str, name: str, raw: Any) -> DeviceConfig:
         hint = _suggest(kind, kinds) if isinstance(kind, str) else ""
         raise FieldError(src, f"{name}.kind", f"{kind!r} is not a known {name} driver",
                          f"{hint}use one of {', '.join(repr(k) for k in kinds)}")
-    keys = SCHEMA[(name, kind)]
+    settings = _settings(src, name, kind, SCHEMA[(name, kind)], raw)
+    if kind == "aravis":
+        _check_camera(src, settings)
+    if kind == "modbus":
+        from spectralgrasp.devices.suction_modbus import parse_modbus_url
+
+        parse_modbus_url(settings["url"], src, "suction.url")
+    return DeviceConfig(name, kind, MappingProxyType(settings))
+
+
+def _settings(src: str, name: str, kind: str | None, keys: dict[str, _Key], raw: dict) -> dict[str, Any]:
+    """Validate one table's keys against `keys`; fill in defaults."""
     settings: dict[str, Any] = {}
     for key, value in raw.items():
-        if key == "kind":
+        if key == "kind" and kind is not None:
             continue
         if key not in keys:
             other = [k for (s, kd), ks in SCHEMA.items() if s == name and kd != kind for k in ks if k == key]
             why = f"belongs to another kind of {name}; " if other else _suggest(key, keys)
             allowed = ", ".join(keys) or "none besides kind"
-            raise FieldError(src, f"{name}.{key}", f"unknown key for {name}.kind = {kind!r}",
-                             f"{why}keys here: {allowed}")
+            where = f"for {name}.kind = {kind!r}" if kind is not None else f"in [{name}]"
+            raise FieldError(src, f"{name}.{key}", f"unknown key {where}", f"{why}keys here: {allowed}")
         spec = keys[key]
         is_bool = isinstance(value, bool)
         if not isinstance(value, spec.types) or (is_bool and bool not in spec.types):
@@ -210,13 +247,7 @@ def _section(src: str, name: str, raw: Any) -> DeviceConfig:
                                  f"add {key} = {spec.example}")
             if spec.default is not None:
                 settings[key] = spec.default
-    if kind == "aravis":
-        _check_camera(src, settings)
-    if kind == "modbus":
-        from spectralgrasp.devices.suction_modbus import parse_modbus_url
-
-        parse_modbus_url(settings["url"], src, "suction.url")
-    return DeviceConfig(name, kind, MappingProxyType(settings))
+    return settings
 
 
 def _check_camera(src: str, s: dict[str, Any]) -> None:
@@ -239,10 +270,15 @@ def parse_config(doc: Any, source: str = "hardware configuration") -> HardwareCo
     if not isinstance(doc, dict):
         raise FieldError(source, "(top level)", "is not a table", "start with [camera], [servo], ...")
     for name in doc:
-        if name not in SECTIONS:
-            raise FieldError(source, name or '""', "unknown section", f"{_suggest(name, SECTIONS)}sections: "
-                             f"{', '.join(SECTIONS)}")
-    got = {name: _section(source, name, doc[name]) for name in SECTIONS if name in doc}
+        if name not in SECTIONS + (PRISM,):
+            raise FieldError(source, name or '""', "unknown section", f"{_suggest(name, SECTIONS + (PRISM,))}"
+                             f"sections: {', '.join(SECTIONS + (PRISM,))}")
+    got: dict[str, Any] = {name: _section(source, name, doc[name]) for name in SECTIONS if name in doc}
+    if PRISM in doc:
+        if not isinstance(doc[PRISM], dict):
+            raise FieldError(source, PRISM, f"is {type(doc[PRISM]).__name__}, expected a table",
+                             "write it as [prism] working_height_mm = 348.0 ...")
+        got["prism"] = MappingProxyType(_settings(source, PRISM, None, PRISM_KEYS, doc[PRISM]))
     cfg = HardwareConfig(**got, source=source)
     if (cfg.camera.kind == "sim") != (cfg.servo.kind == "sim"):
         sim, real = ("camera", "servo") if cfg.camera.kind == "sim" else ("servo", "camera")

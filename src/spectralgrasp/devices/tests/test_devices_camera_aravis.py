@@ -188,3 +188,48 @@ def test_acquire_scan_with_the_aravis_camera_and_the_tcp_servo(fake_camera):
     slope = np.polyfit(scan.timestamp_s, scan.motor_angle_rad, 1)[0]
     assert slope == pytest.approx(-config.speed_rad_s, rel=0.05), (slope, scan.n_frames)
     assert scan.metadata["frame_id_first"] == int(scan.frame_id[0])
+
+
+@needs_aravis
+@pytest.mark.parametrize("clock", ["servo", "device"])
+def test_hw_scan_on_the_configured_loopback_rig(fake_camera, tmp_path, clock):
+    """`spectralgrasp hw scan CONFIG`: the configured camera and servo -> a raw scan file that reads back;
+    with the fake camera's own clock (not the servo's) it refuses and says why."""
+    from typer.testing import CliRunner
+
+    from spectralgrasp.cli.main import app
+    from spectralgrasp.cube.scanfile import read_scan
+    from spectralgrasp.devices.fake_servo_server import FakeServoServer
+
+    with FakeServoServer(lifetime_s=60.0) as srv:
+        cfg = tmp_path / "rig.toml"
+        cfg.write_text(f"""
+[camera]
+kind = "aravis"
+device = "{fake_camera}"
+pixel_format = "Mono16"
+region = [0, 0, {WIDTH}, {BANDS}]
+wavelength_range_nm = [400.0, 1000.0]
+timestamp = "{clock}"
+[servo]
+kind = "tcp"
+host = "127.0.0.1"
+port = {srv.port}
+[prism]
+working_height_mm = 400.0
+rows = 200
+exposure_s = 0.003
+n_dark = 3
+n_white = 3
+""")
+        out = tmp_path / "scan.h5"
+        res = CliRunner().invoke(app, ["hw", "scan", str(cfg), "-o", str(out)], input="\n\n\n")
+    text = " ".join(res.output.split())
+    assert "Cover the lens" in text and "white reference panel" in text and "put the scene" in text
+    if clock == "servo":
+        assert res.exit_code == 0, text
+        scan = read_scan(out)
+        assert scan.geometry.working_height_mm == 400.0 and scan.width == WIDTH and scan.n_bands == BANDS
+        assert scan.metadata["camera_identity"]["model"] == "Fake" and scan.dark.shape[0] == 3
+    else:  # the fake camera's clock is not the servo's: no frame has an angle
+        assert res.exit_code == 2 and "the clocks differ" in text and not out.exists()

@@ -26,7 +26,8 @@ def test_the_documented_example_is_valid():
     cfg = load_config(EXAMPLE)
     assert [d.kind for d in cfg.devices()] == ["aravis", "tcp", "modbus", "tcp"]
     assert cfg.suction.get("coil") == 0 and cfg.suction.get("retries") == 2
-    assert cfg.camera.get("region") == [0, 0, 640, 224] and cfg.camera.get("timestamp") == "host"
+    assert cfg.camera.get("region") == [0, 0, 640, 224] and cfg.camera.get("timestamp") == "servo"
+    assert cfg.prism["working_height_mm"] == 348.0 and cfg.prism["n_dark"] == 16  # given, and a default
 
 
 def test_defaults_are_the_simulator():
@@ -64,6 +65,10 @@ SERVO = {"kind": "tcp", "host": "h", "port": 5020}
     ({"camera": {**CAM, "wavelength_range_nm": [900, 400]}, "servo": SERVO}, "camera.wavelength_range_nm", "first"),
     ({"camera": {**CAM, "pixel_format": "RGB8"}, "servo": SERVO}, "camera.pixel_format", "Mono12"),
     ({"camera": {"kind": "sim", "seed": -1}}, "camera.seed", "0.."),
+    ({"prism": {"working_height_mm": 1e12}}, "prism.working_height_mm", "in \\(0, 10000\\]"),
+    ({"prism": {"white_mode": "dynamic"}}, "prism.white_mode", "'static', 'sweep'"),
+    ({"prism": {"heigth_mm": 3}}, "prism.heigth_mm", "unknown key in \\[prism\\]"),
+    ({"prism": 5}, "prism", "expected a table"),
 ])
 def test_each_mistake_names_its_key_and_the_fix(doc, key, text):
     with pytest.raises(FieldError, match=text) as e:
@@ -171,3 +176,14 @@ def test_hw_check_on_the_simulator(tmp_path):
     assert all(reports[s].reachable for s in ("camera", "servo", "suction"))
     assert "QUICK" in reports["camera"].model and reports["camera"].detail.startswith("frame 24 bands x 64 px")
     assert "encoder at" in reports["servo"].detail and reports["suction"].detail.startswith("coil is OFF")
+
+
+@pytest.mark.slow
+def test_hw_scan_on_the_simulator(tmp_path):
+    from spectralgrasp.devices.check import acquire_configured_scan
+
+    cfg = tmp_path / "sim.toml"
+    cfg.write_text('[camera]\nkind = "sim"\nquick = true\n[prism]\nn_dark = 2\nn_white = 2\n')
+    scan = acquire_configured_scan(load_config(cfg))
+    assert scan.n_bands == 24 and scan.width == 64 and scan.dark.shape[0] == 2
+    assert scan.metadata["camera"] == "sim: simulator"
