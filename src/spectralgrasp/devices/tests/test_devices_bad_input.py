@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spectralgrasp.devices.config import SCHEMA, SECTIONS, load_config, parse_config
+from spectralgrasp.devices.config import PRISM, PRISM_KEYS, SCHEMA, SECTIONS, load_config, parse_config
 from spectralgrasp.devices.fake_servo_server import FakeServoServer
 from spectralgrasp.devices.servo_tcp import TcpScanServo
 from spectralgrasp.devices.suction_modbus import parse_modbus_url
@@ -33,7 +33,7 @@ TOML_SCALAR = (st.booleans() | st.integers(-2**63, 2**63 - 1) | st.floats() | st
                | st.dates() | st.datetimes())
 TOML_VALUE = st.recursive(TOML_SCALAR, lambda inner: st.lists(inner, max_size=4)
                           | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
-KEYS = sorted({"kind", *(k for keys in SCHEMA.values() for k in keys)})
+KEYS = sorted({"kind", *(k for keys in SCHEMA.values() for k in keys), *PRISM_KEYS})
 KINDS = sorted({k for _, k in SCHEMA})
 
 
@@ -48,7 +48,7 @@ def _check(doc) -> None:
 
 
 @FUZZ
-@given(st.dictionaries(st.sampled_from(SECTIONS) | st.text(max_size=8),
+@given(st.dictionaries(st.sampled_from(SECTIONS + (PRISM,)) | st.text(max_size=8),
                        st.dictionaries(st.sampled_from(KEYS) | st.text(max_size=8),
                                        st.sampled_from(KINDS) | TOML_VALUE, max_size=6) | TOML_VALUE, max_size=4))
 def test_any_toml_document_is_a_configuration_or_a_field_error(doc):
@@ -62,6 +62,18 @@ def test_any_value_for_any_key_of_a_real_configuration(section_kind, key, value)
     section, kind = section_kind
     doc[section] = {**doc.get(section, {}), "kind": kind, key: value}
     _check(doc)
+
+
+@FUZZ
+@given(st.sampled_from(sorted(PRISM_KEYS)), TOML_VALUE | st.floats())
+def test_any_prism_value_is_a_geometry_or_a_field_error(key, value):
+    from spectralgrasp.devices.check import prism_geometry
+
+    try:
+        cfg = parse_config({PRISM: {key: value}}, "fuzz.toml")
+        prism_geometry(cfg, width_px=64)
+    except FieldError as e:
+        assert e.fix
 
 
 @FUZZ

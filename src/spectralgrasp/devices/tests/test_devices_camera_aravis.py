@@ -6,7 +6,6 @@ installs them on Debian/Ubuntu); the pure functions are tested everywhere.
 
 from __future__ import annotations
 
-import math
 import shutil
 import subprocess
 import time
