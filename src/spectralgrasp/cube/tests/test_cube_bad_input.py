@@ -6,9 +6,11 @@ error (a SpectralGraspError subclass); never another exception, never a silently
 
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -51,7 +53,8 @@ def _cube() -> Cube:
                 masks={"gap": ~valid}, attrs={"source_scan": "s.h5"})
 
 
-_DIR = Path(tempfile.mkdtemp(prefix="sg-bad-input-"))
+_DIR = Path(tempfile.mkdtemp(prefix="sg-bad-input-"))  # module-wide: hypothesis examples share the two files
+atexit.register(shutil.rmtree, _DIR, ignore_errors=True)
 SCAN_FILE, CUBE_FILE = _DIR / "scan.h5", _DIR / "cube.h5"
 write_scan(SCAN_FILE, _scan())
 write_cube(CUBE_FILE, _cube())
