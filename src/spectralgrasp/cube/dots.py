@@ -71,7 +71,7 @@ def parse_target(d: object, source: str = "target") -> DotGridTarget:
     out = {}
     for k in ("rows", "cols"):
         v = d[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or int(v) < 1:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v) or v < 1:
             raise CalibrationError(f"{source}: key '{k}' must be a positive integer, got {v!r}")
         out[k] = int(v)
     for k in ("pitch_mm", "dot_diameter_mm"):
