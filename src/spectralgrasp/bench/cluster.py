@@ -122,8 +122,8 @@ def _train_cmd(processes: int) -> list[str]:
 
 
 @benchmark("train_ddp")
-def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int = 0) -> dict[str, Any]:
-    """`spectralgrasp train --quick` (ours) on a quick-sensor dataset of `n_scenes` simulated scenes,
+def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int = 0, model: str = "ours") -> dict[str, Any]:
+    """`spectralgrasp train --quick --model MODEL` on a quick-sensor dataset of `n_scenes` simulated scenes,
     as one process and under `torchrun --standalone --nproc_per_node N` (gloo, 1 torch thread per
     process). Timed: the whole command (wall_s: start-up, MNF, pixel pools, training, rank 0's test
     evaluation and model dir) and the training loop alone (fit_s, rank 0's `train_s`)."""
@@ -143,7 +143,7 @@ def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int 
             out = root / f"model{n}"
             load0 = _load()
             t0 = time.perf_counter()
-            r = subprocess.run(_train_cmd(n) + ["train", "--data", str(root / "ds"), "-o", str(out), "--quick",
+            r = subprocess.run(_train_cmd(n) + ["train", "--model", model, "--data", str(root / "ds"), "-o", str(out), "--quick",
                                                 "--seed", str(seed), "--threads", "1"],
                                env=env, capture_output=True, text=True)
             wall = time.perf_counter() - t0
@@ -156,7 +156,7 @@ def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int 
     finally:
         shutil.rmtree(root, ignore_errors=True)
     base = runs[0]
-    out_d: dict[str, Any] = {"n_scenes": n_scenes, "model": "ours", "quick": True, "cores": os.cpu_count(),
+    out_d: dict[str, Any] = {"n_scenes": n_scenes, "model": model, "quick": True, "cores": os.cpu_count(),
                              "configs": runs, "median_s": runs[-1]["wall_s"], "min_s": runs[-1]["wall_s"],
                              "max_s": runs[-1]["wall_s"], "runs": 1}
     for r in runs[1:]:
