@@ -71,6 +71,8 @@ class DetectedObject:
     covered: bool  # something lies on it
     suction: tuple[SuctionCandidate, ...] = ()  # ranked, best first; empty when none fits
     reason: str = ""  # why it abstained or has no suction point
+    covered_by: tuple[int, ...] = ()  # object ids of the pieces seen lying on it
+    n_pixels: int = 0  # classified pixels its class scores were aggregated over
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,87 @@
+"""Default segmenter: foreground from the table model, touching pieces split, flaps kept."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.segment import SpectralSegmenter, TableModel
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _scene_synth import iou, make_cube, rect  # noqa: E402
+
+SHAPE = (160, 200)
+
+
+def _best_iou(labels, gt_mask):
+    ids, counts = np.unique(labels[gt_mask], return_counts=True)
+    k = ids[np.argmax(counts)]
+    return iou(labels == k, gt_mask) if k > 0 else 0.0
+
+
+def test_separate_pieces_are_separate_segments():
+    a = rect(SHAPE, 20, 80, 20, 80)
+    b = rect(SHAPE, 90, 150, 110, 180)
+    cube, inst = make_cube(SHAPE, [(a, "wool/black"), (b, "linen/white")])
+    seg = SpectralSegmenter().segment(cube)
+    assert seg.labels.max() == 2
+    assert _best_iou(seg.labels, a) > 0.9 and _best_iou(seg.labels, b) > 0.9
+    assert not seg.foreground[inst < 0].any() or seg.foreground[inst < 0].mean() < 0.01
+
+
+def test_touching_pieces_of_two_materials_are_two_instances():
+    # two pieces sharing a whole edge: one foreground blob, two cloths
+    a = rect(SHAPE, 30, 130, 20, 100)
+    b = rect(SHAPE, 40, 120, 100, 170)
+    cube, _ = make_cube(SHAPE, [(a, "silk/black"), (b, "acetate/black")])
+    seg = SpectralSegmenter().segment(cube)
+    assert seg.labels.max() == 2
+    assert _best_iou(seg.labels, a) > 0.85 and _best_iou(seg.labels, b) > 0.85
+
+
+def test_overlapping_piece_is_cut_off_its_neighbour():
+    under = rect(SHAPE, 20, 110, 20, 110)
+    top = rect(SHAPE, 70, 150, 80, 170)
+    cube, inst = make_cube(SHAPE, [(under, "wool/blue"), (top, "linen/yellow")])
+    seg = SpectralSegmenter().segment(cube)
+    assert seg.labels.max() == 2
+    assert _best_iou(seg.labels, inst == 0) > 0.85 and _best_iou(seg.labels, inst == 1) > 0.85
+
+
+def test_folded_flap_stays_with_its_piece():
+    # the flap shows the back of the same cloth: same spectral shape, ~15 % lighter
+    piece = rect(SHAPE, 30, 130, 40, 140)
+    flap = rect(SHAPE, 30, 60, 40, 70)
+    cube, _ = make_cube(SHAPE, [(piece, "linen/black"), (flap, "linen/black")], brightness={1: 1.15})
+    seg = SpectralSegmenter().segment(cube)
+    assert seg.labels.max() == 1
+    assert _best_iou(seg.labels, piece) > 0.9
+
+
+def test_empty_table_gives_no_segment_and_table_model_from_empty_scan():
+    empty, _ = make_cube(SHAPE, [], seed=1)
+    table = TableModel.from_cube(empty)
+    assert table.source == "empty_scan"
+    seg = SpectralSegmenter(table=table).segment(empty)
+    assert seg.labels.max() == 0
+    a = rect(SHAPE, 40, 100, 40, 100)
+    cube, _ = make_cube(SHAPE, [(a, "silk/white")], seed=2)
+    seg = SpectralSegmenter(table=table).segment(cube)
+    assert seg.labels.max() == 1 and _best_iou(seg.labels, a) > 0.9
+
+
+def test_table_model_of_other_bands_is_refused():
+    empty, _ = make_cube(SHAPE, [], wl=np.linspace(420, 980, 8))
+    table = TableModel.from_cube(empty, n_bands=4)
+    cube, _ = make_cube(SHAPE, [])
+    with pytest.raises(FieldError, match="table"):
+        SpectralSegmenter(table=table).segment(cube)
+
+
+def test_no_valid_pixel_is_an_error():
+    cube, _ = make_cube((40, 40), [])
+    cube.valid[:] = False
+    with pytest.raises(FieldError, match="valid"):
+        SpectralSegmenter().segment(cube)
