@@ -338,5 +338,67 @@ class SpectralSegmenter:
         return Segmentation(labels, labels > 0, info)
 
 
-__all__ = ["Segmentation", "Segmenter", "TableModel", "SpectralSegmenter", "SpectralSegmenterConfig",
+# --- Segment Anything -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SamSegmenter:
+    """Segment Anything's automatic mask generator on the cube's pseudo-RGB (the paper's choice).
+
+    `model` is a `segment_anything.Sam` built by the caller (the CLI loads a checkpoint the user
+    gives: `sam_model_registry["vit_b"](checkpoint=path)`; nothing is downloaded). SAM knows nothing
+    of the table, so its masks are cut to the table model's foreground and masks that are mostly
+    table are dropped; smaller masks are painted over larger ones (SAM proposes both a heap and
+    its pieces; the pieces are what is picked). Foreground left without a mask becomes segments
+    by connectivity, so no cloth is lost because SAM missed it.
+    """
+
+    model: Any
+    points_per_side: int = 16
+    pred_iou_thresh: float = 0.80
+    stability_score_thresh: float = 0.90
+    min_foreground_fraction: float = 0.5  # a mask less than this much cloth is table or shadow
+    spectral: SpectralSegmenterConfig = SpectralSegmenterConfig()  # its table model and size limits
+    table: TableModel | None = None
+
+    def segment(self, cube: Any) -> Segmentation:
+        from segment_anything import SamAutomaticMaskGenerator
+        from skimage.measure import label as cc_label
+
+        from spectralgrasp.cube.cubefile import pseudo_rgb
+
+        cfg = self.spectral
+        px_mm2 = _pixel_area_mm2(cube)
+        f, valid = band_features(cube, cfg.n_bands, cfg.smooth_px)
+        idx = feature_bands(cube.wavelength_nm, cfg.n_bands)
+        table = self.table or TableModel.estimate(f, valid, np.asarray(cube.wavelength_nm)[idx])
+        min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
+        fg, _ = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)))
+        gen = SamAutomaticMaskGenerator(self.model, points_per_side=self.points_per_side,
+                                        pred_iou_thresh=self.pred_iou_thresh,
+                                        stability_score_thresh=self.stability_score_thresh)
+        proposals = gen.generate(pseudo_rgb(cube))
+        labels = np.zeros(fg.shape, np.int32)
+        kept = 0
+        for prop in sorted(proposals, key=lambda d: -int(d["area"])):
+            m = np.asarray(prop["segmentation"], bool)
+            if m.shape != fg.shape or not m.any():
+                continue
+            inside = m & fg
+            if inside.sum() < max(self.min_foreground_fraction * m.sum(), min_px):
+                continue
+            kept += 1
+            labels[inside] = kept
+        orphans = cc_label(fg & (labels == 0), connectivity=1)
+        if orphans.max() > 0:
+            labels = np.where(orphans > 0, orphans + labels.max(), labels).astype(np.int32)
+        # a painted-over mask can fall apart: every connected part is its own segment
+        labels = cc_label(labels, connectivity=1, background=0).astype(np.int32)
+        labels = _refine_boundary(labels, f, table.mean)
+        labels = _relabel_sequential(labels, min_px)
+        return Segmentation(labels, labels > 0, {"table": table.source, "segments": int(labels.max()),
+                                                 "sam_proposals": len(proposals), "sam_kept": kept,
+                                                 "backend": "sam"})
+
+
+__all__ = ["Segmentation", "Segmenter", "TableModel", "SpectralSegmenter", "SpectralSegmenterConfig", "SamSegmenter",
            "band_features", "feature_bands", "foreground_mask"]

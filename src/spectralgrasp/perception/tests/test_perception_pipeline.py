@@ -77,3 +77,23 @@ def test_bad_cube_is_refused():
         perceive(cube, clf)
     with pytest.raises(FieldError, match="reflectance"):
         perceive(object(), clf)
+
+
+def test_gaussian_baseline_matches_sklearn_and_round_trips():
+    from sklearn.decomposition import PCA
+    from sklearn.discriminant_analysis import QuadraticDiscriminantAnalysis
+
+    clf = _classifier()
+    cube, inst = _scene(seed=3)
+    m = inst >= 0
+    p = clf.predict_proba(cube, m)
+    # the numpy posterior is scikit-learn's
+    src, tr = _scene(seed=10)
+    tm = tr >= 0
+    pca = PCA(6, random_state=0).fit(src.reflectance[tm])
+    qda = QuadraticDiscriminantAnalysis(reg_param=clf.reg_param).fit(pca.transform(src.reflectance[tm]), tr[tm])
+    ref = qda.predict_proba(pca.transform(cube.reflectance[m]))
+    assert np.allclose(p.probabilities[m], ref, atol=2e-3)
+    again = GaussianPixelClassifier.from_arrays(clf.to_arrays(), clf.labels)
+    assert np.allclose(again.predict_proba(cube, m).probabilities[m], p.probabilities[m])
+    assert (p.label_image()[m] == inst[m]).mean() > 0.95
