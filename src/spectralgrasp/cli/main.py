@@ -20,6 +20,7 @@ from spectralgrasp.errors import SpectralGraspError
 # Command modules of the later stages; each registers its commands when imported.
 _COMMAND_MODULES = (
     "spectralgrasp.cli.perception",
+    "spectralgrasp.cli.scene",
     "spectralgrasp.cli.motion",
     "spectralgrasp.cli.cell",
     "spectralgrasp.cli.hw",
