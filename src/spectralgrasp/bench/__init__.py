@@ -19,6 +19,7 @@ _MODULES = (
     "spectralgrasp.bench.reconstruction",
     "spectralgrasp.bench.scenes",
     "spectralgrasp.bench.perception",
+    "spectralgrasp.bench.scene",
     "spectralgrasp.bench.motion",
     "spectralgrasp.bench.cell",
     "spectralgrasp.bench.cluster",

@@ -1,0 +1,108 @@
+"""Benchmarks `perception_full_scene` and `decision_per_pick`.
+
+`perception_full_scene`: `perception.pipeline.perceive` on a full-size corrected cube like the
+demo's (871 x 512 x 448 float32, a cluttered textile scene through the simulated PRISM):
+segmentation -> classification (with its band reduction) -> objects -> suction points ->
+decision, per-stage medians in `stages_median_s`. Target (issue 7): median <= 0.5 s on the
+2-core machine. The classifier is the spectral model from `SPECTRALGRASP_MODEL` (a model
+folder) when that is set, else the Gaussian baseline (PCA 20 + QDA) fitted on pixels of another
+scene; which one ran is in the entry.
+
+`decision_per_pick`: `perception.decide.decide` on that scene's objects (the choice of the next
+pick from objects already found). Target <= 20 ms.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from spectralgrasp.bench import benchmark, timed
+
+TARGET_FULL_S = 0.5
+TARGET_DECISION_S = 0.020
+_CACHE: dict[str, Any] = {}
+
+
+def _scene_cube(seed: int, layout: str):
+    from spectralgrasp.cube.reconstruct import reconstruct
+    from spectralgrasp.devices.sim_prism import simulate_scan
+    from spectralgrasp.world.scenes import make_scene
+
+    scene = make_scene(seed=seed, layout=layout)
+    cube = reconstruct(simulate_scan(scene, seed=seed))
+    return cube, scene.ground_truth(cube.x_mm, cube.y_mm)
+
+
+def _setup() -> dict[str, Any]:
+    if _CACHE:
+        return _CACHE
+    from spectralgrasp.perception.baselines import GaussianPixelClassifier
+    from spectralgrasp.world import materials
+
+    cube, gt = _scene_cube(1, "cluttered")
+    model_dir = os.environ.get("SPECTRALGRASP_MODEL")
+    if model_dir:
+        from spectralgrasp.perception.model_io import load_model
+
+        clf, kind = load_model(model_dir), f"model folder {model_dir}"
+    else:
+        train, tgt = _scene_cube(2, "discrete")
+        m = tgt.instance_id >= 0
+        rr, cc = np.nonzero(m)
+        keep = np.random.default_rng(0).choice(rr.size, min(rr.size, 60_000), replace=False)
+        x = train.reflectance[rr[keep], cc[keep]]
+        y = tgt.class_id[rr[keep], cc[keep]]
+        clf = GaussianPixelClassifier(n_components=20).fit(x, y, materials.CLASS_NAMES, train.wavelength_nm)
+        kind = "Gaussian baseline (PCA 20 + QDA), fitted on another scene"
+        del train
+    _CACHE.update(cube=cube, classifier=clf, kind=kind)
+    return _CACHE
+
+
+@benchmark("perception_full_scene")
+def perception_full_scene(runs: int = 5) -> dict[str, Any]:
+    import torch
+
+    from spectralgrasp.perception.pipeline import perceive
+
+    torch.set_num_threads(2)
+    s = _setup()
+    cube, clf = s["cube"], s["classifier"]
+    stages: list[dict[str, float]] = []
+
+    def once():
+        stages.append(perceive(cube, clf).timings_s)
+
+    out = timed(once, runs=runs, warmup=1)
+    stages = stages[1:]
+    h, w, b = cube.shape
+    last = perceive(cube, clf)
+    out.update({
+        "pixels": h * w, "bands": b, "cube_bytes": int(cube.reflectance.nbytes),
+        "classified_pixels": int(sum(o.mask.sum() for o in last.objects)),
+        "objects": len(last.objects), "classifier": s["kind"],
+        "stages_median_s": {k: statistics.median(t[k] for t in stages) for k in stages[0]},
+        "target_s": TARGET_FULL_S, "meets_target": out["median_s"] <= TARGET_FULL_S,
+    })
+    return out
+
+
+@benchmark("decision_per_pick")
+def decision_per_pick(runs: int = 50) -> dict[str, Any]:
+    from spectralgrasp.perception.decide import decide
+    from spectralgrasp.perception.pipeline import perceive
+
+    s = _setup()
+    objects = perceive(s["cube"], s["classifier"]).objects
+    out = timed(lambda: decide(objects), runs=runs, warmup=3)
+    out.update({"objects": len(objects), "target_s": TARGET_DECISION_S,
+                "meets_target": out["median_s"] <= TARGET_DECISION_S})
+    return out
+
+
+__all__ = ["perception_full_scene", "decision_per_pick"]
