@@ -85,7 +85,7 @@ def band_features(cube: Any, n_bands: int, smooth_px: float) -> tuple[np.ndarray
     fill = np.median(vf[:: max(1, vf.shape[0] // 20_000)], axis=0)
     f[~valid] = fill
     if smooth_px > 0:
-        f = gaussian_filter(f, sigma=(smooth_px, smooth_px, 0), mode="nearest")
+        f = gaussian_filter(f, sigma=(smooth_px, smooth_px, 0), mode="nearest", truncate=2.5)
     return f, valid
 
 
@@ -157,6 +157,11 @@ class SpectralSegmenterConfig:
     # Merging adjacent regions whose mean spectra agree: spectral angle (deg) and brightness ratio.
     merge_angle_deg: float = 2.0
     merge_log_brightness: float = 0.35  # |log(b1 / b2)|: a flap's back face is ~15 % lighter
+    # Two touching pieces of the same cloth have no spectral edge: a segment larger than one piece
+    # can be is cut by shape (watershed on its distance transform). SPEC: ~50 x 50 mm pieces; the
+    # scene generator jitters sizes by 8 %, so one piece stays under ~3000 mm^2. None: never.
+    max_piece_mm2: float | None = 3600.0
+    shape_split_min_radius_mm: float = 12.0  # a part must hold a disk this large to be a piece
 
     def __post_init__(self) -> None:
         for name in ("n_bands", "foreground_z", "min_segment_mm2", "marker_gradient", "merge_angle_deg"):
@@ -269,6 +274,40 @@ def _refine_boundary(labels: np.ndarray, features: np.ndarray, table_mean: np.nd
     return out
 
 
+def _split_by_shape(labels: np.ndarray, cube: Any, cfg: SpectralSegmenterConfig) -> np.ndarray:
+    """Cut segments larger than one piece at the necks of their distance transform."""
+    from scipy.ndimage import distance_transform_edt, find_objects
+    from skimage.feature import peak_local_max
+    from skimage.segmentation import watershed
+
+    if cfg.max_piece_mm2 is None:
+        return labels
+    dy, dx = (abs(v) for v in cube.pixel_mm)
+    px_mm2 = dy * dx
+    out = labels.copy()
+    nxt = int(labels.max()) + 1
+    for k, sl in enumerate(find_objects(labels)):
+        if sl is None:
+            continue
+        m = labels[sl] == k + 1
+        if m.sum() * px_mm2 <= cfg.max_piece_mm2:
+            continue
+        edt = distance_transform_edt(np.pad(m, 1), sampling=(dy, dx))[1:-1, 1:-1]
+        sep = max(int(round(2 * cfg.shape_split_min_radius_mm / max(dy, dx))), 1)
+        peaks = peak_local_max(edt, min_distance=sep, threshold_abs=cfg.shape_split_min_radius_mm,
+                               labels=m.astype(np.int32), exclude_border=False)
+        if len(peaks) < 2:
+            continue
+        markers = np.zeros(m.shape, np.int32)
+        markers[tuple(peaks.T)] = np.arange(1, len(peaks) + 1)
+        parts = watershed(-edt, markers, mask=m)
+        win = out[sl]
+        for q in range(2, len(peaks) + 1):
+            win[parts == q] = nxt
+            nxt += 1
+    return out
+
+
 def _relabel_sequential(labels: np.ndarray, min_px: int) -> np.ndarray:
     from skimage.segmentation import relabel_sequential
 
@@ -332,6 +371,7 @@ class SpectralSegmenter:
             labels = np.where(orphans > 0, orphans + labels.max(), labels).astype(np.int32)
         labels = _merge_similar(labels, shape, logb, cfg)  # merges only adjacent regions: still connected
         labels = _refine_boundary(labels, f, table.mean)
+        labels = _split_by_shape(labels, cube, cfg)
         labels = _relabel_sequential(labels, min_px)
         info = {"table": table.source, "segments": int(labels.max()), "gradient_median": g_ref,
                 "foreground_fraction": float(fg.mean())}

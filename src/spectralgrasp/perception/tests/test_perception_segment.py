@@ -85,3 +85,17 @@ def test_no_valid_pixel_is_an_error():
     cube.valid[:] = False
     with pytest.raises(FieldError, match="valid"):
         SpectralSegmenter().segment(cube)
+
+
+def test_touching_pieces_of_the_same_cloth_are_cut_by_shape():
+    # no spectral edge between them: only their outline says these are two ~50 mm pieces
+    a = rect(SHAPE, 5, 85, 10, 90)
+    b = rect(SHAPE, 75, 155, 80, 160)
+    cube, _ = make_cube(SHAPE, [(a, "wool/black"), (b, "wool/black")])
+    seg = SpectralSegmenter().segment(cube)
+    assert seg.labels.max() == 2
+    assert _best_iou(seg.labels, a) > 0.8 and _best_iou(seg.labels, b) > 0.8
+    # one piece, however irregular, stays whole
+    c = rect(SHAPE, 30, 110, 40, 120) | rect(SHAPE, 100, 125, 60, 90)
+    cube, _ = make_cube(SHAPE, [(c, "wool/black")])
+    assert SpectralSegmenter().segment(cube).labels.max() == 1
