@@ -30,6 +30,23 @@ class PerceptionConfig:
     objects: ObjectConfig = ObjectConfig()
     suction: SuctionConfig = SuctionConfig()
     decision: DecisionConfig = DecisionConfig()
+    # Classify every pixel of the foreground (1) or one in `classify_stride` (a diagonal lattice):
+    # an object's label is a mean over thousands of pixels, so a sparser lattice changes it little
+    # and divides the classifier's time by the stride.
+    classify_stride: int = 1
+
+    def __post_init__(self) -> None:
+        if self.classify_stride < 1:
+            raise FieldError("PerceptionConfig", "classify_stride", f"must be >= 1, got {self.classify_stride}")
+
+
+def classify_mask(labels: np.ndarray, stride: int) -> np.ndarray:
+    """The pixels handed to the classifier: the foreground, on a diagonal lattice of `stride`."""
+    m = labels > 0
+    if stride > 1:
+        r, c = np.ogrid[: m.shape[0], : m.shape[1]]
+        m &= (r + c) % stride == 0
+    return m
 
 
 @dataclass(frozen=True)
@@ -80,7 +97,7 @@ def perceive(cube: Any, classifier: PixelClassifier, segmenter: Segmenter | None
     seg = segmenter.segment(cube)
     t["segment_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    probs = classifier.predict_proba(cube, seg.labels > 0)
+    probs = classifier.predict_proba(cube, classify_mask(seg.labels, config.classify_stride))
     t["classify_s"] = time.perf_counter() - t0
     if probs.mask.shape != seg.labels.shape:
         raise FieldError("classifier", "predict_proba", f"returned a {probs.mask.shape} mask for a "
@@ -197,4 +214,4 @@ def overlay(p: Perception, background: np.ndarray) -> np.ndarray:
     return np.asarray(im)
 
 
-__all__ = ["PerceptionConfig", "Perception", "perceive", "check_cube", "to_json", "overlay", "mask_rle", "rle_to_mask"]
+__all__ = ["PerceptionConfig", "Perception", "perceive", "check_cube", "classify_mask", "to_json", "overlay", "mask_rle", "rle_to_mask"]

@@ -97,3 +97,16 @@ def test_gaussian_baseline_matches_sklearn_and_round_trips():
     again = GaussianPixelClassifier.from_arrays(clf.to_arrays(), clf.labels)
     assert np.allclose(again.predict_proba(cube, m).probabilities[m], p.probabilities[m])
     assert (p.label_image()[m] == inst[m]).mean() > 0.95
+
+
+def test_sparser_classification_lattice_gives_the_same_objects():
+    from spectralgrasp.perception.pipeline import PerceptionConfig, classify_mask
+
+    clf = _classifier()
+    cube, _ = _scene(seed=2)
+    full = perceive(cube, clf)
+    half = perceive(cube, clf, config=PerceptionConfig(classify_stride=2))
+    assert [o.label for o in full.objects] == [o.label for o in half.objects]
+    assert all(abs(a.confidence - b.confidence) < 0.05 for a, b in zip(full.objects, half.objects))
+    m = classify_mask(full.labels, 2)
+    assert abs(m.sum() / (full.labels > 0).sum() - 0.5) < 0.01
