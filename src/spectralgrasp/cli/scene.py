@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from spectralgrasp.cli.common import _fail, app, experiment_app
+from spectralgrasp.cli.common import _fail, app, console, experiment_app
 from spectralgrasp.errors import FieldError, SpectralGraspError
 
 
@@ -131,7 +131,7 @@ def experiment_recognition(
     from spectralgrasp.experiments.recognition import run
 
     try:
-        result = run(json_path, quick=quick, model_dir=model, save_models=save_models)
+        result = run(json_path, quick=quick, model_dir=model, save_models=save_models, progress=console.print)
     except SpectralGraspError as e:
         _fail(e)
     typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))

@@ -253,8 +253,10 @@ def _fit_gaussian(x: np.ndarray, y: np.ndarray, names, wl, rgb: bool):
 
 
 def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, save_models: Path | None = None,
-        setup: Setup | None = None) -> dict[str, Any]:
-    """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON."""
+        setup: Setup | None = None, progress=None) -> dict[str, Any]:
+    """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON.
+    `progress(str)` is told about every scene."""
+    say = progress or (lambda msg: None)
     from spectralgrasp.datasets.make import generate_scene
     from spectralgrasp.perception.objects import Grid
     from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
@@ -288,6 +290,7 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
         ys.append(np.array([to_k[int(v)] for v in rec.ground_truth.class_id[r, c]]))
         scenes_log.append({"split": "train", "layout": rec.layout, "seed": rec.seed, "pieces": len(rec.scene.pieces),
                            "seconds": round(time.perf_counter() - t0, 1)})
+        say(f"train scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec
     y = np.concatenate(ys)
     t0 = time.perf_counter()
@@ -337,6 +340,7 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
                 examples[(rec.layout, inp)] = overlay(p, bg)
         scenes_log.append({"split": "test", "layout": rec.layout, "seed": rec.seed, "pieces": len(rec.scene.pieces),
                            "seconds": round(time.perf_counter() - t0, 1)})
+        say(f"test scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec, gt
     results: dict[str, Any] = {lay: {inp: tallies[lay][inp].result(setup.seed) for inp in INPUTS} for lay in LAYOUTS}
     json_path = Path(json_path)

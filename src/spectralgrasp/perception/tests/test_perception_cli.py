@@ -78,3 +78,21 @@ def test_perceive_refuses_bad_and_mismatched_input(tmp_path):
     res = runner.invoke(app, ["perceive", str(cube), "--model", str(model), "-o", str(out), "--config", str(cfg)])
     assert res.exit_code == 2 and "cup_size" in res.output
     assert not out.exists()
+
+
+def test_recognition_experiment_is_a_command(monkeypatch, tmp_path):
+    from spectralgrasp.experiments import recognition
+
+    seen = {}
+
+    def fake_run(json_path, quick, model_dir, save_models, progress):
+        seen.update(quick=quick, model_dir=model_dir, save_models=save_models)
+        progress("test scene 1 (discrete): 1.0 s")
+        return {"summary": {"discrete_hsi_object_accuracy": 1.0}}
+
+    monkeypatch.setattr(recognition, "run", fake_run)
+    res = runner.invoke(app, ["experiment", "recognition", "--json", str(tmp_path / "r.json"), "--quick",
+                              "--save-models", str(tmp_path / "m")])
+    assert res.exit_code == 0, res.output
+    assert seen == {"quick": True, "model_dir": None, "save_models": tmp_path / "m"}
+    assert "discrete_hsi_object_accuracy" in res.output
