@@ -82,7 +82,8 @@ def make_segmenter(kind: str, sam_checkpoint: Optional[Path], sam_model: str, ta
 def perceive(
     cube_file: Path = typer.Argument(..., help="Corrected cube (HDF5)."),
     output: Path = typer.Option(..., "--output", "-o", help="Objects JSON to write."),
-    model: Path = typer.Option(..., "--model", help="Pixel-classifier folder (spectral model or saved baseline)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Pixel-classifier folder (spectral model or saved "
+                                         "baseline); default: the shipped model for the cube's band count."),
     segmenter: str = typer.Option("default", help="default (table model + spectral watershed) or sam."),
     sam_checkpoint: Optional[Path] = typer.Option(None, help="Segment Anything checkpoint (.pth) for --segmenter sam."),
     sam_model: str = typer.Option("vit_b", help="SAM architecture of the checkpoint: vit_b, vit_l or vit_h."),
@@ -103,8 +104,13 @@ def perceive(
     try:
         cfg = build_config(_read_config(config), cup_diameter_mm, suction, min_confidence)
         seg = make_segmenter(segmenter, sam_checkpoint, sam_model, table_scan)
-        clf = load_model(model)
         cube = read_cube(cube_file)
+        if model is None:
+            from spectralgrasp.perception.classify import load_classifier
+
+            clf = load_classifier(None, n_bands=cube.reflectance.shape[2])
+        else:
+            clf = load_model(model)
         result = run_perceive(cube, clf, seg, cfg)
         doc = to_json(result, str(cube_file), with_masks=masks)
         write_json(output, doc)
@@ -124,7 +130,8 @@ def perceive(
 def experiment_recognition(
     json_path: Path = typer.Option(Path("out/recognition.json"), "--json"),
     quick: bool = typer.Option(False, help="Reduced version for tests."),
-    model: Optional[Path] = typer.Option(None, help="Spectral model folder to test (default: train the Gaussian baseline)."),
+    model: Optional[str] = typer.Option(None, help="HSI classifier: a model folder, 'default' (the shipped model for "
+                                        "the cube's bands; the default) or 'gaussian' (baseline trained here)."),
     save_models: Optional[Path] = typer.Option(None, help="Save the trained baselines here (hsi/, rgb/)."),
 ) -> None:
     """Textile recognition on the by-sample test split: pixel, object, segmentation, suction; HSI and RGB."""

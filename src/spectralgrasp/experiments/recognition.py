@@ -4,14 +4,19 @@ Data: simulated scenes (world/scenes.py) imaged by the simulated PRISM (devices/
 cube/reconstruct.py), with the RGB camera's render of the same scene on the same grid; split **by
 physical sample** (datasets/make.py: no pixel of a test sample is in a training scene). Scenes are
 generated, scored and dropped one at a time, so disk and memory stay bounded. Four fibres x four
-dyes (the paper's recognition set), 16 classes.
+dyes (the paper's recognition set); the classes are the four *fibres* (the material decides the
+bin; the dye is a nuisance), as in the shipped spectral model.
 
-Classifiers (trained on training scenes only; nothing is tuned on the test split):
+The sample pool and its split are those of `spectralgrasp dataset make --seed SEED` (the same
+`plan_dataset` draw), so the shipped model -- trained on that dataset's training samples -- is
+tested here only on its test samples, in new scenes. Classifiers (nothing tuned on the test split):
 
-* hsi: the spectral model given with `--model DIR` (the classifier package's MNF + 1-D CNN), or
-  else the Gaussian baseline (PCA 20 + QDA, perception/baselines.py) on cube spectra;
+* hsi: `--model DIR` (a spectral model folder), or by default the shipped model for the cube's
+  band count (MNF + 1-D CNN, perception/default_model), or `--model gaussian`: the Gaussian
+  baseline (PCA 20 + QDA, perception/baselines.py) trained here on the training scenes;
 * rgb: the Gaussian baseline on the RGB render's log channels (an RGB pixel classifier trained
-  on the same split). YOLO11 (the paper's RGB detector) is AGPL-3.0 with no weights here: not used.
+  on the same training scenes). YOLO11 (the paper's RGB detector) is AGPL-3.0 with no weights
+  here: not used.
 
 The same pipeline (perception/pipeline.py: segmentation, classification, objects, suction points)
 runs on both; the RGB picture is passed as a 3-band "cube" (B, G, R at 460, 550, 640 nm).
@@ -54,7 +59,6 @@ BOOTSTRAP = 1000
 class Setup:
     train_scenes: dict[str, int]  # per layout
     test_scenes: dict[str, int]  # per layout (>= 200 test pieces each in the full run)
-    samples_per_class: tuple[int, int, int]
     quick: bool
     seed: int = 0
     difficulty: str = "realistic"
@@ -62,20 +66,20 @@ class Setup:
 
 
 # 13 x 16 = 208 discrete and 11 x 20 = 220 cluttered test pieces (a few fall under MIN_VISIBLE_MM2).
-FULL = Setup(train_scenes={"discrete": 4, "cluttered": 4}, test_scenes={"discrete": 13, "cluttered": 11},
-             samples_per_class=(6, 0, 3), quick=False)
+FULL = Setup(train_scenes={"discrete": 3, "cluttered": 3}, test_scenes={"discrete": 13, "cluttered": 11},
+             quick=False)
 QUICK = Setup(train_scenes={"discrete": 1, "cluttered": 1}, test_scenes={"discrete": 1, "cluttered": 1},
-              samples_per_class=(1, 0, 1), quick=True, n_pieces={"discrete": 16, "cluttered": 16})
+              quick=True, n_pieces={"discrete": 16, "cluttered": 16})
 LAYOUTS = ("discrete", "cluttered")
 INPUTS = ("hsi", "rgb")
 
 
 def make_plan(setup: Setup):
-    """A dataset plan with the setup's scenes: train scenes first, then test, per layout."""
+    """A dataset plan with the setup's scenes: train scenes first, then test, per layout; samples
+    and their split exactly as `dataset make --seed setup.seed` draws them."""
     from spectralgrasp.datasets.make import DatasetPlan, plan_dataset
-    from spectralgrasp.world.scenes import PAPER_FIBRES
 
-    base = plan_dataset(1, setup.seed, "discrete", setup.difficulty, PAPER_FIBRES, None, setup.samples_per_class)
+    base = plan_dataset(1, setup.seed, "mixed", setup.difficulty)
     splits, seeds, layouts = [], [], []
     rng = np.random.SeedSequence([setup.seed, 3])
     for split, counts in (("train", setup.train_scenes), ("test", setup.test_scenes)):
@@ -194,7 +198,19 @@ class _Tally:
         }
 
 
-def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, class_ids: np.ndarray,
+def target_lut(names: tuple[str, ...]) -> np.ndarray:
+    """materials.CLASS_NAMES index -> index into `names` (fibre names, or fibre/dye names); -1 if absent."""
+    from spectralgrasp.world import materials
+
+    lut = np.full(len(materials.CLASS_NAMES) + 1, -1, np.int64)  # the extra last entry serves class -1 (table)
+    for c, full in enumerate(materials.CLASS_NAMES):
+        for k, n in enumerate(names):
+            if n == full or ("/" not in n and n == full.split("/")[0]):
+                lut[c] = k
+    return lut
+
+
+def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lut: np.ndarray,
                 cup_diameter_mm: float, test_instances: np.ndarray) -> None:
     """Add one scene's figures to the tally. `probs_gt`: pixel probabilities over the ground-truth
     pieces' pixels (for the pixel scores); `test_instances`: bool per instance (a test sample)."""
@@ -205,9 +221,6 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, cl
     pix = (inst >= 0) & valid & probs_gt.mask
     pix &= test_instances[np.maximum(inst, 0)]
     pred = probs_gt.label_image()
-    cls_index = {int(c): k for k, c in enumerate(class_ids)}
-    lut = np.full(int(max(class_ids.max(), gt.class_id.max())) + 2, -1, np.int64)
-    lut[class_ids] = np.arange(class_ids.size)
     true_k = lut[gt.class_id[pix]]
     pk = pred[pix]
     ok = true_k >= 0
@@ -229,7 +242,7 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, cl
         o = by_id[oid]
         t.n_matched += 1
         t.ious.append(iou)
-        true_name = names[cls_index[int(gt.instance_class[gid])]]
+        true_name = names[lut[int(gt.instance_class[gid])]]
         if o.label is None:
             t.abstained += 1
         elif o.label == true_name:
@@ -252,7 +265,24 @@ def _fit_gaussian(x: np.ndarray, y: np.ndarray, names, wl, rgb: bool):
     return clf.fit(x, y, names, wavelength_nm=wl)
 
 
-def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, save_models: Path | None = None,
+def _hsi_classifier(model: str | Path | None, n_bands: int):
+    """(classifier or None for 'train the Gaussian baseline', description)."""
+    if model is None or str(model) == "default":
+        from spectralgrasp.errors import FieldError
+        from spectralgrasp.perception.classify import load_classifier
+
+        try:
+            return load_classifier(None, n_bands=n_bands), f"shipped default model for {n_bands}-band cubes (MNF + 1-D CNN)"
+        except FieldError:
+            return None, f"Gaussian baseline (no shipped model for {n_bands}-band cubes): PCA 20 + QDA on cube spectra"
+    if str(model) == "gaussian":
+        return None, "Gaussian baseline: PCA 20 + QDA on cube spectra (perception/baselines.py)"
+    from spectralgrasp.perception.model_io import load_model
+
+    return load_model(model), f"spectral model from {model}"
+
+
+def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = None, save_models: Path | None = None,
         setup: Setup | None = None, progress=None) -> dict[str, Any]:
     """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON.
     `progress(str)` is told about every scene."""
@@ -266,9 +296,7 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
     setup = setup or (QUICK if quick else FULL)
     t_start = time.perf_counter()
     plan = make_plan(setup)
-    class_ids = np.array(sorted({s.class_id for s in plan.samples.values()}))
-    names = tuple(materials.CLASS_NAMES[c] for c in class_ids)
-    to_k = {int(c): k for k, c in enumerate(class_ids)}
+    names = tuple(dict.fromkeys(materials.CLASS_NAMES[s.class_id].split("/")[0] for s in plan.samples.values()))
     n_pieces = setup.n_pieces or {}
     config = SceneConfig(**({"n_pieces_discrete": n_pieces["discrete"], "n_pieces_cluttered": n_pieces["cluttered"]}
                             if n_pieces else {}))
@@ -287,31 +315,36 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
         wl = rec.cube.wavelength_nm
         xs["hsi"].append(rec.cube.reflectance[r, c].astype(np.float32))
         xs["rgb"].append(rgb_cube(rec.rgb, rec.cube).reflectance[r, c])
-        ys.append(np.array([to_k[int(v)] for v in rec.ground_truth.class_id[r, c]]))
+        ys.append(rec.ground_truth.class_id[r, c].astype(np.int64))
         scenes_log.append({"split": "train", "layout": rec.layout, "seed": rec.seed, "pieces": len(rec.scene.pieces),
                            "seconds": round(time.perf_counter() - t0, 1)})
         say(f"train scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec
-    y = np.concatenate(ys)
-    t0 = time.perf_counter()
-    if model_dir is not None:
-        from spectralgrasp.perception.model_io import load_model
+    hsi, hsi_kind = _hsi_classifier(model_dir, int(wl.size))
+    if hsi is not None:
+        names = tuple(hsi.labels)  # score in the model's classes (fibres, or fibre/dye)
+    lut = target_lut(names)
+    if (lut[:-1] < 0).all():
+        from spectralgrasp.errors import FieldError
 
-        hsi = load_model(model_dir)
-        hsi_kind = f"spectral model from {model_dir}"
-    else:
-        hsi = _fit_gaussian(np.concatenate(xs["hsi"]), y, names, wl, rgb=False)
-        hsi_kind = "Gaussian baseline: PCA 20 + QDA on cube spectra (perception/baselines.py)"
-    rgb = _fit_gaussian(np.concatenate(xs["rgb"]), y, names, RGB_WAVELENGTH_NM, rgb=True)
+        raise FieldError(str(model_dir), "labels", f"none of the model's classes {names} is a textile of the scenes",
+                         "use a model trained on the textile classes (fibre or fibre/dye names)")
+    y = lut[np.concatenate(ys)]
+    keep = y >= 0
+    t0 = time.perf_counter()
+    if hsi is None:
+        hsi = _fit_gaussian(np.concatenate(xs["hsi"])[keep], y[keep], names, wl, rgb=False)
+    rgb = _fit_gaussian(np.concatenate(xs["rgb"])[keep], y[keep], names, RGB_WAVELENGTH_NM, rgb=True)
     train_s = time.perf_counter() - t0
     if save_models is not None:
         from spectralgrasp.perception.model_io import save_baseline
 
-        if model_dir is None:
+        from spectralgrasp.perception.baselines import GaussianPixelClassifier
+
+        if isinstance(hsi, GaussianPixelClassifier):
             save_baseline(Path(save_models) / "hsi", hsi, "cube")
         save_baseline(Path(save_models) / "rgb", rgb, "rgb")
     del xs
-    hsi_labels = tuple(hsi.labels)
     # 2. test scenes, one at a time
     tallies = {lay: {inp: _Tally(len(names)) for inp in INPUTS} for lay in LAYOUTS}
     examples: dict[str, Any] = {}
@@ -322,14 +355,9 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
         test_inst = np.array([plan.sample_split[s] == "test" for s in gt.instance_sample] + [False])[:-1]
         grid = Grid.of(rec.cube)
         for inp, cube, clf in (("hsi", rec.cube, hsi), ("rgb", rgb_cube(rec.rgb, rec.cube), rgb)):
-            if inp == "hsi" and hsi_labels != names:
-                from spectralgrasp.errors import FieldError
-
-                raise FieldError(str(model_dir), "labels", f"the model's classes {hsi_labels} are not the "
-                                 f"experiment's {names}", "train the model on the four fibres x four dyes")
             p = perceive(cube, clf, None, pcfg)
             probs_gt = clf.predict_proba(cube, gt.instance_id >= 0)
-            score_scene(tallies[rec.layout][inp], p, probs_gt, gt, cube.valid, grid, class_ids,
+            score_scene(tallies[rec.layout][inp], p, probs_gt, gt, cube.valid, grid, lut,
                         pcfg.suction.cup_diameter_mm, test_inst)
             if (rec.layout, inp) not in examples:
                 from spectralgrasp.cube.cubefile import pseudo_rgb
@@ -361,6 +389,8 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | None = None, sav
         "seconds": round(time.perf_counter() - t_start, 1),
         "command": "uv run spectralgrasp experiment recognition --json " + str(json_path)
                    + (f" --model {model_dir}" if model_dir else "") + (" --quick" if setup.quick else ""),
+        "split": "samples and split of `spectralgrasp dataset make --seed %d` (by physical sample); test scenes "
+                 "hold test samples only" % setup.seed,
     }
     write_json(json_path, out)
     _picture(json_path.with_suffix(".png"), out, examples)

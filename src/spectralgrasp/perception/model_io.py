@@ -24,8 +24,7 @@ from spectralgrasp.util_io import atomic_path, write_json
 
 BASELINE_KIND = "spectralgrasp.gaussian_baseline"
 # Where the spectral classifier's loader lives (classifier package); tried in this order.
-_SPECTRAL_LOADERS = ("spectralgrasp.perception.classify", "spectralgrasp.perception.classifier",
-                     "spectralgrasp.perception.models")
+_SPECTRAL_LOADERS = ("spectralgrasp.perception.classify",)
 
 
 def save_baseline(folder: str | Path, clf: GaussianPixelClassifier, input_kind: str = "cube") -> Path:

@@ -96,3 +96,17 @@ def test_recognition_experiment_is_a_command(monkeypatch, tmp_path):
     assert res.exit_code == 0, res.output
     assert seen == {"quick": True, "model_dir": None, "save_models": tmp_path / "m"}
     assert "discrete_hsi_object_accuracy" in res.output
+
+
+def test_perceive_with_the_shipped_model_refuses_a_cube_of_other_bands(tmp_path):
+    from spectralgrasp.perception.model_io import load_model
+    from spectralgrasp.perception.modeldir import default_model_dir
+
+    clf = load_model(default_model_dir())  # a spectral model folder goes to the classifier package's loader
+    assert tuple(clf.labels) == ("linen", "wool", "silk", "acetate")
+    cube, _ = _files(tmp_path)
+    out = tmp_path / "o.json"
+    for extra in ([], ["--model", str(default_model_dir())]):
+        res = runner.invoke(app, ["perceive", str(cube), "-o", str(out)] + extra)
+        assert res.exit_code == 2 and ("bands" in res.output or "n_bands" in res.output), res.output
+    assert not out.exists()
