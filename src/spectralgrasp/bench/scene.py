@@ -4,9 +4,9 @@
 demo's (871 x 512 x 448 float32, a cluttered textile scene through the simulated PRISM):
 segmentation -> classification (with its band reduction) -> objects -> suction points ->
 decision, per-stage medians in `stages_median_s`. Target (issue 7): median <= 0.5 s on the
-2-core machine. The classifier is the spectral model from `SPECTRALGRASP_MODEL` (a model
-folder) when that is set, else the Gaussian baseline (PCA 20 + QDA) fitted on pixels of another
-scene; which one ran is in the entry.
+2-core machine. The classifier is the model folder in `SPECTRALGRASP_MODEL` when that is set,
+else the shipped default model (MNF + 1-D CNN through ONNX Runtime, 2 threads); which one ran is
+in the entry. `classify_stride_2` repeats the run classifying one foreground pixel in two.
 
 `decision_per_pick`: `perception.decide.decide` on that scene's objects (the choice of the next
 pick from objects already found). Target <= 20 ms.
@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import os
 import statistics
-import time
 from typing import Any
 
-import numpy as np
 
 from spectralgrasp.bench import benchmark, timed
 
@@ -41,25 +39,17 @@ def _scene_cube(seed: int, layout: str):
 def _setup() -> dict[str, Any]:
     if _CACHE:
         return _CACHE
-    from spectralgrasp.perception.baselines import GaussianPixelClassifier
-    from spectralgrasp.world import materials
-
-    cube, gt = _scene_cube(1, "cluttered")
+    cube, _ = _scene_cube(1, "cluttered")
     model_dir = os.environ.get("SPECTRALGRASP_MODEL")
     if model_dir:
         from spectralgrasp.perception.model_io import load_model
 
         clf, kind = load_model(model_dir), f"model folder {model_dir}"
     else:
-        train, tgt = _scene_cube(2, "discrete")
-        m = tgt.instance_id >= 0
-        rr, cc = np.nonzero(m)
-        keep = np.random.default_rng(0).choice(rr.size, min(rr.size, 60_000), replace=False)
-        x = train.reflectance[rr[keep], cc[keep]]
-        y = tgt.class_id[rr[keep], cc[keep]]
-        clf = GaussianPixelClassifier(n_components=20).fit(x, y, materials.CLASS_NAMES, train.wavelength_nm)
-        kind = "Gaussian baseline (PCA 20 + QDA), fitted on another scene"
-        del train
+        from spectralgrasp.perception.classify import load_classifier
+
+        clf = load_classifier(None, threads=2, n_bands=cube.reflectance.shape[2])
+        kind = "shipped default model (MNF + 1-D CNN, ONNX Runtime, 2 threads)"
     _CACHE.update(cube=cube, classifier=clf, kind=kind)
     return _CACHE
 
@@ -68,7 +58,7 @@ def _setup() -> dict[str, Any]:
 def perception_full_scene(runs: int = 5) -> dict[str, Any]:
     import torch
 
-    from spectralgrasp.perception.pipeline import perceive
+    from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
 
     torch.set_num_threads(2)
     s = _setup()
@@ -89,6 +79,8 @@ def perception_full_scene(runs: int = 5) -> dict[str, Any]:
         "stages_median_s": {k: statistics.median(t[k] for t in stages) for k in stages[0]},
         "target_s": TARGET_FULL_S, "meets_target": out["median_s"] <= TARGET_FULL_S,
     })
+    sparse = PerceptionConfig(classify_stride=2)
+    out["classify_stride_2"] = timed(lambda: perceive(cube, clf, config=sparse), runs=runs, warmup=1)
     return out
 
 
