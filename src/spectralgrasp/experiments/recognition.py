@@ -177,7 +177,8 @@ class _Tally:
         self.piece_total: list[int] = []
         self.n_gt = self.n_tiny = self.n_objects = self.n_matched = 0
         self.ious: list[float] = []
-        self.correct = self.abstained = 0
+        self.correct = self.abstained = self.correct_forced = 0
+        self.errors: list[dict[str, Any]] = []  # matched pieces not labelled right: what and where
         self.with_point = self.valid_point = 0
         self.no_point_reasons: dict[str, int] = {}
         self.times: list[dict[str, float]] = []
@@ -191,7 +192,9 @@ class _Tally:
                              "mean_iou": float(np.mean(self.ious)) if self.ious else 0.0,
                              "n_pieces": self.n_gt, "n_objects": self.n_objects, "n_tiny_pieces": self.n_tiny},
             "object": {"accuracy": self.correct / m, "n": self.n_matched, "abstain_rate": self.abstained / m,
-                       "end_to_end": self.correct / max(self.n_gt, 1)},
+                       "accuracy_of_labelled": self.correct / max(self.n_matched - self.abstained, 1),
+                       "accuracy_without_abstain": self.correct_forced / m,
+                       "end_to_end": self.correct / max(self.n_gt, 1), "errors": self.errors},
             "suction": {"valid_rate": self.valid_point / max(self.with_point, 1), "n": self.with_point,
                         "point_rate": self.with_point / m, "no_point_reasons": self.no_point_reasons},
             "perceive_median_s": float(np.median([t["total_s"] for t in self.times])) if self.times else None,
@@ -211,7 +214,7 @@ def target_lut(names: tuple[str, ...]) -> np.ndarray:
 
 
 def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lut: np.ndarray,
-                cup_diameter_mm: float, test_instances: np.ndarray) -> None:
+                cup_diameter_mm: float, test_instances: np.ndarray, scene_seed: int = 0) -> None:
     """Add one scene's figures to the tally. `probs_gt`: pixel probabilities over the ground-truth
     pieces' pixels (for the pixel scores); `test_instances`: bool per instance (a test sample)."""
     from spectralgrasp.perception.suction import footprint_on
@@ -243,10 +246,16 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lu
         t.n_matched += 1
         t.ious.append(iou)
         true_name = names[lut[int(gt.instance_class[gid])]]
+        guess = max(o.class_scores, key=o.class_scores.get) if o.class_scores else None
+        t.correct_forced += guess == true_name
         if o.label is None:
             t.abstained += 1
         elif o.label == true_name:
             t.correct += 1
+        if o.label != true_name:
+            t.errors.append({"scene_seed": scene_seed, "sample": gt.instance_sample[gid], "true": true_name,
+                             "label": o.label, "best_guess": guess, "confidence": round(o.confidence, 3),
+                             "iou": round(iou, 3), "covered": o.covered})
         if o.suction:
             t.with_point += 1
             t.valid_point += footprint_on(inst == gid, o.suction[0].xy_mm, grid, cup_diameter_mm)
@@ -358,7 +367,7 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
             p = perceive(cube, clf, None, pcfg)
             probs_gt = clf.predict_proba(cube, gt.instance_id >= 0)
             score_scene(tallies[rec.layout][inp], p, probs_gt, gt, cube.valid, grid, lut,
-                        pcfg.suction.cup_diameter_mm, test_inst)
+                        pcfg.suction.cup_diameter_mm, test_inst, rec.seed)
             if (rec.layout, inp) not in examples:
                 from spectralgrasp.cube.cubefile import pseudo_rgb
 
@@ -374,6 +383,7 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     json_path = Path(json_path)
     summary = {f"{lay}_{inp}_{k}": round(v, 4) for lay in LAYOUTS for inp in INPUTS for k, v in (
         ("pixel_oa", results[lay][inp]["pixel"]["oa"]), ("object_accuracy", results[lay][inp]["object"]["accuracy"]),
+        ("object_accuracy_without_abstain", results[lay][inp]["object"]["accuracy_without_abstain"]),
         ("suction_valid_rate", results[lay][inp]["suction"]["valid_rate"]))}
     summary.update({f"{lay}_object_n": results[lay]["hsi"]["object"]["n"] for lay in LAYOUTS})
     out = {

@@ -56,7 +56,9 @@ def test_quick_run_on_a_fake_imager_writes_every_figure(tmp_path, monkeypatch):
             r = doc[lay][inp]
             assert set(r["pixel"]) >= {"oa", "aa", "kappa", "oa_ci95", "confusion"}
             assert 0.0 <= r["pixel"]["oa"] <= 1.0 and r["pixel"]["n_pixels"] > 0
-            assert set(r["object"]) >= {"accuracy", "n"}
+            assert set(r["object"]) >= {"accuracy", "n", "accuracy_without_abstain", "errors"}
+            assert r["object"]["accuracy"] <= r["object"]["accuracy_without_abstain"] + 1e-9
+            assert len(r["object"]["errors"]) == round((1 - r["object"]["accuracy"]) * r["object"]["n"])
             assert set(r["segmentation"]) >= {"instance_precision", "instance_recall", "mean_iou"}
             assert 0.0 <= r["suction"]["valid_rate"] <= 1.0
     # one training sample per class and 4 mm pixels: far from the full run, far above chance (1/16)
