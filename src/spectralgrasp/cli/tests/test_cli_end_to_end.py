@@ -8,6 +8,11 @@ import pytest
 from typer.testing import CliRunner
 
 from spectralgrasp.cli.main import app
+from spectralgrasp.cube.calibration import load_calibration
+from spectralgrasp.cube.cubefile import read_cube
+from spectralgrasp.cube.dots import parse_target
+from spectralgrasp.cube.scanfile import read_scan
+from spectralgrasp.experiments.geometry import error_figures, locate_dots
 
 runner = CliRunner()
 
@@ -39,6 +44,30 @@ def test_scan_reconstruct_calibrate_round_trip(tmp_path):
         assert h5["reflectance"].dtype == np.float32
         assert h5["reflectance"].shape[:2] == h5["valid"].shape
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no leftover temporaries
+
+
+def test_reconstruct_with_the_calibration_puts_held_out_dots_where_they_are(tmp_path):
+    """`reconstruct --calibration` really uses the fitted model: on a second scan of the grid (other
+    noise), the dots of the calibrated cube lie at the target's known positions, several times
+    closer than in the cube made with the nominal geometry written in the scan (the simulated rig
+    is as-built, off its nominal geometry). Measured (quick camera): 0.17 px RMS vs 1.46 px."""
+    train, test, cal, nominal, calibrated = (tmp_path / n for n in ("a.h5", "b.h5", "cal.json", "n.h5", "c.h5"))
+    _ok(["scan", "--sim", "--target", "dot-grid", "--quick", "--seed", "0", "-o", train])
+    _ok(["scan", "--sim", "--target", "dot-grid", "--quick", "--seed", "1", "-o", test])
+    _ok(["calibrate", "geometry", train, "-o", cal])
+    _ok(["reconstruct", test, "-o", nominal])
+    _ok(["reconstruct", test, "-o", calibrated, "--calibration", cal])
+    target = parse_target(read_scan(test).target)
+    err = {}
+    for name, path in (("nominal", nominal), ("calibrated", calibrated)):
+        cube = read_cube(path)
+        err[name] = error_figures(*locate_dots(cube, target), cube.pixel_mm)
+        assert err[name]["n_dots"] >= 80, (name, err[name]["n_dots"])  # 117 dots, most in the swath
+    assert err["calibrated"]["rms_error_px"] < 0.25 and err["calibrated"]["max_error_px"] < 0.5
+    assert err["calibrated"]["rms_error_px"] < err["nominal"]["rms_error_px"] / 4
+    c = read_cube(calibrated)
+    assert c.attrs["calibration"] == str(cal)
+    assert c.attrs["geometry"] == load_calibration(cal).geometry.to_dict()
 
 
 def test_reconstruct_bad_file_is_a_clear_error(tmp_path):

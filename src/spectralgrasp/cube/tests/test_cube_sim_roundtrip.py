@@ -1,6 +1,9 @@
 """Round trips through the project's simulator (ray-traced, noisy, as-built rig): the
 reconstruction and calibration meet an independent implementation of the physics here."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,9 +11,11 @@ from spectralgrasp.cube.calibration import calibrate_geometry, load_calibration
 from spectralgrasp.cube.radiometry import calibration_from_scan
 from spectralgrasp.cube.reconstruct import StreamingReconstructor, reconstruct
 from spectralgrasp.cube.scanfile import read_scan, write_scan
+from spectralgrasp.devices import sim_prism
+from spectralgrasp.sim import targets
 
-sim_prism = pytest.importorskip("spectralgrasp.devices.sim_prism")
-targets = pytest.importorskip("spectralgrasp.sim.targets")
+sys.path.insert(0, str(Path(__file__).parent))
+from _same import assert_same  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -58,17 +63,46 @@ def test_dropped_and_duplicated_frames_from_the_simulator(panel_scan):
     assert np.isnan(cube.reflectance[~ok]).all()
 
 
-def test_file_round_trip_and_streaming_equal_batch(panel_scan, tmp_path):
+def test_simulated_scan_file_round_trip_keeps_every_field(panel_scan, tmp_path):
+    """What the simulator writes is what a reader gets: every field, compared with the object
+    written (not with another object made from the file), and the cube made through the file is
+    the cube made in memory (a lost white_reflectance would scale it by the panel's ~0.95)."""
+    assert panel_scan.white_reflectance is not None and panel_scan.frame_id is not None
     write_scan(tmp_path / "panel.h5", panel_scan)
-    s = read_scan(tmp_path / "panel.h5")
-    batch = reconstruct(s, bands=slice(2, 20))
+    back = read_scan(tmp_path / "panel.h5")
+    assert_same(back, panel_scan)
+    a, b = reconstruct(back, bands=slice(2, 20)), reconstruct(panel_scan, bands=slice(2, 20))
+    np.testing.assert_array_equal(a.reflectance, b.reflectance)
+
+
+def test_streaming_buffer_holds_each_pushed_frame_and_finalize_uses_the_given_references(panel_scan):
+    """`push` copies the frame, angle and time into slot n of the preallocated buffer; `finalize`
+    calibrates with the dark/white given to the constructor (its own calibration object, not the
+    scan's): the cube equals batch reconstruction of the same scan."""
+    s = panel_scan
     st = StreamingReconstructor(s.geometry, s.wavelength_nm, s.dark, s.white, s.saturation_dn,
                                 white_motor_angle_rad=s.white_motor_angle_rad, white_reflectance=s.white_reflectance)
+    buffer = st._frames
+    frame = np.empty_like(s.frames[0])
     for k in range(s.n_frames):
-        st.push(s.frames[k], float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
+        frame[...] = s.frames[k]
+        st.push(frame, float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
+        frame[...] = 0  # the caller reuses its frame memory: the buffer must hold a copy
+    assert st._frames is buffer and st.n_frames == s.n_frames  # no reallocation while streaming
+    np.testing.assert_array_equal(buffer[:s.n_frames], s.frames)
+    np.testing.assert_array_equal(st._angle[:s.n_frames], s.motor_angle_rad)
+    np.testing.assert_array_equal(st._time[:s.n_frames], s.timestamp_s)
+    view = st.to_scan()
+    assert np.shares_memory(view.frames, buffer) and view.n_frames == s.n_frames
     stream = st.finalize(bands=slice(2, 20))
+    batch = reconstruct(s, bands=slice(2, 20))
     np.testing.assert_array_equal(stream.reflectance, batch.reflectance)
     np.testing.assert_array_equal(stream.valid, batch.valid)
+    # reset starts the next sweep in the same buffer
+    st.reset()
+    st.push(s.frames[5], float(s.motor_angle_rad[5]), 1.0)
+    assert st.n_frames == 1 and st._frames is buffer
+    np.testing.assert_array_equal(buffer[0], s.frames[5])
 
 
 def test_calibration_on_a_simulated_dot_grid(tmp_path):

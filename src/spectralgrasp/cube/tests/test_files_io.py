@@ -1,5 +1,9 @@
 """Raw-scan and corrected-cube files: round trips, ENVI, pictures, atomic writes."""
 
+import dataclasses
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,10 +12,17 @@ from spectralgrasp.cube.geometry import PrismGeometry
 from spectralgrasp.cube.scanfile import RawScan, read_scan, write_scan
 from spectralgrasp.errors import CubeFormatError, ScanFormatError
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _same import assert_same  # noqa: E402
+
 
 def _scan(n=20, b=6, w=16, seed=0) -> RawScan:
     rng = np.random.default_rng(seed)
-    g = PrismGeometry(width_px=w, rows=n)
+    # Every geometry field off its default, so a reader that fell back to a default would differ.
+    g = PrismGeometry(facets=10, circumradius_mm=51.5, camera_axis_height_mm=-36.0, camera_distance_mm=152.0,
+                      working_height_mm=351.0, nadir_pixel_mm=0.61, width_px=w, optical_center_px=w / 2 - 0.3,
+                      rows=n, theta_offset_rad=1e-3, radial_k1=-0.02)
+    assert all(getattr(g, f.name) != f.default for f in dataclasses.fields(g) if f.name != "facets")
     lo, hi = g.theta_range_rad
     return RawScan(
         frames=rng.integers(100, 4000, (n, b, w), dtype=np.uint16),
@@ -21,20 +32,32 @@ def _scan(n=20, b=6, w=16, seed=0) -> RawScan:
         dark=rng.integers(50, 60, (3, b, w), dtype=np.uint16),
         white=rng.integers(3000, 3500, (4, b, w), dtype=np.uint16),
         geometry=g,
+        saturation_dn=4000,
         white_motor_angle_rad=np.linspace(hi, lo, 4),
+        white_reflectance=np.linspace(0.95, 0.98, b),
+        frame_id=np.arange(n, dtype=np.int64) * 2 + 7,
         target={"kind": "dot_grid", "rows": 2, "cols": 3, "pitch_mm": 10.0, "dot_diameter_mm": 3.0, "center_mm": [0, 0]},
         metadata={"camera": "test"},
     )
 
 
-def test_scan_round_trip(tmp_path):
+def test_scan_round_trip_keeps_every_field(tmp_path):
     s = _scan()
+    # every optional field is set, so each one is exercised by the round trip
+    assert all(getattr(s, f.name) is not None for f in dataclasses.fields(s))
+    assert s.saturation_dn != RawScan.__dataclass_fields__["saturation_dn"].default
     write_scan(tmp_path / "s.h5", s)
     r = read_scan(tmp_path / "s.h5")
-    np.testing.assert_array_equal(r.frames, s.frames)
-    np.testing.assert_array_equal(r.motor_angle_rad, s.motor_angle_rad)
-    np.testing.assert_array_equal(r.white_motor_angle_rad, s.white_motor_angle_rad)
-    assert r.geometry == s.geometry and r.target == s.target and r.metadata == s.metadata
+    compared = assert_same(r, s)
+    assert {"white_reflectance", "frame_id", "white_motor_angle_rad", "geometry"} <= set(compared)
+
+
+def test_scan_round_trip_without_the_optional_fields(tmp_path):
+    s = _scan()
+    s.white_motor_angle_rad = s.white_reflectance = s.frame_id = s.target = None
+    s.metadata = {}
+    write_scan(tmp_path / "s.h5", s)
+    assert_same(read_scan(tmp_path / "s.h5"), s)  # the reader invents nothing
 
 
 def test_scan_validation_names_the_field():
@@ -66,14 +89,14 @@ def _cube(h=8, w=10, b=5) -> Cube:
                 masks={"gap": ~valid}, attrs={"model": "exact"})
 
 
-def test_cube_round_trip(tmp_path):
+def test_cube_round_trip_keeps_every_field(tmp_path):
     c = _cube()
+    c.masks["saturated"] = np.zeros_like(c.valid)
+    c.masks["saturated"][2, 4] = True
+    c.attrs.update({"bands": [1, 6], "geometry": {"rows": 8}, "calibration": None})
     write_cube(tmp_path / "c.h5", c)
     r = read_cube(tmp_path / "c.h5")
-    np.testing.assert_array_equal(r.reflectance, c.reflectance)
-    np.testing.assert_array_equal(r.valid, c.valid)
-    np.testing.assert_array_equal(r.masks["gap"], c.masks["gap"])
-    assert r.attrs == c.attrs
+    assert set(assert_same(r, c)) == {f.name for f in dataclasses.fields(Cube)}
 
 
 def test_cube_rejects_non_uniform_grid():

@@ -2,6 +2,8 @@
 
 import dataclasses
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,9 @@ from spectralgrasp.devices.sim_prism import SimulatedPrism, simulate_scan
 from spectralgrasp.errors import DeviceError
 from spectralgrasp.sim.rig import QUICK, VNIR, as_built, nominal_geometry
 from spectralgrasp.sim.targets import DotGrid, FlatPanel
+
+sys.path.insert(0, str(Path(__file__).parents[2] / "cube" / "tests"))
+from _same import assert_same  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -41,10 +46,9 @@ def test_scan_validates_and_carries_the_nominal_geometry(quick_scan, tmp_path):
     assert s.target == DotGrid().calibration_target
     assert s.white_reflectance is not None and np.all((s.white_reflectance > 0.85) & (s.white_reflectance < 1))
     assert s.metadata["sim_truth"]["encoder_zero_offset_rad"] == pytest.approx(math.radians(0.12))
+    assert s.frame_id is not None and np.all(np.diff(s.frame_id) >= 0)
     write_scan(tmp_path / "scan.h5", s)
-    back = read_scan(tmp_path / "scan.h5")
-    np.testing.assert_array_equal(back.frames, s.frames)
-    assert back.target == s.target
+    assert_same(read_scan(tmp_path / "scan.h5"), s)  # every field, against the scan written
 
 
 def test_default_geometry_matches_prism_geometry_defaults():
@@ -58,8 +62,7 @@ def test_default_geometry_matches_prism_geometry_defaults():
 
 def test_scan_is_bit_reproducible_from_its_seed(quick_scan):
     again = simulate_scan(DotGrid(), seed=4, quick=True)
-    for name in ("frames", "motor_angle_rad", "timestamp_s", "dark", "white", "white_motor_angle_rad"):
-        np.testing.assert_array_equal(getattr(again, name), getattr(quick_scan, name), err_msg=name)
+    assert_same(again, quick_scan)
     other = simulate_scan(DotGrid(), seed=5, quick=True)
     assert other.frames.shape != quick_scan.frames.shape or np.any(other.frames != quick_scan.frames)
 
