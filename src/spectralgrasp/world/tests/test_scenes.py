@@ -131,19 +131,42 @@ def test_instance_stack_and_heights(cluttered):
     layers = np.array([p.layer for p in cluttered.pieces])
     both = (s[..., 0] >= 0) & (s[..., 1] >= 0)
     assert np.all(layers[s[..., 0][both]] > layers[s[..., 1][both]])
-    # a piece lying on another one is raised by at least one ply
-    under = {}
-    for i, j in zip(s[..., 0][both], s[..., 1][both]):
-        under.setdefault(int(i), set()).add(int(j))
+    # a piece lying on another one is raised by at least one ply above that one's underside
     t = cluttered.config.fabric_thickness_mm
-    for i, js in under.items():
-        assert cluttered.pieces[i].z_mm >= t - 1e-9
+    z = np.array([p.z_mm for p in cluttered.pieces])
+    for k in range(s.shape[-1] - 1):
+        pair = (s[..., k] >= 0) & (s[..., k + 1] >= 0)
+        above, below = s[..., k][pair], s[..., k + 1][pair]
+        assert np.all(z[above] >= z[below] + t - 1e-6)
     # visible fraction agrees with the pixel count on the grid (to the grid's resolution)
     dy, dx = GRID.pixel_mm
     vis_px = np.bincount(gt.instance_id[gt.instance_id >= 0], minlength=len(cluttered.pieces)) * dx * dy
     big = gt.visible_area_mm2 > 200
     np.testing.assert_allclose(vis_px[big], gt.visible_area_mm2[big], rtol=0.1)
     assert np.all((gt.visible_fraction >= 0) & (gt.visible_fraction <= 1))
+
+
+def test_stacked_heights_accumulate_ply_by_ply():
+    """Without folds, a piece's underside is the top of the highest stack it lies on: over every
+    point of the piece, the underside of the piece directly below it there plus one ply (0 where it
+    touches only the table). Checked on the scene's own raster (cell centres), from the labels'
+    instance stacks alone, so heights must add up through 5-8 plies, not stop at one."""
+    cfg = SceneConfig(fold_probability=0.0)
+    scene = make_scene(seed=12, layout="cluttered", config=cfg)
+    assert not any(p.folded for p in scene.pieces)
+    x0, x1, y0, y1 = cfg.area_mm
+    r = cfg.raster_mm
+    xs, ys = np.arange(x0 + r / 2, x1, r), np.arange(y0 + r / 2, y1, r)
+    s = scene.ground_truth(xs, ys).instance_stack
+    assert s.shape[-1] >= 4, "the scene should stack at least four plies somewhere"
+    t, n = cfg.fabric_thickness_mm, len(scene.pieces)
+    z = np.array([p.z_mm for p in scene.pieces])
+    expected = np.zeros(n)
+    for k in range(s.shape[-1] - 1):
+        pair = (s[..., k] >= 0) & (s[..., k + 1] >= 0)
+        np.maximum.at(expected, s[..., k][pair], z[s[..., k + 1][pair]] + t)
+    np.testing.assert_allclose(z, expected, atol=1e-6)
+    assert z.max() >= (s.shape[-1] - 1) * t - 1e-6  # the highest stack is that many plies up
 
 
 def test_same_seed_is_bit_identical_different_seeds_differ():
