@@ -197,8 +197,9 @@ class _Gradient:
 
 
 def test_simulated_camera_with_bad_elements_gives_a_complete_cube():
-    sim_prism = pytest.importorskip("spectralgrasp.devices.sim_prism")
-    rig_mod = pytest.importorskip("spectralgrasp.sim.rig")
+    from spectralgrasp.devices import sim_prism
+    from spectralgrasp.sim import rig as rig_mod
+
     camera = dataclasses.replace(rig_mod.QUICK, n_dead=6, n_hot=3, unit_seed=11)
     rig = rig_mod.AsBuiltRig(camera=camera)  # no assembly errors: the nominal geometry is the truth
     scene = _Gradient()

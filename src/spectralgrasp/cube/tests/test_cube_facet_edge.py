@@ -136,8 +136,9 @@ def _true_geometry(rig) -> PrismGeometry:
 
 @pytest.fixture(scope="module")
 def high_camera():
-    sim_prism = pytest.importorskip("spectralgrasp.devices.sim_prism")
-    rig_mod = pytest.importorskip("spectralgrasp.sim.rig")
+    from spectralgrasp.devices import sim_prism
+    from spectralgrasp.sim import rig as rig_mod
+
     rig = rig_mod.AsBuiltRig(camera=rig_mod.QUICK, camera_height_error_mm=2.0)  # camera mounted 2 mm high
     scan = sim_prism.simulate_scan(_FarEnd(), seed=1, rig=rig, drop_rate=0.0, duplicate_rate=0.0)
     return rig, scan

@@ -11,7 +11,7 @@ import pytest
 from spectralgrasp.cube.geometry import PrismGeometry
 from spectralgrasp.cube.scanfile import RawScan, read_scan, write_scan
 from spectralgrasp.devices.acquisition import AcquisitionConfig, acquire_scan
-from spectralgrasp.devices.protocols import LineCamera, ScanServo, ScanStage
+from spectralgrasp.devices.protocols import Frame, LineCamera, ScanServo, ScanStage
 from spectralgrasp.devices.sim_prism import SimulatedPrism, simulate_scan
 from spectralgrasp.errors import DeviceError
 from spectralgrasp.sim.rig import QUICK, VNIR, as_built, nominal_geometry
@@ -26,11 +26,67 @@ def quick_scan():
     return simulate_scan(DotGrid(), seed=4, quick=True)
 
 
-def test_devices_implement_the_protocols():
-    p = SimulatedPrism(FlatPanel(0.5), camera=QUICK)
-    assert isinstance(p.camera, LineCamera)
-    assert isinstance(p.servo, ScanServo)
-    assert isinstance(p.stage, ScanStage)
+def test_camera_and_stage_behave_as_the_protocols_say():
+    """LineCamera: frames in sensor layout (spectral rows x width, uint16, at most the ceiling),
+    one per line period on the rig clock with a counter that goes up by one; no frames once
+    stopped. ScanStage: "dark" closes the shutter, "white" shows the panel."""
+    p = SimulatedPrism(FlatPanel(0.5), camera=QUICK, seed=2, drop_rate=0.0, duplicate_rate=0.0)
+    cam, stage = p.camera, p.stage
+    assert isinstance(cam, LineCamera) and isinstance(stage, ScanStage)
+    wl = cam.wavelength_nm
+    assert wl.shape == (QUICK.n_bands,) and np.all(np.diff(wl) > 0) and cam.width_px == QUICK.width_px
+    rate_hz = 0.5 / QUICK.default_exposure_s
+    cam.connect()
+    cam.configure(QUICK.default_exposure_s, rate_hz)
+
+    def grab(kind, n=6):
+        stage.prepare(kind)
+        cam.start()
+        frames = [cam.grab() for _ in range(n)]
+        cam.stop()
+        return frames
+
+    white, dark = grab("white"), grab("dark")
+    for f in white + dark:
+        assert isinstance(f, Frame) and f.data.dtype == np.uint16
+        assert f.data.shape == (QUICK.n_bands, QUICK.width_px) and f.data.max() <= cam.saturation_dn
+    for frames in (white, dark):
+        assert np.all(np.diff([f.frame_id for f in frames]) == 1)
+        np.testing.assert_allclose(np.diff([f.timestamp_s for f in frames]), 1.0 / rate_hz, atol=1e-5)
+    assert dark[0].frame_id > white[-1].frame_id  # the counter runs on across start/stop
+    assert np.mean([f.data.mean() for f in white]) > 5 * np.mean([f.data.mean() for f in dark])
+    with pytest.raises(DeviceError):
+        cam.grab()  # stopped
+    cam.disconnect()
+    with pytest.raises(DeviceError, match="connect"):
+        cam.configure(QUICK.default_exposure_s, rate_hz)
+
+
+def test_servo_behaves_as_the_protocol_says():
+    """ScanServo: move_to returns in position; start_sweep returns at once and the servo is moving
+    until the sweep's end; encoder_samples drains (what was read is not read again)."""
+    p = SimulatedPrism(FlatPanel(0.5), camera=QUICK, seed=2)
+    servo = p.servo
+    assert isinstance(servo, ScanServo)
+    lo, hi = p.geometry.theta_range_rad
+    servo.move_to(hi)
+    assert not servo.is_moving() and abs(servo.read_angle().angle_rad - hi) < math.radians(0.012)
+    servo.encoder_samples()
+    t0 = p.clock.now_s
+    servo.start_sweep(lo, 0.5)
+    assert p.clock.now_s == t0 and servo.is_moving()  # returned at once
+    assert servo.encoder_samples() == []  # no time has passed: nothing new
+    p.clock.advance_to(t0 + 0.1)
+    first = servo.encoder_samples()
+    assert abs(len(first) - 100) <= 1  # 1 kHz encoder
+    assert all(a.timestamp_s < b.timestamp_s for a, b in zip(first, first[1:]))
+    assert first[-1].angle_rad < first[0].angle_rad  # towards theta_stop
+    assert servo.encoder_samples() == []  # drained
+    p.clock.advance_to(t0 + 0.2)
+    second = servo.encoder_samples()
+    assert second[0].timestamp_s > first[-1].timestamp_s and abs(len(second) - 100) <= 1
+    p.clock.advance_to(servo.move_end_s + 0.01)
+    assert not servo.is_moving() and abs(servo.read_angle().angle_rad - lo) < math.radians(0.01)
 
 
 def test_scan_validates_and_carries_the_nominal_geometry(quick_scan, tmp_path):

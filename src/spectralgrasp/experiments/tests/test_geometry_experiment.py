@@ -7,8 +7,6 @@ import pytest
 
 from spectralgrasp.experiments import geometry
 
-pytest.importorskip("spectralgrasp.devices.sim_prism")
-
 
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
@@ -31,11 +29,15 @@ def test_writes_json_and_png(result):
 def test_calibrated_beats_nominal_on_held_out_dots(result):
     _, res = result
     m = res["models"]
-    assert m["calibrated"]["n_dots"] >= 30
+    assert m["calibrated"]["n_dots"] >= 40  # measured 45 (all of the held-out grid)
     assert m["calibrated"]["rms_error_px"] < m["exact_nominal"]["rms_error_px"] / 3
     assert m["calibrated"]["rms_error_px"] < m["paper_nominal"]["rms_error_px"] / 3
     # the acceptance figures (quick camera: 64 px, ~4.9 mm pixels)
     assert m["calibrated"]["rms_error_px"] <= 0.3 and m["calibrated"]["max_error_px"] <= 1.0
+    # and a small margin above what the seeded quick run measures: calibrated 0.126 px RMS, 0.275 px
+    # max; the nominal models are off by 1.50 (exact) and 1.55 (paper) px RMS on the as-built rig
+    assert m["calibrated"]["rms_error_px"] < 0.15 and m["calibrated"]["max_error_px"] < 0.33
+    assert m["exact_nominal"]["rms_error_px"] > 1.3 and m["paper_nominal"]["rms_error_px"] > 1.3
     assert res["summary"]["training_rms_residual_px"] > 0  # a real fit, not an exact identity
 
 

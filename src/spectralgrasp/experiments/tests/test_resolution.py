@@ -5,9 +5,12 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("spectralgrasp.cube.reconstruct")
+from spectralgrasp.experiments import resolution
 
-from spectralgrasp.experiments import resolution  # noqa: E402
+# What the seeded quick run resolves (lp/mm, the USAF element; x, y): 330 mm: 0.707 (-1, 4), 0.630
+# (-1, 3); 600 mm: 0.397 (-2, 5) in both. The tests allow one element (a factor 2^(1/6)) below.
+MEASURED_LP_PER_MM = {330.0: (0.707, 0.630), 600.0: (0.397, 0.397)}
+ONE_ELEMENT = 2 ** (1 / 6)
 
 
 @pytest.fixture(scope="module")
@@ -40,10 +43,13 @@ def test_resolution_does_not_improve_with_height(result):
         vals = [r[key] for r in rows]
         assert all(v is not None for v in vals), key
         assert all(a >= b for a, b in zip(vals, vals[1:])), (key, vals)
-    # Limited by the sampling (never beyond the grid's Nyquist frequency); the coarsest group resolves.
+    # Limited by the sampling (never beyond the grid's Nyquist frequency), and within one element of
+    # what the quick run measures now.
+    assert sorted(MEASURED_LP_PER_MM) == [r["working_height_mm"] for r in rows]
     for r in rows:
-        assert 0.25 <= r["lp_per_mm_x"] <= r["nyquist_lp_per_mm"]["x"]
-        assert 0.25 <= r["lp_per_mm_y"] <= r["nyquist_lp_per_mm"]["y"]
+        mx, my = MEASURED_LP_PER_MM[r["working_height_mm"]]
+        assert mx / ONE_ELEMENT * 0.999 <= r["lp_per_mm_x"] <= r["nyquist_lp_per_mm"]["x"]
+        assert my / ONE_ELEMENT * 0.999 <= r["lp_per_mm_y"] <= r["nyquist_lp_per_mm"]["y"]
         assert r["lp_per_mm"] == min(r["lp_per_mm_x"], r["lp_per_mm_y"])
         assert r["min_resolvable_mm"] == pytest.approx(1.0 / (2.0 * r["lp_per_mm"]))
 
@@ -52,7 +58,8 @@ def test_coarse_elements_have_high_contrast_and_fine_ones_none(result):
     _, out = result
     for r in out["heights"]:
         c = {(e["group"], e["element"], e["orientation"]): e["contrast_median"] for e in r["elements"]}
-        assert c[(-2, 1, "bars_along_y")] > 0.5 and c[(-2, 1, "bars_along_x")] > 0.4
+        # measured: 0.89 / 0.89 at 330 mm, 0.71 / 0.62 at 600 mm
+        assert c[(-2, 1, "bars_along_y")] > 0.65 and c[(-2, 1, "bars_along_x")] > 0.55
         fine = [v for (g, _, _), v in c.items() if g == 2]
         assert max(fine) < resolution.CONTRAST_THRESHOLD
 

@@ -22,6 +22,13 @@ def test_quick_run_writes_json_and_png(tmp_path):
     # split by physical sample: training and test scenes hold disjoint samples
     assert {sc["split"] for sc in out["scenes"]} == {"train", "test"}
     assert set(out["samples"].values()) == {"train", "test"}
-    # end-to-end sanity: if labels and cube pixels were misregistered, the cube view would sit at chance
-    assert s["accuracy_noise_free"] > s["chance"] + 0.2
-    assert s["accuracy_cube"] > s["chance"] + 0.2
+    # The findings, a small margin below what the seeded quick run measures (noise-free 0.875, cube
+    # 0.871, RGB 0.285, chance 0.25): the four blacks separate in VNIR (not perfectly: their NIR
+    # edges overlap within a class, docs/materials.md), the cube keeps almost all of that (a
+    # misregistration of labels and pixels would drop it towards chance), and an RGB camera cannot
+    # tell the blacks apart (near chance).
+    assert s["chance"] == 0.25
+    assert s["accuracy_noise_free"] > 0.85
+    assert s["accuracy_cube"] > 0.84
+    assert s["accuracy_noise_free"] - s["accuracy_cube"] < 0.03  # sensor noise and texture cost little
+    assert abs(s["accuracy_rgb"] - s["chance"]) < 0.08, "RGB on black textiles should be near chance"

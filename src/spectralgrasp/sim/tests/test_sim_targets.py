@@ -125,6 +125,5 @@ def test_unknown_target_names_the_choices():
 
 
 def test_textiles_target_comes_from_the_world_package():
-    pytest.importorskip("spectralgrasp.world.scenes")
     t = make_target("textiles", seed=1)
     assert isinstance(t, Scene)

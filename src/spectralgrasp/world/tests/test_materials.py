@@ -161,15 +161,15 @@ def test_ncm_blacks_swir_realistic_is_perfect():
 
 
 def test_ncm_blacks_vnir_realistic_regression():
-    # Measured ~0.87 (finding, not tuned away): in VNIR the blacks differ mainly by their dye
+    # Measured 0.842 for seed 0 (finding, not tuned away): in VNIR the blacks differ mainly by their dye
     # class's NIR edge (assumed 730/750/770/800 nm), and the assumed +-10 nm recipe spread within a
     # class overlaps those 20-30 nm spacings; see docs/materials.md.
     acc = _ncm_accuracy("realistic")
     print(f"NCM spectral-angle accuracy, VNIR, realistic, noise-free: {acc:.3f}")
-    assert acc > 0.75
+    assert acc > 0.80  # measured 0.842
 
 
-@pytest.mark.xfail(strict=True, reason="finding: VNIR realistic NCM accuracy is ~0.87, not 1.0 "
+@pytest.mark.xfail(strict=True, reason="finding: VNIR realistic NCM accuracy is ~0.84, not 1.0 "
                    "(NIR-edge recipe spread vs class spacing); docs/materials.md")
 def test_ncm_blacks_vnir_realistic_is_perfect():
     assert _ncm_accuracy("realistic") == 1.0
