@@ -3,7 +3,7 @@
 UV_VERSION := 0.13.13
 UV := $(shell command -v uv 2>/dev/null)
 
-.PHONY: demo test test-fast setup
+.PHONY: demo test test-fast setup mutants mutation-report
 
 setup:
 ifeq ($(UV),)
@@ -19,3 +19,13 @@ test: setup
 
 test-fast: setup
 	uv run --frozen pytest -q -m "not slow"
+
+# Mutation testing (docs/mutation.md), not part of `make test`: `make mutants` runs every module in
+# pyproject's [tool.mutmut] only_mutate, `make mutants MODULE=cube/scanfile.py` one of them.
+# Writes out/mutation/report.md and report.json.
+MODULE ?=
+mutants: setup
+	uv run --frozen python tools/mutation.py run $(MODULE)
+
+mutation-report: setup
+	uv run --frozen python tools/mutation.py report

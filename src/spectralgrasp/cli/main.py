@@ -104,15 +104,7 @@ def reconstruct(
     band_slice = _parse_bands(bands)
     try:
         raw = read_scan(scan_file)
-        if calibration is not None:
-            from spectralgrasp.cube.calibration import load_calibration
-
-            proj = load_calibration(calibration).model()
-        else:
-            from spectralgrasp.cube.geometry import make_model
-
-            proj = make_model(raw.geometry, model)  # type: ignore[arg-type]
-        cube = run_reconstruct(raw, model=proj, bands=band_slice)
+        cube = run_reconstruct(raw, model=_projection_model(raw, calibration, model), bands=band_slice)
         cube.attrs.update({"source_scan": str(scan_file), "calibration": str(calibration) if calibration else None})
         write_cube(output, cube)
         if png:
@@ -124,6 +116,18 @@ def reconstruct(
     h, w, b = cube.shape
     typer.echo(f"wrote {output}: {h} x {w} x {b}, {cube.valid.mean() * 100:.1f} % valid, "
                f"grid {cube.pixel_mm[1]:.3f} x {cube.pixel_mm[0]:.3f} mm (x by y)")
+
+
+def _projection_model(raw, calibration: Optional[Path], model: str):
+    """The fitted model of a calibration file if one is given, else `model` on the scan's geometry.
+    (A plain function, not inside the command: mutation testing skips decorated functions.)"""
+    if calibration is not None:
+        from spectralgrasp.cube.calibration import load_calibration
+
+        return load_calibration(calibration).model()
+    from spectralgrasp.cube.geometry import make_model
+
+    return make_model(raw.geometry, model)  # type: ignore[arg-type]
 
 
 def _read_target(path: Path) -> dict:

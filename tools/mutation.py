@@ -1,0 +1,173 @@
+"""Mutation testing of the imager's Python layer with mutmut, and its report.
+
+    uv run --frozen python tools/mutation.py run [MODULE ...]   # e.g. cube/scanfile.py; none: all
+    uv run --frozen python tools/mutation.py report             # report of what mutants/ holds
+
+`run` hands mutmut (configured in pyproject.toml, [tool.mutmut]) the mutant names of the chosen
+modules, so only their mutants are (re)tested, then writes the report. Each mutant runs only the
+tests that call the mutated function (mutmut's own map), stopping at the first failure.
+
+The report (out/mutation/report.md and report.json) counts, per module: killed (a test failed),
+survived, timeout, no tests (no selected test calls the function), and, among the survivors, those
+triaged by hand in tools/mutation_triage.json as "equivalent" (no observable change) or "out of
+scope" (the behaviour is not this package's promise, or not worth a test); every other survivor
+is listed with its diff. A triage entry is keyed by the function and the mutated line, not by
+mutmut's mutant number, which shifts whenever the function is edited.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from collections import Counter
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIAGE = ROOT / "tools" / "mutation_triage.json"
+OUT = ROOT / "out" / "mutation"
+MUTANTS = ROOT / "mutants"
+
+# mutmut's exit-code convention (mutmut.stats.status_by_exit_code), folded into the report's words
+_STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
+           -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", 37: "killed", None: "not checked"}
+
+
+def _modules() -> list[str]:
+    """The mutated modules, as paths under src/spectralgrasp (from pyproject's only_mutate)."""
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mutmut"]
+    return [p.removeprefix("src/spectralgrasp/") for p in cfg["only_mutate"]]
+
+
+def _dotted(module: str) -> str:
+    m = module.removeprefix("src/").removeprefix("spectralgrasp/").removesuffix(".py")
+    return "spectralgrasp." + m.replace("/", ".").removeprefix("spectralgrasp.")
+
+
+def _resolve(names: list[str]) -> list[str]:
+    known = _modules()
+    out = []
+    for n in names:
+        rel = n.removeprefix("src/").removeprefix("spectralgrasp/")
+        if not rel.endswith(".py"):
+            rel = rel.replace(".", "/") + ".py"
+        if rel not in known:
+            sys.exit(f"module {n!r} is not configured for mutation; pyproject [tool.mutmut] only_mutate has: "
+                     + ", ".join(known))
+        out.append(rel)
+    return out
+
+
+def run(modules: list[str], max_children: int) -> int:
+    modules = _resolve(modules) if modules else _modules()
+    globs = [f"{_dotted(m)}.*" for m in modules]
+    cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *globs]
+    # Each mutant runs in a process forked from mutmut's. Numba's OpenMP threading layer kills a
+    # forked child (SIGTERM: "fork() called from a process already using GNU OpenMP"), so use the
+    # fork-safe workqueue layer, one thread per worker (the workers already fill the cores).
+    env = os.environ | {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    print("+", " ".join(cmd), flush=True)
+    t0 = datetime.now(timezone.utc)
+    rc = subprocess.call(cmd, cwd=ROOT, env=env)
+    elapsed = (datetime.now(timezone.utc) - t0).total_seconds()
+    report(run_info={"modules": modules, "started_utc": t0.isoformat(timespec="seconds"),
+                     "elapsed_s": round(elapsed, 1), "max_children": max_children, "mutmut_exit_code": rc})
+    return rc
+
+
+def _triage() -> dict:
+    return json.loads(TRIAGE.read_text()) if TRIAGE.exists() else {}
+
+
+def _mutated_line(diff: str) -> str:
+    plus = [ln[1:].strip() for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
+    minus = [ln[1:].strip() for ln in diff.splitlines() if ln.startswith("-") and not ln.startswith("---")]
+    return " | ".join(plus) if plus else "(removed) " + " | ".join(minus)
+
+
+def _function(mutant: str) -> str:
+    """`spectralgrasp.cube.scanfile.xǁRawScanǁvalidate__mutmut_3` -> `RawScan.validate`."""
+    name = mutant.partition("__mutmut_")[0].rpartition(".")[2]
+    if name.startswith("xǁ"):
+        cls, _, meth = name[2:].partition("ǁ")
+        return f"{cls}.{meth}"
+    return name.removeprefix("x_")
+
+
+def report(run_info: dict | None = None) -> dict:
+    os.chdir(ROOT)
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
+
+    triage = _triage()
+    per_module: dict[str, Counter] = {}
+    survivors: list[dict] = []
+    used_triage: set[str] = set()
+    for module in _modules():
+        path = Path("src/spectralgrasp") / module
+        meta = MUTANTS / (str(path) + ".meta")
+        counts: Counter = Counter()
+        if meta.exists():
+            for name, code in json.loads(meta.read_text())["exit_code_by_key"].items():
+                status = _STATUS.get(code, "suspicious")
+                if status == "survived":
+                    diff = get_diff_for_mutant(name, path=path)
+                    key = f"{_function(name)}: {_mutated_line(diff)}"
+                    verdict = triage.get(key)
+                    if verdict:
+                        used_triage.add(key)
+                        status = verdict["verdict"]
+                    survivors.append({"module": module, "mutant": name, "key": key, "status": status,
+                                      "reason": verdict["reason"] if verdict else None, "diff": diff})
+                counts[status] += 1
+        per_module[module] = counts
+    columns = ["killed", "survived", "equivalent", "out of scope", "timeout", "no tests", "not checked"]
+    doc = {
+        "generated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "run": run_info,
+        "counts": {m: {c: per_module[m].get(c, 0) for c in columns} | {"total": sum(per_module[m].values())}
+                   for m in per_module},
+        "survivors": survivors,
+        "stale_triage_entries": sorted(set(triage) - used_triage),
+    }
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "report.json").write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
+    lines = ["# Mutation report", "", f"Generated {doc['generated_utc']}"
+             + (f"; run: {json.dumps(run_info)}" if run_info else ""), "",
+             "| module | " + " | ".join(columns) + " | total |", "|---" * (len(columns) + 2) + "|"]
+    for m, c in doc["counts"].items():
+        lines.append(f"| {m} | " + " | ".join(str(c[k]) for k in columns) + f" | {c['total']} |")
+    open_ = [s for s in survivors if s["status"] == "survived"]
+    lines += ["", f"## Survivors not triaged ({len(open_)})", ""]
+    for s in open_:
+        lines += [f"### {s['mutant']}", "", "```diff", s["diff"], "```", ""]
+    done = [s for s in survivors if s["status"] != "survived"]
+    lines += [f"## Triaged survivors ({len(done)})", ""]
+    lines += [f"- {s['status']}: `{s['key']}` ({s['mutant']}): {s['reason']}" for s in done]
+    (OUT / "report.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {OUT / 'report.md'} and {OUT / 'report.json'}")
+    for m, c in doc["counts"].items():
+        print(f"  {m}: " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
+    return doc
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run mutmut on the given modules (default: all configured), then report")
+    r.add_argument("modules", nargs="*", help="e.g. cube/scanfile.py or spectralgrasp.cube.scanfile")
+    r.add_argument("--max-children", type=int, default=os.cpu_count() or 2)
+    sub.add_parser("report", help="write out/mutation/report.{md,json} from mutants/")
+    a = ap.parse_args()
+    if a.cmd == "run":
+        return run(a.modules, a.max_children)
+    report()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
