@@ -23,9 +23,11 @@ test-fast: setup
 # Mutation testing (docs/mutation.md), not part of `make test`: `make mutants` runs every module in
 # pyproject's [tool.mutmut] only_mutate, `make mutants MODULE=cube/scanfile.py` one of them.
 # Writes out/mutation/report.md and report.json.
+# `make mutants MODULE=... SURVIVORS=1` re-tests only the last run's survivors (after adding tests).
 MODULE ?=
+SURVIVORS ?=
 mutants: setup
-	uv run --frozen python tools/mutation.py run $(MODULE)
+	uv run --frozen python tools/mutation.py run $(if $(SURVIVORS),--survivors) $(MODULE)
 
 mutation-report: setup
 	uv run --frozen python tools/mutation.py report

@@ -63,19 +63,33 @@ def _resolve(names: list[str]) -> list[str]:
     return out
 
 
-def run(modules: list[str], max_children: int) -> int:
+def _survivors(modules: list[str]) -> list[str]:
+    names = []
+    for m in modules:
+        meta = MUTANTS / "src" / "spectralgrasp" / (m + ".meta")
+        if meta.exists():
+            names += [k for k, v in json.loads(meta.read_text())["exit_code_by_key"].items() if v == 0]
+    return names
+
+
+def run(modules: list[str], max_children: int, survivors_only: bool = False) -> int:
     modules = _resolve(modules) if modules else _modules()
-    globs = [f"{_dotted(m)}.*" for m in modules]
-    cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *globs]
+    # Named mutants are always re-tested; --survivors re-tests only the last run's survivors (after
+    # adding tests: a killed mutant stays killed when tests are only added or made stricter).
+    names = _survivors(modules) if survivors_only else [f"{_dotted(m)}.*" for m in modules]
+    if not names:
+        print("no survivors to re-test")
+        return 0
+    cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *names]
     # Each mutant runs in a process forked from mutmut's. Numba's OpenMP threading layer kills a
     # forked child (SIGTERM: "fork() called from a process already using GNU OpenMP"), so use the
     # fork-safe workqueue layer, one thread per worker (the workers already fill the cores).
     env = os.environ | {"NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    print("+", " ".join(cmd), flush=True)
+    print("+", " ".join(cmd[:6]), f"... ({len(names)} mutant names or globs)", flush=True)
     t0 = datetime.now(timezone.utc)
     rc = subprocess.call(cmd, cwd=ROOT, env=env)
     elapsed = (datetime.now(timezone.utc) - t0).total_seconds()
-    report(run_info={"modules": modules, "started_utc": t0.isoformat(timespec="seconds"),
+    report(run_info={"modules": modules, "survivors_only": survivors_only, "started_utc": t0.isoformat(timespec="seconds"),
                      "elapsed_s": round(elapsed, 1), "max_children": max_children, "mutmut_exit_code": rc})
     return rc
 
@@ -161,10 +175,11 @@ def main() -> int:
     r = sub.add_parser("run", help="run mutmut on the given modules (default: all configured), then report")
     r.add_argument("modules", nargs="*", help="e.g. cube/scanfile.py or spectralgrasp.cube.scanfile")
     r.add_argument("--max-children", type=int, default=os.cpu_count() or 2)
+    r.add_argument("--survivors", action="store_true", help="re-test only the survivors of the last run")
     sub.add_parser("report", help="write out/mutation/report.{md,json} from mutants/")
     a = ap.parse_args()
     if a.cmd == "run":
-        return run(a.modules, a.max_children)
+        return run(a.modules, a.max_children, a.survivors)
     report()
     return 0
 

@@ -20,6 +20,12 @@ def _same_value(name: str, got, want) -> None:
         assert got.dtype == want.dtype, f"{name}: dtype {got.dtype}, wrote {want.dtype}"
         assert got.shape == want.shape, f"{name}: shape {got.shape}, wrote {want.shape}"
         np.testing.assert_array_equal(got, want, err_msg=name)
+    elif dataclasses.is_dataclass(want) and not isinstance(want, type):
+        assert_same(got, want)  # e.g. the scan's geometry, field by field, types included
+    elif isinstance(want, (bool, int, float, str)):
+        # plain Python values come back as such (not numpy scalars), so they serialise as JSON
+        assert type(got) is type(want), f"{name}: read back {type(got).__name__}, wrote {type(want).__name__}"
+        assert got == want, f"{name}: read back {got!r}, wrote {want!r}"
     elif isinstance(want, dict) and any(isinstance(v, np.ndarray) for v in want.values()):
         assert set(got) == set(want), f"{name}: keys {sorted(got)}, wrote {sorted(want)}"
         for k in want:

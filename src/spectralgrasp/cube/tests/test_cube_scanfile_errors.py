@@ -1,5 +1,7 @@
 """Malformed raw-scan files give a ScanFormatError that names the field (scanfile.read_scan)."""
 
+import re
+
 import h5py
 import numpy as np
 import pytest
@@ -42,6 +44,66 @@ def _edit(path, name, value=None, delete=False, attr=False):
 
 def test_good_file_reads(good):
     assert read_scan(good).n_frames == 20
+
+
+def _error(path, field, problem, fix=True) -> ScanFormatError:
+    """read_scan(path) raises a ScanFormatError that names the file, the field exactly, the
+    problem (regex) and, where the reader gives one, the fix (errors.py's promise)."""
+    with pytest.raises(ScanFormatError) as info:
+        read_scan(path)
+    e = info.value
+    assert e.source == str(path) and e.field == field, (e.source, e.field)
+    assert re.search(problem, e.problem), e.problem
+    assert bool(e.fix) == fix, e.fix
+    assert str(path) in str(e) and f"'{field}'" in str(e)
+    return e
+
+
+def test_optional_attributes_take_their_documented_defaults(good):
+    """width_px from the frames, saturation_dn 4095 (12 bit), metadata {} and target None when
+    the file does not have them; the geometry comes back as plain Python numbers."""
+    for name in ("width_px", "saturation_dn", "metadata"):
+        _edit(good, name, delete=True, attr=True)
+    s = read_scan(good)
+    assert s.geometry.width_px == 16 and s.saturation_dn == 4095 and s.metadata == {} and s.target is None
+    assert type(s.geometry.working_height_mm) is float and type(s.geometry.facets) is int
+    assert type(s.saturation_dn) is int
+
+
+def test_every_read_error_names_the_file_the_field_and_the_fix(good, tmp_path):
+    e = _error(good.with_name("empty.h5"), "(file)", "does not exist", fix=False)
+    (tmp_path / "empty.h5").write_bytes(b"")
+    e = _error(tmp_path / "empty.h5", "(file)", "is empty")
+    assert e.fix == "re-record the scan"
+    _edit(good, "white", delete=True)
+    e = _error(good, "white", "^dataset missing$")
+    assert "frames, motor_angle_rad, timestamp_s, wavelength_nm, dark, white" in e.fix
+    write_scan(good, _scan())
+    _edit(good, "dark", delete=True)
+    with h5py.File(good, "r+") as h5:
+        h5.create_group("dark")
+    _error(good, "dark", "is a group, expected a dataset", fix=False)
+    write_scan(good, _scan())
+    _edit(good, "frames", np.zeros((20, 16), np.uint16))
+    _error(good, "frames", r"expected 3-D .*got shape \(20, 16\)", fix=False)
+    write_scan(good, _scan())
+    _edit(good, "nadir_pixel_mm", delete=True, attr=True)
+    e = _error(good, "nadir_pixel_mm", "^geometry attribute missing$")
+    assert "facets, circumradius_mm, working_height_mm, nadir_pixel_mm, optical_center_px" in e.fix
+    write_scan(good, _scan())
+    _edit(good, "working_height_mm", -5.0, attr=True)
+    _error(good, "geometry attributes", "working_height_mm must be a positive", fix=False)
+    write_scan(good, _scan())
+    _edit(good, "target", "{not json", attr=True)
+    _error(good, "target", "^not valid JSON", fix=False)
+    write_scan(good, _scan())
+    _edit(good, "metadata", "{not json", attr=True)
+    e = _error(good, "metadata", "^not valid JSON")
+    assert "JSON object" in e.fix
+    write_scan(good, _scan())
+    _edit(good, "saturation_dn", "lots", attr=True)
+    e = _error(good, "saturation_dn", r"not an integer \('lots'\)")
+    assert "4095" in e.fix
 
 
 def test_empty_and_missing_and_garbage_files(tmp_path):
@@ -152,3 +214,116 @@ def test_bad_saturation_attribute_is_named(good):
     _edit(good, "saturation_dn", "lots", attr=True)
     with pytest.raises(ScanFormatError, match="saturation_dn"):
         read_scan(good)
+
+
+def test_a_validation_error_read_from_a_file_names_the_file(good):
+    _edit(good, "wavelength_nm", np.linspace(1000, 400, 4))
+    _error(good, "wavelength_nm", "strictly increasing", fix=False)
+
+
+# --- RawScan.validate: each rule, at its boundary ---------------------------------------------
+
+def _invalid(scan, field, problem, fix=None):
+    with pytest.raises(ScanFormatError) as info:
+        scan.validate()
+    e = info.value
+    assert (e.source, e.field) == ("raw scan", field)  # the default source names the object
+    assert re.search(problem, e.problem), e.problem
+    if fix is not None:
+        assert re.search(fix, e.fix), e.fix
+    else:
+        assert e.fix == ""
+
+
+def test_validate_accepts_the_smallest_valid_scan():
+    """2 frames, 1 band, 1 pixel, 1 reference frame each: the minimum the rules allow."""
+    g = PrismGeometry(width_px=1, rows=20)
+    lo, hi = g.theta_range_rad
+    RawScan(np.zeros((2, 1, 1), np.uint16), np.array([hi, lo]), np.array([0.0, 1.0]), np.array([500.0]),
+            np.zeros((1, 1, 1), np.uint16), np.ones((1, 1, 1), np.uint16), geometry=g).validate()
+    s = _scan()
+    s.wavelength_nm = 400 + 0.5 * np.arange(4)  # bands 0.5 nm apart are fine
+    s.validate()
+
+
+def test_validate_names_each_broken_rule():
+    def broken(**kw):
+        s = _scan()
+        for k, v in kw.items():
+            setattr(s, k, v)
+        return s
+
+    _invalid(broken(frames=np.zeros((20, 16), np.uint16)), "frames", r"3-D .*got shape \(20, 16\)")
+    _invalid(broken(frames=np.zeros((20, 4, 16), np.int32)), "frames", "uint16, got int32", fix="uint16")
+    s = broken(frames=np.zeros((1, 4, 16), np.uint16), motor_angle_rad=np.array([0.5]), timestamp_s=np.zeros(1))
+    _invalid(s, "frames", "at least 2 frames, got 1")
+    _invalid(broken(frames=np.zeros((20, 0, 16), np.uint16)), "frames", r"empty frame shape")
+    _invalid(broken(timestamp_s=np.zeros(19)), "timestamp_s", r"shape \(20,\)")
+    _invalid(broken(timestamp_s=np.arange(20)), "timestamp_s", "float64, got int64")
+    a = np.linspace(*G.theta_range_rad[::-1], 20)
+    a[4] = np.inf
+    _invalid(broken(motor_angle_rad=a), "motor_angle_rad", "1 non-finite values .first at frame 4", fix="re-read")
+    _invalid(broken(wavelength_nm=np.linspace(400, 1000, 5)), "wavelength_nm", r"shape \(4,\)")
+    _invalid(broken(wavelength_nm=np.array([400.0, 500.0, 500.0, 600.0])), "wavelength_nm", "strictly increasing")
+    _invalid(broken(dark=np.zeros((2, 4, 15), np.uint16)), "dark", r"shape \(n_refs, 4, 16\), got \(2, 4, 15\)")
+    _invalid(broken(white=np.zeros((0, 4, 16), np.uint16)), "white", "no reference frames", fix="record white")
+    _invalid(broken(dark=np.zeros((2, 4, 16), np.int16)), "dark", "uint16")
+    _invalid(broken(white_motor_angle_rad=np.linspace(0.7, 0.2, 3)), "white_motor_angle_rad", "expected 2 finite")
+    _invalid(broken(white_motor_angle_rad=np.array([0.5, np.nan])), "white_motor_angle_rad", "expected 2 finite")
+    for wr in (np.full(3, 0.9), np.array([0.9, np.nan, 0.9, 0.9]), np.array([0.9, 0.0, 0.9, 0.9]),
+               np.array([0.9, -0.1, 0.9, 0.9])):
+        _invalid(broken(white_reflectance=wr), "white_reflectance", "expected 4 positive finite")
+    _invalid(broken(frame_id=np.arange(19)), "frame_id", "expected 20 integers")
+    _invalid(broken(frame_id=np.arange(20.0)), "frame_id", "expected 20 integers")
+    _invalid(broken(saturation_dn=0), "saturation_dn", "1..65535")
+    _invalid(broken(geometry=PrismGeometry(width_px=17, rows=20)), "width_px", "17 pixels but frames have 16",
+             fix="width_px")
+
+
+
+def test_write_scan_refuses_an_invalid_scan_naming_itself(tmp_path):
+    s = _scan()
+    s.timestamp_s = np.zeros(19)
+    with pytest.raises(ScanFormatError) as info:
+        write_scan(tmp_path / "s.h5", s)
+    assert (info.value.source, info.value.field) == ("write_scan", "timestamp_s")
+
+
+def test_angle_range_follows_the_encoder_offset():
+    """Reported angles are true minus the encoder offset: a sweep reported with an offset of
+    +3 deg is accepted where it lies, shifted down by 3 deg, and refused 3 deg up; angles exactly
+    on the 1-degree margin are accepted."""
+    import math
+
+    from spectralgrasp.cube.scanfile import ANGLE_RANGE_MARGIN_RAD
+
+    off = math.radians(3.0)
+    g = PrismGeometry(width_px=16, rows=20, theta_offset_rad=off)
+    lo, hi = g.theta_range_rad
+    s = _scan()
+    s.geometry = g
+    s.motor_angle_rad = np.linspace(hi, lo, 20) - off
+    s.validate()
+    s.motor_angle_rad[[0, -1]] = hi + ANGLE_RANGE_MARGIN_RAD - off, lo - ANGLE_RANGE_MARGIN_RAD - off
+    s.validate()
+    s.motor_angle_rad = np.linspace(hi, lo, 20) + off
+    _invalid(s, "motor_angle_rad", "outside one facet sweep", fix="radians")
+    s.motor_angle_rad = np.linspace(hi, lo, 20) - 3 * off
+    _invalid(s, "motor_angle_rad", "outside one facet sweep", fix="radians")
+
+
+def test_the_writer_marks_the_format_and_chunks_one_frame_at_a_time(tmp_path):
+    """The file says what it is (format name and version, README), frames are chunked one frame
+    per chunk (a reader streams frames without decompressing others), compression is what was
+    asked, and metadata values JSON cannot hold are written as text."""
+    from pathlib import Path
+
+    s = _scan()
+    s.metadata = {"camera": "sim", "exposure_s": np.float32(0.5), "dir": Path("/data")}
+    write_scan(tmp_path / "a.h5", s)
+    write_scan(tmp_path / "b.h5", s, compression="gzip")
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
+        assert a.attrs["format"] == "spectralgrasp.raw_scan" and a.attrs["format_version"] == 1
+        assert a["frames"].chunks == (1, 4, 16) and a["frames"].compression is None
+        assert b["frames"].chunks == (1, 4, 16) and b["frames"].compression == "gzip"
+    assert read_scan(tmp_path / "b.h5").metadata == {"camera": "sim", "exposure_s": "0.5", "dir": "/data"}
