@@ -106,3 +106,95 @@ def test_experiments_quick(tmp_path, name):
     _ok(["experiment", name, "--quick", "--json", js])
     assert js.exists() and js.with_suffix(".png").exists()
     json.loads(js.read_text())
+
+
+# --- the CLI's plain helpers (mutation testing reaches these; the typer commands it skips) --------
+
+def test_bands_option_parses_start_stop_and_all():
+    import typer
+
+    from spectralgrasp.cli.main import _parse_bands
+
+    assert _parse_bands(None) is None and _parse_bands("all") is None
+    assert _parse_bands("49:399") == slice(49, 399)
+    assert _parse_bands(":10") == slice(None, 10) and _parse_bands("5:") == slice(5, None)
+    for bad in ("a-b", "1:2:3", "x:4"):
+        with pytest.raises(typer.BadParameter, match=f"--bands must look like START:STOP.*{bad!r}"):
+            _parse_bands(bad)
+
+
+def test_projection_model_is_the_calibration_or_the_named_model_on_the_scan_geometry(tmp_path):
+    from spectralgrasp.cli.main import _projection_model
+    from spectralgrasp.cube.geometry import ExactModel, PaperModel, PrismGeometry
+
+    class _Raw:
+        geometry = PrismGeometry(width_px=64, rows=120)
+
+    assert isinstance(_projection_model(_Raw, None, "paper"), PaperModel)
+    m = _projection_model(_Raw, None, "exact")
+    assert isinstance(m, ExactModel) and m.geometry == _Raw.geometry
+    with pytest.raises(ValueError, match="unknown projection model"):
+        _projection_model(_Raw, None, "pinhole")
+    _ok(["scan", "--sim", "--target", "dot-grid", "--quick", "-o", tmp_path / "t.h5"])
+    _ok(["calibrate", "geometry", tmp_path / "t.h5", "-o", tmp_path / "cal.json"])
+    m = _projection_model(_Raw, tmp_path / "cal.json", "paper")  # the calibration wins over --model
+    assert isinstance(m, ExactModel) and m.geometry == load_calibration(tmp_path / "cal.json").geometry
+    assert m.geometry != _Raw.geometry
+
+
+def test_calibrate_with_a_bad_target_file_names_it(tmp_path):
+    _ok(["scan", "--sim", "--target", "dot-grid", "--quick", "-o", tmp_path / "t.h5"])
+    res = runner.invoke(app, ["calibrate", "geometry", str(tmp_path / "t.h5"), "-o", str(tmp_path / "c.json"),
+                              "--target", str(tmp_path / "none.json")])
+    assert res.exit_code == 2 and "none.json: cannot read the target file" in " ".join(res.output.split())
+    (tmp_path / "bad.json").write_text("{rows: 3")
+    res = runner.invoke(app, ["calibrate", "geometry", str(tmp_path / "t.h5"), "-o", str(tmp_path / "c.json"),
+                              "--target", str(tmp_path / "bad.json")])
+    text = " ".join(res.output.split())  # the console wraps long lines
+    assert res.exit_code == 2 and "field 'target': not valid JSON" in text and '"kind": "dot_grid"' in text
+    assert not (tmp_path / "c.json").exists()
+
+
+def test_experiment_prints_the_summary_and_what_it_wrote(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    from spectralgrasp.errors import SpectralGraspError
+
+    calls = []
+
+    def run(path, quick):
+        calls.append((path, quick))
+        if quick:
+            raise SpectralGraspError("no quick version")
+        return {"summary": {"figure": 1.5}, "detail": [1, 2, 3]}
+
+    monkeypatch.setitem(sys.modules, "spectralgrasp.experiments.resolution", types.SimpleNamespace(run=run))
+    out = _ok(["experiment", "resolution", "--json", tmp_path / "r.json"])
+    assert calls == [(tmp_path / "r.json", False)]
+    assert json.loads(out[:out.index("}") + 1]) == {"figure": 1.5} and "detail" not in out
+    assert f"wrote {tmp_path / 'r.json'} and {tmp_path / 'r.png'}" in out
+    res = runner.invoke(app, ["experiment", "resolution", "--quick", "--json", str(tmp_path / "r.json")])
+    assert res.exit_code == 2 and "no quick version" in " ".join(res.output.split())
+
+
+def test_command_modules_that_are_not_there_yet_are_skipped_but_broken_ones_fail(monkeypatch):
+    import importlib
+
+    from spectralgrasp.cli import main
+
+    seen = []
+
+    def fake_import(name):
+        seen.append(name)
+        if name.endswith("absent"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        raise ModuleNotFoundError("No module named 'somedep'", name="somedep")
+
+    monkeypatch.setattr(importlib, "import_module", fake_import)
+    monkeypatch.setattr(main, "_COMMAND_MODULES", ("spectralgrasp.cli.absent",))
+    main._load_command_modules()
+    assert seen == ["spectralgrasp.cli.absent"]
+    monkeypatch.setattr(main, "_COMMAND_MODULES", ("spectralgrasp.cli.absent", "spectralgrasp.cli.broken"))
+    with pytest.raises(ModuleNotFoundError, match="somedep"):
+        main._load_command_modules()

@@ -145,3 +145,168 @@ def test_written_files_get_the_usual_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert (tmp_path / "s.h5").stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+# --- corrected-cube file: the rules and the details the README documents -----------------------
+
+def _cube_error(path, field, problem, fix=False) -> CubeFormatError:
+    import re
+
+    with pytest.raises(CubeFormatError) as info:
+        read_cube(path)
+    e = info.value
+    assert (e.source, e.field) == (str(path), field)
+    assert re.search(problem, e.problem), e.problem
+    assert bool(e.fix) == fix, e.fix
+    return e
+
+
+def test_cube_read_errors_name_the_file_and_the_field(tmp_path):
+    import h5py
+
+    write_scan(tmp_path / "raw.h5", _scan())
+    e = _cube_error(tmp_path / "raw.h5", "reflectance", "raw scan", fix=True)
+    assert e.fix == f"run `spectralgrasp reconstruct {tmp_path / 'raw.h5'} -o cube.h5` first"
+    for name in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid"):
+        write_cube(tmp_path / "c.h5", _cube())
+        with h5py.File(tmp_path / "c.h5", "r+") as h5:
+            del h5[name]
+            if name == "reflectance":
+                del h5["masks"]  # and nothing that looks like a raw scan either
+        _cube_error(tmp_path / "c.h5", name, "^dataset missing$")
+    (tmp_path / "e.h5").write_bytes(b"")
+    _cube_error(tmp_path / "e.h5", "(file)", "is empty")
+
+
+def test_cube_without_masks_or_provenance_reads_with_none(tmp_path):
+    import h5py
+
+    c = _cube()
+    c.masks, c.attrs = {}, {}
+    write_cube(tmp_path / "c.h5", c)
+    with h5py.File(tmp_path / "c.h5", "r+") as h5:
+        del h5.attrs["provenance"]
+        assert "masks" not in h5
+    r = read_cube(tmp_path / "c.h5")
+    assert r.masks == {} and r.attrs == {}
+
+
+def test_cube_writer_marks_the_format_chunks_by_row_and_compresses_on_request(tmp_path):
+    import h5py
+    from pathlib import Path
+
+    c = _cube()
+    c.attrs = {"source_scan": Path("/data/s.h5"), "n": np.int64(3)}  # written as text, as JSON can
+    write_cube(tmp_path / "a.h5", c)
+    write_cube(tmp_path / "b.h5", c, compression="lzf")
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
+        assert a.attrs["format"] == "spectralgrasp.corrected_cube" and a.attrs["format_version"] == 1
+        assert a["reflectance"].chunks == (1, 10, 5) and a["reflectance"].compression is None
+        assert b["reflectance"].compression == "lzf"
+        assert a["masks/gap"].dtype == np.bool_
+    assert read_cube(tmp_path / "b.h5").attrs == {"source_scan": "/data/s.h5", "n": "3"}
+
+
+def test_cube_validate_names_each_broken_rule():
+    import re
+
+    def invalid(field, problem, **kw):
+        c = _cube()
+        for k, v in kw.items():
+            setattr(c, k, v)
+        with pytest.raises(CubeFormatError) as info:
+            c.validate()
+        assert (info.value.source, info.value.field) == ("cube", field)
+        assert re.search(problem, info.value.problem), info.value.problem
+
+    invalid("reflectance", r"\(H, W, bands\)", reflectance=np.zeros((8, 10), np.float32))
+    invalid("reflectance", "float32, got float64", reflectance=np.zeros((8, 10, 5)))
+    invalid("x_mm", r"shape \(10,\)", x_mm=np.arange(9.0))
+    invalid("y_mm", r"shape \(8,\)", y_mm=np.arange(9.0))
+    invalid("wavelength_nm", r"shape \(5,\)", wavelength_nm=np.arange(4.0))
+    invalid("wavelength_nm", "strictly increasing", wavelength_nm=np.array([450.0, 500, 500, 600, 700]))
+    invalid("y_mm", "strictly increasing", y_mm=np.r_[np.arange(7.0), np.nan])
+    invalid("x_mm", "not uniform", x_mm=np.r_[np.arange(9.0), 9.5])
+    invalid("valid", r"bool \(8, 10\)", valid=np.ones((8, 10), np.uint8))
+    invalid("valid", r"bool \(8, 10\)", valid=np.ones((8, 9), bool))
+    invalid("masks/gap", r"bool \(8, 10\)", masks={"gap": np.ones((8, 9), bool)})
+    invalid("masks/gap", r"bool \(8, 10\)", masks={"gap": np.ones((8, 10), np.uint8)})
+
+
+def test_cube_validate_edge_grids():
+    """A one-pixel row or a one-band cube is valid (no spacing to check), as is a two-point
+    axis of any spacing, and a uniform grid whose spacing has float rounding."""
+    Cube(np.zeros((1, 1, 1), np.float32), np.array([0.0]), np.array([0.0]), np.array([500.0]),
+         np.ones((1, 1), bool)).validate()
+    Cube(np.zeros((2, 2, 1), np.float32), np.array([0.0, 7.0]), np.array([-1.0, 0.5]), np.array([500.0]),
+         np.ones((2, 2), bool)).validate()
+    x = 0.1 * np.arange(400) - 20.0 + 1e-12 * np.sin(np.arange(400))
+    Cube(np.zeros((1, 400, 1), np.float32), x, np.array([0.0]), np.array([500.0]), np.ones((1, 400), bool)).validate()
+
+
+def test_envi_header_has_the_wavelengths_and_the_metric_grid(tmp_path):
+    import spectral.io.envi as envi
+
+    c = _cube()
+    hdr, img = export_envi(c, tmp_path / "c.hdr")
+    assert (hdr, img) == (tmp_path / "c.hdr", tmp_path / "c.img")
+    meta = envi.open(str(hdr)).metadata
+    assert meta["interleave"] == "bip" and meta["wavelength units"] == "nm"
+    np.testing.assert_allclose([float(w) for w in meta["wavelength"]], c.wavelength_nm, atol=1e-4)
+    mi = meta["map info"]
+    assert mi[0] == "Arbitrary" and mi[1:3] == ["1", "1"] and mi[-1] == "units=Millimeters"
+    np.testing.assert_allclose([float(v) for v in mi[3:7]], [c.x_mm[0], c.y_mm[0], c.pixel_mm[1], c.pixel_mm[0]])
+    with pytest.raises(CubeFormatError) as info:
+        export_envi(c, tmp_path / "c.envi")
+    assert info.value.field == "(path)" and ".hdr" in info.value.problem
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.hdr", "c.img"]
+
+
+def test_envi_import_without_map_info_or_with_a_given_mask(tmp_path):
+    c = _cube()
+    hdr, _ = export_envi(c, tmp_path / "c.hdr")
+    mask = np.zeros_like(c.valid)
+    mask[3, 3] = True
+    r = import_envi(hdr, valid=mask)
+    np.testing.assert_array_equal(r.valid, mask)
+    assert r.attrs == {"source": str(hdr)}
+    text = hdr.read_text()
+    hdr.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("map info")) + "\n")
+    r = import_envi(hdr)
+    np.testing.assert_array_equal(r.x_mm, np.arange(10.0))  # pixel units from 0 when the grid is unknown
+    np.testing.assert_array_equal(r.y_mm, np.arange(8.0))
+    np.testing.assert_array_equal(r.valid, c.valid)  # from the finite values
+    hdr.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("wavelength")) + "\n")
+    with pytest.raises(CubeFormatError) as info:
+        import_envi(hdr)
+    assert info.value.field == "wavelength"
+
+
+def test_pseudo_rgb_picks_bands_scales_each_channel_and_applies_gamma():
+    h, w = 4, 6
+    refl = np.zeros((h, w, 3), np.float32)
+    wl = np.array([460.0, 550.0, 640.0])
+    ramp = np.linspace(0.2, 0.6, w, dtype=np.float32)
+    refl[:, :, 2] = ramp  # red band: a ramp along x
+    refl[:, :, 1] = 0.5
+    refl[:, :, 1][0, 0] = 0.9  # green: one bright pixel, which is invalid
+    refl[:, :, 0] = ramp[::-1]  # blue: the reverse ramp
+    valid = np.ones((h, w), bool)
+    valid[0, 0] = False
+    c = Cube(refl, np.arange(w, dtype=float), np.arange(h, dtype=float), wl, valid)
+    img = pseudo_rgb(c)
+    expect = ((ramp - 0.2) / 0.4) ** (1 / 2.2) * 255 + 0.5
+    np.testing.assert_array_equal(img[1, :, 0], expect.astype(np.uint8))  # R from 640 nm, min-max, gamma
+    np.testing.assert_array_equal(img[1, :, 2], expect[::-1].astype(np.uint8))  # B from 460 nm
+    assert np.all(img[1:, :, 1] == 0)  # a flat channel (its one bright pixel is invalid) stays dark
+    assert np.all(img[0, 0] == 0)
+    linear = pseudo_rgb(c, gamma=1.0)
+    np.testing.assert_array_equal(linear[1, :, 0], ((ramp - 0.2) / 0.4 * 255 + 0.5).astype(np.uint8))
+    by_index = pseudo_rgb(c, band_indices=(2, 1, 0))
+    np.testing.assert_array_equal(by_index, img)
+    with pytest.raises(ValueError, match=r"\[3\] outside 0..2"):
+        pseudo_rgb(c, band_indices=(3, 1, 0))
+    with pytest.raises(ValueError, match=r"\[-1\]"):
+        pseudo_rgb(c, band_indices=(2, 1, -1))
+    c.valid[:] = False
+    assert not pseudo_rgb(c).any()  # nothing valid: black, no error
