@@ -310,3 +310,26 @@ def test_pseudo_rgb_picks_bands_scales_each_channel_and_applies_gamma():
         pseudo_rgb(c, band_indices=(2, 1, -1))
     c.valid[:] = False
     assert not pseudo_rgb(c).any()  # nothing valid: black, no error
+
+
+def test_cube_errors_name_the_step_or_the_file(tmp_path):
+    import h5py
+
+    bad = _cube()
+    bad.x_mm = bad.x_mm[:-1]
+    for step, call in (("write_cube", lambda: write_cube(tmp_path / "c.h5", bad)),
+                       ("export_envi", lambda: export_envi(bad, tmp_path / "c.hdr")),
+                       ("cube", bad.validate)):
+        with pytest.raises(CubeFormatError) as info:
+            call()
+        assert (info.value.source, info.value.field) == (step, "x_mm")
+    write_cube(tmp_path / "c.h5", _cube())
+    with h5py.File(tmp_path / "c.h5", "r+") as h5:
+        del h5["y_mm"]
+        h5["y_mm"] = np.arange(9.0)
+    with pytest.raises(CubeFormatError) as info:
+        read_cube(tmp_path / "c.h5")
+    assert (info.value.source, info.value.field) == (str(tmp_path / "c.h5"), "y_mm")
+    with pytest.raises(CubeFormatError) as info:
+        export_envi(_cube(), tmp_path / "c.envi")
+    assert info.value.source == str(tmp_path / "c.envi") and info.value.problem == "ENVI header must end in .hdr"
