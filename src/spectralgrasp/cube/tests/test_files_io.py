@@ -333,3 +333,12 @@ def test_cube_errors_name_the_step_or_the_file(tmp_path):
     with pytest.raises(CubeFormatError) as info:
         export_envi(_cube(), tmp_path / "c.envi")
     assert info.value.source == str(tmp_path / "c.envi") and info.value.problem == "ENVI header must end in .hdr"
+
+
+def test_pseudo_rgb_draws_the_other_channels_when_one_band_has_no_valid_value():
+    refl = np.full((3, 4, 3), 0.5, np.float32)
+    refl[:, :, 1] = np.linspace(0.1, 0.9, 4)
+    refl[:, :, 2] = np.nan  # the red band (640 nm) is NaN everywhere
+    c = Cube(refl, np.arange(4.0), np.arange(3.0), np.array([460.0, 550.0, 640.0]), np.ones((3, 4), bool))
+    img = pseudo_rgb(c)
+    assert np.all(img[:, :, 0] == 0) and img[:, :, 1].max() == 255 and img[:, :, 1].min() == 0
