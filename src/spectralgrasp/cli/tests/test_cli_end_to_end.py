@@ -176,6 +176,11 @@ def test_experiment_prints_the_summary_and_what_it_wrote(tmp_path, monkeypatch):
     assert f"wrote {tmp_path / 'r.json'} and {tmp_path / 'r.png'}" in out
     res = runner.invoke(app, ["experiment", "resolution", "--quick", "--json", str(tmp_path / "r.json")])
     assert res.exit_code == 2 and "no quick version" in " ".join(res.output.split())
+    # no summary: the whole result, and values JSON cannot hold as text
+    monkeypatch.setitem(sys.modules, "spectralgrasp.experiments.resolution",
+                        types.SimpleNamespace(run=lambda path, quick: {"figure": 2.5, "file": tmp_path}))
+    out = _ok(["experiment", "resolution", "--json", tmp_path / "r.json"])
+    assert json.loads(out[:out.index("}") + 1]) == {"figure": 2.5, "file": str(tmp_path)}
 
 
 def test_command_modules_that_are_not_there_yet_are_skipped_but_broken_ones_fail(monkeypatch):

@@ -218,6 +218,7 @@ def test_cube_validate_names_each_broken_rule():
             c.validate()
         assert (info.value.source, info.value.field) == ("cube", field)
         assert re.search(problem, info.value.problem), info.value.problem
+        assert info.value.fix == ""
 
     invalid("reflectance", r"\(H, W, bands\)", reflectance=np.zeros((8, 10), np.float32))
     invalid("reflectance", "float32, got float64", reflectance=np.zeros((8, 10, 5)))
@@ -227,6 +228,19 @@ def test_cube_validate_names_each_broken_rule():
     invalid("wavelength_nm", "strictly increasing", wavelength_nm=np.array([450.0, 500, 500, 600, 700]))
     invalid("y_mm", "strictly increasing", y_mm=np.r_[np.arange(7.0), np.nan])
     invalid("x_mm", "not uniform", x_mm=np.r_[np.arange(9.0), 9.5])
+    c = _cube(h=3, w=2)
+    for k, v in {"x_mm": np.array([1.0, 0.0]), "y_mm": np.array([0.0, 1.0, 3.0])}.items():
+        setattr(c, k, v)
+        with pytest.raises(CubeFormatError) as info:  # a 2-point axis must increase; 3 points be uniform
+            c.validate()
+        assert info.value.field == k
+        c = _cube(h=3, w=2)
+    # the uniformity tolerance is 1e-6 of the spacing, and at least 1e-6 mm
+    y = np.arange(8) * 5.0
+    ok = _cube()
+    ok.y_mm = y + np.r_[0, 2e-6, 0, 0, 0, 0, 0, 0]  # 5 mm spacing: 2e-6 is within 5e-6
+    ok.validate()
+    invalid("y_mm", "not uniform", y_mm=0.1 * np.arange(8) + np.r_[0, 0.75e-6, 0, 0, 0, 0, 0, 0])  # spread 1.5e-6
     invalid("valid", r"bool \(8, 10\)", valid=np.ones((8, 10), np.uint8))
     invalid("valid", r"bool \(8, 10\)", valid=np.ones((8, 9), bool))
     invalid("masks/gap", r"bool \(8, 10\)", masks={"gap": np.ones((8, 9), bool)})
@@ -254,7 +268,7 @@ def test_envi_header_has_the_wavelengths_and_the_metric_grid(tmp_path):
     assert meta["interleave"] == "bip" and meta["wavelength units"] == "nm"
     np.testing.assert_allclose([float(w) for w in meta["wavelength"]], c.wavelength_nm, atol=1e-4)
     mi = meta["map info"]
-    assert mi[0] == "Arbitrary" and mi[1:3] == ["1", "1"] and mi[-1] == "units=Millimeters"
+    assert mi[0] == "Arbitrary" and mi[1:3] == ["1", "1"] and mi[7] == "0" and mi[-1] == "units=Millimeters"
     np.testing.assert_allclose([float(v) for v in mi[3:7]], [c.x_mm[0], c.y_mm[0], c.pixel_mm[1], c.pixel_mm[0]])
     with pytest.raises(CubeFormatError) as info:
         export_envi(c, tmp_path / "c.envi")
@@ -289,7 +303,7 @@ def test_pseudo_rgb_picks_bands_scales_each_channel_and_applies_gamma():
     ramp = np.linspace(0.2, 0.6, w, dtype=np.float32)
     refl[:, :, 2] = ramp  # red band: a ramp along x
     refl[:, :, 1] = 0.5
-    refl[:, :, 1][0, 0] = 0.9  # green: one bright pixel, which is invalid
+    refl[:, :, 1][0, 0] = 0.1  # green: one dark pixel, which is invalid (and must not set the scale)
     refl[:, :, 0] = ramp[::-1]  # blue: the reverse ramp
     valid = np.ones((h, w), bool)
     valid[0, 0] = False
@@ -298,7 +312,7 @@ def test_pseudo_rgb_picks_bands_scales_each_channel_and_applies_gamma():
     expect = ((ramp - 0.2) / 0.4) ** (1 / 2.2) * 255 + 0.5
     np.testing.assert_array_equal(img[1, :, 0], expect.astype(np.uint8))  # R from 640 nm, min-max, gamma
     np.testing.assert_array_equal(img[1, :, 2], expect[::-1].astype(np.uint8))  # B from 460 nm
-    assert np.all(img[1:, :, 1] == 0)  # a flat channel (its one bright pixel is invalid) stays dark
+    assert np.all(img[1:, :, 1] == 0)  # a flat channel (its one dark pixel is invalid) stays dark
     assert np.all(img[0, 0] == 0)
     linear = pseudo_rgb(c, gamma=1.0)
     np.testing.assert_array_equal(linear[1, :, 0], ((ramp - 0.2) / 0.4 * 255 + 0.5).astype(np.uint8))
@@ -342,3 +356,53 @@ def test_pseudo_rgb_draws_the_other_channels_when_one_band_has_no_valid_value():
     c = Cube(refl, np.arange(4.0), np.arange(3.0), np.array([460.0, 550.0, 640.0]), np.ones((3, 4), bool))
     img = pseudo_rgb(c)
     assert np.all(img[:, :, 0] == 0) and img[:, :, 1].max() == 255 and img[:, :, 1].min() == 0
+
+
+def test_pseudo_rgb_stretches_from_the_minimum_to_the_maximum():
+    v = np.arange(100, dtype=np.float32) / 99  # 100 distinct values: any other percentile moves the ends
+    c = Cube(np.repeat(v[None, :, None], 3, axis=2), np.arange(100.0), np.array([0.0]),
+             np.array([460.0, 550.0, 640.0]), np.ones((1, 100), bool))
+    img = pseudo_rgb(c, gamma=1.0)
+    np.testing.assert_array_equal(img[0, :, 0], (v * 255 + 0.5).astype(np.uint8))
+
+
+def test_envi_import_of_a_foreign_float64_cube_and_its_errors(tmp_path):
+    import spectral.io.envi as envi
+
+    c = _cube()
+    data = np.nan_to_num(c.reflectance).astype(np.float64)
+    envi.save_image(str(tmp_path / "f.hdr"), data, dtype=np.float64, interleave="bsq", force=True, ext=".img",
+                    metadata={"wavelength": [str(w) for w in c.wavelength_nm]})
+    r = import_envi(tmp_path / "f.hdr")
+    assert r.reflectance.dtype == np.float32 and r.valid.all()
+    np.testing.assert_allclose(r.reflectance, data.astype(np.float32))
+    (tmp_path / "f.img").write_bytes(b"\0" * 10)
+    with pytest.raises(CubeFormatError) as info:
+        import_envi(tmp_path / "f.hdr")
+    assert (info.value.source, info.value.field) == (str(tmp_path / "f.hdr"), "(file)")
+    assert info.value.problem.startswith("not a readable ENVI image (")
+    hdr, _ = export_envi(c, tmp_path / "c.hdr")
+    hdr.write_text(hdr.read_text().replace("wavelength = {", "wavelength = {x, "))
+    with pytest.raises(CubeFormatError) as info:
+        import_envi(hdr)
+    assert (info.value.source, info.value.field) == (str(hdr), "wavelength")
+    assert info.value.problem == "missing or not numeric in the header"
+
+
+def test_envi_export_overwrites_leftovers_of_an_interrupted_export(tmp_path):
+    (tmp_path / ".c.part.hdr").write_text("stale")
+    (tmp_path / ".c.part.img").write_bytes(b"stale")
+    hdr, img = export_envi(_cube(), tmp_path / "c.hdr")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.hdr", "c.img"]
+    np.testing.assert_array_equal(np.isnan(import_envi(hdr).reflectance), np.isnan(_cube().reflectance))
+
+
+def test_envi_import_of_an_invalid_cube_names_the_header(tmp_path):
+    hdr, _ = export_envi(_cube(), tmp_path / "c.hdr")
+    text = hdr.read_text()
+    start = text.index("wavelength = {")
+    end = text.index("}", start)
+    hdr.write_text(text[:start] + "wavelength = {900, 800, 700, 600, 500" + text[end:])
+    with pytest.raises(CubeFormatError) as info:
+        import_envi(hdr)
+    assert (info.value.source, info.value.field) == (str(hdr), "wavelength_nm")
