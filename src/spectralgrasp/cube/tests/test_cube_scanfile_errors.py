@@ -327,3 +327,15 @@ def test_the_writer_marks_the_format_and_chunks_one_frame_at_a_time(tmp_path):
         assert a["frames"].chunks == (1, 4, 16) and a["frames"].compression is None
         assert b["frames"].chunks == (1, 4, 16) and b["frames"].compression == "gzip"
     assert read_scan(tmp_path / "b.h5").metadata == {"camera": "sim", "exposure_s": "0.5", "dir": "/data"}
+
+
+def test_saturation_ceiling_is_a_uint16_value():
+    """The DN ceiling is in 1..65535 (the message's range), both ends included."""
+    for ok in (1, 4095, 65535):
+        s = _scan()
+        s.saturation_dn = ok
+        s.validate()
+    for bad in (0, 65536):
+        s = _scan()
+        s.saturation_dn = bad
+        _invalid(s, "saturation_dn", r"must be in 1\.\.65535")
