@@ -33,7 +33,8 @@ MUTANTS = ROOT / "mutants"
 
 # mutmut's exit-code convention (mutmut.stats.status_by_exit_code), folded into the report's words
 _STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
-           -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", 37: "killed", None: "not checked"}
+           -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", 37: "killed", None: "not checked",
+           -11: "segfault", -9: "segfault"}  # a crash (e.g. bad indices reaching the numba kernel)
 
 
 def _modules() -> list[str]:
@@ -139,7 +140,7 @@ def report(run_info: dict | None = None) -> dict:
                                       "reason": verdict["reason"] if verdict else None, "diff": diff})
                 counts[status] += 1
         per_module[module] = counts
-    columns = ["killed", "survived", "equivalent", "out of scope", "timeout", "no tests", "not checked"]
+    columns = ["killed", "survived", "equivalent", "out of scope", "timeout", "segfault", "no tests", "not checked"]
     doc = {
         "generated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "run": run_info,
