@@ -10,7 +10,7 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
   infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
-                      default runtime (ONNX Runtime), `threads` threads; median of a few runs
+                      default runtime (ONNX Runtime), `threads` threads; median of 2 runs (1 with --quick)
   pixels_per_s        valid pixels of that image / infer_s_per_image
   params              trainable parameters
 
@@ -140,9 +140,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         path = save_result(models_dir / n, res, source, f"spectralgrasp experiment classifiers (model {n})")
         clf = Classifier(ModelDir.load(path), "onnx", threads=threads)
         torch.set_num_threads(threads)
-        clf.predict_array(spectra, mask)  # warm-up
+        clf.predict_array(spectra[:64], mask[:64])  # warm-up (session start, first allocations)
         times = []
-        for _ in range(1 if quick else 3):
+        for _ in range(1 if quick else 2):
             t1 = time.perf_counter()
             clf.predict_array(spectra, mask)
             times.append(time.perf_counter() - t1)
@@ -156,6 +156,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                   "confusion": t.get("confusion"), "source": get_spec(n).source}
         say(f"[{n}] OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
             f"{infer:.2f} s / image")
+        write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
                    "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
@@ -177,6 +178,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         "runtime_s": time.perf_counter() - t_start,
     }
     write_json(json_path, result)
+    json_path.with_suffix(".partial.json").unlink(missing_ok=True)
     d = result["data"] or {}
     caption = (f"{d.get('kind')} {d.get('path', '')}, split {result['split'].get('kind') if result['split'] else ''}, "
                f"seed {seed}, image {spectra.shape[0]}x{spectra.shape[1]}x{spectra.shape[2]}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import h5py
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from spectralgrasp.cli.main import app
@@ -35,3 +36,21 @@ def test_classify_refuses_a_cube_of_another_camera(tiny_dataset, tmp_path):
 def test_train_refuses_a_folder_without_data(tmp_path):
     res = runner.invoke(app, ["train", "--data", str(tmp_path), "-o", str(tmp_path / "m")])
     assert res.exit_code == 2 and "error" in res.output
+
+
+@pytest.mark.slow
+def test_experiment_classifiers_quick_runs_all_five_models(tiny_dataset, tmp_path):
+    import json
+
+    out = tmp_path / "classifiers.json"
+    res = runner.invoke(app, ["experiment", "classifiers", "--quick", "--data", str(tiny_dataset), "--json", str(out),
+                              "--threads", "1"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(out.read_text())
+    assert set(doc["models"]) == {"ours", "hu2015", "li2017", "mei2019", "boulch2017"}
+    for m in doc["models"].values():
+        for k in ("oa", "aa", "kappa", "oa_ci95", "train_s", "infer_s_per_image", "pixels_per_s", "params"):
+            assert m[k] is not None, k
+        assert 0.0 <= m["oa"] <= 1.0 and m["oa_ci95"][0] <= m["oa"] <= m["oa_ci95"][1]
+    assert doc["data"]["kind"] == "dataset" and "machine" in doc and doc["image"]["bands"] == 16
+    assert out.with_suffix(".png").stat().st_size > 0
