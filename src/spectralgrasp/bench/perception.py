@@ -41,8 +41,12 @@ def classifier_throughput(runs: int = 3) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for runtime in ("onnx", "torch"):
         clf = load_classifier(runtime=runtime, threads=2)
+        c0 = time.process_time()
         t = timed(lambda: clf.predict_proba(cube), runs=runs)
-        out[runtime] = dict(t, pixels_per_s=n / t["median_s"])
+        # CPU seconds of this process per run (all threads): on a shared machine the wall time
+        # mostly measures the other processes; CPU time is what the classification itself costs.
+        cpu_s = (time.process_time() - c0) / (runs + 1)
+        out[runtime] = dict(t, pixels_per_s=n / t["median_s"], cpu_s=cpu_s)
     mnf = load_classifier(threads=2).mnf
     t_mnf = timed(lambda: mnf_features(cube.reflectance, cube.valid, mnf), runs=runs)
     best = out[DEFAULT_RUNTIME]
@@ -52,6 +56,8 @@ def classifier_throughput(runs: int = 3) -> dict[str, Any]:
         "runtime": DEFAULT_RUNTIME, "threads": 2,
         "onnx_pixels_per_s": out["onnx"]["pixels_per_s"], "torch_pixels_per_s": out["torch"]["pixels_per_s"],
         "onnx_median_s": out["onnx"]["median_s"], "torch_median_s": out["torch"]["median_s"],
+        "onnx_cpu_s": out["onnx"]["cpu_s"], "torch_cpu_s": out["torch"]["cpu_s"],
+        "pixels_per_cpu_s": n / out[DEFAULT_RUNTIME]["cpu_s"],
         "mnf_median_s": t_mnf["median_s"], "mnf_components": mnf.n_components,
         "target_pixels_per_s": TARGET_PIXELS_PER_S, "meets_target": best["pixels_per_s"] >= TARGET_PIXELS_PER_S,
         "paper_pixels_per_s": 871 * 512 / 21.0,

@@ -132,7 +132,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     models_dir = json_path.parent / (json_path.stem + "_models")
     out: dict[str, dict[str, Any]] = {}
     for n in names:
-        say(f"[{n}] training")
+        say(f"{n}: training")
         torch.set_num_threads(train_threads)
         t0 = time.perf_counter()
         res = train_model(source, cfg_of(n), mnf=mnf)
@@ -154,7 +154,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                   "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
                   "test_pixels": t.get("n"), "per_class_accuracy": t.get("per_class_accuracy"),
                   "confusion": t.get("confusion"), "source": get_spec(n).source}
-        say(f"[{n}] OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
+        say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
             f"{infer:.2f} s / image")
         write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None

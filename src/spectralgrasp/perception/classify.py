@@ -27,6 +27,7 @@ BLOCK_ROWS = 32
 BATCH = 65536
 WAVELENGTH_TOL_NM = 0.5
 DENSE_FRACTION = 0.5
+STREAM_ROWS = 64  # 64 x 512 px x 448 bands = 59 MB of spectra per block
 
 
 def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int = BLOCK_ROWS) -> np.ndarray:
@@ -108,9 +109,33 @@ class Classifier:
                                  f"(max difference {d} nm, tolerance {WAVELENGTH_TOL_NM} nm)",
                                  "resample the cube to the model's grid or retrain")
 
-    def predict_array(self, spectra: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        feats = mnf_features(spectra, mask, self.mnf)
-        return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
+    def predict_array(self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS) -> np.ndarray:
+        """float32 (H, W, C) probabilities where `mask`, NaN elsewhere."""
+        if self.input_kind != "spectrum":  # patch models need every pixel's features first
+            feats = mnf_features(spectra, mask, self.mnf)
+            return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
+        # Spectrum models: MNF and network block by block, so each block's spectra, features and
+        # activations stay in cache; dense blocks skip the gather and scatter copies.
+        h, w, nb = spectra.shape
+        out = np.full((h, w, len(self.labels)), np.nan, np.float32)
+        a, b = self.mnf.matrix.astype(np.float32), self.mnf.offset.astype(np.float32)
+        for r0 in range(0, h, rows):
+            m = mask[r0:r0 + rows]
+            frac = m.mean()
+            if frac == 0:
+                continue
+            blk = spectra[r0:r0 + rows]
+            if frac > DENSE_FRACTION:
+                f = blk.reshape(-1, nb) @ a
+                f += b
+                f[~m.ravel()] = 0.0  # NaN spectra outside the mask: keep them out of the network
+                p = self._run(f).reshape(blk.shape[0], w, -1)
+                out[r0:r0 + rows] = np.where(m[..., None], p, np.nan)
+            else:
+                f = blk[m] @ a
+                f += b
+                out[r0:r0 + rows][m] = self._run(f)
+        return out
 
     def predict_proba(self, cube, mask: np.ndarray | None = None) -> PixelProbabilities:
         self.check_cube(cube.reflectance.shape[2], cube.wavelength_nm)
