@@ -57,3 +57,20 @@ def test_covariance_accumulator_blockwise_float32_matches_float64():
     mean, cov = acc.mean_cov()
     np.testing.assert_allclose(mean, x.mean(0), rtol=1e-6)
     np.testing.assert_allclose(cov, np.cov(x.T), rtol=1e-3, atol=1e-12)
+
+
+def test_experiment_on_a_mat_cube_with_a_split(tmp_path):
+    import json
+
+    import torch
+
+    from spectralgrasp.experiments.classifiers import run
+
+    torch.set_num_threads(1)
+    path, _ = _mat(tmp_path)
+    out = tmp_path / "cmp.json"
+    run(out, cube=path, split="per-class:30", models=["ours"], quick=True, threads=1)
+    doc = json.loads(out.read_text())
+    assert doc["split"]["kind"] == "per-class:30" and doc["split"]["seed"] == 0
+    assert doc["image"]["shape"] == [40, 30, 10] and doc["models"]["ours"]["oa"] > 0.9  # an easy, separable scene
+    assert out.with_suffix(".png").exists()
