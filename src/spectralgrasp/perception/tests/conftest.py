@@ -31,7 +31,7 @@ def tiny_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("perception") / "ds"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(make, "image_scene", fake_image)
-        make.make_dataset(out, n_scenes=5, seed=3, layout="discrete", rgb=False)
+        make.make_dataset(out, n_scenes=4, seed=3, layout="discrete", rgb=False, samples_per_class=(3, 1, 2))
     return out
 
 

@@ -30,7 +30,7 @@ def test_model_overfits_tiny_problem_and_onnx_matches_torch(name, tmp_path):
     torch.set_num_threads(1)
     spec = get_spec(name)
     pool = _problem(spec.input, spec.patch_px)
-    cfg = TrainConfig(model=name, epochs=25, patience=25, steps_per_epoch=10, batch_size=64, lr=5e-3,
+    cfg = TrainConfig(model=name, epochs=15, patience=15, steps_per_epoch=10, batch_size=64, lr=5e-3,
                       pretrain_epochs=2, weight_decay=0.0)
     model = build_model(name, K, C, seed=0)
     res = fit(model, pool, pool, PixelPool(pool.x[:0], pool.y[:0]), cfg, C)
