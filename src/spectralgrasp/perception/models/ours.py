@@ -3,7 +3,7 @@
 Conv1d -> MaxPool1d -> ReLU -> BatchNorm1d, repeated, then flatten and one Linear layer, on the
 spectrum of one pixel. The paper gives the layer order, not the sizes; these are ours, chosen for
 CPU speed on ~30 MNF components: 2 blocks of 8 and 16 channels, kernel 3, pooling 2
-(30 -> 15 -> 7 samples), Linear(16 * 7 -> classes). About 0.9 k parameters.
+(30 -> 15 -> 7 samples), Linear(16 * 7 -> classes). 0.7 k (14 components) to 0.9 k (30) parameters.
 """
 
 from __future__ import annotations
@@ -79,4 +79,4 @@ def inference_module(net: OursNet, n_features: int) -> nn.Module:
 
 
 SPEC = ModelSpec("ours", "spectrum", 1, "this paper (SpectralGrasp), Conv1d-MaxPool1d-ReLU-BatchNorm stack + Linear",
-                 OursNet, "1-D CNN, 2 blocks (8, 16 channels), ~0.9 k parameters", inference_module)
+                 OursNet, "1-D CNN, 2 blocks (8, 16 channels), < 1 k parameters", inference_module)

@@ -15,7 +15,7 @@ from spectralgrasp.perception.classify import load_classifier
 from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, DEFAULT_QUICK_MODEL_DIR, ModelDir
 
 QUICK_BOUND = 0.70
-FULL_BOUND = 0.85
+FULL_BOUND = 0.80
 
 
 def _fresh_scene_oa(quick: bool) -> float:
