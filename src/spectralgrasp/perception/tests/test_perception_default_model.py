@@ -2,8 +2,9 @@
 
 Fresh: a new dataset plan (seed 2024, not the seed the models were trained on) draws new physical
 samples; a test-split scene of it is simulated and scored on its labelled pixels (fibre labels;
-background and invalid pixels not counted). Bounds stated here, below what the model cards report
-on their own test splits (quick 0.70, full 0.85) to leave room for scene-to-scene spread.
+background and invalid pixels not counted). The bounds are floors below what the model cards report
+on their own test splits (full 0.92, quick 0.81, each over its dataset's two test scenes): one scene
+holds few pieces per class, so its OA spreads widely (the full model scored 0.838 on this fresh scene).
 """
 
 from __future__ import annotations
