@@ -10,7 +10,7 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
   infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
-                      default runtime (ONNX Runtime), `threads` threads; median of a few runs
+                      default runtime (ONNX Runtime), `threads` threads; median of 2 runs (1 with --quick)
   pixels_per_s        valid pixels of that image / infer_s_per_image
   params              trainable parameters
 
@@ -83,7 +83,8 @@ def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None
     t.set_fontsize(8)
     t.auto_set_column_width(list(range(8)))
     t.scale(1, 1.4)
-    axes[0].set_title("measured here (CPU): " + caption, fontsize=8)
+    axes[0].set_title("measured here (CPU)", fontsize=8)
+    fig.suptitle(caption, fontsize=7)
     prow = [[n, f"{p['train_h']:.2f}", f"{p['infer_s']:.1f}", f"{p['accuracy'] * 100:.2f}"] for n, p in PAPER.items()]
     t2 = axes[1].table(cellText=prow, colLabels=["model", "train h", "infer s / image", "accuracy %"], loc="center")
     t2.auto_set_font_size(False)
@@ -132,7 +133,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     models_dir = json_path.parent / (json_path.stem + "_models")
     out: dict[str, dict[str, Any]] = {}
     for n in names:
-        say(f"[{n}] training")
+        say(f"{n}: training")
         torch.set_num_threads(train_threads)
         t0 = time.perf_counter()
         res = train_model(source, cfg_of(n), mnf=mnf)
@@ -140,9 +141,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         path = save_result(models_dir / n, res, source, f"spectralgrasp experiment classifiers (model {n})")
         clf = Classifier(ModelDir.load(path), "onnx", threads=threads)
         torch.set_num_threads(threads)
-        clf.predict_array(spectra, mask)  # warm-up
+        clf.predict_array(spectra[:64], mask[:64])  # warm-up (session start, first allocations)
         times = []
-        for _ in range(1 if quick else 3):
+        for _ in range(1 if quick else 2):
             t1 = time.perf_counter()
             clf.predict_array(spectra, mask)
             times.append(time.perf_counter() - t1)
@@ -154,8 +155,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                   "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
                   "test_pixels": t.get("n"), "per_class_accuracy": t.get("per_class_accuracy"),
                   "confusion": t.get("confusion"), "source": get_spec(n).source}
-        say(f"[{n}] OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
+        say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
             f"{infer:.2f} s / image")
+        write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
                    "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
@@ -177,6 +179,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         "runtime_s": time.perf_counter() - t_start,
     }
     write_json(json_path, result)
+    json_path.with_suffix(".partial.json").unlink(missing_ok=True)
     d = result["data"] or {}
     caption = (f"{d.get('kind')} {d.get('path', '')}, split {result['split'].get('kind') if result['split'] else ''}, "
                f"seed {seed}, image {spectra.shape[0]}x{spectra.shape[1]}x{spectra.shape[2]}")
