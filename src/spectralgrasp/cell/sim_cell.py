@@ -194,6 +194,7 @@ class SimCell:
         self._polys = [_flat_outline_local(p) for p in scene.pieces]
         self._radii = [float(np.hypot(*pl.T).max()) for pl in self._polys]
         self._radii_arr = np.array(self._radii)
+        self._weight_n = model.body_mass[self._body] * 9.81
         self._half = scene.config.fabric_thickness_mm / 2
         self.suction_on = False
         self.held: set[int] = set()
@@ -266,11 +267,17 @@ class SimCell:
             at = f.point_mm[i] * 1e-3
             self.data.xfrc_applied[b, 2] = force
             self.data.xfrc_applied[b, 3:6] = np.cross(at - com, np.array([0.0, 0.0, force]))
-            if f.gap_mm[i] <= self.cup_params.hold_gap_mm and f.top_area_fraction[i] >= self.cup_params.hold_area_fraction:
-                self._hold(i)
+            cp = self.cup_params
+            if f.gap_mm[i] <= cp.hold_gap_mm and f.top_area_fraction[i] >= cp.hold_area_fraction:
+                self._hold(i, snap=True)
+            elif self.held and f.area_fraction[i] >= cp.hold_area_fraction:
+                # a ply pressed against a held one: held too if the pull through it beats its weight
+                stack = cp.hold_gap_mm + 2 * self._half * len(self.held) + 0.3
+                if f.gap_mm[i] <= stack and force >= 1.5 * self._weight_n[i]:
+                    self._hold(i, snap=False)
 
-    def _hold(self, i: int) -> None:
-        """Weld piece i to the cup: it rests on the screen net, at its present tilt and offset."""
+    def _hold(self, i: int, snap: bool = True) -> None:
+        """Weld piece i to the cup: at its present tilt and offset, resting on the net if `snap`."""
         import mujoco
 
         b, c = self._body[i], self._cup_body
@@ -287,7 +294,8 @@ class SimCell:
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, rel_q)
         n = rot.reshape(3, 3)[:, 2]
-        rel_p[2] = -(self._half * 1e-3) / max(abs(n[2]), 0.2) - (n[0] * rel_p[0] + n[1] * rel_p[1]) / n[2]
+        if snap:
+            rel_p[2] = -(self._half * 1e-3) / max(abs(n[2]), 0.2) - (n[0] * rel_p[0] + n[1] * rel_p[1]) / n[2]
         e = self._weld[i]
         self.model.eq_data[e, 0:3] = 0.0  # anchor at body2's origin
         self.model.eq_data[e, 3:6] = rel_p
