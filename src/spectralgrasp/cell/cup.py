@@ -17,8 +17,10 @@ diameter: REFERENCE-DATA.md, assumed) every control period:
 * Each piece gets the sum of its points' forces (area per point x p), applied at their centroid
   (so a piece caught at its edge is lifted at its edge: it tilts, may slide off, or is dragged).
 * A piece whose top reaches the face (gap <= `hold_gap_mm`) with at least `hold_area_fraction`
-  of the disc pulling on it is held against the net (a weld constraint from then on); one caught by
-  a sliver keeps being pulled but is not held and falls when it slips out of reach.
+  of the disc where it is the top ply is held against the net (a weld constraint from then on); one
+  caught by a sliver keeps being pulled but is not held and falls when it slips out of reach. A ply
+  pressed against a held one (the cup pushed down onto a pile) is held too when the pull through
+  the held ply beats 1.5 x its weight: the double pick.
 * Off: all holds and forces stop; the pieces fall where physics puts them.
 
 The numbers are assumed (no source gives a textile Bernoulli cup's pressure curve): p0 = 1 kPa over a
