@@ -1,0 +1,124 @@
+"""What the loop sees through: the simulated PRISM (hyperspectral) or an RGB camera, and perception.
+
+Scanners turn the scene as it lies now into what perception reads, and say how long that took in
+simulated time:
+
+* `HsiScanner`: devices.sim_prism.simulate_scan (the as-built rig, darks and white recorded once and
+  reused for every later scan of the session, as a cell does) -> cube.reconstruct. Sweep time from the
+  simulated rig's clock.
+* `RgbScanner`: the same scene rendered by world.rgb_camera (CIE 1931 observer, halogen light, sensor
+  noise) on the cube's metric grid, wrapped as a cube-like image with 3 "bands"; it is the RGB
+  baseline's view (an RGB camera beside the PRISM, registered to the table frame). Exposure time
+  `frame_time_s`.
+
+`PerceptionPerceiver` wraps perception.pipeline.perceive (segment -> classify -> objects -> suction
+-> decide) for the loop; if the decider's pick falls where the loop has used up its retries, the
+loop's own rule (cell.oracle.decide) picks among the same objects.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
+
+import numpy as np
+
+from spectralgrasp.cell.oracle import decide as fallback_decide
+from spectralgrasp.cell.oracle import fibre_of
+
+
+@dataclass
+class HsiScanner:
+    seed: int = 0
+    quick: bool = False
+    bands: slice | None = None
+    camera: Any = None
+    _refs: Any = field(default=None, repr=False)
+    n_scans: int = 0
+
+    def __call__(self, scene) -> tuple[Any, float]:
+        from spectralgrasp.cube.reconstruct import reconstruct
+        from spectralgrasp.devices.sim_prism import scan_references, simulate_scan
+
+        raw = simulate_scan(scene, seed=self.seed, quick=self.quick, camera=self.camera, references=self._refs)
+        if self._refs is None:
+            self._refs = scan_references(raw)
+        self.n_scans += 1
+        sweep_s = float(raw.metadata.get("sim_time_s", 0.0))  # the first scan includes darks and the white sweep
+        return reconstruct(raw, bands=self.bands), sweep_s
+
+
+@dataclass(frozen=True)
+class RgbImage:
+    """A registered RGB picture, shaped like a cube (reflectance (H, W, 3) in [0, 1])."""
+
+    reflectance: np.ndarray
+    x_mm: np.ndarray
+    y_mm: np.ndarray
+    wavelength_nm: np.ndarray
+    valid: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    @property
+    def shape(self):
+        return self.reflectance.shape
+
+
+def rgb_grid(pixel_mm: float = 0.6, fov_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)):
+    x0, x1, y0, y1 = fov_mm
+    return np.arange(x0, x1, pixel_mm) + pixel_mm / 2, np.arange(y0, y1, pixel_mm) + pixel_mm / 2
+
+
+@dataclass
+class RgbScanner:
+    seed: int = 0
+    pixel_mm: float = 0.6  # the cube's nadir pixel (sim.rig: 0.6067 mm)
+    frame_time_s: float = 0.05  # one exposure + readout of a machine-vision RGB camera (assumed)
+    temperature_k: float = 3000.0  # the cell's halogen lamps
+    n_scans: int = 0
+
+    def __call__(self, scene) -> tuple[RgbImage, float]:
+        from spectralgrasp.world.rgb_camera import halogen_spectrum, render_rgb
+
+        x, y = rgb_grid(self.pixel_mm)
+        wl = np.arange(380.0, 781.0, 10.0)
+        xx, yy = np.meshgrid(x, y)
+        refl = scene.reflectance_at(xx.ravel(), yy.ravel(), wl).reshape(y.size, x.size, wl.size)
+        rng = np.random.default_rng([self.seed, self.n_scans])
+        img = render_rgb(refl, wl, halogen_spectrum(wl, self.temperature_k), rng).astype(np.float32) / 255.0
+        self.n_scans += 1
+        return RgbImage(img, x, y, np.array([610.0, 550.0, 465.0]), np.ones(img.shape[:2], bool)), self.frame_time_s
+
+
+@dataclass
+class PerceptionPerceiver:
+    """The real scene understanding (perception.pipeline.perceive) as the loop's perceiver."""
+
+    classifier: Any
+    bins: dict[str, str]  # fibre -> bin
+    cup_radius_mm: float = 15.0
+    segmenter: Any = None
+    config: Any = None
+    name: str = "perception"
+    last: Any = None  # the last Perception (for the report)
+    timings_s: dict = field(default_factory=dict)
+
+    def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):
+        from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
+
+        t = time.perf_counter()
+        p = perceive(cube, self.classifier, self.segmenter, self.config or PerceptionConfig())
+        self.timings_s["perceive_s"] = self.timings_s.get("perceive_s", 0.0) + time.perf_counter() - t
+        self.last = p
+        objects = list(p.objects)
+        d = p.decision
+        clash = d.suction_xy_mm is not None and any(
+            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < 15.0 ** 2 for x, y in excluded_xy_mm)
+        if not clash:
+            if d.object_id is None:
+                return objects, d
+            fib = fibre_of(d.label)
+            if fib in self.bins:  # the cell's bins are named by fibre
+                return objects, replace(d, bin_name=self.bins[fib])
+        return objects, fallback_decide(objects, self.bins, self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
