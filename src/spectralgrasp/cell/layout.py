@@ -16,7 +16,8 @@ workspace", Fig. "Textile experiment"):
   kinematics (REFERENCE-DATA.md: ~541 mm reach, shoulder 340 mm up) and a downward tool, every piece
   centre (x within +-115, y within -205..215) is 165-450 mm from the base axis: inside the
   reachable ring.
-* Four bins, 140 x 140 mm, 80 mm walls, two on each side of the scan strip, within ~380 mm of the base.
+* Four bins, 130 x 130 mm, 80 mm walls, two at each end of the scan strip, just outside the field
+  of view and 380-490 mm from the base axis: short transits that never pass over the base column.
 * The PRISM housing hangs at the rig's working height (348 mm, sim.rig.as_built) above nadir.
 """
 
@@ -34,7 +35,7 @@ from spectralgrasp.errors import FieldError
 class Bin:
     name: str  # the material it collects
     centre_mm: tuple[float, float]  # floor centre, table frame
-    size_mm: tuple[float, float] = (140.0, 140.0)
+    size_mm: tuple[float, float] = (130.0, 130.0)
     wall_height_mm: float = 80.0
     wall_thickness_mm: float = 4.0
 
@@ -46,20 +47,20 @@ class Bin:
 
 
 def _default_bins() -> tuple[Bin, ...]:
-    return (Bin("linen", (-90.0, -350.0)), Bin("wool", (-90.0, 360.0)),
-            Bin("silk", (-400.0, -280.0)), Bin("acetate", (-400.0, 290.0)))
+    return (Bin("linen", (-72.0, -340.0)), Bin("wool", (-72.0, 350.0)),
+            Bin("silk", (68.0, -340.0)), Bin("acetate", (68.0, 350.0)))
 
 
 @dataclass(frozen=True)
 class CellLayout:
-    table_mm: tuple[float, float, float, float] = (-520.0, 200.0, -460.0, 470.0)  # x0, x1, y0, y1 of the table top
+    table_mm: tuple[float, float, float, float] = (-420.0, 200.0, -460.0, 470.0)  # x0, x1, y0, y1 of the table top
     table_thickness_mm: float = 30.0
     pick_area_mm: tuple[float, float, float, float] = (-140.0, 140.0, -230.0, 240.0)  # = SceneConfig.area_mm
     field_of_view_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)  # corrected grid
     robot_base_mm: tuple[float, float, float] = (-280.0, 0.0, 0.0)  # base frame origin, table frame
     robot_base_yaw_rad: float = 0.0  # base x axis along table +x
     prism_height_mm: float = 348.0  # sim.rig.as_built working height
-    prism_housing_size_mm: tuple[float, float, float] = (180.0, 120.0, 160.0)
+    prism_housing_size_mm: tuple[float, float, float] = (140.0, 100.0, 110.0)  # visual only: the arm may pass over it
     bins: tuple[Bin, ...] = field(default_factory=_default_bins)
     transit_height_mm: float = 150.0  # tool height for moves between table and bins (clears 80 mm walls + a hanging piece)
     ready_xy_mm: tuple[float, float] = (-250.0, -300.0)  # parked, out of the field of view

@@ -33,7 +33,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from spectralgrasp.cell.oracle import fibre_of
+from spectralgrasp.cell.oracle import decide, fibre_of
 from spectralgrasp.cell.pick import PickExecutor
 from spectralgrasp.perception.types import DetectedObject, PickDecision
 from spectralgrasp.world.scenes import TextileScene
@@ -48,7 +48,9 @@ class LoopConfig:
     retry_radius_mm: float = 15.0  # a new pick this close to a failed one is a retry of it
     verify_radius_mm: float = 20.0  # an object of the same label this close to the last pick point: "still there"
     settle_s: float = 0.3  # physics after the release before the bookkeeping
-    scan_time_s: float = 2.9  # when there is no scanner: the simulated VNIR sweep (sim_prism, default rig)
+    # Without a scanner: the simulated PRISM's scene sweep on the default rig and VNIR camera with the
+    # session's references reused (devices.sim_prism.simulate_scan: 2.37 s of simulated time, 898 frames).
+    scan_time_s: float = 2.4
     perceive_time_s: float | None = None  # None: the perceiver's measured wall time
 
 
@@ -191,6 +193,11 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
                 spot[1] += 1
                 if spot[1] >= config.max_attempts:
                     excluded.append(tuple(spot[0]))
+        if decision.suction_xy_mm is not None and any(
+                math.hypot(decision.suction_xy_mm[0] - x, decision.suction_xy_mm[1] - y) < config.retry_radius_mm
+                for x, y in excluded + unreachable_spots):
+            # this scan just used up the retries at the chosen spot: the loop's own rule picks again
+            decision = decide(objects, bins, cell.cup_params.radius_mm, excluded_xy_mm=tuple(excluded + unreachable_spots))
         if decision.object_id is None or decision.suction_xy_mm is None:
             stop = decision.reason or "nothing to pick"
             break

@@ -86,7 +86,8 @@ def _box(name, pos, size, rgba, contype=1, extra=""):
 
 def cell_mjcf(scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str = "mocap",
               timestep_s: float = 0.002) -> str:
-    """The cell's MJCF (without the arm; `tool="mocap"` adds a free-moving mocap cup)."""
+    """The cell's MJCF without the arm. `tool="mocap"` adds a free-moving mocap cup and the cup's
+    welds; `tool="arm"` leaves both to cell.sim_robot, which mounts the cup on the arm's tool."""
     mm = 1e-3
     x0, x1, y0, y1 = layout.table_mm
     t = layout.table_thickness_mm
@@ -147,7 +148,7 @@ def cell_mjcf(scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str
     {''.join(bodies)}
     {cup_body}
   </worldbody>
-  <equality>{''.join(welds)}</equality>
+  {'<equality>' + ''.join(welds) + '</equality>' if tool == 'mocap' else ''}
 </mujoco>"""
 
 

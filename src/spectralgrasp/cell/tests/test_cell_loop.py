@@ -1,0 +1,107 @@
+"""The sorting loop: when it stops, retries, and that every piece is accounted for."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from spectralgrasp.cell.layout import CellLayout, fibre_bins
+from spectralgrasp.cell.loop import FAILURE_CAUSES, LoopConfig, ScanFeed, run_sorting
+from spectralgrasp.cell.oracle import OraclePerceiver
+from spectralgrasp.cell.pick import KinematicToolExecutor
+from spectralgrasp.cell.sim_cell import SimCell
+from spectralgrasp.world.scenes import make_scene
+
+BINS = fibre_bins(CellLayout())
+
+
+def _cell(n=3, seed=11, layout="discrete"):
+    scene = make_scene(seed=seed, layout=layout, n_pieces=n, dyes=("black",))
+    cell = SimCell(scene)
+    cell.settle(0.2)
+    return scene, cell
+
+
+class Wrapped:
+    """The oracle, with what it reports about some pieces changed (a faulty perception)."""
+
+    def __init__(self, feed, change):
+        self.oracle = OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0)
+        self.feed = feed
+        self.change = change
+
+    def __call__(self, cube, excluded_xy_mm=()):
+        from spectralgrasp.cell.oracle import decide
+
+        objects = [self.change(o, self.feed.scene) for o in self.oracle(cube)[0]]
+        return objects, decide(objects, BINS, 15.0, excluded_xy_mm=excluded_xy_mm)
+
+
+def _run(cell, perceiver, feed, **kw):
+    return run_sorting(cell, perceiver, KinematicToolExecutor(cell.layout), BINS, feed=feed, config=LoopConfig(**kw))
+
+
+def test_loop_sorts_everything_and_stops_on_the_empty_table():
+    scene, cell = _cell()
+    feed = ScanFeed()
+    res = _run(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0), feed)
+    assert res.stop_reason == "table empty"
+    assert res.n_success == 3 and res.accounted_for
+    assert all(p.where == f"bin:{BINS[p.fibre]}" for p in res.pieces)
+    assert [r.verified for r in res.picks] == ["gone"] * 3
+    assert res.picks_per_hour > 0 and res.scans == 4
+
+
+def test_loop_stops_on_a_piece_perception_abstains_on_and_says_so():
+    scene, cell = _cell()
+    feed = ScanFeed()
+    bad = scene.pieces[1].sample_id
+
+    def abstain(o, sc):
+        sid = sc.pieces[o.object_id].sample_id
+        return dataclasses.replace(o, label=None, reason="low confidence") if sid == bad else o
+
+    res = _run(cell, Wrapped(feed, abstain), feed)
+    assert res.stop_reason.startswith("nothing pickable") and "abstained" in res.stop_reason
+    out = {p.sample_id: p for p in res.pieces}
+    assert out[bad].cause == "abstained" and out[bad].where == "table"
+    assert res.n_success == 2 and res.accounted_for
+
+
+def test_misclassified_piece_goes_to_the_wrong_bin_and_is_counted_so():
+    scene, cell = _cell()
+    feed = ScanFeed()
+    bad = scene.pieces[0]
+    wrong = next(f for f in BINS if f != bad.fibre)
+
+    def mislabel(o, sc):
+        return dataclasses.replace(o, label=f"{wrong}/black") if sc.pieces[o.object_id].sample_id == bad.sample_id else o
+
+    res = _run(cell, Wrapped(feed, mislabel), feed)
+    out = {p.sample_id: p for p in res.pieces}
+    assert out[bad.sample_id].cause == "misclassified" and out[bad.sample_id].where == f"bin:{BINS[wrong]}"
+    assert res.failures()["misclassified"] == 1 and res.n_success == 2 and res.accounted_for
+
+
+def test_a_missed_piece_is_retried_then_left_and_accounted_for():
+    scene, cell = _cell(n=1)
+    feed = ScanFeed()
+
+    def off_the_piece(o, sc):  # suction point 60 mm beside the piece (towards the middle): only air under the cup
+        s = o.suction[0]
+        moved = dataclasses.replace(s, xy_mm=(s.xy_mm[0] - 60.0 * np.sign(s.xy_mm[0]), s.xy_mm[1]))
+        return dataclasses.replace(o, suction=(moved,))
+
+    res = _run(cell, Wrapped(feed, off_the_piece), feed, max_attempts=2)
+    assert len(res.picks) == 2 and all(r.verified == "still there" for r in res.picks)
+    assert "retries used up" in res.stop_reason
+    assert res.pieces[0].cause == "missed" and res.pieces[0].where == "table" and res.accounted_for
+
+
+def test_every_outcome_is_one_of_the_causes_in_a_cluttered_batch():
+    scene, cell = _cell(n=6, seed=4, layout="cluttered")
+    feed = ScanFeed()
+    res = _run(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0), feed)
+    assert len(res.pieces) == 6 and res.accounted_for
+    assert all(p.success or p.cause in FAILURE_CAUSES for p in res.pieces)
+    assert res.n_success + sum(res.failures().values()) == 6
