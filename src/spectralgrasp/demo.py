@@ -1,7 +1,17 @@
-"""`spectralgrasp demo`: the simulated cell end to end, as far as it is built.
+"""`spectralgrasp demo`: the whole simulated cell, end to end.
 
-Today: a simulated PRISM scan of a textile scene (or, if the textile world is unavailable,
-a test chart) -> raw scan file -> calibrated, distortion-corrected cube -> pseudo-RGB PNG.
+1. A textile scene (8 pieces of the four fibres in four colours; `--quick`: 4) and a simulated PRISM
+   scan -> raw scan file -> calibrated, distortion-corrected cube -> pseudo-RGB PNG (as before).
+2. The cell in MuJoCo: the MZ04-class arm with the Bernoulli cup, four bins (one per fibre), the
+   pieces spawned where the scene put them.
+3. Perception: segment -> classify -> objects -> suction -> decide (perception.pipeline) with the
+   Gaussian pixel classifier (perception.baselines) fitted on two scans of OTHER pieces; if the
+   perception package is not installed, the ground-truth oracle stands in (and the report says so).
+4. The sorting loop: scan -> perceive -> pick -> place -> verify by the next scan, until the table is
+   empty or nothing is pickable; the loop's scans use the binned VNIR camera (56 bands, same optics
+   and 512 x 871 pixels: cell.sensors.binned_vnir), so the demo stays within minutes.
+5. report/index.html (pictures, outcome table, timings), summary.json, and with `rerun` a rerun-sdk
+   recording of the run.
 """
 
 from __future__ import annotations
@@ -14,12 +24,22 @@ from rich.console import Console
 from spectralgrasp.util_io import write_json
 
 
-def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | None = None) -> dict[str, Path]:
+def _perception_available() -> bool:
+    try:
+        import spectralgrasp.perception.pipeline  # noqa: F401
+        import spectralgrasp.perception.baselines  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | None = None,
+             rerun: Path | None = None, sort: bool = True) -> dict[str, Path]:
     from spectralgrasp.cube.cubefile import pseudo_rgb, save_png, write_cube
     from spectralgrasp.cube.reconstruct import reconstruct
     from spectralgrasp.cube.scanfile import write_scan
     from spectralgrasp.devices.sim_prism import simulate_scan
-    from spectralgrasp.sim.targets import make_target
+    from spectralgrasp.world.scenes import make_scene
 
     console = console or Console(stderr=True)
     out = Path(out)
@@ -34,23 +54,98 @@ def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | N
         console.print(f"[green]done[/] {name} ({timings[name]:.2f} s)")
         return result
 
-    scene = step("build the simulated scene", lambda: make_target("textiles", seed=seed))
+    n_pieces = 4 if quick else 8
+    scene = step("build the simulated scene", lambda: make_scene(seed=seed, layout="discrete", n_pieces=n_pieces))
     raw = step("simulated PRISM scan (dark, white sweep, scene sweep)", lambda: simulate_scan(scene, seed=seed, quick=quick))
     written = {"raw scan": out / "scan.h5", "corrected cube": out / "cube.h5",
                "pseudo-RGB": out / "pseudo_rgb.png", "summary": out / "summary.json"}
     step("write raw scan", lambda: write_scan(written["raw scan"], raw))
     cube = step("reconstruct + calibrate + correct", lambda: reconstruct(raw))
     step("write corrected cube", lambda: write_cube(written["corrected cube"], cube))
-    step("pseudo-RGB picture", lambda: save_png(written["pseudo-RGB"], pseudo_rgb(cube)))
+    prgb = pseudo_rgb(cube)
+    step("pseudo-RGB picture", lambda: save_png(written["pseudo-RGB"], prgb))
     h, w, b = cube.shape
     summary = {
-        "scene": type(scene).__name__,
+        "scene": type(scene).__name__, "pieces": len(scene.pieces),
         "frames": raw.n_frames, "sensor_bands": raw.n_bands, "width_px": raw.width,
         "cube_shape": [h, w, b], "grid_mm": {"dx": cube.pixel_mm[1], "dy": cube.pixel_mm[0]},
         "x_range_mm": [float(cube.x_mm[0]), float(cube.x_mm[-1])],
         "y_range_mm": [float(cube.y_mm[0]), float(cube.y_mm[-1])],
         "valid_fraction": float(cube.valid.mean()),
-        "timings_s": timings,
     }
+    if sort:
+        summary["sorting"] = _sort(scene, cube, seed, out, step, written, rerun, console, timings)
+    summary["timings_s"] = timings
     write_json(written["summary"], summary)
     return written
+
+
+def _sort(scene, cube, seed, out, step, written, rerun, console, timings) -> dict:
+    from spectralgrasp.cell.layout import fibre_bins
+    from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
+    from spectralgrasp.cell.oracle import OraclePerceiver
+    from spectralgrasp.cell.report import CellRun, write_report, write_rerun
+    from spectralgrasp.cell.sensors import HsiScanner, PerceptionPerceiver, binned_vnir
+    from spectralgrasp.cell.sim_robot import ArmExecutor, arm_cell
+    from spectralgrasp.cube.cubefile import pseudo_rgb
+
+    cell = step("build the MuJoCo cell (arm, cup, bins, pieces)", lambda: arm_cell(scene))
+    cell.settle(0.3)
+    bins = fibre_bins(cell.layout)
+    renders = {"before (overview)": cell.render("overview"), "before (top)": cell.render("top")}
+    feed = ScanFeed()
+    scanner = HsiScanner(seed=seed, camera=binned_vnir())
+    first: dict = {}
+    if _perception_available():
+        from spectralgrasp.experiments.sorting import SortingSetup, fit_classifier
+
+        setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
+        clf = step("fit the pixel classifier on 2 scans of other pieces", lambda: fit_classifier(setup, scanner))
+        perceiver = PerceptionPerceiver(clf, bins, cell.cup_params.radius_mm)
+        pname = "perception.pipeline (spectral segmenter, Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
+
+        def scan(sc):
+            c, t = scanner(sc)
+            first.setdefault("cube", c)
+            return c, t
+    else:
+        perceiver = OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
+        pname = "ORACLE (ground truth): the perception package is not installed"
+        scan = None
+
+    def on_cycle(info):
+        if "objects" not in first:
+            last = getattr(perceiver, "last", None)
+            if last is not None:
+                first["objects"], first["decision"] = last.objects, last.decision
+        r = info["pick"]
+        console.print(f"  pick {r.cycle + 1}: {r.label or '-'} -> {r.bin_name or '-'} {r.reason}")
+
+    ex = ArmExecutor(cell)
+    res = step("sort: scan, perceive, pick, place, verify by the next scan",
+               lambda: run_sorting(cell, perceiver, ex, bins, scanner=scan, feed=feed, config=LoopConfig(), on_cycle=on_cycle))
+    renders["after (overview)"] = cell.render("overview")
+    renders["after (top)"] = cell.render("top")
+    view = first.get("cube") if first.get("cube") is not None else cube
+    objects, decision = first.get("objects", ()), first.get("decision")
+    if scan is None:  # the oracle's view of the first scene, for the picture
+        from spectralgrasp.cell.oracle import decide, ground_truth_objects
+
+        objects = ground_truth_objects(scene, view.x_mm, view.y_mm, cell.cup_params.radius_mm)
+        decision = decide(objects, bins, cell.cup_params.radius_mm)
+    run = CellRun(title="SpectralGrasp demo: the simulated sorting cell", result=res, layout=cell.layout, bins=bins,
+                  perception_name=pname, executor_name=ex.name, pseudo_rgb=pseudo_rgb(view), grid_mm=(view.x_mm, view.y_mm), objects=objects,
+                  decision=decision, renders=renders, timings_s=dict(timings),
+                  notes=[f"Loop scans: {scanner.camera.name} on the simulated PRISM." if scan is not None else ""])
+    written["report"] = step("write the HTML report", lambda: write_report(out / "report", run))
+    if rerun is not None:
+        written["rerun recording"] = step("write the rerun recording", lambda: write_rerun(Path(rerun), run))
+    fails = res.failures()
+    why = ", ".join(f"{k} {v}" for k, v in fails.items() if v) or "none"
+    console.print(f"[bold]{res.n_success} of {len(res.pieces)} pieces in their bins[/]; {len(res.picks)} picks, "
+                  f"{res.picks_per_hour:.0f} picks/h simulated; failures: {why}")
+    return {"pieces": len(res.pieces), "in_their_bins": res.n_success, "picks": len(res.picks), "scans": res.scans,
+            "stop_reason": res.stop_reason, "failures": fails, "accounted_for": res.accounted_for,
+            "picks_per_hour_sim": round(res.picks_per_hour, 1), "sim_time_s": round(res.sim_time_s, 2),
+            "perception": pname, "outcomes": [{"piece": p.sample_id, "fibre": p.fibre, "where": p.where,
+                                               "success": p.success, "cause": p.cause} for p in res.pieces]}

@@ -28,6 +28,21 @@ from spectralgrasp.cell.oracle import decide as fallback_decide
 from spectralgrasp.cell.oracle import fibre_of
 
 
+def binned_vnir():
+    """The VNIR camera with 8 spectral rows binned into one (56 bands, ~11 nm): the same optics and
+    spatial sampling, ~8 x less to render. Binning sums 8 rows, so full well, read noise (in
+    quadrature) and dark current scale with 8 (as the QUICK preset does with its own binning)."""
+    import dataclasses
+    import math
+
+    from spectralgrasp.sim.rig import VNIR
+
+    n = 8
+    return dataclasses.replace(VNIR, name=f"VNIR binned x{n} ({VNIR.n_bands // n} bands)", n_bands=VNIR.n_bands // n,
+                               fwhm_nm=11.0, full_well_e=VNIR.full_well_e * n, read_noise_e=VNIR.read_noise_e * math.sqrt(n),
+                               dark_current_e_s=VNIR.dark_current_e_s * n)
+
+
 @dataclass
 class HsiScanner:
     seed: int = 0

@@ -42,12 +42,13 @@ def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", "-o", help="Folder for everything the demo writes."),
     seed: int = typer.Option(0, help="Seed of the simulated world."),
     quick: bool = typer.Option(False, help="Smaller sensor (fewer bands, narrower) for a fast run."),
+    rerun: Optional[Path] = typer.Option(None, "--rerun", help="Also save a rerun-sdk recording (.rrd) of the run here."),
 ) -> None:
     """Run the simulated cell end to end and say what was written."""
     from spectralgrasp.demo import run_demo
 
     try:
-        written = run_demo(out, seed=seed, quick=quick, console=console)
+        written = run_demo(out, seed=seed, quick=quick, console=console, rerun=rerun)
     except SpectralGraspError as e:
         _fail(e)
     for label, path in written.items():

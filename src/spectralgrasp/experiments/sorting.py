@@ -27,7 +27,11 @@ kinematically (no arm; faster, for checks). picks_per_hour is successful-or-not 
 simulated time (scan sweeps + perception wall time + arm motion, with the scan overlapped while the
 arm is out of the field of view).
 
-`quick`: 1 trial of 13 pieces (one batch), 2 training scenes, PRISM QUICK camera for HSI if no model.
+Camera (HSI): with `--model`, the full VNIR camera (448 bands) the model was trained on; without, the
+binned VNIR (sensors.binned_vnir: 56 bands, same optics and 512 px x 871 rows) for the fitted baseline.
+Both are the simulated PRISM; every scan after the first reuses the session's dark/white references.
+
+`quick`: 1 trial of 13 pieces (one batch), 2 training scenes.
 """
 
 from __future__ import annotations
@@ -101,11 +105,13 @@ def trial_samples(setup: SortingSetup, trial: int):
 
 
 def _scanner(setup: SortingSetup):
-    from spectralgrasp.cell.sensors import HsiScanner, RgbScanner
+    from spectralgrasp.cell.sensors import HsiScanner, RgbScanner, binned_vnir
 
     if setup.sensor == "rgb":
         return RgbScanner(seed=setup.seed)
-    return HsiScanner(seed=setup.seed, quick=setup.quick and setup.model_dir is None)
+    # a trained model reads the camera it was trained on (the full VNIR); the fitted baseline reads
+    # the binned VNIR (same optics and pixels, 56 bands) to keep 260 scans per condition tractable
+    return HsiScanner(seed=setup.seed, camera=None if setup.model_dir else binned_vnir())
 
 
 def fit_classifier(setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None):
@@ -245,6 +251,8 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         "failures": failures,
         "accounted_for": bool(accounted),
         "perception": setup.perception, "classifier": classifier_name,
+        "camera": (getattr(getattr(scanner, "camera", None), "name", None) or ("RGB render" if setup.sensor == "rgb" else "VNIR"))
+        if scanner is not None else "none (oracle reads the ground truth)",
         "executor": "6-axis arm (MuJoCo, LQT + IK)" if setup.executor == "arm" else "kinematic cup, no arm",
         "batch_size": setup.batch_size, "seed": setup.seed, "quick": setup.quick,
         "sim_time_s": round(sim_s, 2), "wall_time_s": round(time.perf_counter() - t_wall, 1),
