@@ -143,7 +143,7 @@ def cell_mjcf(scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str
     <light pos="0.2 0.6 1.4" dir="-0.1 -0.4 -1" diffuse="0.7 0.7 0.7"/>
     <light pos="-0.4 -0.6 1.4" dir="0.2 0.4 -1" diffuse="0.4 0.4 0.4"/>
     <camera name="overview" pos="0.75 -0.95 0.95" xyaxes="0.78 0.62 0 -0.33 0.42 0.85"/>
-    <camera name="top" pos="-0.16 0.0 1.5" xyaxes="0 -1 0 1 0 0" fovy="40"/>
+    <camera name="top" pos="-0.11 0.0 2.6" xyaxes="0 -1 0 1 0 0" fovy="24"/>
     {''.join(geoms)}
     {''.join(bodies)}
     {cup_body}

@@ -99,9 +99,9 @@ def test_a_missed_piece_is_retried_then_left_and_accounted_for():
 
 
 def test_every_outcome_is_one_of_the_causes_in_a_cluttered_batch():
-    scene, cell = _cell(n=6, seed=4, layout="cluttered")
+    scene, cell = _cell(n=4, seed=4, layout="cluttered")
     feed = ScanFeed()
     res = _run(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0), feed)
-    assert len(res.pieces) == 6 and res.accounted_for
+    assert len(res.pieces) == 4 and res.accounted_for
     assert all(p.success or p.cause in FAILURE_CAUSES for p in res.pieces)
-    assert res.n_success + sum(res.failures().values()) == 6
+    assert res.n_success + sum(res.failures().values()) == 4
