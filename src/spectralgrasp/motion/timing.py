@@ -12,7 +12,8 @@ Three pieces:
        speed 1.875 d/T,  acceleration 5.7735 d/T^2,  jerk 60 d/T^3
    so the shortest T that keeps all three under the limits is the largest of
        1.875 d / v_max,  sqrt(5.7735 d / a_max),  cbrt(60 d / j_max)
-   (rounded up to the sample grid, at least `min_segment_s`).
+   (rounded up to the sample grid, at least `min_segment_s`). Through pass-through waypoints the
+   same rule times the whole run between two stops by its arc length.
 
 3. `ruckig_segment`: time scaling where a limit is still violated (typically the
    joints near a wrist singularity, where a modest tool speed needs a fast J4/J6): the violating
@@ -142,13 +143,52 @@ def segment_time_s(distance_mm: float, limits: CartesianLimits, min_segment_s: f
                math.cbrt(MIN_JERK_PEAK_JERK * d / limits.jerk_mm_s3))
 
 
+def _tightest(limits: list[CartesianLimits]) -> CartesianLimits:
+    return CartesianLimits(min(x.velocity_mm_s for x in limits), min(x.acceleration_mm_s2 for x in limits),
+                           min(x.jerk_mm_s3 for x in limits))
+
+
 def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), rate_hz: float = 100.0,
-                    min_segment_s: float = 0.1) -> np.ndarray:
-    """Duration of each segment between consecutive waypoints (M-1,), on the sample grid."""
+                    min_segment_s: float = 0.1, stops=None, segment_limits=None) -> np.ndarray:
+    """Duration of each segment between consecutive waypoints (M-1,), on the sample grid.
+
+    `stops` (M,) bool, default all: the motion comes to rest there. A run of segments between two
+    stops through pass-through waypoints is timed as one minimum-jerk motion along its arc length L
+    (time `segment_time_s(L)`), each pass-through waypoint reached when the quintic profile has
+    covered its share of L; so passing through a via-point costs no stop. `segment_limits` (M-1,)
+    of CartesianLimits or None: a segment's own limits (a slow descent), `limits` where None; a run
+    takes the tightest of its segments'."""
     W = np.asarray(waypoints_mm, float)
     d = np.linalg.norm(np.diff(W, axis=0), axis=1)
-    T = np.array([segment_time_s(x, limits, min_segment_s) for x in d])
-    return np.ceil(T * rate_hz - 1e-9) / rate_hz
+    seg_lim = [limits] * d.shape[0] if segment_limits is None else [x or limits for x in segment_limits]
+    if len(seg_lim) != d.shape[0]:
+        raise ValueError(f"segment_limits: expected {d.shape[0]} entries (one per segment), got {len(seg_lim)}")
+    stop = np.ones(W.shape[0], bool) if stops is None else np.asarray(stops, bool).copy()
+    stop[0] = stop[-1] = True
+    grid = 1.0 / rate_hz
+    out = np.zeros(d.shape[0])
+    run = [0]
+    for i in range(1, W.shape[0]):
+        run.append(i)
+        if not stop[i]:
+            continue
+        legs = d[run[0]:run[-1]]
+        L = float(legs.sum())
+        T = segment_time_s(L, _tightest(seg_lim[run[0]:run[-1]]), min_segment_s)
+        if len(legs) == 1:
+            out[run[0]] = math.ceil(T * rate_hz - 1e-9) * grid
+        else:
+            # Invert the quintic distance profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (monotone).
+            tau = np.linspace(0.0, 1.0, 2001)
+            frac = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+            share = np.cumsum(legs) / L if L > 0 else np.linspace(0, 1, len(legs) + 1)[1:]
+            t_cum = np.ceil(np.interp(share, frac, tau) * T * rate_hz - 1e-9)
+            t_cum[0] = max(t_cum[0], 1.0)
+            for k in range(1, len(t_cum)):  # at least one sample per leg
+                t_cum[k] = max(t_cum[k], t_cum[k - 1] + 1)
+            out[run[0]:run[-1]] = np.diff(np.concatenate([[0.0], t_cum])) * grid
+        run = [i]
+    return out
 
 
 def ruckig_segment(start_mm, end_mm, limits: CartesianLimits, rate_hz: float = 100.0):
