@@ -172,6 +172,7 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
 
     clock += scan(cell.current_scene())
     last_objects: list[DetectedObject] = []
+    last_decision: PickDecision | None = None
     stop = f"cycle limit {max_cycles}"
     for cycle in range(max_cycles):
         t = time.perf_counter()
@@ -179,7 +180,7 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
         t_perc = time.perf_counter() - t
         timings["perceive_s"] += t_perc
         clock += config.perceive_time_s if config.perceive_time_s is not None else t_perc
-        last_objects = objects
+        last_objects, last_decision = objects, decision
         # verify the previous pick by this scan
         if picks and picks[-1].ok and picks[-1].suction_xy_mm is not None and not picks[-1].verified:
             prev = picks[-1]
@@ -228,13 +229,14 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
         if on_cycle is not None:
             on_cycle({"cycle": cycle, "pick": rec, "clock_s": clock})
     cell.settle(config.settle_s)
-    pieces = _account(cell, picks, bins, last_objects, feed, unreachable_spots)
+    pieces = _account(cell, picks, bins, last_objects, feed, unreachable_spots, last_decision)
     return SortingResult(pieces, picks, stop, clock, time.perf_counter() - wall0, scans,
                          {k: round(v, 3) for k, v in timings.items()})
 
 
 def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: Sequence[DetectedObject],
-             feed: ScanFeed, unreachable_spots: Sequence[tuple[float, float]]) -> list[PieceOutcome]:
+             feed: ScanFeed, unreachable_spots: Sequence[tuple[float, float]],
+             last_decision: PickDecision | None = None) -> list[PieceOutcome]:
     fibre = {p.sample_id: p.fibre for p in cell.scene0.pieces}
     attempts = {s: 0 for s in cell.sample_ids}
     last_carrier: dict[str, PickRecord] = {}
@@ -245,12 +247,16 @@ def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: 
             last_carrier[s] = r
     # what the last perception said about each piece still lying there
     abstained: set[str] = set()
+    why_left: dict[str, str] = {}
+    skipped = dict(last_decision.skipped) if last_decision is not None else {}
     if feed.scene is not None and last_objects:
         for o in last_objects:
-            if o.label is not None:
-                continue
             sid = _top_piece_at(feed.scene, o.centroid_mm)
-            if sid is not None:
+            if sid is None:
+                continue
+            if o.object_id in skipped:
+                why_left[sid] = skipped[o.object_id]
+            if o.label is None:
                 abstained.add(sid)
     out = []
     for sid in cell.sample_ids:
@@ -275,9 +281,11 @@ def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: 
             if any(math.hypot(st.xyz_mm[0] - x, st.xyz_mm[1] - y) < 40.0 for x, y in unreachable_spots):
                 out.append(PieceOutcome(sid, f, where, False, "unreachable", "the arm could not reach it", n))
             elif sid in abstained:
-                out.append(PieceOutcome(sid, f, where, False, "abstained", "perception gave no label", n))
+                out.append(PieceOutcome(sid, f, where, False, "abstained", "perception gave no label: " + why_left.get(sid, "-"), n))
             else:
                 why = f"still on the table after {n} pick(s)" if n else "never picked (not pickable as perceived)"
+                if sid in why_left:
+                    why += f"; last decision: {why_left[sid]}"
                 out.append(PieceOutcome(sid, f, where, False, "missed", why, n))
         else:
             out.append(PieceOutcome(sid, f, where, False, "dropped", f"lost: {where}", n))

@@ -3,7 +3,8 @@
 * `arm_cell(scene)`: the cell's MJCF (cell.sim_cell) with motion.arm's MZ04-class arm attached at the
   layout's robot base pose, the Bernoulli cup mounted on its `tool` site (the cup face = the tool
   centre point), one weld per piece for the cup's hold. Arm bodies are gravity-compensated (what an
-  industrial controller does) and driven by the arm's position actuators (kp 3000, kv 150 N m/rad).
+  industrial controller does) and driven by the arm's position actuators (motion.arm.position_command:
+  PD on the tracking error with velocity feed-forward).
 * `SimRobot`: devices-style Robot (lerobot's connect / get_observation / send_action / disconnect).
   `send_action` sets the joint set-points and advances the physics one control period (10 ms,
   100 Hz streaming, as industrial streaming interfaces take set-points); the observation reports
@@ -97,9 +98,6 @@ class SimRobot:
         self._dadr = np.array([m.jnt_dofadr[j] for j in self._jnt])
         self._range = np.array([m.jnt_range[j] for j in self._jnt])
         self._tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, ARM_PREFIX + "tool")
-        kp = m.actuator_gainprm[self._act, 0]
-        kv = -m.actuator_biasprm[self._act, 2]
-        self._kv_over_kp = kv / kp
 
     def connect(self) -> None:
         self._connected = True
@@ -131,12 +129,10 @@ class SimRobot:
         if out.any():
             self._fault = f"set-point outside the range of {', '.join(np.array(self.joint_names)[out])}"
             return
-        ctrl = q
-        if action.joint_velocities_rad_s is not None:
-            # velocity feed-forward through the position servo: its damping term pulls towards zero
-            # velocity, so shift the set-point by kv/kp x the wanted velocity (no lag at steady speed)
-            ctrl = q + self._kv_over_kp * np.asarray(action.joint_velocities_rad_s, float)
-        self.cell.data.ctrl[self._act] = ctrl
+        from spectralgrasp.motion.arm import position_command
+
+        # PD on the tracking error with velocity feed-forward through MuJoCo's position servo
+        self.cell.data.ctrl[self._act] = position_command(self.cell.model, q, action.joint_velocities_rad_s, ARM_PREFIX)
         self.last_command = q
         self.cell.control_step()
 
