@@ -75,9 +75,16 @@ class RgbImage:
     valid: np.ndarray
     attrs: dict = field(default_factory=dict)
 
+    masks: dict = field(default_factory=dict)
+
     @property
     def shape(self):
         return self.reflectance.shape
+
+    @property
+    def pixel_mm(self) -> tuple[float, float]:
+        """(dy, dx) grid spacing in mm, as Cube.pixel_mm."""
+        return (float(self.y_mm[1] - self.y_mm[0]), float(self.x_mm[1] - self.x_mm[0]))
 
 
 def rgb_grid(pixel_mm: float = 0.6, fov_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)):
