@@ -21,7 +21,7 @@ def experiment_sorting(
     json_path: Path = typer.Option(Path("out/sorting.json"), "--json", help="Figures go here; the PNG beside it."),
     quick: bool = typer.Option(False, help="1 trial of 13 pieces (a check, not the experiment)."),
     perception: str = typer.Option("model", help="model (segment + classify + decide) or oracle (ground truth: upper bound)."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Trained model folder; default: fit the Gaussian baseline here."),
+    model: Optional[str] = typer.Option(None, "--model", help="Model folder, or 'gaussian' (fit the baseline here); default: the shipped textile model."),
     executor: str = typer.Option("arm", help="arm (simulated 6-axis arm) or kinematic (the cup alone, no arm)."),
     batch_size: int = typer.Option(13, help="Pieces that enter the field of view at once."),
     seed: int = typer.Option(0),

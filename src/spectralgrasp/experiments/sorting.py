@@ -14,11 +14,12 @@ Procedure (per trial):
 4. Success: the piece ends in its material's bin. Every piece ends with one outcome (loop.py).
 
 Perception:
-* `model` (default): perception.pipeline.perceive with a pixel classifier — the trained model in
-  `--model DIR` (perception.classify.load_classifier), or, without one, the Gaussian (PCA + QDA)
-  baseline of perception.baselines fitted here on `train_scenes` scans of OTHER physical samples
-  (never the trial's). With `--sensor rgb` the same pipeline reads an RGB render (sensors.RgbScanner)
-  with a Gaussian classifier fitted on RGB renders of the training samples.
+* `model` (default): perception.pipeline.perceive with a pixel classifier: HSI — the shipped default
+  textile model (perception/default_model, the paper's network, trained on the full VNIR sensor), or
+  a trained model `--model DIR`, or `--model gaussian`: the Gaussian (PCA + QDA) baseline of
+  perception.baselines fitted here on `train_scenes` scans of OTHER physical samples (never the
+  trial's). RGB — the same pipeline reads an RGB render (sensors.RgbScanner) with a Gaussian
+  classifier on log RGB fitted on renders of the training samples (no RGB network is shipped).
 * `oracle`: the scene's ground truth (cell.oracle): an upper bound of the cell itself (cup, arm,
   physics, loop), reported as such.
 
@@ -27,11 +28,12 @@ kinematically (no arm; faster, for checks). picks_per_hour is successful-or-not 
 simulated time (scan sweeps + perception wall time + arm motion, with the scan overlapped while the
 arm is out of the field of view).
 
-Camera (HSI): with `--model`, the full VNIR camera (448 bands) the model was trained on; without, the
-binned VNIR (sensors.binned_vnir: 56 bands, same optics and 512 px x 871 rows) for the fitted baseline.
+Camera (HSI): a network model reads the full VNIR camera (448 bands) it was trained on; the Gaussian
+baseline reads the binned VNIR (sensors.binned_vnir: 56 bands, same optics and 512 px x 871 rows).
 Both are the simulated PRISM; every scan after the first reuses the session's dark/white references.
 
-`quick`: 1 trial of 13 pieces (one batch), 2 training scenes.
+`quick`: 1 trial of 13 pieces (one batch); HSI with the Gaussian baseline (2 training scans) unless
+`--model` is given. A check of the plumbing, not the experiment.
 """
 
 from __future__ import annotations
@@ -104,14 +106,18 @@ def trial_samples(setup: SortingSetup, trial: int):
     return [out[i] for i in rng.permutation(len(out))]
 
 
+def _uses_gaussian(setup: SortingSetup) -> bool:
+    return setup.sensor == "rgb" or setup.model_dir == "gaussian" or (setup.model_dir is None and setup.quick)
+
+
 def _scanner(setup: SortingSetup):
     from spectralgrasp.cell.sensors import HsiScanner, RgbScanner, binned_vnir
 
     if setup.sensor == "rgb":
         return RgbScanner(seed=setup.seed)
     # a trained model reads the camera it was trained on (the full VNIR); the fitted baseline reads
-    # the binned VNIR (same optics and pixels, 56 bands) to keep 260 scans per condition tractable
-    return HsiScanner(seed=setup.seed, camera=None if setup.model_dir else binned_vnir())
+    # the binned VNIR (same optics and pixels, 56 bands), ~8 x cheaper to simulate
+    return HsiScanner(seed=setup.seed, camera=binned_vnir() if _uses_gaussian(setup) else None)
 
 
 def fit_classifier(setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None):
@@ -201,11 +207,12 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
     classifier = None
     classifier_name = "oracle (ground truth): an upper bound, no classifier"
     if setup.perception == "model":
-        if setup.model_dir:
+        if not _uses_gaussian(setup):
             from spectralgrasp.perception.classify import load_classifier
 
-            classifier = load_classifier(setup.model_dir)
-            classifier_name = f"trained model {setup.model_dir}"
+            classifier = load_classifier(setup.model_dir)  # None: the shipped default textile model
+            classifier_name = f"trained model {setup.model_dir}" if setup.model_dir else \
+                "the shipped default textile model (perception/default_model: 'ours', full VNIR sensor)"
         else:
             classifier = fit_classifier(setup, scanner, progress)
             classifier_name = (f"Gaussian baseline (perception.baselines, {'RGB, log input' if setup.sensor == 'rgb' else 'PCA 20 + QDA'}) "
