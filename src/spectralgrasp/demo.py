@@ -4,12 +4,12 @@
    scan -> raw scan file -> calibrated, distortion-corrected cube -> pseudo-RGB PNG (as before).
 2. The cell in MuJoCo: the MZ04-class arm with the Bernoulli cup, four bins (one per fibre), the
    pieces spawned where the scene put them.
-3. Perception: segment -> classify -> objects -> suction -> decide (perception.pipeline) with the
-   Gaussian pixel classifier (perception.baselines) fitted on two scans of OTHER pieces; if the
+3. Perception: segment -> classify -> objects -> suction -> decide (perception.pipeline); if the
    perception package is not installed, the ground-truth oracle stands in (and the report says so).
 4. The sorting loop: scan -> perceive -> pick -> place -> verify by the next scan, until the table is
-   empty or nothing is pickable; the loop's scans use the binned VNIR camera (56 bands, same optics
-   and 512 x 871 pixels: cell.sensors.binned_vnir), so the demo stays within minutes.
+   empty or nothing is pickable. Perception uses the shipped textile model (perception/default_model)
+   on the full VNIR camera; `--quick` uses the binned VNIR camera (56 bands, same optics and pixels:
+   cell.sensors.binned_vnir) and the Gaussian baseline fitted on two scans of other pieces.
 5. report/index.html (pictures, outcome table, timings), summary.json, and with `rerun` a rerun-sdk
    recording of the run.
 """
@@ -74,13 +74,13 @@ def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | N
         "valid_fraction": float(cube.valid.mean()),
     }
     if sort:
-        summary["sorting"] = _sort(scene, cube, seed, out, step, written, rerun, console, timings)
+        summary["sorting"] = _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, timings)
     summary["timings_s"] = timings
     write_json(written["summary"], summary)
     return written
 
 
-def _sort(scene, cube, seed, out, step, written, rerun, console, timings) -> dict:
+def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, timings) -> dict:
     from spectralgrasp.cell.layout import fibre_bins
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
     from spectralgrasp.cell.oracle import OraclePerceiver
@@ -94,21 +94,32 @@ def _sort(scene, cube, seed, out, step, written, rerun, console, timings) -> dic
     bins = fibre_bins(cell.layout)
     renders = {"before (overview)": cell.render("overview"), "before (top)": cell.render("top")}
     feed = ScanFeed()
-    scanner = HsiScanner(seed=seed, camera=binned_vnir())
     first: dict = {}
     if _perception_available():
-        from spectralgrasp.experiments.sorting import SortingSetup, fit_classifier
+        if quick:  # binned camera, the Gaussian baseline fitted on two scans of other pieces
+            from spectralgrasp.experiments.sorting import SortingSetup, fit_classifier
 
-        setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
-        clf = step("fit the pixel classifier on 2 scans of other pieces", lambda: fit_classifier(setup, scanner))
+            scanner = HsiScanner(seed=seed, camera=binned_vnir())
+            setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
+            clf = step("fit the pixel classifier on 2 scans of other pieces", lambda: fit_classifier(setup, scanner))
+            pname = "perception.pipeline (spectral segmenter; Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
+        else:  # the full VNIR camera and the shipped textile model (the paper's network)
+            from spectralgrasp.perception.classify import load_classifier
+
+            from spectralgrasp.devices.sim_prism import scan_references
+
+            scanner = HsiScanner(seed=seed)
+            scanner._refs = scan_references(raw)  # same rig, camera and seed: this session's darks and white
+            clf = step("load the shipped textile model", lambda: load_classifier(None))
+            pname = "perception.pipeline (spectral segmenter; the shipped textile model 'ours', full VNIR sensor)"
         perceiver = PerceptionPerceiver(clf, bins, cell.cup_params.radius_mm)
-        pname = "perception.pipeline (spectral segmenter, Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
 
         def scan(sc):
             c, t = scanner(sc)
             first.setdefault("cube", c)
             return c, t
     else:
+        scanner = None
         perceiver = OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
         pname = "ORACLE (ground truth): the perception package is not installed"
         scan = None
@@ -136,7 +147,7 @@ def _sort(scene, cube, seed, out, step, written, rerun, console, timings) -> dic
     run = CellRun(title="SpectralGrasp demo: the simulated sorting cell", result=res, layout=cell.layout, bins=bins,
                   perception_name=pname, executor_name=ex.name, pseudo_rgb=pseudo_rgb(view), grid_mm=(view.x_mm, view.y_mm), objects=objects,
                   decision=decision, renders=renders, timings_s=dict(timings),
-                  notes=[f"Loop scans: {scanner.camera.name} on the simulated PRISM." if scan is not None else ""])
+                  notes=[f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM." if scan is not None else ""])
     written["report"] = step("write the HTML report", lambda: write_report(out / "report", run))
     if rerun is not None:
         written["rerun recording"] = step("write the rerun recording", lambda: write_rerun(Path(rerun), run))
