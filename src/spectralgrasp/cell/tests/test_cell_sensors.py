@@ -51,3 +51,16 @@ def test_perception_drives_the_loop_on_rgb_renders():
                       scanner=scanner, feed=ScanFeed())
     assert res.accounted_for and len(res.pieces) == 3 and res.scans >= 2
     assert res.n_success >= 1  # real perception picked and placed at least one piece by its label
+
+
+def test_hsi_scanner_records_references_once_and_reports_sweep_time():
+    from spectralgrasp.cell.sensors import HsiScanner
+    from spectralgrasp.sim.rig import QUICK
+
+    scene = make_scene(seed=4, n_pieces=2)
+    s = HsiScanner(seed=0, camera=QUICK)
+    cube1, t1 = s(scene)
+    cube2, t2 = s(scene)
+    assert cube1.reflectance.shape[2] == QUICK.n_bands and s.n_scans == 2
+    assert 0 < t2 < t1  # the first scan also recorded the darks and the white sweep
+    np.testing.assert_allclose(cube1.x_mm, cube2.x_mm)
