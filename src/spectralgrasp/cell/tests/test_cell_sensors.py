@@ -53,6 +53,7 @@ def test_perception_drives_the_loop_on_rgb_renders():
     assert res.n_success >= 1  # real perception picked and placed at least one piece by its label
 
 
+@pytest.mark.slow  # the simulator's numba kernels compile on first use (~15 s)
 def test_hsi_scanner_records_references_once_and_reports_sweep_time():
     from spectralgrasp.cell.sensors import HsiScanner
     from spectralgrasp.sim.rig import QUICK
