@@ -105,3 +105,25 @@ def test_every_outcome_is_one_of_the_causes_in_a_cluttered_batch():
     assert len(res.pieces) == 4 and res.accounted_for
     assert all(p.success or p.cause in FAILURE_CAUSES for p in res.pieces)
     assert res.n_success + sum(res.failures().values()) == 4
+
+
+def test_a_double_pick_is_counted_for_the_ply_carried_along():
+    from spectralgrasp.cell.pick import PickSettings
+    from spectralgrasp.cell.sim_cell import scene_with_poses
+    from spectralgrasp.world.scenes import SceneConfig
+
+    s = make_scene(seed=6, n_pieces=2, fibres=("wool", "silk"), dyes=("black",), config=SceneConfig(fold_probability=0.0))
+    low, top = s.pieces
+    assert low.fibre != top.fibre
+    scene = scene_with_poses(s, {low.sample_id: (0.0, 0.0, 0.0), top.sample_id: (4.0, 3.0, 0.3)})
+    cell = SimCell(scene)
+    cell.settle(0.3)
+    cell.part_present = lambda: False  # a broken part-present switch: the cup is pressed onto the pile
+    feed = ScanFeed()
+    ex = KinematicToolExecutor(cell.layout, settings=PickSettings(standoff_mm=1.0))
+    res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0), ex, BINS, feed=feed)
+    out = {p.sample_id: p for p in res.pieces}
+    assert res.picks[0].carried and set(res.picks[0].carried) == {low.sample_id, top.sample_id}
+    assert out[top.sample_id].success
+    assert out[low.sample_id].cause == "double_pick" and out[low.sample_id].where == f"bin:{BINS[top.fibre]}"
+    assert res.accounted_for
