@@ -15,7 +15,8 @@
   cell uses `spectralgrasp calibrate robot`): (1) from where the tool is to the approach point
   above the target, the cup switched on on arrival; (2) the gradual descent, streamed sample by
   sample (IK per sample, warm-started) and stopped the moment the cup's part-present switch reports
-  a ply on the net; (3) lift, transit over the bin, release (cup off), retreat. An unreachable
+  a ply on the net; (3) lift, transit over the bin, release (cup off), retreat. The cup is driven
+  through devices.protocols.SuctionCup (SimSuctionCup). An unreachable
   target is skipped with the planner's reason (errors.UnreachableError), before the arm moves.
 """
 
@@ -30,7 +31,7 @@ from spectralgrasp.cell.cup import CupParams
 from spectralgrasp.cell.layout import CellLayout
 from spectralgrasp.cell.pick import PickExecution, PickSettings
 from spectralgrasp.cell.robot import RobotAction, RobotObservation
-from spectralgrasp.cell.sim_cell import SimCell, cell_mjcf
+from spectralgrasp.cell.sim_cell import SimCell, SimSuctionCup, cell_mjcf
 from spectralgrasp.errors import DeviceError, MotionError
 from spectralgrasp.world.scenes import TextileScene
 
@@ -200,6 +201,9 @@ class ArmExecutor:
 
         self.robot: SimRobot = self.cell.robot
         self.layout: CellLayout = self.cell.layout
+        # the cup through its device interface (devices.protocols.SuctionCup), as a real cell drives it
+        self.cup = SimSuctionCup(self.cell)
+        self.cup.connect()
         self.ik = DownwardIK(self.cell.tool_length_mm)
 
     def _stream(self, traj, t0: float, events, path, errors, on_tick=None) -> None:
@@ -208,7 +212,7 @@ class ArmExecutor:
         for k in range(traj.positions_rad.shape[0]):
             t = float(traj.time_from_start_s[k])
             while pending and pending[0].time_s <= t + 1e-9:
-                self.cell.set_suction(pending.pop(0).name == "cup_on")
+                self._cup(pending.pop(0).name == "cup_on")
             self.robot.send_action(RobotAction(traj.positions_rad[k], traj.velocities_rad_s[k]))
             obs = self.robot.get_observation()
             if obs.in_fault:
@@ -218,7 +222,10 @@ class ArmExecutor:
             if on_tick is not None:
                 on_tick(t)
         for e in pending:
-            self.cell.set_suction(e.name == "cup_on")
+            self._cup(e.name == "cup_on")
+
+    def _cup(self, on: bool) -> None:
+        self.cup.activate() if on else self.cup.release()
 
     def execute(self, cell, pick_xy_mm, bin_name, on_fov_exit=None) -> PickExecution:
         from spectralgrasp.motion.trajectory import TrajectoryEvent, plan_trajectory
@@ -248,7 +255,7 @@ class ArmExecutor:
         errors: list[float] = []
         self._stream(to_pick, 0.0, to_pick.events, path, errors)
         # gradual descent, streamed; stops when a ply is on the net
-        cell.set_suction(True)
+        self._cup(True)
         q = to_pick.positions_rad[-1]
         dt = cell.control_dt_s
         n = max(1, int(math.ceil((s.approach_mm - s.standoff_mm) / (self.descend_speed_mm_s * dt))))
@@ -263,7 +270,7 @@ class ArmExecutor:
             obs = self.robot.get_observation()
             errors.append(float(np.linalg.norm(obs.tool_xyz_mm - target)))
             path.append(lay.base_to_table(obs.tool_xyz_mm))
-            if cell.part_present():
+            if self.cup.part_present():
                 break
         for _ in range(int(round(s.suction_dwell_s / dt))):
             self.robot.send_action(RobotAction(q))
@@ -280,7 +287,7 @@ class ArmExecutor:
             place = plan_trajectory(np.array(W), q_start=self.robot.get_observation().joint_positions_rad,
                                     dwell_s=dwell, events=((i_rel, "cup_off"),), ik=self.ik, tool_length_mm=cell.tool_length_mm)
         except MotionError as e:  # the piece is on the cup already: let it go where it is
-            cell.set_suction(False)
+            self._cup(False)
             return PickExecution(False, f"unreachable (place): {e}", cell.time_s - t_start, None, cell.held_ids(),
                                  max(errors, default=0.0), np.asarray(path))
         t_lift = float(place.waypoint_times_s[1])
@@ -289,7 +296,7 @@ class ArmExecutor:
         def tick(t: float) -> None:
             if state["carried"] is None and t >= t_lift:
                 state["carried"] = cell.held_ids()
-            if state["fov_exit"] is None and cell.suction_on and not lay.in_field_of_view(path[-1]):
+            if state["fov_exit"] is None and self.cup.is_active() and not lay.in_field_of_view(path[-1]):
                 state["fov_exit"] = cell.time_s - t_start
                 if on_fov_exit is not None:
                     on_fov_exit()
