@@ -101,7 +101,10 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
 
             scanner = HsiScanner(seed=seed, camera=binned_vnir())
             setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
-            clf = step("fit the pixel classifier on 2 scans of other pieces", lambda: fit_classifier(setup, scanner))
+            from spectralgrasp.world.materials import DYES
+
+            clf = step("fit the pixel classifier on 2 scans of other pieces",
+                       lambda: fit_classifier(setup, scanner, dyes=tuple(DYES)))
             pname = "perception.pipeline (spectral segmenter; Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
         else:  # the full VNIR camera and the shipped textile model (the paper's network)
             from spectralgrasp.perception.classify import load_classifier

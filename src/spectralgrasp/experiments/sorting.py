@@ -120,28 +120,32 @@ def _scanner(setup: SortingSetup):
     return HsiScanner(seed=setup.seed, camera=binned_vnir() if _uses_gaussian(setup) else None)
 
 
-def fit_classifier(setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None):
-    """The Gaussian baseline, fitted on scans of training samples disjoint from every trial's."""
+def fit_classifier(setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None,
+                   dyes: tuple[str, ...] = DYES):
+    """The Gaussian baseline, fitted on scans of training samples disjoint from every trial's.
+
+    Labels are the fibres (the dye is a nuisance, as for the shipped model); each training scene
+    holds 16 pieces of the four fibres in `dyes`."""
     from spectralgrasp.perception.baselines import GaussianPixelClassifier
-    from spectralgrasp.world import materials
     from spectralgrasp.world.scenes import make_samples, make_scene
 
     fibres = _fibres()
-    labels = tuple(materials.CLASS_NAMES[materials.material_id(f, d)] for f in fibres for d in DYES)
-    index = {materials.material_id(f, d): k for k, (f, d) in enumerate((f, d) for f in fibres for d in DYES)}
+    labels = tuple(fibres)
     xs, ys = [], []
     rng = np.random.default_rng([setup.seed, 0x7A11])
     n_scenes = 2 if setup.quick else setup.train_scenes
+    per = max(1, 4 // len(dyes))
     for k in range(n_scenes):
-        samples = make_samples(np.random.default_rng([setup.seed, 0x7A11, k]), fibres, DYES, 4, prefix=f"TRAIN{k}-")
+        samples = make_samples(np.random.default_rng([setup.seed, 0x7A11, k]), fibres, dyes, per, prefix=f"TRAIN{k}-")
         scene = make_scene(seed=10_000 + k, layout="discrete", samples=samples)
         cube, _ = scanner(scene)
         gt = scene.ground_truth(cube.x_mm, cube.y_mm)
-        ok = (gt.class_id >= 0) & np.asarray(cube.valid) & np.isfinite(cube.reflectance).all(-1)
+        ok = (gt.instance_id >= 0) & np.asarray(cube.valid) & np.isfinite(cube.reflectance).all(-1)
         rr, cc = np.nonzero(ok)
         take = rng.choice(rr.size, min(rr.size, 20_000), replace=False)
         xs.append(cube.reflectance[rr[take], cc[take]])
-        ys.append(np.array([index[int(c)] for c in gt.class_id[rr[take], cc[take]]]))
+        fib = [scene.pieces[int(i)].fibre for i in gt.instance_id[rr[take], cc[take]]]
+        ys.append(np.array([labels.index(f) for f in fib]))
         if progress:
             progress(f"training scan {k + 1}/{n_scenes}")
     rgb = setup.sensor == "rgb"
