@@ -34,7 +34,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from spectralgrasp.cell.oracle import decide, fibre_of
-from spectralgrasp.cell.pick import PickExecutor
+from spectralgrasp.cell.pick import PickExecution, PickExecutor
+from spectralgrasp.errors import MotionError, SpectralGraspError
 from spectralgrasp.perception.types import DetectedObject, PickDecision
 from spectralgrasp.world.scenes import TextileScene
 
@@ -144,8 +145,15 @@ def _near(objects: Sequence[DetectedObject], xy: tuple[float, float], r: float, 
 
 def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[str, str],
                 scanner: Scanner | None = None, feed: ScanFeed | None = None,
-                config: LoopConfig = LoopConfig(), on_cycle: Callable[[dict], None] | None = None) -> SortingResult:
-    """Sort the pieces on the cell's table (see the module docstring); `bins`: fibre -> bin name."""
+                config: LoopConfig = LoopConfig(), on_cycle: Callable[[dict], None] | None = None,
+                recorder=None, safety=None) -> SortingResult:
+    """Sort the pieces on the cell's table (see the module docstring); `bins`: fibre -> bin name.
+
+    `recorder` (records.writer.RunRecorder): gets every scan, decision, pick, fault and the end.
+    `safety` (cell.safety.Safety): a device or motion error in a scan or a pick goes to its safe
+    state procedure; the loop resumes if it says so, else stops with the cause (every piece is
+    still accounted for). Without it such errors propagate.
+    """
     wall0 = time.perf_counter()
     feed = feed if feed is not None else ScanFeed()
     n0 = len(cell.sample_ids)
@@ -157,23 +165,45 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
     excluded: list[tuple[float, float]] = []
     unreachable_spots: list[tuple[float, float]] = []
     scans = 0
+    halted: list[str] = []  # a fault the safety procedure did not resume from
+
+    def fault(e: SpectralGraspError, during: str, at_s: float) -> dict:
+        f = safety.on_fault(e, during, at_s)
+        if recorder is not None:
+            recorder.on_fault(f)
+        if not f["resumed"]:
+            halted.append(f"fault ({f['cause']}) during {during}: {f['error']}")
+        return f
 
     def scan(scene: TextileScene) -> float:
         nonlocal scans
         scans += 1
         feed.scene = scene
-        if scanner is None:
-            feed.cube = None
-            return config.scan_time_s
-        t = time.perf_counter()
-        feed.cube, t_sweep = scanner(scene)
-        timings["scan_s"] += time.perf_counter() - t
+        t_sweep = config.scan_time_s
+        feed.cube = None
+        while scanner is not None:
+            t = time.perf_counter()
+            try:
+                feed.cube, t_sweep = scanner(scene)
+                break
+            except SpectralGraspError as e:
+                if safety is None:
+                    raise
+                if not fault(e, f"scan {scans}", clock)["resumed"]:
+                    break
+            finally:
+                timings["scan_s"] += time.perf_counter() - t
+        if recorder is not None and not halted:
+            recorder.on_scan(scans, clock, t_sweep, feed)
         return t_sweep
 
     clock += scan(cell.current_scene())
     last_objects: list[DetectedObject] = []
     stop = f"cycle limit {max_cycles}"
     for cycle in range(max_cycles):
+        if halted:
+            stop = halted[0]
+            break
         t = time.perf_counter()
         objects, decision = perceiver(feed.cube, excluded_xy_mm=tuple(excluded + unreachable_spots))
         t_perc = time.perf_counter() - t
@@ -185,6 +215,8 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
             prev = picks[-1]
             still = _near(objects, prev.suction_xy_mm, config.verify_radius_mm, prev.label)
             prev.verified = "still there" if still else "gone"
+            if recorder is not None:
+                recorder.on_verified(prev)
             if still:
                 spot = next((s for s in failed_spots if math.hypot(s[0][0] - prev.suction_xy_mm[0], s[0][1] - prev.suction_xy_mm[1]) < config.retry_radius_mm), None)
                 if spot is None:
@@ -198,6 +230,8 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
                 for x, y in excluded + unreachable_spots):
             # this scan just used up the retries at the chosen spot: the loop's own rule picks again
             decision = decide(objects, bins, cell.cup_params.radius_mm, excluded_xy_mm=tuple(excluded + unreachable_spots))
+        if recorder is not None:
+            recorder.on_decision(cycle, clock, objects, decision)
         if decision.object_id is None or decision.suction_xy_mm is None:
             stop = decision.reason or "nothing to pick"
             break
@@ -209,12 +243,30 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
             snapshot["scene"] = cell.current_scene()
 
         t = time.perf_counter()
-        ex = executor.execute(cell, rec.suction_xy_mm, decision.bin_name, on_exit)
-        cell.settle(config.settle_s)
+        t_cell = cell.time_s
+        fault_here = None
+        try:
+            ex = executor.execute(cell, rec.suction_xy_mm, decision.bin_name, on_exit)
+            cell.settle(config.settle_s)
+            if safety is not None and not ex.ok and ex.duration_s > 0:
+                # the pick stopped after the arm moved (e.g. no IK for the place): the arm is not parked
+                raise MotionError(f"pick stopped after the arm moved: {ex.reason}")
+        except SpectralGraspError as e:
+            if safety is None:
+                raise
+            fault_here = fault(e, f"pick {cycle}", clock + cell.time_s - t_cell)
+            ex = PickExecution(False, f"fault ({fault_here['cause']}): {fault_here['error']}", cell.time_s - t_cell)
         timings["pick_s"] += time.perf_counter() - t
         rec.ok, rec.reason, rec.carried = ex.ok, ex.reason, ex.carried
         rec.duration_s, rec.tracking_error_mm, rec.path_mm = ex.duration_s, ex.tracking_error_mm, ex.path_mm
         picks.append(rec)
+        if recorder is not None:
+            recorder.on_pick(rec)
+        if fault_here is not None:
+            clock += ex.duration_s
+            if fault_here["resumed"]:
+                clock += scan(cell.current_scene())  # the table as the fault left it
+            continue
         if not ex.ok:
             unreachable_spots.append(rec.suction_xy_mm)
             continue  # nothing moved: decide again on the same scan
@@ -229,8 +281,11 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
             on_cycle({"cycle": cycle, "pick": rec, "clock_s": clock})
     cell.settle(config.settle_s)
     pieces = _account(cell, picks, bins, last_objects, feed, unreachable_spots)
-    return SortingResult(pieces, picks, stop, clock, time.perf_counter() - wall0, scans,
-                         {k: round(v, 3) for k, v in timings.items()})
+    result = SortingResult(pieces, picks, stop, clock, time.perf_counter() - wall0, scans,
+                           {k: round(v, 3) for k, v in timings.items()})
+    if recorder is not None:
+        recorder.on_end(result)
+    return result
 
 
 def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: Sequence[DetectedObject],

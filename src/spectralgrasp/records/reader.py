@@ -1,0 +1,107 @@
+"""Read a run record back, complete or cut short by a crash.
+
+A complete file ends with MCAP's summary section and footer; a file whose writer was killed has
+neither, and may end in a torn record. `read_record` therefore never seeks to the footer: it reads
+the data section front to back with mcap's `StreamReader` (the non-seeking reader) and stops at the
+first record that is incomplete, keeping everything before it. `RunLog.complete` says whether the
+footer was there; `RunLog.cut_short` whether reading stopped at the end of an unfinished file
+or at a torn record (dropped).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from spectralgrasp.errors import FieldError
+from spectralgrasp.records.schemas import FORMAT
+
+
+class RecordFormatError(FieldError):
+    """A run record cannot be read (not MCAP, or not a spectralgrasp run)."""
+
+
+@dataclass
+class RunLog:
+    path: str
+    meta: dict[str, Any] = field(default_factory=dict)
+    scans: list[dict[str, Any]] = field(default_factory=list)
+    images: list[dict[str, Any]] = field(default_factory=list)  # /scan/image messages (base64 PNG)
+    decisions: list[dict[str, Any]] = field(default_factory=list)
+    picks: list[dict[str, Any]] = field(default_factory=list)  # one per pick, later updates merged in
+    faults: list[dict[str, Any]] = field(default_factory=list)
+    end: dict[str, Any] | None = None
+    complete: bool = False  # the MCAP footer is there (the writer finished)
+    cut_short: bool = False  # no footer: the file ends mid-stream (a torn last record is dropped)
+    messages: int = 0
+
+
+def read_record(path: str | os.PathLike) -> RunLog:
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Footer, Message
+    from mcap.stream_reader import StreamReader
+
+    p = Path(path)
+    if not p.is_file():
+        raise RecordFormatError(str(p), "file", "does not exist", "give the .mcap a run wrote (--record)")
+    log = RunLog(str(p))
+    channels: dict[int, str] = {}
+    by_cycle: dict[int, int] = {}
+    with open(p, "rb") as f:
+        try:
+            reader = StreamReader(f, skip_magic=False, validate_crcs=True)
+            it = reader.records
+            while True:
+                try:
+                    r = next(it)
+                except StopIteration:
+                    break
+                except InvalidMagic:
+                    raise
+                except Exception:  # noqa: BLE001 -- EndOfFile, a short struct, a bad CRC: the torn tail of a crash
+                    log.cut_short = True
+                    break
+                if isinstance(r, Channel):
+                    channels[r.id] = r.topic
+                elif isinstance(r, Message):
+                    topic = channels.get(r.channel_id)
+                    try:
+                        payload = json.loads(r.data)
+                    except ValueError:
+                        log.cut_short = True
+                        break
+                    log.messages += 1
+                    _add(log, topic, payload, by_cycle)
+                elif isinstance(r, Footer):
+                    log.complete = True
+        except McapError as e:
+            raise RecordFormatError(str(p), "magic", f"not an MCAP file ({e})", "give the .mcap a run wrote") from None
+    if log.meta.get("format") != FORMAT:
+        raise RecordFormatError(str(p), "/run/meta", f"not a spectralgrasp run record (format {log.meta.get('format')!r})",
+                                "give the .mcap that `--record` wrote")
+    return log
+
+
+def _add(log: RunLog, topic: str | None, m: dict[str, Any], by_cycle: dict[int, int]) -> None:
+    if topic == "/run/meta":
+        log.meta = m
+    elif topic == "/scan":
+        log.scans.append(m)
+    elif topic == "/scan/image":
+        log.images.append(m)
+    elif topic == "/decision":
+        log.decisions.append(m)
+    elif topic == "/pick":
+        key = (m.get("cycle"), m.get("start_s"))
+        if m.get("update") and key in by_cycle:
+            log.picks[by_cycle[key]] = {k: v for k, v in m.items() if k != "update"}
+        else:
+            by_cycle[key] = len(log.picks)
+            log.picks.append(m)
+    elif topic == "/fault":
+        log.faults.append(m)
+    elif topic == "/run/end":
+        log.end = m
