@@ -34,7 +34,7 @@ class RunLog:
     picks: list[dict[str, Any]] = field(default_factory=list)  # one per pick, later updates merged in
     faults: list[dict[str, Any]] = field(default_factory=list)
     end: dict[str, Any] | None = None
-    complete: bool = False  # the MCAP footer is there (the writer finished)
+    complete: bool = False  # the MCAP footer and closing magic are there (the writer finished)
     cut_short: bool = False  # no footer: the file ends mid-stream (a torn last record is dropped)
     messages: int = 0
 
@@ -50,6 +50,7 @@ def read_record(path: str | os.PathLike) -> RunLog:
     log = RunLog(str(p))
     channels: dict[int, str] = {}
     by_cycle: dict[int, int] = {}
+    saw_footer = False
     with open(p, "rb") as f:
         try:
             reader = StreamReader(f, skip_magic=False, validate_crcs=True)
@@ -58,6 +59,7 @@ def read_record(path: str | os.PathLike) -> RunLog:
                 try:
                     r = next(it)
                 except StopIteration:
+                    log.complete = saw_footer  # the footer and the closing magic are both there
                     break
                 except InvalidMagic:
                     raise
@@ -76,7 +78,7 @@ def read_record(path: str | os.PathLike) -> RunLog:
                     log.messages += 1
                     _add(log, topic, payload, by_cycle)
                 elif isinstance(r, Footer):
-                    log.complete = True
+                    saw_footer = True
         except McapError as e:
             raise RecordFormatError(str(p), "magic", f"not an MCAP file ({e})", "give the .mcap a run wrote") from None
     if log.meta.get("format") != FORMAT:

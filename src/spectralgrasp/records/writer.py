@@ -136,8 +136,12 @@ class RunRecorder:
             w = np.asarray(cube.wavelength_nm, float)
             wl = [float(w.min()), float(w.max())] if w.size else None
         n_view = len(feed.scene.pieces) if feed.scene is not None else 0
+        grid = None
+        if cube is not None and getattr(cube, "x_mm", None) is not None:
+            x, y = np.asarray(cube.x_mm, float), np.asarray(cube.y_mm, float)
+            grid = [float(x[0]), float(x[-1]), int(x.size), float(y[0]), float(y[-1]), int(y.size)]
         self._write("/scan", {"index": index, "clock_s": clock_s, "sweep_s": float(sweep_s), "cube_shape": shape,
-                              "wavelength_nm": wl, "pieces_in_view": n_view}, clock_s)
+                              "wavelength_nm": wl, "pieces_in_view": n_view, "grid_mm": grid}, clock_s)
         if self.images and cube is not None:
             rgb = pseudo_rgb(cube)
             if rgb is not None:
