@@ -10,7 +10,7 @@ from spectralgrasp.cell.layout import CellLayout, fibre_bins
 from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
 from spectralgrasp.cell.oracle import OraclePerceiver
 from spectralgrasp.cell.pick import KinematicToolExecutor
-from spectralgrasp.cell.safety import GuardedCell, Safety
+from spectralgrasp.cell.safety import GuardedCell, Safety, SafetyLimits
 from spectralgrasp.cell.sim_cell import SimCell
 from spectralgrasp.world.scenes import make_scene
 
@@ -42,7 +42,7 @@ def tiny_run(n=3, seed=11, record_path=None, scanner=None, suction=None, cell_ho
     raw.settle(0.2)
     if cell_hook is not None:
         cell_hook(raw)
-    cell = GuardedCell(raw, suction=suction)
+    cell = GuardedCell(raw, suction=suction, limits=(safety_kw or {}).get("limits", SafetyLimits()))
     recorder = None
     if record_path is not None:
         from spectralgrasp.records.writer import RunRecorder
