@@ -238,3 +238,78 @@ def test_estop_holds_the_arm_then_an_operator_resumes():
     safety.clear_estop()
     res2 = run_sorting(cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety)
     assert res2.accounted_for and res2.n_success >= 2 and res2.stop_reason == "table empty"
+
+
+# -- the arm ------------------------------------------------------------------------------------------
+def _arm_run(n=2, seed=11, inject=None, max_resumes=0):
+    from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
+    from spectralgrasp.cell.oracle import OraclePerceiver
+    from spectralgrasp.cell.sim_robot import ArmExecutor, arm_cell
+    from spectralgrasp.world.scenes import make_scene
+
+    raw = arm_cell(make_scene(seed=seed, layout="discrete", n_pieces=n, dyes=("black",)))
+    raw.settle(0.2)
+    cell = GuardedCell(raw)
+    ex = ArmExecutor(cell)
+    if inject is not None:
+        inject(raw, ex)
+    safety = Safety(cell, limits=SafetyLimits(max_resumes=max_resumes))
+    feed = ScanFeed()
+    res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0), ex, BINS, feed=feed,
+                      config=LoopConfig(max_cycles=3), safety=safety)
+    return res, cell, safety
+
+
+def test_guarded_robot_refuses_setpoints_outside_the_workspace_and_under_estop():
+    from spectralgrasp.cell.sim_robot import arm_cell
+    from spectralgrasp.motion.kinematics import READY_Q_RAD, Workspace
+    from spectralgrasp.world.scenes import make_scene
+
+    raw = arm_cell(make_scene(seed=11, layout="discrete", n_pieces=1, dyes=("black",)))
+    robot = GuardedRobot(raw.robot, Workspace(y_mm=(-400.0, -200.0)), raw.tool_length_mm)
+    q0 = robot.get_observation().joint_positions_rad.copy()
+    with pytest.raises(WorkspaceError, match="y = .* outside the workspace"):
+        robot.send_action(RobotAction(READY_Q_RAD))  # the ready pose is in front of the base, y = 0
+    robot.estop("test")
+    with pytest.raises(EStopError, match="e-stop engaged"):
+        robot.send_action(RobotAction(q0))
+    assert np.allclose(robot.get_observation().joint_positions_rad, q0)  # nothing was sent
+    robot.clear_estop()
+    robot.send_action(RobotAction(q0))  # accepted again
+
+
+@pytest.mark.slow
+def test_ik_failure_after_the_arm_moved_ends_safe():
+    def inject(raw, ex):
+        solve = ex.ik.solve
+
+        def failing(*a, **k):  # no joint solution once a piece is on the cup (the place motion)
+            r = solve(*a, **k)
+            return dataclasses.replace(r, ok=False, reason="J5 at its limit (injected)") if raw.held else r
+        ex.ik.solve = failing
+
+    res, cell, safety = _arm_run(inject=inject)
+    f = assert_safe(res, safety, cell, "IK failure", n=2)
+    assert "pick stopped after the arm moved" in f["error"]
+
+
+@pytest.mark.slow
+def test_an_arm_that_does_not_reach_its_goal_is_stopped_safe():
+    import mujoco
+
+    def inject(raw, ex):  # J1's drive loses power: the joint stays where it is
+        a = mujoco.mj_name2id(raw.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "arm/J1")
+        raw.model.actuator_gainprm[a, 0] = 0.0
+        raw.model.actuator_biasprm[a, 1:3] = 0.0
+
+    res, cell, safety = _arm_run(inject=inject)
+    # caught as soon as the tool lags its set-point by 25 mm: still close enough to the parking spot
+    # to get back there without J1
+    f = assert_safe(res, safety, cell, "device error", n=2)
+    assert "does not reach its set-point" in f["error"] and f["during"] == "pick 0"
+
+
+@pytest.mark.slow
+def test_arm_run_with_the_guards_sorts_normally():
+    res, cell, safety = _arm_run(n=2)
+    assert not safety.faults and res.n_success == 2 and res.accounted_for
