@@ -6,7 +6,8 @@ What can go wrong on a real cell, and where it is caught:
   device call goes through `call_with_timeout`, which runs it on the device's worker thread and
   raises `DeviceTimeout` naming the device and the call when it has not returned in time (the
   drivers have their own protocol timeouts; this is the backstop for a call that blocks anyway --
-  the hung thread is abandoned, a new one serves the next call);
+  the hung thread is abandoned, a new one serves the next call). A simulated device living in this
+  process (`in_process`: SimSuctionCup, SimRobot) cannot block on I/O and is called directly;
 * a device that answers wrongly (a Modbus exception, a dropped link, a frame-drop or encoder
   check that fails): the drivers raise `DeviceError` / `StreamError`; the suction valve is read
   back after each switch (`GuardedSuction`);
@@ -106,8 +107,19 @@ class DeviceWorker:
 _WORKERS: dict[str, DeviceWorker] = {}
 
 
+def in_process(device_obj) -> bool:
+    """A simulated device living in this process (no I/O, cannot hang): its calls run directly,
+    without the worker thread's hand-off (~0.05 ms idle, milliseconds on a loaded machine, which at
+    one part-present poll per 10 ms control period would dominate a simulated pick)."""
+    from spectralgrasp.cell.sim_cell import SimSuctionCup
+    from spectralgrasp.cell.sim_robot import SimRobot
+
+    return bool(getattr(device_obj, "in_process", False)) or isinstance(device_obj, (SimSuctionCup, SimRobot))
+
+
 def call_with_timeout(device: str, what: str, fn: Callable, *args, timeout_s: float | None = 1.0) -> Any:
-    """`fn(*args)` on `device`'s worker thread; DeviceTimeout if it has not returned in `timeout_s`."""
+    """`fn(*args)` on `device`'s worker thread; DeviceTimeout if it has not returned in `timeout_s`
+    (None: call directly)."""
     w = _WORKERS.get(device)
     if w is None:
         w = _WORKERS[device] = DeviceWorker(device)
@@ -129,7 +141,8 @@ class GuardedSuction:
     """A SuctionCup with a timeout on every call and the valve read back after each switch."""
 
     def __init__(self, inner, name: str = "suction cup", timeout_s: float = 0.5):
-        self.inner, self.name, self.timeout_s = inner, name, timeout_s
+        self.inner, self.name = inner, name
+        self.timeout_s = None if in_process(inner) else timeout_s
 
     def _call(self, what: str, *args):
         return call_with_timeout(self.name, what, getattr(self.inner, what), *args, timeout_s=self.timeout_s)
@@ -173,6 +186,7 @@ class GuardedRobot:
         self.name = name
         self.watch = watch
         self.estop_reason = ""
+        self._timeout_s = None if in_process(inner) else limits.robot_timeout_s
 
     def __getattr__(self, item):
         return getattr(self.inner, item)
@@ -188,13 +202,13 @@ class GuardedRobot:
         self.estop_reason = ""
 
     def connect(self) -> None:
-        call_with_timeout(self.name, "connect", self.inner.connect, timeout_s=self.limits.robot_timeout_s * 10)
+        call_with_timeout(self.name, "connect", self.inner.connect, timeout_s=self._timeout_s and self._timeout_s * 10)
 
     def disconnect(self) -> None:
-        call_with_timeout(self.name, "disconnect", self.inner.disconnect, timeout_s=self.limits.robot_timeout_s * 10)
+        call_with_timeout(self.name, "disconnect", self.inner.disconnect, timeout_s=self._timeout_s and self._timeout_s * 10)
 
     def get_observation(self) -> RobotObservation:
-        return call_with_timeout(self.name, "get_observation", self.inner.get_observation, timeout_s=self.limits.robot_timeout_s)
+        return call_with_timeout(self.name, "get_observation", self.inner.get_observation, timeout_s=self._timeout_s)
 
     def check_setpoint(self, q_rad) -> np.ndarray:
         """The tool point (base frame, mm) of a set-point, or WorkspaceError / EStopError."""
@@ -212,7 +226,7 @@ class GuardedRobot:
 
     def send_action(self, action: RobotAction) -> None:
         p = self.check_setpoint(action.joint_positions_rad)
-        call_with_timeout(self.name, "send_action", self.inner.send_action, action, timeout_s=self.limits.robot_timeout_s)
+        call_with_timeout(self.name, "send_action", self.inner.send_action, action, timeout_s=self._timeout_s)
         obs = self.get_observation()
         if obs.in_fault:
             raise DeviceError(self.name, f"controller fault: {obs.fault_reason}", "see the fault; Safety resets it on resume")

@@ -24,6 +24,7 @@ _COMMAND_MODULES = (
     "spectralgrasp.cli.cell",
     "spectralgrasp.cli.hw",
     "spectralgrasp.cli.cluster",
+    "spectralgrasp.cli.records",
 )
 
 

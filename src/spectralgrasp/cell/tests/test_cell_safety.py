@@ -85,10 +85,10 @@ def _timeout():
 
 
 def test_modbus_timeout_resumes_and_sorts_everything():
-    res, cell, safety, dev = _run_with_suction({3: _timeout()})  # the second pick's cup-on
-    f = assert_safe(res, safety, cell, "device timeout")
-    assert f["resumed"] and "during pick 1" in f"during {f['during']}"
-    assert res.stop_reason == "table empty" and res.n_success == 3
+    res, cell, safety, dev = _run_with_suction({3: _timeout()}, n=2)  # the second pick's cup-on
+    f = assert_safe(res, safety, cell, "device timeout", n=2)
+    assert f["resumed"] and f["during"] == "pick 1"
+    assert res.stop_reason == "table empty" and res.n_success == 2
 
 
 def test_modbus_exception_stops_safe_when_resumes_are_used_up():

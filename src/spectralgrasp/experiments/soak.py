@@ -1,0 +1,199 @@
+"""Soak: many picks in a row through the loop, the guards and the recorder; nothing may leak or crash.
+
+`spectralgrasp experiment soak --picks 1000 --json out.json [--quick] [--fault-every 50]`
+
+What runs: batches of `batch_size` pieces (a new discrete scene each, seeds in turn) sorted by
+cell.loop.run_sorting until `picks` picks have been made, with the cheapest cell settings -- the
+KINEMATIC cup (no arm: cell.pick.KinematicToolExecutor), the ORACLE perceiver (ground truth, no
+scanner: each scan counts its 2.4 s of simulated sweep) -- and everything that must hold on a
+long run switched on: the device guards and the safe-state procedure (cell.safety), one run record
+per batch (records.writer, fsynced per pick), read back after the batch (every pick recovered).
+Every `fault_every`-th cup-on switch raises a Modbus timeout (a transient fault: safe state, resume).
+
+Pass criteria (reported, not assumed): zero crashes (an exception out of a batch), every piece of
+every batch accounted for, every batch's record read back with all its picks, memory growth under
+5 %: resident set size (RSS, /proc) after the warm-up batches vs at the end, after a gc. With
+`trace_python` the Python heap is traced too (tracemalloc, from the warm-up on): it slows the run
+several times and its own tables count in the RSS, so it is a separate run, not the RSS figure.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from spectralgrasp.errors import DeviceTimeout, FieldError
+
+
+@dataclass(frozen=True)
+class SoakSetup:
+    picks: int = 1000
+    batch_size: int = 13
+    seed: int = 0
+    fault_every: int = 50  # cup-on switches between injected Modbus timeouts; 0: none
+    warmup_batches: int = 2
+    record: bool = True
+    trace_python: bool = False  # tracemalloc's own tables inflate the RSS: a separate run
+    quick: bool = False  # 30 picks, 6 per batch, 1 warm-up batch: a check, not the soak
+
+    def __post_init__(self) -> None:
+        if self.picks < 1 or self.batch_size < 1 or self.fault_every < 0:
+            raise FieldError("experiment soak", "picks/batch_size/fault_every", "picks and batch_size >= 1, fault_every >= 0")
+
+
+class _FlakyValve:
+    """The simulated valve with a Modbus timeout on every n-th switch (a relay that misses a reply).
+    In-process (cell.safety.in_process): called without the timeout thread, like the sim valve."""
+
+    in_process = True
+
+    def __init__(self, raw, every: int, counter: dict):
+        from spectralgrasp.cell.sim_cell import SimSuctionCup
+
+        self.inner = SimSuctionCup(raw)
+        self.inner.connect()
+        self.every, self.counter = every, counter
+
+    def connect(self) -> None:
+        pass
+
+    def disconnect(self) -> None:
+        pass
+
+    def _switch(self, on: bool) -> None:
+        self.counter["switches"] += 1
+        self.counter["on"] += on
+        if self.every and on and self.counter["on"] % self.every == 0:
+            self.counter["injected"] += 1
+            raise DeviceTimeout("modbus relay (soak)", "no reply to write coil 0 (injected)")
+        (self.inner.activate if on else self.inner.release)()
+
+    def activate(self) -> None:
+        self._switch(True)
+
+    def release(self) -> None:
+        self._switch(False)
+
+    def is_active(self) -> bool:
+        return self.inner.is_active()
+
+    def part_present(self) -> bool:
+        return self.inner.part_present()
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_dir: str | Path | None = None) -> dict[str, Any]:
+    import tracemalloc
+
+    from spectralgrasp.cell.layout import CellLayout, fibre_bins
+    from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
+    from spectralgrasp.cell.oracle import OraclePerceiver
+    from spectralgrasp.cell.pick import KinematicToolExecutor
+    from spectralgrasp.cell.safety import GuardedCell, Safety
+    from spectralgrasp.cell.sim_cell import SimCell
+    from spectralgrasp.records.reader import read_record
+    from spectralgrasp.records.writer import RunRecorder
+    from spectralgrasp.world.scenes import make_scene
+
+    if setup.quick:
+        setup = SoakSetup(**{**asdict(setup), "picks": min(setup.picks, 30), "batch_size": min(setup.batch_size, 6),
+                             "warmup_batches": 1, "fault_every": min(setup.fault_every or 10, 10)})
+    bins = fibre_bins(CellLayout())
+    t0 = time.perf_counter()
+    tmp = tempfile.TemporaryDirectory(prefix="soak-") if record_dir is None else None
+    rdir = Path(record_dir or tmp.name)
+    rdir.mkdir(parents=True, exist_ok=True)
+    counter = {"switches": 0, "on": 0, "injected": 0}
+    picks = pieces = successes = batches = 0
+    crashes: list[str] = []
+    unaccounted: list[int] = []
+    records_bad: list[str] = []
+    faults = resumed = 0
+    stops: dict[str, int] = {}
+    rss: list[tuple[int, int]] = []  # (picks so far, RSS bytes) after each batch
+    rss_warm = heap_warm = None
+    sim_s = 0.0
+    while picks < setup.picks:
+        k = batches
+        batches += 1
+        try:
+            raw = SimCell(make_scene(seed=setup.seed * 100_000 + k, layout="discrete", n_pieces=setup.batch_size,
+                                     dyes=("black",)))
+            raw.settle(0.2)
+            cell = GuardedCell(raw, suction=_FlakyValve(raw, setup.fault_every, counter))
+            feed = ScanFeed()
+            safety = Safety(cell)
+            path = rdir / f"batch_{k:04d}.mcap"
+            rec = RunRecorder(path, {"soak": asdict(setup), "batch": k}, raw, bins) if setup.record else None
+            res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm, grid_mm=2.0),
+                              KinematicToolExecutor(raw.layout), bins, feed=feed, config=LoopConfig(), recorder=rec,
+                              safety=safety)
+            if rec is not None:
+                rec.close()
+                log = read_record(path)
+                if not (log.complete and len(log.picks) == len(res.picks) and log.end is not None):
+                    records_bad.append(f"batch {k}: {len(log.picks)} of {len(res.picks)} picks read back")
+                path.unlink()
+            raw.close()
+        except Exception as e:  # noqa: BLE001 -- a crash is what the soak counts
+            crashes.append(f"batch {k}: {type(e).__name__}: {e}")
+            continue
+        picks += len(res.picks)
+        pieces += len(res.pieces)
+        successes += res.n_success
+        sim_s += res.sim_time_s
+        faults += len(safety.faults)
+        resumed += sum(f["resumed"] for f in safety.faults)
+        stops[res.stop_reason] = stops.get(res.stop_reason, 0) + 1
+        if not (res.accounted_for and len(res.pieces) == setup.batch_size):
+            unaccounted.append(k)
+        del res, cell, raw, feed, safety, rec
+        gc.collect()
+        rss.append((picks, rss_bytes()))
+        if batches == setup.warmup_batches:
+            rss_warm = rss[-1][1]
+            if setup.trace_python:
+                tracemalloc.start()
+                heap_warm = tracemalloc.get_traced_memory()[0]
+        if progress:
+            progress(f"batch {batches}: {picks} picks, RSS {rss[-1][1] / 2**20:.1f} MiB, {len(crashes)} crashes")
+        if len(crashes) > 10:
+            break
+    heap_end = tracemalloc.get_traced_memory()[0] if tracemalloc.is_tracing() else None
+    if tracemalloc.is_tracing():
+        tracemalloc.stop()
+    if tmp is not None:
+        tmp.cleanup()
+    rss_end = rss[-1][1] if rss else None
+    if rss_warm is None and rss:
+        rss_warm = rss[0][1]
+    growth = 100.0 * (rss_end - rss_warm) / rss_warm if rss_warm and rss_end else None
+    ok = (not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
+    return {
+        "picks": picks, "batches": batches, "pieces": pieces, "in_their_bins": successes,
+        "success_rate": successes / pieces if pieces else 0.0,
+        "crashes": crashes, "batches_not_accounted_for": unaccounted, "records_not_read_back": records_bad,
+        "faults_injected": counter["injected"], "faults_handled": faults, "faults_resumed": resumed,
+        "stop_reasons": stops,
+        "rss_mib_after_warmup": round(rss_warm / 2**20, 2) if rss_warm else None,
+        "rss_mib_end": round(rss_end / 2**20, 2) if rss_end else None,
+        "rss_growth_pct": round(growth, 3) if growth is not None else None,
+        "python_heap_growth_kib": round((heap_end - heap_warm) / 1024, 1) if heap_end is not None and heap_warm is not None else None,
+        "rss_per_batch": [[p, round(b / 2**20, 2)] for p, b in rss],
+        "passed": bool(ok),
+        "criteria": "zero crashes, every piece accounted for, every record read back, RSS growth < 5 % after warm-up",
+        "settings": {**asdict(setup), "executor": "kinematic cup, no arm", "perception": "oracle (ground truth), no scanner",
+                     "records": "one MCAP per batch, fsynced per pick, read back, then deleted"},
+        "sim_time_s": round(sim_s, 1), "picks_per_sim_hour": round(3600.0 * picks / sim_s, 1) if sim_s else 0.0,
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "note": "wall time on a machine shared with other jobs",
+    }
