@@ -36,6 +36,7 @@ def experiment_soak(
     fault_every: int = typer.Option(50, help="Inject a Modbus timeout every N valve switches (0: none)."),
     batch_size: int = typer.Option(13, help="Pieces per batch (a new scene each)."),
     seed: int = typer.Option(0),
+    max_wall_s: float = typer.Option(None, "--max-wall-s", help="Stop after the batch that passes this wall time (reported as stopped early)."),
     trace_python: bool = typer.Option(False, help="Trace the Python heap (tracemalloc) after the warm-up (slow; inflates RSS)."),
 ) -> None:
     """Soak the cell: many picks, zero crashes, memory growth under 5 %, every piece accounted for."""
@@ -44,7 +45,7 @@ def experiment_soak(
 
     try:
         setup = SoakSetup(picks=picks, batch_size=batch_size, seed=seed, fault_every=fault_every, quick=quick,
-                          trace_python=trace_python)
+                          trace_python=trace_python, max_wall_s=max_wall_s)
         result = run(setup, progress=lambda s: console.print(s))
         write_json(json_path, result)
     except (SpectralGraspError, OSError) as e:

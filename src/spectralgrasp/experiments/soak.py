@@ -1,6 +1,6 @@
 """Soak: many picks in a row through the loop, the guards and the recorder; nothing may leak or crash.
 
-`spectralgrasp experiment soak --picks 1000 --json out.json [--quick] [--fault-every 50]`
+`spectralgrasp experiment soak --picks 1000 --json out.json [--quick] [--fault-every 50] [--max-wall-s S]`
 
 What runs: batches of `batch_size` pieces (a new discrete scene each, seeds in turn) sorted by
 cell.loop.run_sorting until `picks` picks have been made, with the cheapest cell settings -- the
@@ -40,6 +40,8 @@ class SoakSetup:
     record: bool = True
     trace_python: bool = False  # tracemalloc's own tables inflate the RSS: a separate run
     quick: bool = False  # 30 picks, 6 per batch, 1 warm-up batch: a check, not the soak
+    max_wall_s: float | None = None  # stop after the batch that passes this wall time (reported)
+    grid_mm: float = 4.0  # the oracle's grid (the cheapest that still finds a 30 mm cup's footprint)
 
     def __post_init__(self) -> None:
         if self.picks < 1 or self.batch_size < 1 or self.fault_every < 0:
@@ -122,6 +124,7 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     rss: list[tuple[int, int]] = []  # (picks so far, RSS bytes) after each batch
     rss_warm = heap_warm = None
     sim_s = 0.0
+    stopped_early = ""
     while picks < setup.picks:
         k = batches
         batches += 1
@@ -134,7 +137,7 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
             safety = Safety(cell)
             path = rdir / f"batch_{k:04d}.mcap"
             rec = RunRecorder(path, {"soak": asdict(setup), "batch": k}, raw, bins) if setup.record else None
-            res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm, grid_mm=2.0),
+            res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm, grid_mm=setup.grid_mm),
                               KinematicToolExecutor(raw.layout), bins, feed=feed, config=LoopConfig(), recorder=rec,
                               safety=safety)
             if rec is not None:
@@ -168,6 +171,9 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
             progress(f"batch {batches}: {picks} picks, RSS {rss[-1][1] / 2**20:.1f} MiB, {len(crashes)} crashes")
         if len(crashes) > 10:
             break
+        if setup.max_wall_s is not None and time.perf_counter() - t0 > setup.max_wall_s:
+            stopped_early = f"wall-time budget {setup.max_wall_s:g} s reached after {picks} of {setup.picks} picks"
+            break
     heap_end = tracemalloc.get_traced_memory()[0] if tracemalloc.is_tracing() else None
     if tracemalloc.is_tracing():
         tracemalloc.stop()
@@ -177,9 +183,9 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     if rss_warm is None and rss:
         rss_warm = rss[0][1]
     growth = 100.0 * (rss_end - rss_warm) / rss_warm if rss_warm and rss_end else None
-    ok = (not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
+    ok = (not stopped_early and not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
     return {
-        "picks": picks, "batches": batches, "pieces": pieces, "in_their_bins": successes,
+        "picks": picks, "picks_asked": setup.picks, "stopped_early": stopped_early, "batches": batches, "pieces": pieces, "in_their_bins": successes,
         "success_rate": successes / pieces if pieces else 0.0,
         "crashes": crashes, "batches_not_accounted_for": unaccounted, "records_not_read_back": records_bad,
         "faults_injected": counter["injected"], "faults_handled": faults, "faults_resumed": resumed,

@@ -44,8 +44,8 @@ def _result(log: RunLog):
         picks.append(PickRecord(m["cycle"], m.get("object_id"), m.get("label"), m.get("bin_name"),
                                 tuple(m["suction_xy_mm"]) if m.get("suction_xy_mm") is not None else None,
                                 m.get("target_sample"), tuple(m.get("carried", ())), bool(m.get("ok", False)),
-                                m.get("reason", ""), m.get("verified", ""), float(m.get("start_s", 0.0)),
-                                float(m.get("duration_s", 0.0)), float(m.get("tracking_error_mm", 0.0)), path))
+                                m.get("reason", ""), m.get("verified", ""), float(m.get("start_s") or 0.0),
+                                float(m.get("duration_s") or 0.0), float(m.get("tracking_error_mm") or 0.0), path))
     end = log.end
     if end is not None:
         pieces = [PieceOutcome(p["sample_id"], p["fibre"], p["where"], bool(p["success"]), p.get("cause"),

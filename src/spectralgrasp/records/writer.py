@@ -31,6 +31,18 @@ from spectralgrasp.util_io import _json_default
 PATH_POINTS = 200  # tool path points kept per pick (downsampled evenly; the ends always kept)
 
 
+def _finite(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        return float(o) if np.isfinite(o) else None
+    if isinstance(o, np.ndarray):
+        return _finite(o.tolist())
+    return o
+
+
 def _ns(clock_s: float) -> int:
     return max(0, int(round(clock_s * 1e9)))
 
@@ -118,7 +130,10 @@ class RunRecorder:
     def _write(self, topic: str, payload: dict[str, Any], clock_s: float) -> None:
         t = max(_ns(clock_s), self._last_ns)  # never backwards: the loop's clock may be read before an update
         self._last_ns = t
-        data = json.dumps(payload, default=_json_default, allow_nan=False).encode()
+        try:
+            data = json.dumps(payload, default=_json_default, allow_nan=False).encode()
+        except ValueError:  # a NaN or inf (a failed measurement): JSON has none, write null
+            data = json.dumps(_finite(payload), default=_json_default, allow_nan=False).encode()
         self._w.add_message(self._ch[topic], log_time=t, data=data, publish_time=t, sequence=self._seq)
         self._seq += 1
 

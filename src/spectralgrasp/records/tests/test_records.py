@@ -70,6 +70,20 @@ def test_a_file_cut_anywhere_keeps_every_whole_pick(finished, tmp_path):
     assert n_prev == 0 and refused > 0
 
 
+def test_nan_fields_are_written_as_null(tmp_path):
+    import numpy as np
+    from types import SimpleNamespace
+
+    from spectralgrasp.records.writer import RunRecorder
+
+    with RunRecorder(tmp_path / "n.mcap") as rec:
+        rec.on_pick(SimpleNamespace(cycle=0, object_id=1, label="silk/black", bin_name="silk", suction_xy_mm=(1.0, 2.0),
+                                    target_sample="s", carried=(), ok=False, reason="", verified="", start_s=0.0,
+                                    duration_s=0.5, tracking_error_mm=float("nan"), path_mm=np.full((3, 3), np.inf)))
+    pick = read_record(tmp_path / "n.mcap").picks[0]
+    assert pick["tracking_error_mm"] is None and pick["path_mm"][0] == [None, None, None]
+
+
 def test_not_a_record_is_refused_with_the_file_named(tmp_path):
     p = tmp_path / "x.mcap"
     p.write_bytes(os.urandom(300))
