@@ -36,7 +36,9 @@ class SoakSetup:
     batch_size: int = 13
     seed: int = 0
     fault_every: int = 50  # cup-on switches between injected Modbus timeouts; 0: none
-    warmup_batches: int = 2
+    # RSS rises over the first ~5 batches (65 picks) as MuJoCo, numpy and the allocator reach their
+    # working set, then stays flat (the 1000-pick run's per-batch curve, docs/records.md)
+    warmup_batches: int = 5
     record: bool = True
     trace_python: bool = False  # tracemalloc's own tables inflate the RSS: a separate run
     quick: bool = False  # 30 picks, 6 per batch, 1 warm-up batch: a check, not the soak
@@ -183,6 +185,8 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     if rss_warm is None and rss:
         rss_warm = rss[0][1]
     growth = 100.0 * (rss_end - rss_warm) / rss_warm if rss_warm and rss_end else None
+    half = rss[len(rss) // 2][1] if rss else None  # a leak shows as growth over the second half too
+    growth_half = 100.0 * (rss_end - half) / half if half and rss_end else None
     ok = (not stopped_early and not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
     return {
         "picks": picks, "picks_asked": setup.picks, "stopped_early": stopped_early, "batches": batches, "pieces": pieces, "in_their_bins": successes,
@@ -193,6 +197,7 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
         "rss_mib_after_warmup": round(rss_warm / 2**20, 2) if rss_warm else None,
         "rss_mib_end": round(rss_end / 2**20, 2) if rss_end else None,
         "rss_growth_pct": round(growth, 3) if growth is not None else None,
+        "rss_growth_pct_second_half": round(growth_half, 3) if growth_half is not None else None,
         "python_heap_growth_kib": round((heap_end - heap_warm) / 1024, 1) if heap_end is not None and heap_warm is not None else None,
         "rss_per_batch": [[p, round(b / 2**20, 2)] for p, b in rss],
         "passed": bool(ok),
