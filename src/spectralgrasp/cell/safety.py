@@ -25,13 +25,15 @@ servo `stop()` where the scanner has them), (2) cup off (the valve released and 
 the e-stop is engaged, in which case it stays where it stopped -- and returns the fault: where it
 happened, the device, the error, the steps taken. The policy decides whether the loop resumes
 (a transient device fault, up to `max_resumes` per run: clear the robot's fault, rescan, go on)
-or stops with the cause as its stop reason (an e-stop is never resumed by software: an operator
+or stops with the cause as its stop reason (a workspace-limit fault is not resumed -- the same plan
+would break the limit again; an e-stop is never resumed by software: an operator
 clears it with `Safety.clear_estop()` and runs the loop again). Either way the loop's accounting
 then gives every piece its outcome.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import threading
@@ -298,7 +300,8 @@ class GuardedCell:
     def move_cup_to(self, xyz_mm) -> None:
         from spectralgrasp.motion.kinematics import DEFAULT_WORKSPACE
 
-        ws = self._workspace or DEFAULT_WORKSPACE
+        # the kinematic cup has no arm: the workspace box holds, the base column's keep-out does not
+        ws = dataclasses.replace(self._workspace or DEFAULT_WORKSPACE, min_radius_mm=0.0)
         if self.robot is None and getattr(self, "_estop", ""):
             raise EStopError("kinematic cup", f"e-stop engaged ({self._estop}): move refused", "Safety.clear_estop()")
         p = self._cell.layout.table_to_base(np.asarray(xyz_mm, float))
@@ -406,7 +409,8 @@ class Safety:
         fault = {"clock_s": float(clock_s), "during": during, "device": getattr(error, "device", ""),
                  "error": str(error), "cause": _cause(error), "steps": steps, "safe": safe,
                  "resumed": False, "tool_mm": [round(float(v), 1) for v in raw.cup_face_mm()]}
-        if safe and not self.estopped and self.resumes < self.limits.max_resumes:
+        # a plan that broke the workspace limits breaks them again: like the e-stop, not resumed here
+        if safe and not self.estopped and not isinstance(error, WorkspaceError) and self.resumes < self.limits.max_resumes:
             fault["resumed"] = self.resume()
         self.faults.append(fault)
         if self.log is not None:

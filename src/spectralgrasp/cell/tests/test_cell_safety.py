@@ -196,7 +196,7 @@ def test_workspace_limit_refuses_the_move_and_ends_safe():
         raw.settle(0.2)
         cell = GuardedCell(raw, workspace=ws)
         feed = ScanFeed()
-        safety = Safety(cell, limits=SafetyLimits(max_resumes=0))
+        safety = Safety(cell)  # resumes allowed: a workspace fault is still not resumed
         res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0), KinematicToolExecutor(raw.layout),
                           BINS, feed=feed, config=LoopConfig(), safety=safety)
         return res, cell, safety
@@ -204,6 +204,7 @@ def test_workspace_limit_refuses_the_move_and_ends_safe():
     res, cell, safety = run()
     f = assert_safe(res, safety, cell, "workspace limit", n=4)
     assert "outside the workspace" in f["error"] and res.stop_reason.startswith("fault (workspace limit)")
+    assert not f["resumed"] and len(safety.faults) == 1
 
 
 def test_estop_holds_the_arm_then_an_operator_resumes():
