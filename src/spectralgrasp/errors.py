@@ -71,3 +71,17 @@ class UnreachableError(MotionError):
         xyz = ", ".join(f"{v:.1f}" for v in self.xyz_mm)
         super().__init__(f"{what} [{xyz}] mm is unreachable: {reason} "
                          "(fix: move it into the arm's workspace, see docs/motion.md)")
+
+
+class ClusterError(SpectralGraspError):
+    """A distributed run failed: no cluster at the address, a task that failed after its retries,
+    or results a node wrote where the driver cannot see them."""
+
+    def __init__(self, where: str, problem: str, fix: str = ""):
+        self.where = where
+        self.problem = problem
+        self.fix = fix
+        msg = f"{where}: {problem}"
+        if fix:
+            msg += f" (fix: {fix})"
+        super().__init__(msg)
