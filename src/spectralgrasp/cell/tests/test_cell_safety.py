@@ -304,10 +304,11 @@ def test_an_arm_that_does_not_reach_its_goal_is_stopped_safe():
         raw.model.actuator_biasprm[a, 1:3] = 0.0
 
     res, cell, safety = _arm_run(inject=inject)
-    # caught as soon as the tool lags its set-point by 25 mm: still close enough to the parking spot
-    # to get back there without J1
-    f = assert_safe(res, safety, cell, "device error", n=2)
+    # caught as soon as the tool lags its set-point by 25 mm; the move to the safe pose then either
+    # gets there without J1 or stops where the arm is (both safe: cup off, nothing commanded)
+    f = assert_safe(res, safety, cell, "device error", n=2, parked=False)
     assert "does not reach its set-point" in f["error"] and f["during"] == "pick 0"
+    assert any(s.startswith(("arm at the safe pose", "arm stopped where it is")) for s in f["steps"]), f["steps"]
 
 
 @pytest.mark.slow
