@@ -298,10 +298,10 @@ def test_ik_failure_after_the_arm_moved_ends_safe():
 def test_an_arm_that_does_not_reach_its_goal_is_stopped_safe():
     import mujoco
 
-    def inject(raw, ex):  # J1's drive loses power: the joint stays where it is
+    def inject(raw, ex):  # J1's drive loses power: its torque is clamped to ~0 (the gains stay)
         a = mujoco.mj_name2id(raw.model, mujoco.mjtObj.mjOBJ_ACTUATOR, "arm/J1")
-        raw.model.actuator_gainprm[a, 0] = 0.0
-        raw.model.actuator_biasprm[a, 1:3] = 0.0
+        raw.model.actuator_forcelimited[a] = 1
+        raw.model.actuator_forcerange[a] = (-1e-3, 1e-3)
 
     res, cell, safety = _arm_run(inject=inject)
     # caught as soon as the tool lags its set-point by 25 mm; the move to the safe pose then either
