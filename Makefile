@@ -4,7 +4,7 @@
 UV_VERSION := 0.13.13
 UV := $(shell command -v uv 2>/dev/null)
 
-.PHONY: demo test test-fast setup
+.PHONY: demo test test-fast setup mutants mutation-report
 
 setup:
 ifeq ($(UV),)
@@ -21,3 +21,15 @@ test: setup
 
 test-fast: setup
 	uv run --frozen pytest -q -m "not slow"
+
+# Mutation testing (docs/mutation.md), not part of `make test`: `make mutants` runs every module in
+# pyproject's [tool.mutmut] only_mutate, `make mutants MODULE=cube/scanfile.py` one of them.
+# Writes out/mutation/report.md and report.json.
+# `make mutants MODULE=... SURVIVORS=1` re-tests only the last run's survivors (after adding tests).
+MODULE ?=
+SURVIVORS ?=
+mutants: setup
+	uv run --frozen python tools/mutation.py run $(if $(SURVIVORS),--survivors) $(MODULE)
+
+mutation-report: setup
+	uv run --frozen python tools/mutation.py report
