@@ -26,14 +26,14 @@ Binds to loopback only and stops itself after `lifetime_s`.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
-import socket
 import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from spectralgrasp.devices.line_server import LineConnection, LineServer
 
 PROTOCOL = "SGARM/1"
 N_JOINTS = 6
@@ -141,71 +141,22 @@ class _Arm:
             return self.q.copy(), self.dq.copy(), self.fault
 
 
-class _Connection:
-    def __init__(self, server: "FakeRobotController", sock: socket.socket):
-        self.server, self.sock = server, sock
-        self.streaming = False
-        self.closed = threading.Event()
-        self._send_lock = threading.Lock()
-        self._lines_sent = 0
-        self._threads = [threading.Thread(target=self._serve, daemon=True, name="fake-arm-cmd"),
-                         threading.Thread(target=self._stream, daemon=True, name="fake-arm-state")]
-        for th in self._threads:
-            th.start()
-
-    def close(self) -> None:
-        if self.closed.is_set():
-            return
-        self.closed.set()
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self.sock.close()
-        arm = self.server.arm
-        if self.server.motion_owner is self:  # watchdog: the commanding client is gone, hold
-            with arm.lock:
-                arm.setpoint = arm.q.copy()
+class _Connection(LineConnection):
+    server: "FakeRobotController"
+    _max_line_bytes = _MAX_LINE_BYTES
+    _close_at_limit = False
+    _thread_names = ("fake-arm-cmd", "fake-arm-state")
 
     def send(self, text: str) -> None:
-        with self._send_lock:
-            if self.closed.is_set():
-                return
-            limit = self.server.faults.drop_after_lines
-            if limit is not None and self._lines_sent >= limit:
-                drop = True
-            else:
-                drop = False
-                self._lines_sent += 1
-                try:
-                    self.sock.sendall((text + "\n").encode("ascii"))
-                except OSError:
-                    drop = True
-        if drop:
-            self.close()
+        self.send_lines([(text + "\n").encode("ascii")])
 
-    def _serve(self) -> None:
-        buf = b""
-        self.sock.settimeout(0.05)
-        while not self.closed.is_set():
-            try:
-                chunk = self.sock.recv(65536)
-            except socket.timeout:
-                continue
-            except OSError:
-                break
-            if not chunk:
-                break
-            buf += chunk
-            while b"\n" in buf:
-                raw, buf = buf.split(b"\n", 1)
-                reply = self.server.handle(raw.rstrip(b"\r"), self)
-                if reply is not None and not self.server.faults.mute:
-                    self.send(reply)
-            if len(buf) > _MAX_LINE_BYTES:
-                buf = b""
-                self.send("ERR 6 line too long")
-        self.close()
+    def _on_line(self, raw: bytes) -> None:
+        reply = self.server.handle(raw, self)
+        if reply is not None and not self.server.faults.mute:
+            self.send(reply)
+
+    def _on_too_long(self) -> None:
+        self.send("ERR 6 line too long")
 
     def _stream(self) -> None:
         period = 1.0 / self.server.config.state_hz
@@ -221,8 +172,11 @@ class _Connection:
             self.send(f"STATE {self.server.clock_s():.6f} {nums} {code}")
 
 
-class FakeRobotController:
+class FakeRobotController(LineServer):
     """A threaded TCP server simulating the arm's controller; use as a context manager."""
+
+    _connection_class = _Connection
+    _accept_thread_name = "fake-arm-accept"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeArmConfig = FakeArmConfig(),
                  faults: Faults = Faults(), lifetime_s: float = 300.0):
@@ -231,93 +185,36 @@ class FakeRobotController:
         self.config, self.faults = config, faults
         self.arm = _Arm(config)
         self._t_start = time.monotonic()
-        self._lifetime_s = float(lifetime_s)
-        self._listener = socket.create_server((host, port))
-        self._listener.settimeout(0.05)
-        self._stopped = threading.Event()
-        self._connections: list[_Connection] = []
-        self.motion_owner: _Connection | None = None
+        super().__init__(host, port, lifetime_s)
         self.setpoints_received = 0
-        self._threads = [threading.Thread(target=self._accept, daemon=True, name="fake-arm-accept"),
-                         threading.Thread(target=self._servo_loop, daemon=True, name="fake-arm-loop")]
-
-    @property
-    def port(self) -> int:
-        return self._listener.getsockname()[1]
-
-    def start(self) -> "FakeRobotController":
-        for th in self._threads:
-            th.start()
-        return self
-
-    def stop(self) -> None:
-        self._stopped.set()
-        for th in self._threads:
-            if th.is_alive():
-                th.join(2.0)
-        self._listener.close()
-        for c in list(self._connections):
-            c.close()
-
-    def __enter__(self) -> "FakeRobotController":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
+        self._threads.append(threading.Thread(target=self._servo_loop, daemon=True, name="fake-arm-loop"))
 
     def set_faults(self, **changes) -> None:
-        self.faults = dataclasses.replace(self.faults, **changes)
+        super().set_faults(**changes)
         if self.faults.spurious_fault:
             self.arm.set_fault(f"{self.faults.spurious_fault} injected drive fault")
 
-    def drop_connections(self) -> None:
-        for c in list(self._connections):
-            c.close()
-
     def clock_s(self) -> float:
         return time.monotonic() - self._t_start
-
-    def wait(self) -> None:
-        while not self._stopped.wait(0.2):
-            pass
 
     def _servo_loop(self) -> None:
         dt = 1.0 / self.config.loop_hz
         while not self._stopped.wait(dt):
             self.arm.step(dt, self.faults.stall_joint)
 
-    def _accept(self) -> None:
-        deadline = time.monotonic() + self._lifetime_s
-        while not self._stopped.is_set() and time.monotonic() < deadline:
-            try:
-                sock, _ = self._listener.accept()
-            except socket.timeout:
-                continue
-            except OSError:
-                break
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._connections = [c for c in self._connections if not c.closed.is_set()] + [_Connection(self, sock)]
-        self._stopped.set()
-        self._listener.close()
-        for c in list(self._connections):
-            c.close()
+    def _motion_owner_lost(self) -> None:  # watchdog: the commanding client is gone, hold
+        with self.arm.lock:
+            self.arm.setpoint = self.arm.q.copy()
 
     def handle(self, raw: bytes, conn: _Connection) -> str | None:
         """One line -> its reply (None: SET, which is streamed without a reply)."""
-        try:
-            words = raw.decode("ascii").split()
-        except UnicodeDecodeError:
-            return "ERR 1 command is not ASCII"
-        if not words:
-            return "ERR 1 empty command"
-        verb, args = words[0].upper(), words[1:]
-        cfg = self.config
         nargs = {"PING": 0, "INFO": 0, "LIMITS": 0, "STREAM": 1, "SET": N_JOINTS, "ESTOP": 0, "RESET": 0,
                  "FAULT": 0}
-        if verb not in nargs:
-            return f"ERR 1 unknown command {verb[:32]}"
-        if len(args) != nargs[verb]:
-            return f"ERR 2 {verb} takes {nargs[verb]} argument(s), got {len(args)}"
+        parsed = self._parse_command(raw, nargs)
+        if isinstance(parsed, str):
+            return parsed
+        verb, args = parsed
+        cfg = self.config
         if verb == "PING":
             return f"OK PONG {PROTOCOL} {N_JOINTS}"
         if verb == "INFO":
@@ -326,11 +223,7 @@ class FakeRobotController:
             nums = (*cfg.q_min_rad, *cfg.q_max_rad, *cfg.v_max_rad_s)
             return "OK LIMITS " + " ".join(f"{v:.9f}" for v in nums)
         if verb == "STREAM":
-            mode = args[0].upper()
-            if mode not in ("ON", "OFF"):
-                return f"ERR 2 STREAM takes ON or OFF, got {args[0][:16]}"
-            conn.streaming = mode == "ON"
-            return f"OK STREAM {mode} {cfg.state_hz:g}"
+            return self._stream_command(conn, args[0], cfg.state_hz)
         if verb == "ESTOP":
             self.arm.set_fault("ESTOP software e-stop")
             return "OK ESTOP"
@@ -344,12 +237,10 @@ class FakeRobotController:
         if verb == "FAULT":
             fault = self.arm.snapshot()[2]
             return f"OK FAULT {fault}" if fault else "OK FAULT 0"
-        try:  # SET
-            sp = np.array([float(a) for a in args])
-        except ValueError:
-            return f"ERR 3 not a number: {' '.join(args)[:40]}"
-        if not np.all(np.isfinite(sp)):
-            return "ERR 3 numbers must be finite"
+        nums = self._parse_numbers(args)  # SET
+        if isinstance(nums, str):
+            return nums
+        sp = np.array(nums)
         self.motion_owner = conn
         self.setpoints_received += 1
         self.arm.command(sp)

@@ -32,9 +32,7 @@ The server binds to loopback only, picks a free port by default, and stops itsel
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
-import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -42,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spectralgrasp.cube.geometry import PrismGeometry
+from spectralgrasp.devices.line_server import LineConnection, LineServer
 
 PROTOCOL = "SGSERVO/1"
 _LOOPBACK = ("127.0.0.1", "::1", "localhost")
@@ -163,77 +162,19 @@ class _Motor:
         return theta
 
 
-class _Connection:
+class _Connection(LineConnection):
     """One client: a command thread and an encoder-stream thread writing to one socket."""
 
-    def __init__(self, server: "FakeServoServer", sock: socket.socket):
-        self.server = server
-        self.sock = sock
-        self.streaming = False
-        self.closed = threading.Event()
-        self._send_lock = threading.Lock()
-        self._lines_sent = 0
-        self._threads = [threading.Thread(target=self._serve_commands, daemon=True, name="fake-servo-cmd"),
-                         threading.Thread(target=self._stream, daemon=True, name="fake-servo-enc")]
-        for th in self._threads:
-            th.start()
+    server: "FakeServoServer"
+    _recv_bytes = 4096
+    _max_line_bytes = _MAX_LINE_BYTES
+    _thread_names = ("fake-servo-cmd", "fake-servo-enc")
 
-    def close(self) -> None:
-        if self.closed.is_set():
-            return
-        self.closed.set()
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self.sock.close()
-        if self.server.motion_owner is self:  # watchdog: the commanding client is gone, so stop
-            self.server.motor.stop()
+    def _on_line(self, raw: bytes) -> None:
+        self._reply(self.server.handle(raw, self))
 
-    def join(self, timeout_s: float) -> None:
-        for th in self._threads:
-            if th is not threading.current_thread():
-                th.join(timeout_s)
-
-    def send_lines(self, lines: list[bytes]) -> None:
-        """Send whole lines; honour the drop fault by closing after the allowed count."""
-        with self._send_lock:
-            if self.closed.is_set():
-                return
-            limit = self.server.faults.drop_after_lines
-            drop = False
-            if limit is not None and self._lines_sent + len(lines) >= limit:
-                lines = lines[: max(0, limit - self._lines_sent)]
-                drop = True
-            self._lines_sent += len(lines)
-            try:
-                if lines:
-                    self.sock.sendall(b"".join(lines))
-            except OSError:
-                drop = True
-        if drop:
-            self.close()
-
-    def _serve_commands(self) -> None:
-        buf = b""
-        self.sock.settimeout(0.05)
-        while not self.closed.is_set():
-            try:
-                chunk = self.sock.recv(4096)
-            except socket.timeout:
-                continue
-            except OSError:
-                break
-            if not chunk:
-                break
-            buf += chunk
-            while b"\n" in buf:
-                raw, buf = buf.split(b"\n", 1)
-                self._reply(self.server.handle(raw.rstrip(b"\r"), self))
-            if len(buf) > _MAX_LINE_BYTES:
-                buf = b""
-                self._reply("ERR 6 line too long")
-        self.close()
+    def _on_too_long(self) -> None:
+        self._reply("ERR 6 line too long")
 
     def _reply(self, text: str) -> None:
         faults = self.server.faults
@@ -260,8 +201,11 @@ class _Connection:
             self.send_lines(lines)
 
 
-class FakeServoServer:
+class FakeServoServer(LineServer):
     """A threaded TCP server simulating the servo controller; use as a context manager."""
+
+    _connection_class = _Connection
+    _accept_thread_name = "fake-servo-accept"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeServoConfig = FakeServoConfig(),
                  faults: Faults = Faults(), lifetime_s: float = 300.0):
@@ -271,60 +215,7 @@ class FakeServoServer:
         self.faults = faults
         self._t_start = time.monotonic()
         self.motor = _Motor(config, self.clock_s)
-        self._lifetime_s = float(lifetime_s)
-        self._listener = socket.create_server((host, port))
-        self._listener.settimeout(0.05)
-        self._stopped = threading.Event()
-        self._connections: list[_Connection] = []
-        self.motion_owner: _Connection | None = None  # the client whose command the motor follows
-        self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._accept, daemon=True, name="fake-servo-accept")
-
-    # --- lifecycle -------------------------------------------------------------------------------
-    @property
-    def address(self) -> tuple[str, int]:
-        host, port = self._listener.getsockname()[:2]
-        return host, port
-
-    @property
-    def port(self) -> int:
-        return self.address[1]
-
-    def start(self) -> "FakeServoServer":
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stopped.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(2.0)
-        self._listener.close()
-        with self._lock:
-            conns = list(self._connections)
-        for c in conns:
-            c.close()
-        for c in conns:
-            c.join(2.0)
-
-    def wait(self) -> None:
-        """Block until stopped (or the lifetime ends)."""
-        while not self._stopped.wait(0.2):
-            pass
-
-    def __enter__(self) -> "FakeServoServer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def set_faults(self, **changes) -> None:
-        self.faults = dataclasses.replace(self.faults, **changes)
-
-    def drop_connections(self) -> None:
-        with self._lock:
-            conns = list(self._connections)
-        for c in conns:
-            c.close()
+        super().__init__(host, port, lifetime_s)
 
     # --- the simulated controller ----------------------------------------------------------------
     def clock_s(self) -> float:
@@ -335,45 +226,17 @@ class FakeServoServer:
         """The shaft's true angle at controller time t_s (no encoder noise): ground truth for tests."""
         return self.motor.true_state(t_s)[1]
 
-    def _accept(self) -> None:
-        deadline = time.monotonic() + self._lifetime_s
-        while not self._stopped.is_set():
-            if time.monotonic() > deadline:
-                self._stopped.set()
-                break
-            try:
-                sock, _ = self._listener.accept()
-            except socket.timeout:
-                continue
-            except OSError:
-                break
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            with self._lock:
-                self._connections = [c for c in self._connections if not c.closed.is_set()]
-                self._connections.append(_Connection(self, sock))
-        # Lifetime over (or stopped): close everything from here too, the listener first so that
-        # new clients are refused rather than left waiting in the backlog.
-        self._listener.close()
-        with self._lock:
-            conns = list(self._connections)
-        for c in conns:
-            c.close()
+    def _motion_owner_lost(self) -> None:  # watchdog: the commanding client is gone, so stop
+        self.motor.stop()
 
     def handle(self, raw: bytes, conn: _Connection) -> str:
         """One command line -> one reply line (without the newline)."""
-        try:
-            words = raw.decode("ascii").split()
-        except UnicodeDecodeError:
-            return "ERR 1 command is not ASCII"
-        if not words:
-            return "ERR 1 empty command"
-        verb, args = words[0].upper(), words[1:]
-        cfg = self.config
         nargs = {"PING": 0, "TIME": 0, "STATUS": 0, "STOP": 0, "MOVE": 1, "SWEEP": 2, "STREAM": 1}
-        if verb not in nargs:
-            return f"ERR 1 unknown command {verb[:32]}"
-        if len(args) != nargs[verb]:
-            return f"ERR 2 {verb} takes {nargs[verb]} argument(s), got {len(args)}"
+        parsed = self._parse_command(raw, nargs)
+        if isinstance(parsed, str):
+            return parsed
+        verb, args = parsed
+        cfg = self.config
         if verb == "PING":
             return f"OK PONG {PROTOCOL}"
         if verb == "TIME":
@@ -387,17 +250,10 @@ class FakeServoServer:
             self.motor.stop()
             return "OK STOP"
         if verb == "STREAM":
-            mode = args[0].upper()
-            if mode not in ("ON", "OFF"):
-                return f"ERR 2 STREAM takes ON or OFF, got {args[0][:16]}"
-            conn.streaming = mode == "ON"
-            return f"OK STREAM {mode} {cfg.stream_rate_hz:g}"
-        try:
-            nums = [float(a) for a in args]
-        except ValueError:
-            return f"ERR 3 not a number: {' '.join(args)[:40]}"
-        if not all(math.isfinite(x) for x in nums):
-            return "ERR 3 numbers must be finite"
+            return self._stream_command(conn, args[0], cfg.stream_rate_hz)
+        nums = self._parse_numbers(args)
+        if isinstance(nums, str):
+            return nums
         target = nums[0]
         if not cfg.theta_min_rad <= target <= cfg.theta_max_rad:
             return (f"ERR 4 theta {target:.6f} rad outside the limits "

@@ -38,14 +38,13 @@ the goal in time (a blocked joint, a fault).
 from __future__ import annotations
 
 import math
-import queue
-import socket
 import threading
 import time
 
 import numpy as np
 
 from spectralgrasp.cell.robot import RobotAction, RobotObservation
+from spectralgrasp.devices.line_client import LineClient
 from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 
 PROTOCOL = "SGARM/1"
@@ -54,8 +53,10 @@ _MAX_LINE_BYTES = 512
 _STATE_FIELDS = 1 + N_JOINTS * 2 + 3 + 1
 
 
-class TcpRobot:
+class TcpRobot(LineClient):
     """Robot over SGARM/1 on TCP. Thread-safe; use as a context manager."""
+
+    _protocol, _max_line_bytes, _reader_name = PROTOCOL, _MAX_LINE_BYTES, "robot-tcp-reader"
 
     joint_names: tuple[str, ...] = tuple(f"J{i + 1}" for i in range(N_JOINTS))
 
@@ -65,22 +66,14 @@ class TcpRobot:
             raise FieldError("TcpRobot", "port", f"{port!r} is not a TCP port", "pass an int in 1..65535")
         if not timeout_s > 0 or not state_timeout_s > 0:
             raise FieldError("TcpRobot", "timeout_s", "timeouts must be > 0", "e.g. timeout_s=0.5")
-        self.host, self.port = host, port
-        self.timeout_s, self.state_timeout_s = float(timeout_s), float(state_timeout_s)
+        self._init_link(host, port, timeout_s, f"robot {host}:{port}", threading.Lock())
+        self.state_timeout_s = float(state_timeout_s)
         self.goal_tol_rad = float(goal_tol_rad)
-        self.device = f"robot {host}:{port}"
         self.model = self.firmware = ""
         self.stream_rate_hz = 100.0
         self.q_min_rad = self.q_max_rad = self.v_max_rad_s = np.zeros(N_JOINTS)
-        self._sock: socket.socket | None = None
-        self._reader: threading.Thread | None = None
-        self._replies: queue.Queue = queue.Queue()
-        self._cmd_lock = threading.Lock()
-        self._state_lock = threading.Lock()
         self._state: RobotObservation | None = None
         self._state_time = -math.inf
-        self._fault: tuple[type[DeviceError], str, str] | None = None
-        self._closing = False
 
     # --- connection ------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -88,21 +81,7 @@ class TcpRobot:
         self.disconnect()
         fix = (f"check that the arm's controller runs the SGARM/1 bridge and listens on {self.host}:{self.port} "
                "(for a test: uv run python -m spectralgrasp.devices.fake_robot_controller --port 0)")
-        try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        except ConnectionRefusedError:
-            raise DeviceError(self.device, "connection refused", fix) from None
-        except socket.timeout:
-            raise DeviceTimeout(self.device, f"no TCP connection within {self.timeout_s} s", fix) from None
-        except OSError as e:
-            raise DeviceError(self.device, f"cannot connect: {e}", fix) from None
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.settimeout(None)
-        with self._state_lock:
-            self._sock, self._fault, self._closing, self._state = sock, None, False, None
-        self._replies = queue.Queue()
-        self._reader = threading.Thread(target=self._read_loop, args=(sock,), daemon=True, name="robot-tcp-reader")
-        self._reader.start()
+        self._open_link(fix)
         try:
             words = self._command("PING")
             if words[2:] != [PROTOCOL, str(N_JOINTS)]:
@@ -122,33 +101,12 @@ class TcpRobot:
             self.disconnect()
             raise
 
-    def disconnect(self) -> None:
-        with self._state_lock:
-            sock, self._sock = self._sock, None
-            self._closing = True
-        if sock is not None:
-            try:
-                sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            sock.close()
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(2.0)
-        self._reader = None
-
-    def __enter__(self) -> "TcpRobot":
-        self.connect()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.disconnect()
-
     # --- Robot -----------------------------------------------------------------------------------
     def get_observation(self) -> RobotObservation:
         """The newest state; DeviceTimeout if none arrived within state_timeout_s."""
         deadline = time.monotonic() + self.state_timeout_s
         while True:
-            self._raise_link_fault()
+            self._raise_fault()
             with self._state_lock:
                 state, age = self._state, time.monotonic() - self._state_time
             if state is not None and age <= self.state_timeout_s:
@@ -238,44 +196,12 @@ class TcpRobot:
             raise DeviceError(self.device, f"controller stopped the arm: {reason}",
                               "fix the cause, then reset() (an ESTOP needs the operator)")
 
-    def _send(self, line: str) -> None:
-        with self._cmd_lock:
-            self._raise_link_fault()
-            sock = self._sock
-            if sock is None:
-                raise DeviceError(self.device, f"not connected ({line.split()[0]})", "call connect() first")
-            try:
-                sock.sendall((line + "\n").encode("ascii"))
-            except OSError as e:
-                self._fail(f"sending {line.split()[0]} failed: {e}", "check the connection, then connect() again")
+    def _reset_stream_state(self) -> None:
+        self._state = None
 
-    def _command(self, line: str) -> list[str]:
-        verb = line.split()[0]
-        with self._cmd_lock:
-            self._raise_link_fault()
-            sock = self._sock
-            if sock is None:
-                raise DeviceError(self.device, f"not connected (command {verb})", "call connect() first")
-            try:
-                sock.sendall((line + "\n").encode("ascii"))
-            except OSError as e:
-                self._fail(f"sending {verb} failed: {e}", "check the connection, then connect() again")
-            try:
-                reply = self._replies.get(timeout=self.timeout_s)
-            except queue.Empty:
-                self._set_link_fault(DeviceError, f"link out of sync after {verb} timed out", "call connect() again")
-                raise DeviceTimeout(self.device, f"no reply to {verb} within {self.timeout_s} s",
-                                    "check that the controller is running; raise timeout_s if it is slow") from None
-            if reply is None:
-                self._raise_link_fault()
-            words = reply.split()
-            if words[0] == "ERR":
-                raise DeviceError(self.device, f"controller refused {line!r}: {reply}",
-                                  "see the ERR codes in devices/robot_tcp.py")
-            want = "PONG" if verb == "PING" else verb
-            if len(words) < 2 or words[0] != "OK" or words[1] != want:
-                self._fail(f"reply {reply!r} does not answer {verb}", "the link is out of sync: connect() again")
-            return words
+    def _refused(self, line: str, reply: str, words: list[str]) -> DeviceError:
+        return DeviceError(self.device, f"controller refused {line!r}: {reply}",
+                           "see the ERR codes in devices/robot_tcp.py")
 
     def _numbers(self, words: list[str], n: int, what: str) -> np.ndarray:
         try:
@@ -283,56 +209,12 @@ class TcpRobot:
         except ValueError:
             x = None
         if x is None or not np.all(np.isfinite(x)):
-            self._fail(f"malformed {what} reply {' '.join(words)!r}", "check that the controller speaks SGARM/1")
+            self._fail(DeviceError, f"malformed {what} reply {' '.join(words)!r}",
+                       "check that the controller speaks SGARM/1")
         return x
 
-    def _set_link_fault(self, kind: type[DeviceError], problem: str, fix: str) -> None:
-        with self._state_lock:
-            if self._fault is None:
-                self._fault = (kind, problem, fix)
-        self._replies.put(None)
-
-    def _fail(self, problem: str, fix: str) -> None:
-        self._set_link_fault(DeviceError, problem, fix)
-        self._raise_link_fault()
-
-    def _raise_link_fault(self) -> None:
-        with self._state_lock:
-            fault = self._fault
-        if fault is not None:
-            kind, problem, fix = fault
-            raise kind(self.device, problem, fix)
-
-    def _read_loop(self, sock: socket.socket) -> None:
-        buf = b""
-        while True:
-            try:
-                chunk = sock.recv(65536)
-            except OSError:
-                chunk = b""
-            if not chunk:
-                with self._state_lock:
-                    closing = self._closing or self._sock is not sock
-                if not closing:
-                    self._set_link_fault(DeviceError, "connection closed by the controller",
-                                         "check the cable and the controller, then connect() again")
-                return
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for raw in lines:
-                if not self._dispatch(raw.rstrip(b"\r")):
-                    return
-            if len(buf) > _MAX_LINE_BYTES:
-                self._set_link_fault(DeviceError, f"line longer than {_MAX_LINE_BYTES} bytes",
-                                     "the peer does not speak SGARM/1: check the port")
-                return
-
-    def _dispatch(self, raw: bytes) -> bool:
-        try:
-            line = raw.decode("ascii")
-        except UnicodeDecodeError:
-            line = None
-        if line is not None and line.startswith("STATE "):
+    def _on_push(self, line: str) -> bool:
+        if line.startswith("STATE "):
             parts = line.split()
             try:
                 nums = np.array([float(p) for p in parts[1:_STATE_FIELDS]])
@@ -348,9 +230,4 @@ class TcpRobot:
                 with self._state_lock:
                     self._state, self._state_time = obs, time.monotonic()
                 return True
-        elif line is not None and (line.startswith("OK ") or line.startswith("ERR ")):
-            self._replies.put(line)
-            return True
-        self._set_link_fault(DeviceError, f"malformed line from the controller: {raw[:80]!r}",
-                             "the peer does not speak SGARM/1: check the port and the firmware")
         return False

@@ -57,11 +57,10 @@ from __future__ import annotations
 
 import collections
 import math
-import queue
-import socket
 import threading
 import time
 
+from spectralgrasp.devices.line_client import LineClient
 from spectralgrasp.devices.protocols import EncoderSample
 from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 
@@ -69,7 +68,7 @@ PROTOCOL = "SGSERVO/1"
 _MAX_LINE_BYTES = 256
 
 
-class TcpScanServo:
+class TcpScanServo(LineClient):
     """ScanServo over SGSERVO/1 on TCP. Thread-safe; use as a context manager.
 
     timeout_s: how long one command may wait for its reply (and the connect timeout).
@@ -79,6 +78,9 @@ class TcpScanServo:
       old); record_sweep calls it once per frame, and a round trip per frame is wasted at 1 kHz.
     """
 
+    _protocol, _max_line_bytes, _reader_name = PROTOCOL, _MAX_LINE_BYTES, "servo-tcp-reader"
+    _bare_replies = ("OK", "ERR")
+
     def __init__(self, host: str, port: int, timeout_s: float = 1.0, *, poll_interval_s: float = 0.005,
                  in_position_tol_rad: float = math.radians(0.02), status_max_age_s: float = 0.002,
                  max_buffered_samples: int = 600_000):
@@ -86,21 +88,13 @@ class TcpScanServo:
             raise FieldError("TcpScanServo", "port", f"{port!r} is not a TCP port", "pass an int in 1..65535")
         if not timeout_s > 0:
             raise FieldError("TcpScanServo", "timeout_s", f"{timeout_s!r} must be > 0", "pass e.g. 1.0")
-        self.host, self.port = host, port
-        self.timeout_s = float(timeout_s)
+        # one command in flight; RLock: move_to polls STATUS inside it
+        self._init_link(host, port, timeout_s, f"servo {host}:{port}", threading.RLock())
         self.poll_interval_s = float(poll_interval_s)
         self.in_position_tol_rad = float(in_position_tol_rad)
         self.status_max_age_s = float(status_max_age_s)
-        self.device = f"servo {host}:{port}"
-        self._sock: socket.socket | None = None
-        self._reader: threading.Thread | None = None
-        self._replies: queue.Queue = queue.Queue()
-        self._cmd_lock = threading.RLock()  # one command in flight; RLock: move_to polls STATUS inside it
-        self._state_lock = threading.Lock()
         self._samples: collections.deque[EncoderSample] = collections.deque(maxlen=max_buffered_samples)
         self.dropped_samples = 0  # samples lost because nobody drained the buffer
-        self._fault: tuple[type[DeviceError], str, str] | None = None
-        self._closing = False
         self._moving = False
         self._status_time = -math.inf
         self.stream_rate_hz: float | None = None
@@ -112,22 +106,7 @@ class TcpScanServo:
         self.disconnect()
         fix = (f"check that the controller is powered, on the network and listening on {self.host}:{self.port} "
                "(for a test: uv run python -m spectralgrasp.devices.fake_servo_server --port 0)")
-        try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
-        except ConnectionRefusedError:
-            raise DeviceError(self.device, "connection refused", fix) from None
-        except socket.timeout:
-            raise DeviceTimeout(self.device, f"no TCP connection within {self.timeout_s} s", fix) from None
-        except OSError as e:
-            raise DeviceError(self.device, f"cannot connect: {e}", fix) from None
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # small commands, answer fast
-        sock.settimeout(None)  # the reader blocks; disconnect() wakes it by shutting the socket
-        with self._state_lock:
-            self._sock, self._fault, self._closing = sock, None, False
-            self._samples.clear()
-        self._replies = queue.Queue()
-        self._reader = threading.Thread(target=self._read_loop, args=(sock,), daemon=True, name="servo-tcp-reader")
-        self._reader.start()
+        self._open_link(fix)
         try:
             words = self._command("PING")
             if words[1:] != ["PONG", PROTOCOL]:
@@ -137,27 +116,6 @@ class TcpScanServo:
         except BaseException:
             self.disconnect()
             raise
-
-    def disconnect(self) -> None:
-        with self._state_lock:
-            sock, self._sock = self._sock, None
-            self._closing = True
-        if sock is not None:
-            try:
-                sock.shutdown(socket.SHUT_RDWR)
-            except OSError:
-                pass
-            sock.close()
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(2.0)
-        self._reader = None
-
-    def __enter__(self) -> "TcpScanServo":
-        self.connect()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.disconnect()
 
     # --- ScanServo -------------------------------------------------------------------------------
     def move_to(self, theta_rad: float, timeout_s: float = 10.0) -> None:
@@ -253,37 +211,14 @@ class TcpScanServo:
             self._moving, self._status_time = moving, time.monotonic()
         return moving, sample
 
-    def _command(self, line: str) -> list[str]:
-        """Send one command, wait for its reply; returns the reply's words (starting 'OK', VERB)."""
-        verb = line.split()[0]
-        with self._cmd_lock:
-            self._raise_fault()
-            sock = self._sock
-            if sock is None:
-                raise DeviceError(self.device, f"not connected (command {verb})", "call connect() first")
-            try:
-                sock.sendall((line + "\n").encode("ascii"))
-            except OSError as e:
-                self._fail(DeviceError, f"sending {verb} failed: {e}", "check the connection, then connect() again")
-            try:
-                reply = self._replies.get(timeout=self.timeout_s)
-            except queue.Empty:
-                # A late reply would be read as the next command's answer: the link is unusable now.
-                self._set_fault(DeviceError, f"link out of sync after {verb} timed out", "call connect() again")
-                raise DeviceTimeout(self.device, f"no reply to {verb} within {self.timeout_s} s",
-                                    "check that the controller is running; raise timeout_s if it is slow") from None
-            if reply is None:  # the reader hit a fault
-                self._raise_fault()
-            words = reply.split()
-            if words[0] == "ERR":
-                code = words[1] if len(words) > 1 else "?"
-                text = " ".join(words[2:])
-                raise DeviceError(self.device, f"controller refused {line!r}: ERR {code} {text}",
-                                  "see the ERR code table in devices/servo_tcp.py")
-            if len(words) < 2 or words[0] != "OK" or words[1] != (verb if verb != "PING" else "PONG"):
-                self._fail(DeviceError, f"reply {reply!r} does not answer {verb}",
-                           "the link is out of sync: connect() again")
-            return words
+    def _reset_stream_state(self) -> None:
+        self._samples.clear()
+
+    def _refused(self, line: str, reply: str, words: list[str]) -> DeviceError:
+        code = words[1] if len(words) > 1 else "?"
+        text = " ".join(words[2:])
+        return DeviceError(self.device, f"controller refused {line!r}: ERR {code} {text}",
+                           "see the ERR code table in devices/servo_tcp.py")
 
     def _number(self, words: list[str], i: int, what: str) -> float:
         try:
@@ -306,55 +241,15 @@ class TcpScanServo:
                              "pass a finite float")
         return v
 
-    def _set_fault(self, kind: type[DeviceError], problem: str, fix: str) -> None:
-        with self._state_lock:
-            if self._fault is None:
-                self._fault = (kind, problem, fix)
-        self._replies.put(None)  # wake a waiting command
+    def _closed_detail(self) -> str:
+        return " during a motion" if self._moving else ""
 
-    def _fail(self, kind: type[DeviceError], problem: str, fix: str) -> None:
-        self._set_fault(kind, problem, fix)
-        self._raise_fault()
+    def _too_long_problem(self, buf: bytes) -> str:
+        return f"line longer than {_MAX_LINE_BYTES} bytes: {buf[:60]!r}..."
 
-    def _raise_fault(self) -> None:
-        with self._state_lock:
-            fault = self._fault
-        if fault is not None:
-            kind, problem, fix = fault
-            raise kind(self.device, problem, fix)
-
-    def _read_loop(self, sock: socket.socket) -> None:
-        buf = b""
-        while True:
-            try:
-                chunk = sock.recv(65536)
-            except OSError:
-                chunk = b""
-            if not chunk:
-                with self._state_lock:
-                    closing, moving = self._closing or self._sock is not sock, self._moving
-                if not closing:
-                    during = " during a motion" if moving else ""
-                    self._set_fault(DeviceError, f"connection closed by the controller{during}",
-                                    "check the cable and the controller, then connect() again")
-                return
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for raw in lines:
-                if not self._dispatch(raw.rstrip(b"\r")):
-                    return
-            if len(buf) > _MAX_LINE_BYTES:
-                self._set_fault(DeviceError, f"line longer than {_MAX_LINE_BYTES} bytes: {buf[:60]!r}...",
-                                "the peer does not speak SGSERVO/1: check the port")
-                return
-
-    def _dispatch(self, raw: bytes) -> bool:
-        """Route one line; False (after setting the fault) if it is not SGSERVO/1."""
-        try:
-            line = raw.decode("ascii")
-        except UnicodeDecodeError:
-            line = None
-        if line is not None and line.startswith("ENC "):
+    def _on_push(self, line: str) -> bool:
+        """One ENC line into the sample buffer; False if it is malformed."""
+        if line.startswith("ENC "):
             parts = line.split()
             try:
                 t, theta = float(parts[1]), float(parts[2])
@@ -367,9 +262,4 @@ class TcpScanServo:
                         self.dropped_samples += 1
                     self._samples.append(EncoderSample(angle_rad=theta, timestamp_s=t))
                 return True
-        elif line is not None and (line.startswith("OK ") or line.startswith("ERR ") or line in ("OK", "ERR")):
-            self._replies.put(line)
-            return True
-        self._set_fault(DeviceError, f"malformed line from the controller: {raw[:80]!r}",
-                        "the peer does not speak SGSERVO/1: check the port and the firmware")
         return False
