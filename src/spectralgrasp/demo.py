@@ -131,7 +131,7 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         if "objects" not in first:
             last = getattr(perceiver, "last", None)
             if last is not None:
-                first["objects"], first["decision"] = last.objects, last.decision
+                first["objects"], first["decision"], first["perception"] = last.objects, last.decision, last
         r = info["pick"]
         console.print(f"  pick {r.cycle + 1}: {r.label or '-'} -> {r.bin_name or '-'} {r.reason}")
 
@@ -151,6 +151,13 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
                   perception_name=pname, executor_name=ex.name, pseudo_rgb=pseudo_rgb(view), grid_mm=(view.x_mm, view.y_mm), objects=objects,
                   decision=decision, renders=renders, timings_s=dict(timings),
                   notes=[f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM." if scan is not None else ""])
+    if "perception" in first:  # what `spectralgrasp perceive` writes, for the first scan of the table
+        from spectralgrasp.cube.cubefile import save_png
+        from spectralgrasp.perception.pipeline import overlay, to_json
+
+        written["objects"], written["perception overlay"] = out / "objects.json", out / "perception.png"
+        write_json(written["objects"], to_json(first["perception"], source="first scan of the demo"))
+        save_png(written["perception overlay"], overlay(first["perception"], pseudo_rgb(view)))
     written["report"] = step("write the HTML report", lambda: write_report(out / "report", run))
     if rerun is not None:
         written["rerun recording"] = step("write the rerun recording", lambda: write_rerun(Path(rerun), run))

@@ -97,6 +97,11 @@ def test_demo_quick_writes_what_it_says(tmp_path):
         assert name in out
     summary = json.loads((tmp_path / "demo" / "summary.json").read_text())
     assert summary["valid_fraction"] > 0.9
+    # what `perceive` writes, for the demo's first scan: every piece seen, each with its pose
+    objects = json.loads((tmp_path / "demo" / "objects.json").read_text())
+    assert objects["format"] == "spectralgrasp.objects" and len(objects["objects"]) >= 1
+    assert all(len(o["centroid_mm"]) == 2 for o in objects["objects"])
+    assert (tmp_path / "demo" / "perception.png").exists() and "objects.json" in out
 
 
 @pytest.mark.slow
