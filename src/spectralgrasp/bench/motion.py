@@ -65,6 +65,5 @@ def lqt_pick_trajectory(runs: int = 20) -> dict[str, Any]:
         plan_pick_median_s=plan_t["median_s"],
         pick_duration_s=traj.duration_s,
         max_waypoint_error_mm=float(path.waypoint_error_mm(points).max()),
-        note="machine shared with other jobs while measured; rerun on a quiet machine",
     )
     return result
