@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.world.scenes import points_in_polygon
+
 
 @dataclass(frozen=True)
 class CupParams:
@@ -72,16 +74,6 @@ def _disc_points(radius_mm: float, n_rings: int) -> np.ndarray:
     out = np.concatenate(pts)
     out.setflags(write=False)
     return out
-
-
-def _points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    x, y = pts[:, 0:1], pts[:, 1:2]
-    xa, ya = poly[:, 0], poly[:, 1]
-    xb, yb = np.roll(xa, -1), np.roll(ya, -1)
-    crosses = (ya > y) != (yb > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xi = xa + (y - ya) * (xb - xa) / (yb - ya)
-    return np.count_nonzero(crosses & (x < xi), axis=1) % 2 == 1
 
 
 @dataclass(frozen=True)
@@ -135,7 +127,7 @@ def cup_forces(params: CupParams, face_mm: np.ndarray, plates: list[PlateState],
         dz = -(nrm[0] * (pts[:, 0] - pl.centre_mm[0]) + nrm[1] * (pts[:, 1] - pl.centre_mm[1])) / nrm[2]
         world = np.column_stack([pts, pl.centre_mm[2] + dz])
         local = (world - pl.centre_mm) @ pl.rotation
-        inside = _points_in_polygon(local[:, :2], pl.polygon_mm)
+        inside = points_in_polygon(local[:, :2], pl.polygon_mm)
         if not inside.any():
             continue
         top = world[:, 2] + pl.half_thickness_mm / abs(nrm[2])

@@ -209,7 +209,7 @@ def _clip_halfplane(poly: np.ndarray, q: np.ndarray, n: np.ndarray) -> np.ndarra
     return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
-def _points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+def points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Even-odd ray casting, vectorised over points."""
     x, y = pts[:, 0:1], pts[:, 1:2]
     xa, ya = poly[:, 0], poly[:, 1]
@@ -252,7 +252,7 @@ def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
     """Edge-to-edge distance between two simple polygons; 0 if they overlap or touch."""
     if p.shape[0] < 3 or q.shape[0] < 3:
         return math.inf
-    if _points_in_polygon(p, q).any() or _points_in_polygon(q, p).any() or _segments_cross(p, q):
+    if points_in_polygon(p, q).any() or points_in_polygon(q, p).any() or _segments_cross(p, q):
         return 0.0
     # For disjoint polygons the least distance is reached at a vertex of one of them.
     return float(min(_point_segment_distance(p, q).min(), _point_segment_distance(q, p).min()))
