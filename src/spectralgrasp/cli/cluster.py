@@ -14,7 +14,8 @@ from spectralgrasp.errors import SpectralGraspError
 
 
 def dataset_make_ray(out: Path, scenes: int, seed: int, layout: str, difficulty: str, quick: bool,
-                     compression: Optional[str], address: str) -> None:
+                     compression: Optional[str], address: str, samples_per_class=(6, 2, 3),
+                     rgb: bool = True) -> None:
     """`dataset make --ray ADDRESS|auto`: the scenes as Ray tasks, with a progress bar."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -30,7 +31,8 @@ def dataset_make_ray(out: Path, scenes: int, seed: int, layout: str, difficulty:
 
         try:
             manifest = make_dataset_ray(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty,
-                                        quick=quick, compression=compression, address=address, progress=progress)
+                                        quick=quick, compression=compression, address=address, progress=progress,
+                                        samples_per_class=samples_per_class, rgb=rgb)
         except (SpectralGraspError, ValueError) as e:
             _fail(e)
     dt = time.perf_counter() - t0

@@ -15,7 +15,7 @@ from typing import Optional
 import typer
 
 from spectralgrasp.cli.common import _fail, app, calibrate_app, console, dataset_app, experiment_app
-from spectralgrasp.errors import SpectralGraspError
+from spectralgrasp.errors import FieldError, SpectralGraspError
 
 # Command modules of the later stages; each registers its commands when imported.
 _COMMAND_MODULES = (
@@ -224,6 +224,19 @@ def bench(
         write_json(json_path, result)
 
 
+def _samples_per_class(text: str) -> tuple[int, int, int]:
+    """'24,7,7' -> (24, 7, 7); anything else is a clear error naming the option."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        counts = tuple(int(p) for p in parts)
+    except ValueError:
+        counts = ()
+    if len(counts) != 3 or min(counts) < 0 or counts[0] < 1:
+        _fail(FieldError("dataset make", "--samples-per-class", f"expected TRAIN,VALIDATION,TEST counts, got {text!r}",
+                         "three integers, at least one training sample, e.g. 6,2,3"))
+    return counts  # type: ignore[return-value]
+
+
 @dataset_app.command("make")
 def dataset_make(
     out: Path = typer.Option(..., "--out", help="Dataset folder to create."),
@@ -233,20 +246,27 @@ def dataset_make(
     difficulty: str = typer.Option("realistic", help="Material variability preset."),
     quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
     compression: Optional[str] = typer.Option(None, help="HDF5 compression of the cubes (e.g. gzip, lzf)."),
+    samples_per_class: str = typer.Option(
+        "6,2,3", "--samples-per-class", metavar="TRAIN,VALIDATION,TEST",
+        help="Physical samples of every (fibre, dye) class in each split (more training samples: a model "
+             "that generalises better to new cloth)."),
+    rgb: bool = typer.Option(True, help="Also render the RGB camera's picture of every scene."),
     ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS|auto",
                                       help="One Ray task per scene on this cluster (docs/cluster.md)."),
 ) -> None:
     """Simulated scenes -> corrected cubes + labels, split by physical sample, with a manifest."""
     from spectralgrasp.datasets.make import make_dataset
 
+    spc = _samples_per_class(samples_per_class)
     if ray is not None:
         from spectralgrasp.cli.cluster import dataset_make_ray
 
-        return dataset_make_ray(out, scenes, seed, layout, difficulty, quick, compression, ray)
+        return dataset_make_ray(out, scenes, seed, layout, difficulty, quick, compression, ray,
+                                samples_per_class=spc, rgb=rgb)
 
     try:
         manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,
-                                compression=compression)
+                                compression=compression, samples_per_class=spc, rgb=rgb)
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
     typer.echo(f"wrote {out}: {manifest['n_scenes']} scenes; manifest {out / 'manifest.json'}")

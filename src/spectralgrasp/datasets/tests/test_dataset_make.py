@@ -110,3 +110,28 @@ def test_quick_dataset_with_the_simulator(tmp_path):
         assert lab.class_id.shape == cube.valid.shape
         assert (lab.class_id >= 0).mean() > 0.05  # pieces are in view
         assert cube.valid.mean() > 0.9
+
+
+def test_dataset_make_cli_takes_the_sample_counts_and_can_skip_rgb(tmp_path, fake_imager):
+    from typer.testing import CliRunner
+
+    from spectralgrasp.cli.main import app
+
+    out = tmp_path / "ds"
+    r = CliRunner().invoke(app, ["dataset", "make", "--out", str(out), "--scenes", "3", "--seed", "2",
+                                 "--samples-per-class", "2,1,1", "--no-rgb"])
+    assert r.exit_code == 0, r.output
+    m = read_manifest(out)
+    assert m["parameters"]["samples_per_class"] == {"train": 2, "validation": 1, "test": 1}
+    n_classes = len(m["classes_used"])
+    splits = list(m["sample_split"].values())
+    assert (splits.count("train"), splits.count("validation"), splits.count("test")) == (2 * n_classes, n_classes,
+                                                                                         n_classes)
+    assert not any("rgb" in s["files"] for s in m["scenes"])
+    # the default is the library's, and a malformed count names the option
+    r = CliRunner().invoke(app, ["dataset", "make", "--help"])
+    assert "6,2,3" in r.output and ",".join(map(str, make.SAMPLES_PER_CLASS)) == "6,2,3"
+    for bad in ("1,2", "0,1,1", "a,b,c", "1,-1,1"):
+        r = CliRunner().invoke(app, ["dataset", "make", "--out", str(tmp_path / "bad"), "--samples-per-class", bad])
+        assert r.exit_code != 0 and "--samples-per-class" in r.output, bad
+        assert not (tmp_path / "bad").exists()
