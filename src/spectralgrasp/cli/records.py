@@ -38,6 +38,8 @@ def experiment_soak(
     seed: int = typer.Option(0),
     max_wall_s: float = typer.Option(None, "--max-wall-s", help="Stop after the batch that passes this wall time (reported as stopped early)."),
     trace_python: bool = typer.Option(False, help="Trace the Python heap (tracemalloc) after the warm-up (slow; inflates RSS)."),
+    trim_heap: bool = typer.Option(True, help="Hand the C heap's free pages back to the OS after each batch "
+                                   "(glibc malloc_trim); --no-trim-heap measures the RSS without it."),
 ) -> None:
     """Soak the cell: many picks, zero crashes, memory growth under 5 %, every piece accounted for."""
     from spectralgrasp.experiments.soak import SoakSetup, run
@@ -45,12 +47,12 @@ def experiment_soak(
 
     try:
         setup = SoakSetup(picks=picks, batch_size=batch_size, seed=seed, fault_every=fault_every, quick=quick,
-                          trace_python=trace_python, max_wall_s=max_wall_s)
+                          trace_python=trace_python, max_wall_s=max_wall_s, trim_heap=trim_heap)
         result = run(setup, progress=lambda s: console.print(s))
         write_json(json_path, result)
     except (SpectralGraspError, OSError) as e:
         _fail(e)
-    typer.echo(json.dumps({k: v for k, v in result.items() if k != "rss_per_batch"}, indent=2))
+    typer.echo(json.dumps({k: v for k, v in result.items() if not k.endswith("per_batch") and not k.endswith("per_batch_mib")}, indent=2))
     typer.echo(f"wrote {json_path}")
     if not result["passed"]:
         raise typer.Exit(1)

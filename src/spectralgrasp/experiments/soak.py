@@ -15,6 +15,14 @@ every batch accounted for, every batch's record read back with all its picks, me
 5 %: resident set size (RSS, /proc) after the warm-up batches vs at the end, after a gc. With
 `trace_python` the Python heap is traced too (tracemalloc, from the warm-up on): it slows the run
 several times and its own tables count in the RSS, so it is a separate run, not the RSS figure.
+
+Native memory: after each batch the C heap is read from glibc (`mallinfo2`: bytes in use vs bytes
+free but still held), so a growing RSS can be told apart as a leak (in-use bytes grow) or as the
+allocator keeping freed pages (free bytes grow: fragmentation of its arenas by the many short-lived
+numpy and MuJoCo buffers of a batch). With `trim_heap` (the default) the process then hands the
+free pages back to the OS (`malloc_trim(0)`), as a long-running cell process should; the RSS
+figure is taken after that, and the untrimmed RSS is reported beside it. Elsewhere than glibc the
+heap columns are None and nothing is trimmed.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ class SoakSetup:
     quick: bool = False  # 30 picks, 6 per batch, 1 warm-up batch: a check, not the soak
     max_wall_s: float | None = None  # stop after the batch that passes this wall time (reported)
     grid_mm: float = 4.0  # the oracle's grid (the cheapest that still finds a 30 mm cup's footprint)
+    trim_heap: bool = True  # malloc_trim(0) after each batch (module docstring); False: measure without it
 
     def __post_init__(self) -> None:
         if self.picks < 1 or self.batch_size < 1 or self.fault_every < 0:
@@ -95,6 +104,46 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def _libc():
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.mallinfo2  # glibc >= 2.33
+        libc.malloc_trim
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+def native_heap() -> dict[str, int] | None:
+    """The C heap per glibc's mallinfo2: bytes in use (arenas + mmapped blocks) and bytes free but
+    still held by the allocator; None where that is not glibc."""
+    import ctypes
+
+    libc = _libc()
+    if libc is None:
+        return None
+
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                   "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    libc.mallinfo2.restype = MallInfo2
+    m = libc.mallinfo2()
+    return {"in_use": int(m.uordblks + m.hblkhd), "free_held": int(m.fordblks)}
+
+
+def trim_heap() -> bool:
+    """Give the C heap's free pages back to the OS (glibc malloc_trim(0)); False where unsupported."""
+    libc = _libc()
+    if libc is None:
+        return False
+    libc.malloc_trim(0)
+    return True
+
+
 def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_dir: str | Path | None = None) -> dict[str, Any]:
     import tracemalloc
 
@@ -123,7 +172,9 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     records_bad: list[str] = []
     faults = resumed = 0
     stops: dict[str, int] = {}
-    rss: list[tuple[int, int]] = []  # (picks so far, RSS bytes) after each batch
+    rss: list[tuple[int, int]] = []  # (picks so far, RSS bytes) after each batch (after the trim, if on)
+    rss_untrimmed: list[int] = []  # RSS bytes after each batch, before any trim
+    heap: list[dict[str, int] | None] = []  # the C heap after each batch, before any trim
     rss_warm = heap_warm = None
     sim_s = 0.0
     stopped_early = ""
@@ -163,6 +214,10 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
             unaccounted.append(k)
         del res, cell, raw, feed, safety, rec
         gc.collect()
+        rss_untrimmed.append(rss_bytes())
+        heap.append(native_heap())
+        if setup.trim_heap:
+            trim_heap()
         rss.append((picks, rss_bytes()))
         if batches == setup.warmup_batches:
             rss_warm = rss[-1][1]
@@ -187,6 +242,14 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     growth = 100.0 * (rss_end - rss_warm) / rss_warm if rss_warm and rss_end else None
     half = rss[len(rss) // 2][1] if rss else None  # a leak shows as growth over the second half too
     growth_half = 100.0 * (rss_end - half) / half if half and rss_end else None
+    warm_i = min(setup.warmup_batches, len(rss)) - 1 if rss else None
+
+    def growth_of(series: list[int]) -> float | None:
+        if warm_i is None or warm_i < 0 or not series[warm_i]:
+            return None
+        return round(100.0 * (series[-1] - series[warm_i]) / series[warm_i], 3)
+
+    heap_ok = bool(heap) and all(h is not None for h in heap)
     ok = (not stopped_early and not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
     return {
         "picks": picks, "picks_asked": setup.picks, "stopped_early": stopped_early, "batches": batches, "pieces": pieces, "in_their_bins": successes,
@@ -198,8 +261,16 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
         "rss_mib_end": round(rss_end / 2**20, 2) if rss_end else None,
         "rss_growth_pct": round(growth, 3) if growth is not None else None,
         "rss_growth_pct_second_half": round(growth_half, 3) if growth_half is not None else None,
+        "rss_untrimmed_growth_pct": growth_of(rss_untrimmed),
+        "native_heap_in_use_growth_pct": growth_of([h["in_use"] for h in heap]) if heap_ok else None,
+        "native_heap_mib_after_warmup": ({k: round(v / 2**20, 2) for k, v in heap[warm_i].items()}
+                                         if heap_ok and warm_i is not None and warm_i >= 0 else None),
+        "native_heap_mib_end": {k: round(v / 2**20, 2) for k, v in heap[-1].items()} if heap_ok else None,
+        "heap_trimmed": bool(setup.trim_heap and heap_ok),
         "python_heap_growth_kib": round((heap_end - heap_warm) / 1024, 1) if heap_end is not None and heap_warm is not None else None,
         "rss_per_batch": [[p, round(b / 2**20, 2)] for p, b in rss],
+        "rss_untrimmed_per_batch_mib": [round(b / 2**20, 2) for b in rss_untrimmed],
+        "native_heap_in_use_per_batch_mib": [round(h["in_use"] / 2**20, 2) for h in heap] if heap_ok else None,
         "passed": bool(ok),
         "criteria": "zero crashes, every piece accounted for, every record read back, RSS growth < 5 % after warm-up",
         "settings": {**asdict(setup), "executor": "kinematic cup, no arm", "perception": "oracle (ground truth), no scanner",

@@ -36,3 +36,31 @@ def test_soak_quick_command(tmp_path):
     out = json.loads((tmp_path / "soak.json").read_text())
     assert out["picks"] >= 30 and not out["crashes"] and out["faults_injected"] >= 1
     assert r.exit_code == (0 if out["passed"] else 1)
+
+
+def test_native_heap_tells_in_use_from_free_held_and_trim_gives_pages_back():
+    import ctypes
+
+    from spectralgrasp.experiments.soak import _libc, native_heap, rss_bytes, trim_heap
+
+    libc = _libc()
+    if libc is None:
+        pytest.skip("not glibc: mallinfo2/malloc_trim unavailable (the soak then reports None)")
+    libc.malloc.restype = ctypes.c_void_p
+    libc.free.argtypes = [ctypes.c_void_p]
+    h0 = native_heap()
+    blocks = [libc.malloc(4096) for _ in range(20_000)]  # 80 MiB of small blocks (below mmap's threshold)
+    for b in blocks:
+        ctypes.memset(b, 1, 4096)  # touch them: resident
+    pin = libc.malloc(64)  # above them: the heap's top cannot shrink by itself (as in a fragmented heap)
+    h1 = native_heap()
+    assert h1["in_use"] - h0["in_use"] > 70 * 2**20
+    for b in blocks:
+        libc.free(b)
+    h2 = native_heap()
+    assert h2["in_use"] - h0["in_use"] < 10 * 2**20  # freed: no longer in use ...
+    assert h2["free_held"] - h0["free_held"] > 60 * 2**20  # ... but still held by the allocator
+    before = rss_bytes()
+    assert trim_heap()
+    assert before - rss_bytes() > 50 * 2**20  # the pages went back to the OS
+    libc.free(pin)
