@@ -74,8 +74,56 @@ class OursDense(nn.Module):
         return self.head(h)
 
 
+class OursFolded(nn.Module):
+    """OursDense with its element-wise passes folded away, exactly (eval mode), for ONNX Runtime:
+
+    * MaxPool1d(2) of a dense layer's output is the element-wise max of two dense layers, one
+      holding the even output positions, one the odd;
+    * ReLU after the max is a max with 0 (max and ReLU commute);
+    * BatchNorm after the ReLU is a per-feature affine map, folded into the next layer's weights
+      and bias (W (s * z + t) + b = (W diag s) z + (W t + b)), or into the head after the last block.
+
+    Per pixel: two GEMMs and one max per block, one GEMM for the head; no reshape, no reduction, no
+    separate multiply or add over the activations (on 2 cores ~3x faster than OursDense in ONNX
+    Runtime: `spectralgrasp bench --only classifier_throughput`)."""
+
+    def __init__(self, dense: OursDense):
+        super().__init__()
+        weights, biases = [], []
+        scale = shift = None  # the previous block's BatchNorm, per flattened feature
+        for i, lin in enumerate(dense.dense):
+            c, half = dense.shapes[i]
+            w, b = lin.weight.detach().clone(), lin.bias.detach().clone()  # (c * 2 half, n_in)
+            if scale is not None:
+                b, w = b + w @ shift, w * scale[None, :]
+            pos = torch.arange(c * half * 2).reshape(c, half, 2)  # output (channel, pooled sample, pair)
+            for k in (0, 1):
+                weights.append(w[pos[..., k].reshape(-1)].T.contiguous())
+                biases.append(b[pos[..., k].reshape(-1)].contiguous())
+            scale = getattr(dense, f"scale{i}").reshape(-1).repeat_interleave(half)
+            shift = getattr(dense, f"shift{i}").reshape(-1).repeat_interleave(half)
+        w, b = dense.head.weight.detach().clone(), dense.head.bias.detach().clone()
+        if scale is not None:
+            b, w = b + w @ shift, w * scale[None, :]
+        for k, (wk, bk) in enumerate(zip(weights, biases)):
+            self.register_buffer(f"w{k}", wk)
+            self.register_buffer(f"b{k}", bk)
+        self.register_buffer("w_head", w.T.contiguous())
+        self.register_buffer("b_head", b.contiguous())
+        self.n_blocks = len(dense.dense)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = x
+        for i in range(self.n_blocks):
+            even = torch.addmm(getattr(self, f"b{2 * i}"), h, getattr(self, f"w{2 * i}"))
+            odd = torch.addmm(getattr(self, f"b{2 * i + 1}"), h, getattr(self, f"w{2 * i + 1}"))
+            h = torch.clamp_min(torch.maximum(even, odd), 0.0)
+        return torch.addmm(self.b_head, h, self.w_head)
+
+
 def inference_module(net: OursNet, n_features: int) -> nn.Module:
-    return OursDense(net.eval(), n_features).eval()
+    """The trained net as the exact, faster OursFolded (what is exported to ONNX and run)."""
+    return OursFolded(OursDense(net.eval(), n_features)).eval()
 
 
 SPEC = ModelSpec("ours", "spectrum", 1, "this paper (SpectralGrasp), Conv1d-MaxPool1d-ReLU-BatchNorm stack + Linear",

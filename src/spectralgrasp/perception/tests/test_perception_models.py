@@ -61,3 +61,28 @@ def test_same_seed_same_initial_weights_and_training(name):
         fit(m, pool, pool, PixelPool(pool.x[:0], pool.y[:0]), cfg, C)
         states.append(m.state_dict())
     assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
+
+
+@pytest.mark.parametrize("n_features,channels", [(14, (8, 16)), (13, (8, 16)), (30, (8, 16)), (9, (4,)), (12, (3, 5, 6))])
+def test_ours_inference_forms_equal_the_trained_net(n_features, channels):
+    """OursDense (convolutions as dense matrices) and OursFolded (max-pool as a max of two GEMMs,
+    BatchNorm folded into the next layer) give the trained net's logits, for odd and even lengths
+    and BatchNorm statistics of either sign."""
+    from spectralgrasp.perception.models.ours import OursDense, OursFolded, OursNet
+
+    torch.manual_seed(0)
+    net = OursNet(n_features, 4, channels=channels)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm1d):
+                m.weight.copy_(torch.randn_like(m.weight))  # negative scales too
+                m.bias.copy_(torch.randn_like(m.bias))
+                m.running_mean.copy_(torch.randn_like(m.running_mean))
+                m.running_var.copy_(torch.rand_like(m.running_var) + 0.1)
+    net.eval()
+    x = torch.randn(300, n_features) * 3
+    with torch.inference_mode():
+        want = net(x)
+        dense = OursDense(net, n_features).eval()
+        np.testing.assert_allclose(dense(x).numpy(), want.numpy(), atol=1e-4, rtol=1e-4)
+        np.testing.assert_allclose(OursFolded(dense).eval()(x).numpy(), want.numpy(), atol=1e-4, rtol=1e-4)
