@@ -20,6 +20,21 @@ def _command_line() -> str:
     return "spectralgrasp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
+def _components(text: str) -> int | float:
+    """'20' -> 20, '0.3' -> 0.3; anything else is a clear error naming the option."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if v >= 1 and v == int(v):
+        return int(v)
+    if 0 < v < 1:
+        return v
+    _fail(SpectralGraspError(f"train: option '--components': expected a count >= 1 or a fraction in (0, 1), "
+                             f"got {text!r} (fix: e.g. --components 20 or --components 0.3)"))
+    raise AssertionError  # unreachable: _fail exits
+
+
 @app.command()
 def train(
     model: str = typer.Option("ours", help="ours, hu2015, li2017, mei2019 or boulch2017."),
@@ -31,6 +46,10 @@ def train(
     epochs: Optional[int] = typer.Option(None, help="Maximum epochs (early stopping on validation)."),
     seed: int = typer.Option(0, help="Seed of the split, the pixel draw, the weights and the batches."),
     quick: bool = typer.Option(False, help="Small pixel pools and few epochs, for a fast run."),
+    components: Optional[str] = typer.Option(
+        None, "--components", metavar="N|F",
+        help="MNF components to keep: a count N, or a fraction F of the bands (the paper keeps ~0.3); "
+             "default: every component with SNR >= 1, at most 30."),
     threads: int = typer.Option(1, help="Torch threads. The models are too small to gain from more; on the "
                                 "shared 2-core machine 2 threads made a training step 20x slower."),
 ) -> None:
@@ -56,6 +75,8 @@ def train(
                "wrap": lambda m: ddp.wrap_model(m, ctx), "sync": lambda v: ddp.all_reduce_mean(v, ctx)} \
         if ctx.distributed else {}
     kw = {"model": model, "seed": seed}
+    if components is not None:
+        kw["n_components"] = _components(components)
     if epochs is not None:
         kw["epochs"] = epochs
     cfg = TrainConfig.quick(**kw) if quick else TrainConfig(**kw)

@@ -54,3 +54,17 @@ def test_experiment_classifiers_quick_runs_all_five_models(tiny_dataset, tmp_pat
         assert 0.0 <= m["oa"] <= 1.0 and m["oa_ci95"][0] <= m["oa"] <= m["oa_ci95"][1]
     assert doc["data"]["kind"] == "dataset" and "machine" in doc and doc["image"]["bands"] == 16
     assert out.with_suffix(".png").stat().st_size > 0
+
+
+def test_train_keeps_the_mnf_components_asked_for(tiny_dataset, tmp_path):
+    import json
+
+    res = runner.invoke(app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "m"), "--quick",
+                              "--epochs", "1", "--components", "5"])
+    assert res.exit_code == 0, res.output
+    cfg = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert cfg["n_features"] == 5 and cfg["train"]["n_components"] == 5
+    for bad in ("0", "1.5", "abc", "-3"):
+        res = runner.invoke(app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "bad"), "--components", bad])
+        assert res.exit_code != 0 and "--components" in res.output, bad
+        assert not (tmp_path / "bad").exists()
