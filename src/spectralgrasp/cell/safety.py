@@ -165,6 +165,11 @@ class GuardedSuction:
     def is_active(self) -> bool:
         return bool(self._call("is_active"))
 
+    @property
+    def has_part_present(self) -> bool:
+        """Whether the cup has a part-present switch to read (a ModbusSuctionCup needs its input wired)."""
+        return callable(getattr(self.inner, "part_present", None)) and bool(getattr(self.inner, "has_part_present", True))
+
     def part_present(self) -> bool:
         return bool(self._call("part_present"))
 
@@ -284,8 +289,9 @@ class GuardedCell:
         return self.suction.part_present()
 
     def check_hold(self) -> None:
-        """Dropped-piece watch: the switch went off with the valve on, after a piece was held."""
-        if not self._cell.suction_on:
+        """Dropped-piece watch: the switch went off with the valve on, after a piece was held
+        (no watch for a cup without a part-present switch)."""
+        if not self._cell.suction_on or not self.suction.has_part_present:
             self._holding = False
             return
         present = self.part_present()
@@ -316,6 +322,13 @@ class GuardedCell:
 
 
 # -- the safe state ---------------------------------------------------------------------------------
+def _reset_robot(robot) -> None:
+    """Clear the arm's fault: SimRobot.reset_fault, or a controller's RESET (TcpRobot.reset)."""
+    reset = getattr(robot, "reset_fault", None) or getattr(robot, "reset", None)
+    if callable(reset):
+        reset()
+
+
 def _cause(e: BaseException) -> str:
     if isinstance(e, EStopError):
         return "e-stop"
@@ -434,24 +447,26 @@ class Safety:
                     self.cell.move_cup_to(a + s * (b - a))
                     raw.control_step()
             return
-        from spectralgrasp.cell.sim_robot import _with_vias
+        from spectralgrasp.cell.arm_executor import stream_positions, with_vias
         from spectralgrasp.motion.trajectory import plan_trajectory
 
         robot = self.cell.robot
-        reset = getattr(robot.inner, "reset_fault", None)
-        if callable(reset):
-            reset()
-        here = robot.tool_base_mm()
-        target = lay.table_to_base(safe)
+        _reset_robot(robot.inner)
+        obs = robot.get_observation()
+        here = np.asarray(obs.tool_xyz_mm, float)
+        calibration = getattr(raw, "calibration", None)
+        target = calibration.table_to_robot(safe) if calibration is not None else lay.table_to_base(safe)
         up = np.array([here[0], here[1], max(here[2], target[2])])
         pts = [here] + ([up] if up[2] - here[2] > 1.0 else []) + [target]
-        W = _with_vias(pts)
+        W = with_vias(pts)
         if math.dist(W[0], W[-1]) < 1.0:
             return
-        traj = plan_trajectory(np.array(W), q_start=robot.get_observation().joint_positions_rad,
-                               tool_length_mm=raw.tool_length_mm)
-        for k in range(traj.positions_rad.shape[0]):
-            robot.send_action(RobotAction(traj.positions_rad[k], traj.velocities_rad_s[k]))
+        rate = float(getattr(robot, "stream_rate_hz", None) or 1.0 / raw.control_dt_s)
+        traj = plan_trajectory(np.array(W), q_start=obs.joint_positions_rad, tool_length_mm=raw.tool_length_mm,
+                               rate_hz=rate)
+        # one set-point per controller state, as the executor streams (a real controller would take a
+        # burst of set-points as jumps and stop on its speed limit)
+        stream_positions(robot, traj.positions_rad, traj.velocities_rad_s)
 
     def resume(self) -> bool:
         """Leave the safe state: robot fault reset, valve confirmed off; False if a check fails."""
@@ -459,9 +474,7 @@ class Safety:
             return False
         try:
             if self.cell.robot is not None:
-                reset = getattr(self.cell.robot.inner, "reset_fault", None)
-                if callable(reset):
-                    reset()
+                _reset_robot(self.cell.robot.inner)
                 if self.cell.robot.get_observation().in_fault:
                     return False
             if self.cell.suction.is_active():

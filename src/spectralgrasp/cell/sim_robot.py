@@ -10,29 +10,23 @@
   100 Hz streaming, as industrial streaming interfaces take set-points); the observation reports
   joints, the tool centre in the ROBOT BASE frame, the simulated clock, and a fault when a set-point
   leaves the joint range or the tracking error exceeds `max_tracking_error_mm`.
-* `ArmExecutor`: one pick with the arm. motion.trajectory plans tool-down LQT trajectories at 100 Hz
-  with IK per sample in the robot base frame (the table -> base transform is the layout's; a real
-  cell uses `spectralgrasp calibrate robot`): (1) from where the tool is to the approach point
-  above the target, the cup switched on on arrival; (2) the gradual descent, streamed sample by
-  sample (IK per sample, warm-started) and stopped the moment the cup's part-present switch reports
-  a ply on the net; (3) lift, transit over the bin, release (cup off), retreat. The cup is driven
-  through devices.protocols.SuctionCup (SimSuctionCup). An unreachable
-  target is skipped with the planner's reason (errors.UnreachableError), before the arm moves.
+* `ArmExecutor` (cell.arm_executor, re-exported here): one pick with the arm through the Robot and
+  SuctionCup protocols only, so the same executor drives this arm and a real controller.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from spectralgrasp.cell.cup import CupParams
 from spectralgrasp.cell.layout import CellLayout
-from spectralgrasp.cell.pick import PickExecution, PickSettings
 from spectralgrasp.cell.robot import RobotAction, RobotObservation
-from spectralgrasp.cell.sim_cell import SimCell, SimSuctionCup, cell_mjcf
-from spectralgrasp.errors import DeviceError, MotionError
+from spectralgrasp.cell.arm_executor import ArmExecutor, via_points, with_vias  # noqa: F401 (re-exported)
+from spectralgrasp.cell.sim_cell import SimCell, cell_mjcf
+from spectralgrasp.errors import DeviceError
 from spectralgrasp.world.scenes import TextileScene
 
 ARM_PREFIX = "arm/"
@@ -156,151 +150,3 @@ class SimRobot:
         self.last_command = r.q
         mujoco.mj_forward(self.cell.model, d)
 
-
-def via_points(a_mm: np.ndarray, b_mm: np.ndarray, min_radius_mm: float = 220.0) -> list[np.ndarray]:
-    """Points to insert between a and b (base frame) so the tool keeps `min_radius_mm` from the J1 axis.
-
-    A straight Cartesian line between two points on either side of the base passes over the base
-    column, where a downward tool has no joint solution; going round it on an arc (points every
-    ~35 deg at the larger of the two radii) is what a teach-pendant programmer would do.
-    """
-    a, b = np.asarray(a_mm, float), np.asarray(b_mm, float)
-    d = b[:2] - a[:2]
-    t = float(np.clip(-(a[:2] @ d) / max(d @ d, 1e-9), 0.0, 1.0))
-    if np.linalg.norm(a[:2] + t * d) >= min_radius_mm:
-        return []
-    ang_a, ang_b = math.atan2(a[1], a[0]), math.atan2(b[1], b[0])
-    turn = (ang_b - ang_a + math.pi) % (2 * math.pi) - math.pi
-    r = max(np.hypot(*a[:2]), np.hypot(*b[:2]), min_radius_mm + 10.0)
-    z = max(a[2], b[2])
-    n = max(1, int(abs(turn) // math.radians(35.0)))
-    return [np.array([r * math.cos(ang_a + turn * k / (n + 1)), r * math.sin(ang_a + turn * k / (n + 1)), z])
-            for k in range(1, n + 1)]
-
-
-def _with_vias(points: list[np.ndarray]) -> list[np.ndarray]:
-    out = [points[0]]
-    for p in points[1:]:
-        out += via_points(out[-1], p)
-        out.append(p)
-    return out
-
-
-@dataclass
-class ArmExecutor:
-    """One pick with the simulated arm (module docstring)."""
-
-    cell: SimCell
-    settings: PickSettings = field(default_factory=PickSettings)
-    descend_speed_mm_s: float = 40.0
-    retreat_mm: float = 30.0
-    name: str = "6-axis arm (MZ04 class), LQT + IK"
-
-    def __post_init__(self) -> None:
-        from spectralgrasp.motion.kinematics import DownwardIK
-
-        self.robot: SimRobot = self.cell.robot
-        self.layout: CellLayout = self.cell.layout
-        # the cup through its device interface (devices.protocols.SuctionCup), as a real cell drives it
-        self.cup = SimSuctionCup(self.cell)
-        self.cup.connect()
-        self.ik = DownwardIK(self.cell.tool_length_mm)
-
-    def _stream(self, traj, t0: float, events, path, errors, on_tick=None) -> None:
-        """Send a planned trajectory sample by sample; fire its cup events on time."""
-        pending = sorted(events, key=lambda e: e.time_s)
-        for k in range(traj.positions_rad.shape[0]):
-            t = float(traj.time_from_start_s[k])
-            while pending and pending[0].time_s <= t + 1e-9:
-                self._cup(pending.pop(0).name == "cup_on")
-            self.robot.send_action(RobotAction(traj.positions_rad[k], traj.velocities_rad_s[k]))
-            obs = self.robot.get_observation()
-            if obs.in_fault:
-                raise DeviceError("simulated robot", obs.fault_reason)
-            errors.append(float(np.linalg.norm(obs.tool_xyz_mm - traj.xyz_mm[k])))
-            path.append(self.layout.base_to_table(obs.tool_xyz_mm))
-            if on_tick is not None:
-                on_tick(t)
-        for e in pending:
-            self._cup(e.name == "cup_on")
-
-    def _cup(self, on: bool) -> None:
-        self.cup.activate() if on else self.cup.release()
-
-    def execute(self, cell, pick_xy_mm, bin_name, on_fov_exit=None) -> PickExecution:
-        from spectralgrasp.motion.trajectory import TrajectoryEvent, plan_trajectory
-
-        lay, s = self.layout, self.settings
-        t_start = cell.time_s
-        q0 = self.robot.get_observation().joint_positions_rad
-        here = self.robot.tool_base_mm()
-        x, y = pick_xy_mm
-        zt = lay.transit_height_mm
-        above = lay.table_to_base((x, y, zt))
-        approach = lay.table_to_base((x, y, s.approach_mm))
-        bx, by = lay.bin(bin_name).centre_mm
-        zr = s.release_height_mm if s.release_height_mm is not None else zt
-        try:
-            W1 = _with_vias([here, above]) + [approach]
-            to_pick = plan_trajectory(np.array(W1), q_start=q0, events=((len(W1) - 1, "cup_on"),), ik=self.ik,
-                                      tool_length_mm=cell.tool_length_mm)
-            # the descent's end must be reachable too, and the place motion from there
-            low = lay.table_to_base((x, y, s.standoff_mm))
-            r_low = self.ik.solve(low, 0.0, to_pick.positions_rad[-1])
-            if not r_low.ok:
-                raise MotionError(f"stand-off point {np.round(low, 1).tolist()} mm: {r_low.reason}")
-        except MotionError as e:
-            return PickExecution(False, f"unreachable: {e}")
-        path: list[np.ndarray] = []
-        errors: list[float] = []
-        self._stream(to_pick, 0.0, to_pick.events, path, errors)
-        # gradual descent, streamed; stops when a ply is on the net
-        self._cup(True)
-        q = to_pick.positions_rad[-1]
-        dt = cell.control_dt_s
-        n = max(1, int(math.ceil((s.approach_mm - s.standoff_mm) / (self.descend_speed_mm_s * dt))))
-        for k in range(1, n + 1):
-            z = s.approach_mm + (s.standoff_mm - s.approach_mm) * k / n
-            target = lay.table_to_base((x, y, z))
-            r = self.ik.solve(target, 0.0, q, tol_mm=0.02)
-            if not r.ok:
-                break
-            q = r.q
-            self.robot.send_action(RobotAction(q))
-            obs = self.robot.get_observation()
-            errors.append(float(np.linalg.norm(obs.tool_xyz_mm - target)))
-            path.append(lay.base_to_table(obs.tool_xyz_mm))
-            if self.cup.part_present():
-                break
-        for _ in range(int(round(s.suction_dwell_s / dt))):
-            self.robot.send_action(RobotAction(q))
-        here = self.robot.tool_base_mm()
-        lift = lay.table_to_base((x, y, zt))
-        over_bin = lay.table_to_base((bx, by, zt))
-        release = lay.table_to_base((bx, by, zr))
-        retreat = lay.table_to_base((bx, by, zr + self.retreat_mm))
-        W = [here] + _with_vias([lift, over_bin]) + ([release] if zr != zt else []) + [retreat]
-        i_rel = len(W) - 2
-        dwell = np.zeros(len(W))
-        dwell[i_rel] = s.release_dwell_s
-        try:
-            place = plan_trajectory(np.array(W), q_start=self.robot.get_observation().joint_positions_rad,
-                                    dwell_s=dwell, events=((i_rel, "cup_off"),), ik=self.ik, tool_length_mm=cell.tool_length_mm)
-        except MotionError as e:  # the piece is on the cup already: let it go where it is
-            self._cup(False)
-            return PickExecution(False, f"unreachable (place): {e}", cell.time_s - t_start, None, cell.held_ids(),
-                                 max(errors, default=0.0), np.asarray(path))
-        t_lift = float(place.waypoint_times_s[1])
-        state = {"carried": None, "fov_exit": None}
-
-        def tick(t: float) -> None:
-            if state["carried"] is None and t >= t_lift:
-                state["carried"] = cell.held_ids()
-            if state["fov_exit"] is None and self.cup.is_active() and not lay.in_field_of_view(path[-1]):
-                state["fov_exit"] = cell.time_s - t_start
-                if on_fov_exit is not None:
-                    on_fov_exit()
-
-        self._stream(place, 0.0, place.events, path, errors, tick)
-        return PickExecution(True, "", cell.time_s - t_start, state["fov_exit"], state["carried"] or (),
-                             max(errors, default=0.0), np.asarray(path))
