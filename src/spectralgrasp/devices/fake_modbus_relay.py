@@ -19,6 +19,12 @@ Faults (`--fault`), each on every coil request, so a test sees the failure its n
 - `stuck`: acknowledges writes but the coil keeps its state (a relay output that is not driven),
   so only the read-back notices.
 
+In-process (`FakeRelay`, for tests and the loopback cell rig, cell.hil), a `RelayState` is shared
+with the server while it runs: the fault can change mid-run, `exception_on_write` answers the n-th
+coil write with exception 4 (a board that fails once, mid-pick), `on_coil` is told of every write
+the board accepts (the loopback rig switches the MuJoCo cup's valve with it) and `read_inputs`
+gives the discrete inputs' live values (function 2: the cup's part-present switch wired to input 0).
+
 It binds to loopback only and stops itself after `--lifetime-s` so a forgotten one cannot linger.
 It prints `listening on 127.0.0.1:PORT` once it accepts connections. With `--serial TTY` it serves
 RTU on a serial port instead (the tests use a pseudo-terminal pair as a null-modem cable;
@@ -30,7 +36,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-from typing import Literal
+import threading
+from dataclasses import dataclass
+from typing import Any, Callable, Literal, Sequence
 
 from pymodbus import FramerType
 from pymodbus.constants import ExcCodes
@@ -45,17 +53,52 @@ _WRITE_CODES = (5, 15)  # write single coil, write multiple coils
 IDENTITY = {"VendorName": "SpectralGrasp", "ProductCode": "FAKE-RELAY-8", "MajorMinorRevision": "1.0"}
 
 
+_READ_INPUTS = 2  # read discrete inputs
+
+
+@dataclass
+class RelayState:
+    """What an in-process relay shares with the code that runs it (module docstring). Mutable on
+    purpose: it is the board's live state, read by the server on every request."""
+
+    fault: str = "none"
+    exception_on_write: int | None = None  # answer the n-th coil write (1-based) with exception 4
+    on_coil: Callable[[int, bool], None] | None = None  # (coil address, value) after an accepted write
+    read_inputs: Callable[[], Sequence[bool]] | None = None  # discrete inputs from address 0
+    writes: int = 0  # coil writes received
+    port: int | None = None  # set once the server listens
+    _server: Any = None
+    _loop: Any = None
+
+
 async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_coils: int = 8,
                 fault: Fault = "none", lifetime_s: float = 300.0, serial_port: str | None = None,
-                parity: str = "E") -> None:
+                parity: str = "E", state: RelayState | None = None) -> None:
     """Serve on loopback TCP (RTU framing), or on `serial_port` (a tty: RTU as on RS-485, 38400 baud)."""
     if host not in _LOOPBACK:
         raise ValueError(f"the fake relay binds to loopback only, got host={host!r} (use 127.0.0.1)")
-    if fault not in FAULTS:
-        raise ValueError(f"unknown fault {fault!r}; one of {', '.join(FAULTS)}")
+    state = state if state is not None else RelayState(fault=fault)
+    if state.fault not in FAULTS:
+        raise ValueError(f"unknown fault {state.fault!r}; one of {', '.join(FAULTS)}")
     server: ModbusTcpServer | None = None
 
     async def action(function_code, start_address, address, count, current_registers, set_values):
+        fault = state.fault
+        writing = function_code in _WRITE_CODES and set_values is not None
+        if writing:
+            state.writes += 1
+            if state.writes == state.exception_on_write:
+                return ExcCodes.DEVICE_FAILURE
+        if function_code == _READ_INPUTS and state.read_inputs is not None and fault == "none":
+            bits = list(state.read_inputs())
+            for a in range(address, address + count):  # as pymodbus' bit block reads them back
+                r, b = a - start_address, a % 16
+                if 0 <= r < len(current_registers):
+                    on = a < len(bits) and bool(bits[a])
+                    current_registers[r] = (current_registers[r] | (1 << b)) if on else (current_registers[r] & ~(1 << b))
+        if writing and fault == "none" and state.on_coil is not None:
+            for i, v in enumerate(set_values):
+                state.on_coil(address + i, bool(v))
         if fault == "silent":
             await asyncio.sleep(lifetime_s)  # the answer never comes while anyone waits for it
         elif fault == "exception":
@@ -85,6 +128,7 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
         await server.serve_forever(background=True)
         bound = server.transport.sockets[0].getsockname()
         where = f"{bound[0]}:{bound[1]}"
+        state._server, state._loop, state.port = server, asyncio.get_running_loop(), int(bound[1])
     else:
         server = ModbusSerialServer([device, others], framer=FramerType.RTU, port=serial_port, baudrate=38400,
                                     parity=parity, identity=identity)
@@ -97,6 +141,55 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
         pass
     finally:
         await server.shutdown()
+
+
+class FakeRelay:
+    """The relay served from a thread of this process (RTU over TCP on loopback); a context manager.
+
+    `state` (RelayState) is the board's live state: change its fault, or hook its coil and inputs."""
+
+    def __init__(self, state: RelayState | None = None, device_id: int = 1, n_coils: int = 8,
+                 lifetime_s: float = 300.0):
+        self.state = state if state is not None else RelayState()
+        self._args = dict(device_id=device_id, n_coils=n_coils, lifetime_s=lifetime_s, state=self.state)
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    @property
+    def url(self) -> str:
+        return f"rtu+tcp://127.0.0.1:{self.state.port}"
+
+    def start(self) -> "FakeRelay":
+        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # injected faults are not server errors
+
+        def run() -> None:
+            try:
+                asyncio.run(serve(0, **self._args))
+            except BaseException as e:  # noqa: BLE001 -- reported by start()
+                self._error = e
+
+        self._thread = threading.Thread(target=run, daemon=True, name="fake-relay")
+        self._thread.start()
+        while self.state.port is None and self._thread.is_alive():
+            self._thread.join(0.01)
+        if self.state.port is None:
+            raise RuntimeError(f"the fake relay did not start: {self._error!r}")
+        return self
+
+    def stop(self) -> None:
+        server, loop = self.state._server, self.state._loop
+        if server is not None and loop is not None and self._thread is not None and self._thread.is_alive():
+            try:
+                asyncio.run_coroutine_threadsafe(server.shutdown(), loop).result(5.0)
+            except Exception:  # noqa: BLE001 -- already shutting down
+                pass
+            self._thread.join(5.0)
+
+    def __enter__(self) -> "FakeRelay":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -19,6 +19,11 @@ Every write is checked by reading the coil back: a board that acknowledges but w
 not driven (or a wrong coil address that happens to exist) shows up as a mismatch, not as a
 piece dropped later. `is_active()` always asks the board, never a cached value.
 
+The cup's part-present switch (a pressure switch that closes when a piece rests on the net) is
+read from one of the board's digital inputs where it is wired there (`part_present_input`,
+function 2, read discrete inputs); without it `has_part_present` is False and the cell descends
+to its stand-off instead of stopping on the switch, and has no dropped-piece watch.
+
 Errors: no answer within `timeout_s` after `retries` repeats -> DeviceTimeout; a lost or refused
 connection -> DeviceError; a Modbus exception response -> DeviceError naming the exception and
 what usually causes it. Writing a coil is idempotent, so repeating a request is safe.
@@ -129,7 +134,7 @@ class ModbusSuctionCup:
     """
 
     def __init__(self, link: ModbusLink | str, *, device_id: int = 1, coil: int = 0, timeout_s: float = 0.5,
-                 retries: int = 2):
+                 retries: int = 2, part_present_input: int | None = None):
         self.link = parse_modbus_url(link) if isinstance(link, str) else link
         if not (isinstance(device_id, int) and 0 <= device_id <= 247):
             raise FieldError("ModbusSuctionCup", "device_id", f"{device_id!r} is not a Modbus device id",
@@ -141,7 +146,11 @@ class ModbusSuctionCup:
             raise FieldError("ModbusSuctionCup", "timeout_s", f"{timeout_s!r} must be in (0, 60] s", "e.g. 0.5")
         if not (isinstance(retries, int) and 0 <= retries <= 10):
             raise FieldError("ModbusSuctionCup", "retries", f"{retries!r} must be an int in 0..10", "e.g. 2")
+        if part_present_input is not None and not (isinstance(part_present_input, int) and 0 <= part_present_input <= 0xFFFF):
+            raise FieldError("ModbusSuctionCup", "part_present_input", f"{part_present_input!r} is not an input address",
+                             "pass the 0-based discrete input the cup's pressure switch is wired to, or None")
         self.device_id, self.coil = device_id, coil
+        self.part_present_input = part_present_input
         self.timeout_s, self.retries = float(timeout_s), retries
         self.device = f"suction relay {self.link.url} (device id {device_id}, coil {coil})"
         self._client: ModbusSerialClient | ModbusTcpClient | None = None
@@ -202,6 +211,23 @@ class ModbusSuctionCup:
         if not bits:
             raise DeviceError(self.device, f"read coil answered without coil values ({r!r})",
                               "check that the device is a relay board (function 1)")
+        return bool(bits[0])
+
+    @property
+    def has_part_present(self) -> bool:
+        return self.part_present_input is not None
+
+    def part_present(self) -> bool:
+        """The cup's part-present switch, read from the board's discrete input (never cached)."""
+        if self.part_present_input is None:
+            raise DeviceError(self.device, "no part-present switch configured",
+                              "wire the cup's pressure switch to a digital input and set suction.part_present_input")
+        a = self.part_present_input
+        r = self._request("read input", lambda c: c.read_discrete_inputs(a, count=1, device_id=self.device_id))
+        bits = getattr(r, "bits", None)
+        if not bits:
+            raise DeviceError(self.device, f"read input answered without input values ({r!r})",
+                              "check that the board has digital inputs (function 2)")
         return bool(bits[0])
 
     # --- extras ----------------------------------------------------------------------------------

@@ -204,3 +204,29 @@ def test_serial_rtu_over_a_null_modem():
             proc.kill()
             proc.wait(10)
             proc.stdout.close()
+
+
+def test_part_present_switch_on_a_discrete_input_and_an_in_process_relay_with_live_state():
+    from spectralgrasp.devices.fake_modbus_relay import FakeRelay, RelayState
+
+    present, switched = [False], []
+    state = RelayState(on_coil=lambda a, v: switched.append((a, v)), read_inputs=lambda: [present[0]])
+    with FakeRelay(state) as board:
+        with pytest.raises(FieldError, match="part_present_input"):
+            ModbusSuctionCup(board.url, part_present_input=-1)
+        with ModbusSuctionCup(board.url) as plain:
+            assert not plain.has_part_present
+            with pytest.raises(DeviceError, match="no part-present switch configured.*suction.part_present_input"):
+                plain.part_present()
+        with ModbusSuctionCup(board.url, part_present_input=0, timeout_s=0.3, retries=0) as cup:
+            assert cup.has_part_present and not cup.part_present()
+            present[0] = True
+            assert cup.part_present()  # read from the board each time, never cached
+            cup.activate()
+            assert switched == [(0, True)] and cup.is_active()
+            state.exception_on_write = state.writes + 1  # the next write fails once, then the board recovers
+            with pytest.raises(DeviceError, match="write coil OFF refused: Modbus exception 4"):
+                cup.release()
+            assert cup.is_active() and switched == [(0, True)]  # refused: the coil kept its state
+            cup.release()
+            assert not cup.is_active() and switched[-1] == (0, False)
