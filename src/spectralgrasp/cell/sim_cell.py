@@ -234,10 +234,15 @@ class SimCell:
 
     # -- the cup ----------------------------------------------------------------------------------
     def set_suction(self, on: bool) -> None:
+        import mujoco
+
         self.suction_on = bool(on)
         if not on:
             for i in self.held:
                 self.data.eq_active[self._weld[i]] = 0
+                # a piece carried by a still arm sleeps with it (MuJoCo islands): wake it, or it
+                # would hang in the air where the weld let it go
+                self.data.tree_asleep[self.model.body_treeid[self._body[i]]] = -mujoco.mjMINAWAKE
             self.held.clear()
             self.data.xfrc_applied[self._body] = 0.0
 
