@@ -132,3 +132,18 @@ def test_a_modbus_exception_mid_pick_ends_safe_then_resumes_and_sorts_everything
     assert "arm at the safe pose (ready, out of the field of view)" in f["steps"]
     np.testing.assert_allclose(f["tool_mm"], SAFE, atol=3.0)
     assert res.accounted_for and res.n_success == 2 and res.stop_reason == "table empty"
+
+
+def test_a_blocked_joint_is_caught_through_the_wire_and_ends_safe():
+    with loopback_rig(_scene(2)) as rig:
+        ctl = rig.controller
+        _when(lambda: ctl.setpoints_received >= 100, lambda: ctl.set_faults(stall_joint=1))  # J2 blocked, mid-move
+        res, safety = _sort(rig, max_resumes=0)
+        valve_on = rig.world.suction_on
+    f = safety.faults[0]
+    assert f["cause"] == "device error" and f["during"] == "pick 0" and f["safe"] and not f["resumed"], f
+    assert "does not reach its set-point" in f["error"]
+    assert any(s.startswith("cup off (valve read back off)") for s in f["steps"]) and not valve_on
+    # the safe-pose move needs J2 too: it is refused the same way, and the arm stays where it is
+    assert any(s.startswith("arm stopped where it is") for s in f["steps"]), f["steps"]
+    assert len(res.pieces) == 2 and res.accounted_for and res.stop_reason.startswith("fault (device error)")
