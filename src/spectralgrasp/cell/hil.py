@@ -38,7 +38,7 @@ import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -273,11 +273,17 @@ class LoopbackRig:
 @contextmanager
 def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limits=None, calibration=None,
                  state_timeout_s: float = 0.5, cup_timeout_s: float = 0.3, cup_retries: int = 1,
-                 faults: Faults = Faults()) -> Iterator[LoopbackRig]:
+                 faults: Faults = Faults(), robot_port: int = 0, relay_port: int = 0,
+                 open_robot: Callable[[int], Any] | None = None,
+                 open_cup: Callable[[str], Any] | None = None) -> Iterator[LoopbackRig]:
     """The rig of the module docstring around `scene`; yields a LoopbackRig, stops everything after.
 
-    Timeouts are wider than a cell's defaults (`state_timeout_s` 0.5 s, the guard's robot call 1 s)
-    because the controller, the relay and the client share this process and a loaded machine."""
+    The controller listens on `robot_port`, the relay on `relay_port` (0: free ports). The drivers
+    come from `open_robot(port)` / `open_cup(url)` (e.g. built from a hardware TOML by
+    devices.check.open_device), by default a TcpRobot and a ModbusSuctionCup with the cup's
+    part-present switch on input 0. Default timeouts are wider than a cell's (`state_timeout_s`
+    0.5 s, the guard's robot call twice that) because the controller, the relay and the client
+    share this process and a loaded machine."""
     from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.safety import GuardedCell, SafetyLimits
     from spectralgrasp.cell.sim_robot import arm_cell
@@ -286,21 +292,25 @@ def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limit
     from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
 
     limits = limits or SafetyLimits(robot_timeout_s=2 * state_timeout_s, suction_timeout_s=(1 + cup_retries) * cup_timeout_s + 0.5)
+    open_robot = open_robot or (lambda port: TcpRobot("127.0.0.1", port, timeout_s=1.0, state_timeout_s=state_timeout_s))
+    open_cup = open_cup or (lambda url: ModbusSuctionCup(url, part_present_input=0, timeout_s=cup_timeout_s,
+                                                         retries=cup_retries))
     raw = arm_cell(scene)
     raw.settle(0.2)
     world = LoopbackCell(raw, calibration=calibration)
-    coil = 0
-    state = RelayState(on_coil=lambda a, v: world.set_suction(v) if a == coil else None,
-                       read_inputs=lambda: [world.part_present()])
-    with SimArmController(world, faults=faults, lockstep=lockstep, time_scale=time_scale) as ctl, \
-            FakeRelay(state) as relay:
-        robot = TcpRobot("127.0.0.1", ctl.port, timeout_s=1.0, state_timeout_s=state_timeout_s)
+    state = RelayState(read_inputs=lambda: [world.part_present()])
+    with SimArmController(world, port=robot_port, faults=faults, lockstep=lockstep, time_scale=time_scale) as ctl, \
+            FakeRelay(state, port=relay_port) as relay:
+        robot = open_robot(ctl.port)
+        cup = open_cup(relay.url)
+        coil = int(getattr(cup, "coil", 0))
+        state.on_coil = lambda a, v: world.set_suction(v) if a == coil else None  # the valve's coil
         robot.connect()
-        cup = ModbusSuctionCup(relay.url, coil=coil, part_present_input=0, timeout_s=cup_timeout_s, retries=cup_retries)
         world.robot = robot
         try:
             cell = GuardedCell(world, suction=cup, limits=limits)  # connects the cup
-            ex = ArmExecutor(cell, cup=cell.suction, state_timeout_s=2 * state_timeout_s,
+            ex = ArmExecutor(cell, cup=cell.suction, calibration=calibration,
+                             state_timeout_s=max(2 * float(getattr(robot, "state_timeout_s", state_timeout_s)), 0.2),
                              name="SGARM/1 arm (TcpRobot) + Modbus cup (loopback rig), LQT + IK")
             yield LoopbackRig(raw, world, ctl, relay, robot, cup, cell, ex)
         finally:

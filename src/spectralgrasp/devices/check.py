@@ -88,7 +88,8 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
         from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
 
         return ModbusSuctionCup(cfg.get("url"), device_id=cfg.get("device_id"), coil=cfg.get("coil"),
-                                timeout_s=float(cfg.get("timeout_s")), retries=cfg.get("retries"))
+                                timeout_s=float(cfg.get("timeout_s")), retries=cfg.get("retries"),
+                                part_present_input=cfg.get("part_present_input"))
     if (cfg.section, cfg.kind) == ("robot", "tcp"):
         from spectralgrasp.devices.robot_tcp import TcpRobot
 

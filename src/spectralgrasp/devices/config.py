@@ -19,6 +19,7 @@
     url = "serial:///dev/ttyUSB0?baudrate=38400&parity=E"
     device_id = 1
     coil = 0
+    part_present_input = 0         # optional: the cup's pressure switch on a digital input
 
     [prism]                        # optional: nominal geometry (cube/geometry.py) + acquisition
     working_height_mm = 348.0
@@ -28,6 +29,8 @@
     kind = "tcp"                   # "sim" (the cell's simulated arm) | "tcp" (SGARM/1)
     host = "192.168.10.40"
     port = 5030
+    calibration = "robot.json"     # table frame -> robot base (spectralgrasp calibrate robot); the
+                                   # sorting loop (hw sort) refuses a real arm without it
 
 Every section is optional (default: `kind = "sim"`). `load_config` reads and validates the file;
 every error is a FieldError naming the key (`servo.port`), what is wrong, and the fix (for a
@@ -135,6 +138,8 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
         "coil": _Key((int,), 0, _int_range(0, 65535), "0"),
         "timeout_s": _Key(_NUM, 0.5, _positive(60.0), "0.5"),
         "retries": _Key((int,), 2, _int_range(0, 10), "2"),
+        "part_present_input": _Key((int,), None, _int_range(0, 65535),
+                                   "0 (the board's digital input the cup's pressure switch is wired to)"),
     },
     ("robot", "sim"): {},
     ("robot", "tcp"): {
@@ -142,6 +147,8 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
         "port": _Key((int,), None, _port, "5030", required=True),
         "timeout_s": _Key(_NUM, 0.5, _positive(60.0), "0.5"),
         "state_timeout_s": _Key(_NUM, 0.1, _positive(10.0), "0.1"),
+        "calibration": _Key((str,), None, None, '"robot.json" (from spectralgrasp calibrate robot; relative to '
+                            'this file)'),
     },
 }
 

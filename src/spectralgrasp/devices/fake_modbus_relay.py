@@ -149,8 +149,9 @@ class FakeRelay:
     `state` (RelayState) is the board's live state: change its fault, or hook its coil and inputs."""
 
     def __init__(self, state: RelayState | None = None, device_id: int = 1, n_coils: int = 8,
-                 lifetime_s: float = 300.0):
+                 lifetime_s: float = 300.0, port: int = 0):
         self.state = state if state is not None else RelayState()
+        self._port = port
         self._args = dict(device_id=device_id, n_coils=n_coils, lifetime_s=lifetime_s, state=self.state)
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
@@ -164,7 +165,7 @@ class FakeRelay:
 
         def run() -> None:
             try:
-                asyncio.run(serve(0, **self._args))
+                asyncio.run(serve(self._port, **self._args))
             except BaseException as e:  # noqa: BLE001 -- reported by start()
                 self._error = e
 

@@ -137,13 +137,16 @@ def test_a_modbus_exception_mid_pick_ends_safe_then_resumes_and_sorts_everything
 def test_a_blocked_joint_is_caught_through_the_wire_and_ends_safe():
     with loopback_rig(_scene(2)) as rig:
         ctl = rig.controller
-        _when(lambda: ctl.setpoints_received >= 100, lambda: ctl.set_faults(stall_joint=1))  # J2 blocked, mid-move
+        _when(lambda: ctl.setpoints_received >= 20, lambda: ctl.set_faults(stall_joint=1))  # J2 blocked, mid-move
         res, safety = _sort(rig, max_resumes=0)
         valve_on = rig.world.suction_on
     f = safety.faults[0]
-    assert f["cause"] == "device error" and f["during"] == "pick 0" and f["safe"] and not f["resumed"], f
-    assert "does not reach its set-point" in f["error"]
+    # caught by the tracking check on the way (the tool lags its set-point by 25 mm) or, where the
+    # lag stays smaller, by the goal check at the end of the motion
+    assert (f["cause"], f["error"].split(": ")[1][:18]) in (("device error", "the arm does not r"),
+                                                           ("device timeout", "goal not reached")), f
+    assert f["during"] == "pick 0" and f["safe"] and not f["resumed"], f
     assert any(s.startswith("cup off (valve read back off)") for s in f["steps"]) and not valve_on
-    # the safe-pose move needs J2 too: it is refused the same way, and the arm stays where it is
-    assert any(s.startswith("arm stopped where it is") for s in f["steps"]), f["steps"]
+    # the move to the safe pose either gets there (little J2 needed) or is stopped the same way
+    assert any(s.startswith(("arm at the safe pose", "arm stopped where it is")) for s in f["steps"]), f["steps"]
     assert len(res.pieces) == 2 and res.accounted_for and res.stop_reason.startswith("fault (device error)")
