@@ -1,4 +1,4 @@
-"""Commands of the sorting cell: `experiment sorting`. (The demo is `spectralgrasp demo`.)"""
+"""Commands of the sorting cell: `experiment sorting`, `hw sort`. (The demo is `spectralgrasp demo`.)"""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from spectralgrasp.cli.common import _fail, console, experiment_app
+from spectralgrasp.cli.common import _fail, console, experiment_app, hw_app
 from spectralgrasp.errors import SpectralGraspError
 
 
@@ -42,3 +42,61 @@ def experiment_sorting(
     summary["per_material"] = {f: round(v["success_rate_mean"], 4) for f, v in result["per_material"].items()}
     typer.echo(json.dumps(summary, indent=2))
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+
+
+@hw_app.command("sort")
+def hw_sort(
+    config: Path = typer.Argument(..., help="Hardware configuration (TOML; see docs/hardware.md)."),
+    loopback: bool = typer.Option(False, "--loopback", help="Serve the loopback rig (the SGARM/1 controller on the "
+                                                            "MuJoCo arm, the Modbus relay on the MuJoCo cup) on the "
+                                                            "configured loopback ports, and drive it with the real drivers."),
+    pieces: int = typer.Option(3, help="Pieces on the simulated table (discrete layout)."),
+    seed: int = typer.Option(0),
+    time_scale: float = typer.Option(1.0, "--time-scale", help="Loopback rig: simulated seconds per wall second "
+                                                             "when the arm is not streaming."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Write the outcome here."),
+) -> None:
+    """Run the sorting loop on the arm and valve CONFIG names (oracle perception, simulated world).
+
+    A real arm needs robot.calibration (spectralgrasp calibrate robot). Exit status: 0 every piece
+    in its bin, 1 the run ended with pieces elsewhere (the outcome says why), 2 refused."""
+    import logging
+
+    from spectralgrasp.cell.hardware import hardware_cell
+    from spectralgrasp.cell.layout import CellLayout, fibre_bins
+    from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
+    from spectralgrasp.cell.oracle import OraclePerceiver
+    from spectralgrasp.cell.safety import Safety
+    from spectralgrasp.devices.config import load_config
+    from spectralgrasp.util_io import write_json
+    from spectralgrasp.world.scenes import make_scene
+
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # the typed errors say it once
+    bins = fibre_bins(CellLayout())
+    try:
+        cfg = load_config(config)
+        scene = make_scene(seed=seed, layout="discrete", n_pieces=pieces)
+        with hardware_cell(cfg, scene, loopback=loopback, time_scale=time_scale) as hw:
+            console.print(f"sorting {pieces} pieces: {hw.description}")
+            feed = ScanFeed()
+            safety = Safety(hw.cell)
+            res = run_sorting(hw.cell, OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0), hw.executor, bins,
+                              feed=feed, config=LoopConfig(), safety=safety)
+    except (SpectralGraspError, OSError) as e:
+        _fail(e)
+    out = {"config": str(config), "executor": hw.executor.name, "devices": hw.description, "pieces": pieces,
+           "seed": seed, "success": res.n_success, "accounted_for": res.accounted_for, "stop_reason": res.stop_reason,
+           "failures": res.failures(), "picks": len(res.picks), "sim_time_s": round(res.sim_time_s, 2),
+           "picks_per_hour": round(res.picks_per_hour, 1),
+           "outcomes": [{"sample_id": p.sample_id, "fibre": p.fibre, "where": p.where, "success": p.success,
+                         "cause": p.cause, "detail": p.detail} for p in res.pieces],
+           "faults": [{k: f[k] for k in ("during", "device", "cause", "error", "steps", "safe", "resumed")}
+                      for f in safety.faults]}
+    if json_path:
+        write_json(json_path, out)
+    typer.echo(json.dumps({k: out[k] for k in ("devices", "success", "pieces", "stop_reason", "failures",
+                                               "accounted_for", "picks_per_hour")}, indent=2))
+    for f in out["faults"]:
+        typer.echo(f"fault during {f['during']} ({f['cause']}): {f['error']}; " + "; ".join(f["steps"]))
+    if res.n_success != pieces:
+        raise typer.Exit(1)

@@ -73,7 +73,7 @@ class RelayState:
 
 async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_coils: int = 8,
                 fault: Fault = "none", lifetime_s: float = 300.0, serial_port: str | None = None,
-                parity: str = "E", state: RelayState | None = None) -> None:
+                parity: str = "E", state: RelayState | None = None, announce: bool = True) -> None:
     """Serve on loopback TCP (RTU framing), or on `serial_port` (a tty: RTU as on RS-485, 38400 baud)."""
     if host not in _LOOPBACK:
         raise ValueError(f"the fake relay binds to loopback only, got host={host!r} (use 127.0.0.1)")
@@ -134,7 +134,8 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
                                     parity=parity, identity=identity)
         await server.serve_forever(background=True)
         where = serial_port
-    print(f"listening on {where} (device id {device_id}, {n_coils} coils, fault {fault})", flush=True)
+    if announce:
+        print(f"listening on {where} (device id {device_id}, {n_coils} coils, fault {state.fault})", flush=True)
     try:
         await asyncio.wait_for(server.serving, timeout=lifetime_s)
     except asyncio.TimeoutError:
@@ -152,7 +153,7 @@ class FakeRelay:
                  lifetime_s: float = 300.0, port: int = 0):
         self.state = state if state is not None else RelayState()
         self._port = port
-        self._args = dict(device_id=device_id, n_coils=n_coils, lifetime_s=lifetime_s, state=self.state)
+        self._args = dict(device_id=device_id, n_coils=n_coils, lifetime_s=lifetime_s, state=self.state, announce=False)
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
 
