@@ -10,8 +10,8 @@ stay there (out of the PRISM's field of view, so the next scan can run while the
 `PickExecutor` is what the loop calls. Two implementations:
 * `KinematicToolExecutor` (here): the cup alone, moved kinematically (MuJoCo mocap) along straight
   segments with trapezoidal speed profiles. No arm: for the cup and loop tests, and labelled so.
-* `ArmExecutor` (cell.sim_robot): the 6-axis arm tracking the motion package's LQT trajectory
-  through the Robot interface.
+* `ArmExecutor` (cell.arm_executor): the 6-axis arm tracking the motion package's LQT trajectory
+  through the Robot interface (the simulated arm or a real controller) and the SuctionCup one.
 """
 
 from __future__ import annotations
