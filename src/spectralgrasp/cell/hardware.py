@@ -50,7 +50,8 @@ def robot_calibration(cfg: HardwareConfig):
     if cfg.robot.kind == "sim":
         return None
     fix = ('fit it from touched marks: spectralgrasp calibrate robot points.json -o robot.json, then add '
-           'calibration = "robot.json" under [robot] (see docs/hardware.md, "Running the sorting loop on real hardware")')
+           'calibration = "robot.json" under [robot] '
+           '(see docs/hardware.md, "Running the sorting loop on real hardware")')
     name = cfg.robot.get("calibration")
     if not name:
         raise FieldError(cfg.source, "robot.calibration", "missing: a real arm needs the camera-robot calibration "
@@ -72,7 +73,7 @@ def _check_kinds(cfg: HardwareConfig) -> None:
     if (cfg.robot.kind == "sim") != (cfg.suction.kind == "sim"):
         real, sim = ("robot", "suction") if cfg.robot.kind != "sim" else ("suction", "robot")
         raise FieldError(cfg.source, f"{sim}.kind", f"a real {real} with the simulated {sim}: one cell drives both "
-                         "(the loopback rig simulates both ends together)", f'make both "sim", or both real drivers')
+                         "(the loopback rig simulates both ends together)", 'make both "sim", or both real drivers')
 
 
 def _check_loopback(cfg: HardwareConfig, loopback: bool) -> None:
@@ -92,7 +93,8 @@ def _check_loopback(cfg: HardwareConfig, loopback: bool) -> None:
 
 
 @contextmanager
-def hardware_cell(cfg: HardwareConfig, scene, *, loopback: bool = False, time_scale: float = 1.0) -> Iterator[HardwareCell]:
+def hardware_cell(cfg: HardwareConfig, scene, *, loopback: bool = False,
+                  time_scale: float = 1.0) -> Iterator[HardwareCell]:
     """The cell (guarded) and the executor the configuration asks for, around `scene` (module docstring)."""
     from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.safety import GuardedCell, SafetyLimits
@@ -115,8 +117,8 @@ def hardware_cell(cfg: HardwareConfig, scene, *, loopback: bool = False, time_sc
     # the guard's timeouts are backstops behind the drivers' own: a little longer than theirs
     limits = SafetyLimits(robot_timeout_s=2 * float(r.get("state_timeout_s")) + 0.1,
                           suction_timeout_s=(1 + int(s.get("retries"))) * float(s.get("timeout_s")) + 0.5)
-    with loopback_rig(scene, time_scale=time_scale, limits=limits, calibration=calibration, robot_port=int(r.get("port")),
-                      relay_port=urllib.parse.urlsplit(s.get("url")).port,
+    with loopback_rig(scene, time_scale=time_scale, limits=limits, calibration=calibration,
+                      robot_port=int(r.get("port")), relay_port=urllib.parse.urlsplit(s.get("url")).port,
                       open_robot=lambda port: open_device(r), open_cup=lambda url: open_device(s)) as rig:
         yield HardwareCell(rig.cell, rig.executor, f"TcpRobot (SGARM/1, {r.get('host')}:{r.get('port')}) + "
                            f"ModbusSuctionCup ({s.get('url')}), against the loopback rig (MuJoCo arm and cup)", rig)

@@ -291,8 +291,10 @@ def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limit
     from spectralgrasp.devices.robot_tcp import TcpRobot
     from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
 
-    limits = limits or SafetyLimits(robot_timeout_s=2 * state_timeout_s, suction_timeout_s=(1 + cup_retries) * cup_timeout_s + 0.5)
-    open_robot = open_robot or (lambda port: TcpRobot("127.0.0.1", port, timeout_s=1.0, state_timeout_s=state_timeout_s))
+    limits = limits or SafetyLimits(robot_timeout_s=2 * state_timeout_s,
+                                    suction_timeout_s=(1 + cup_retries) * cup_timeout_s + 0.5)
+    open_robot = open_robot or (lambda port: TcpRobot("127.0.0.1", port, timeout_s=1.0,
+                                                      state_timeout_s=state_timeout_s))
     open_cup = open_cup or (lambda url: ModbusSuctionCup(url, part_present_input=0, timeout_s=cup_timeout_s,
                                                          retries=cup_retries))
     raw = arm_cell(scene)
@@ -310,7 +312,7 @@ def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limit
         try:
             cell = GuardedCell(world, suction=cup, limits=limits)  # connects the cup
             ex = ArmExecutor(cell, cup=cell.suction, calibration=calibration,
-                             state_timeout_s=max(2 * float(getattr(robot, "state_timeout_s", state_timeout_s)), 0.2),
+                             state_timeout_s=2 * float(getattr(robot, "state_timeout_s", state_timeout_s)),
                              name="SGARM/1 arm (TcpRobot) + Modbus cup (loopback rig), LQT + IK")
             yield LoopbackRig(raw, world, ctl, relay, robot, cup, cell, ex)
         finally:
