@@ -150,3 +150,18 @@ def test_a_blocked_joint_is_caught_through_the_wire_and_ends_safe():
     # the move to the safe pose either gets there (little J2 needed) or is stopped the same way
     assert any(s.startswith(("arm at the safe pose", "arm stopped where it is")) for s in f["steps"]), f["steps"]
     assert len(res.pieces) == 2 and res.accounted_for and res.stop_reason.startswith("fault (device error)")
+
+
+def test_a_piece_dropped_in_transit_is_seen_on_the_relays_input_and_ends_safe():
+    from spectralgrasp.cell.tests.test_cell_safety import _drop_in_transit
+
+    with loopback_rig(_scene(2)) as rig:
+        _drop_in_transit(rig.raw)  # the air fails once the first piece is lifted; the valve stays on
+        res, safety = _sort(rig, max_resumes=0)
+    f = safety.faults[0]
+    # the part-present switch, read over Modbus (discrete input 0) on every set-point, went off
+    assert f["cause"] == "dropped piece" and f["during"] == "pick 0" and f["safe"] and not f["resumed"], f
+    assert "fell off the cup" in f["error"]
+    assert "arm at the safe pose (ready, out of the field of view)" in f["steps"]
+    np.testing.assert_allclose(f["tool_mm"], SAFE, atol=3.0)
+    assert len(res.pieces) == 2 and res.accounted_for and not any(p.success for p in res.pieces)
