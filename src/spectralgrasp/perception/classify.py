@@ -95,6 +95,7 @@ class Classifier:
             raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", "choose onnx or torch")
         self.runtime = runtime
         self._run = model_dir.onnx_runner(threads) if runtime == "onnx" else model_dir.torch_runner(threads)
+        self.object_model = model_dir.object_model  # None: objects average their pixels' probabilities
 
     def check_cube(self, n_bands: int, wavelength_nm: np.ndarray | None, source: str = "cube") -> None:
         if n_bands != self.mnf.n_bands:
@@ -109,15 +110,20 @@ class Classifier:
                                  f"(max difference {d} nm, tolerance {WAVELENGTH_TOL_NM} nm)",
                                  "resample the cube to the model's grid or retrain")
 
-    def predict_array(self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS) -> np.ndarray:
-        """float32 (H, W, C) probabilities where `mask`, NaN elsewhere."""
+    def predict_array(self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS,
+                      features_out: np.ndarray | None = None) -> np.ndarray:
+        """float32 (H, W, C) probabilities where `mask`, NaN elsewhere. `features_out` (H, W, k),
+        if given, receives the MNF features where `mask` (left as it is elsewhere)."""
         if self.input_kind != "spectrum":  # patch models need every pixel's features first
             feats = mnf_features(spectra, mask, self.mnf)
+            if features_out is not None:
+                features_out[mask] = feats[mask]
             return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
         # Spectrum models: MNF and network block by block, so each block's spectra, features and
         # activations stay in cache; dense blocks skip the gather and scatter copies.
         h, w, nb = spectra.shape
         out = np.full((h, w, len(self.labels)), np.nan, np.float32)
+        keep = features_out is not None
         a, b = self.mnf.matrix.astype(np.float32), self.mnf.offset.astype(np.float32)
         for r0 in range(0, h, rows):
             m = mask[r0:r0 + rows]
@@ -131,10 +137,14 @@ class Classifier:
                 f[~m.ravel()] = 0.0  # NaN spectra outside the mask: keep them out of the network
                 p = self._run(f).reshape(blk.shape[0], w, -1)
                 out[r0:r0 + rows] = np.where(m[..., None], p, np.nan)
+                if keep:
+                    features_out[r0:r0 + rows][m] = f.reshape(blk.shape[0], w, -1)[m]
             else:
                 f = blk[m] @ a
                 f += b
                 out[r0:r0 + rows][m] = self._run(f)
+                if keep:
+                    features_out[r0:r0 + rows][m] = f
         return out
 
     def predict_proba(self, cube, mask: np.ndarray | None = None) -> PixelProbabilities:
@@ -145,7 +155,11 @@ class Classifier:
             if mask.shape != m.shape:
                 raise FieldError("classify", "mask", f"shape {mask.shape} differs from the cube's {m.shape}")
             m &= mask
-        return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
+        if self.object_model is None:
+            return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
+        feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32)
+        p = self.predict_array(cube.reflectance, m, features_out=feats)
+        return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model)
 
 
 def load_classifier(model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None,

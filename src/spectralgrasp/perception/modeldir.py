@@ -9,6 +9,8 @@
   MODEL_DIR/model.onnx    the same network, MNF features -> probabilities (softmax included),
                           batch dimension dynamic
   MODEL_DIR/README.md     the model card: data, split, figures, how it was made
+  MODEL_DIR/objects.npz   optional: the object-level discriminant on a piece's mean MNF features
+                          (perception/object_model.py); config.json's "object_model" says it is there
 
 The folder is written beside its destination and renamed into place, so a reader sees the old
 model or the complete new one. `ModelDir.load` refuses a folder with a missing file or files that
@@ -81,7 +83,7 @@ def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
 
 
 def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: tuple[str, ...], mnf: MNFTransform,
-                    model, card: str) -> Path:
+                    model, card: str, object_model=None) -> Path:
     """Write a complete model dir atomically (see module docstring). Only rank 0 of a
     distributed run should call this."""
     import torch
@@ -99,6 +101,10 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
         os.chmod(tmp, 0o777 & ~mask)
         cfg = dict(config, format=FORMAT_NAME, format_version=FORMAT_VERSION, labels=list(labels),
                    n_bands=mnf.n_bands, n_features=mnf.n_components)
+        if object_model is not None:
+            cfg["object_model"] = {"kind": "linear discriminant on the mean MNF features of a piece",
+                                   "n_train_objects": object_model.n_train_objects}
+            np.savez(tmp / "objects.npz", **object_model.to_arrays())
         write_json(tmp / "config.json", cfg)
         write_json(tmp / "labels.json", list(labels))
         np.savez(tmp / "mnf.npz", **mnf.to_arrays())
@@ -128,6 +134,7 @@ class ModelDir:
     config: dict[str, Any]
     labels: tuple[str, ...]
     mnf: MNFTransform
+    object_model: Any = None  # perception.object_model.ObjectSpectrumModel, or None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ModelDir":
@@ -162,7 +169,20 @@ class ModelDir:
             if wl.shape != mnf.wavelength_nm.shape or not np.allclose(wl, mnf.wavelength_nm, atol=1e-6):
                 raise FieldError(str(p / "mnf.npz"), "wavelength_nm", "the MNF's wavelength grid differs from "
                                  "config.json's", "the files come from different models: retrain")
-        return cls(p, cfg, labels, mnf)
+        obj = None
+        if "object_model" in cfg:
+            from spectralgrasp.perception.object_model import ObjectSpectrumModel
+
+            if not (p / "objects.npz").is_file():
+                raise FieldError(str(p), "objects.npz", "file missing (config.json names an object model)",
+                                 "retrain or copy the complete model dir")
+            with np.load(p / "objects.npz", allow_pickle=False) as z:
+                obj = ObjectSpectrumModel.from_arrays(z, str(p / "objects.npz"))
+            if obj.labels != labels or obj.n_features != mnf.n_components:
+                raise FieldError(str(p / "objects.npz"), "labels/n_features", f"the object model has labels "
+                                 f"{list(obj.labels)} and {obj.n_features} features, the model dir {list(labels)} and "
+                                 f"{mnf.n_components}", "the files come from different models: retrain")
+        return cls(p, cfg, labels, mnf, obj)
 
     # --- the network ------------------------------------------------------------------------
 

@@ -2,9 +2,11 @@
 
 The paper aggregates pixel labels per object ("PCA" clustering) and the public release took the
 mean of contour points, which breaks when a mask has several contours. Here an object is the set
-of its pixels, whatever its topology (several parts, holes): its class scores are the mean of the
-pixel probabilities over the segment's *interior* (rim pixels mix cloth and table or two cloths;
-they are used only when the interior is too small), and
+of its pixels, whatever its topology (several parts, holes): its class scores come from the segment's
+*interior* (rim pixels mix cloth and table or two cloths; they are used only when the interior is
+too small) -- the object-level model on the interior's mean MNF features where the classifier has
+one (perception/object_model.py: black cloth is told apart from its mean spectrum, not from its
+pixels' votes), else the mean of the pixel probabilities -- and
 
 * confidence = the top class score; below `min_confidence` (or with too few classified pixels)
   the object **abstains** (label None, with the reason) instead of guessing;
@@ -121,6 +123,13 @@ def aggregate(probs: PixelProbabilities, mask: np.ndarray, cfg: ObjectConfig,
     n = int(use.sum())
     if n == 0:
         return np.full(len(probs.labels), np.nan), 0
+    if probs.features is not None and probs.object_model is not None:
+        # the piece's mean spectrum, then one decision (perception/object_model.py: why)
+        f = probs.features[win][use].astype(np.float64)
+        f = f[np.isfinite(f).all(axis=1)]
+        if f.shape[0] == 0:
+            return np.full(len(probs.labels), np.nan), 0
+        return np.asarray(probs.object_model.predict_proba(f.mean(axis=0)), np.float64), int(f.shape[0])
     p = probs.probabilities[win][use].astype(np.float64)
     p = p[np.isfinite(p).all(axis=1)]
     if p.shape[0] == 0:

@@ -48,6 +48,9 @@ class LabelledImage:
     wavelength_nm: np.ndarray | None
     read_rows: Callable[[int, int], np.ndarray]  # rows r0:r1 -> float32 (r1 - r0, W, bands), NaN = invalid
     targets: np.ndarray  # int16 (H, W), see module docstring
+    # Optional: int32 (H, W) physical piece of each labelled pixel (-1 none), for the object-level
+    # model (perception/object_model.py); dataset scenes have it, single labelled images do not.
+    instances: np.ndarray | None = None
 
     def blocks(self, rows: int = 32) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """(r0, spectra (h, W, B), targets (h, W)) for consecutive row blocks."""
@@ -128,7 +131,8 @@ def dataset_source(folder: str | Path, max_scenes: dict[str, int] | None = None)
         targets[valid & (cls < 0)] = UNLABELLED
         piece = valid & (cls >= 0) & in_split
         targets[piece] = fibre_of_class[cls[piece]]
-        images[split].append(LabelledImage(s["id"], shape, wl, _h5_rows(cube_path), targets))
+        instances = np.where(targets >= 0, lab.instance_id, -1).astype(np.int32)
+        images[split].append(LabelledImage(s["id"], shape, wl, _h5_rows(cube_path), targets, instances))
     if not images["train"]:
         raise FieldError(str(folder), "splits", "the dataset has no training scene", "make it with more scenes")
     desc = {"data": {"kind": "dataset", "path": str(folder), "seed": m.get("seed"), "n_scenes": m["n_scenes"],

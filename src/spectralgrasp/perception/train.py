@@ -346,6 +346,8 @@ class TrainResult:
     pool_s: float
     test: dict[str, Any] | None
     config: TrainConfig
+    object_model: Any = None  # perception.object_model.ObjectSpectrumModel (dataset sources), or None
+    objects: dict[str, Any] | None = None  # its figures: pieces per split, validation / test accuracy
 
 
 def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = True, rank: int = 0,
@@ -375,8 +377,53 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
     if evaluate_test and source.images.get("test"):
         say("evaluating on the test split")
         test = evaluate(source.images["test"], mnf, torch_run(model), n_cls, spec.input, spec.patch_px, cfg.block_rows)
+    obj_model = obj_figures = None
+    if rank == 0 and all(im.instances is not None for ims in source.images.values() for im in ims):
+        say("fitting the object-level model on the training pieces")
+        obj_model, obj_figures = fit_source_object_model(source, mnf, cfg, evaluate_test)
     return TrainResult(model, mnf, source.labels, res, {"train": len(train), "validation": len(val),
-                                                        "unlabelled": len(unl)}, t1 - t0, t2 - t1, test, cfg)
+                                                        "unlabelled": len(unl)}, t1 - t0, t2 - t1, test, cfg,
+                       obj_model, obj_figures)
+
+
+def _pieces(images: list[LabelledImage], mnf: MNFTransform, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    from spectralgrasp.perception.object_model import piece_means
+
+    xs, ys = [], []
+    for im in images:
+        x, y = piece_means(_image_features(im, mnf, rows), im.instances, im.targets)
+        xs.append(x)
+        ys.append(y)
+    k = mnf.n_components
+    return (np.concatenate(xs) if xs else np.zeros((0, k)), np.concatenate(ys) if ys else np.zeros(0, np.int64))
+
+
+def fit_source_object_model(source: PixelSource, mnf: MNFTransform, cfg: TrainConfig,
+                            evaluate_test: bool = True) -> tuple[Any, dict[str, Any]]:
+    """The object-level discriminant (perception/object_model.py) on the training split's pieces,
+    scored on the validation (and test) pieces: label accuracy, and the share at or above the
+    object stage's default confidence (what would not abstain)."""
+    from spectralgrasp.perception.object_model import fit_object_model
+    from spectralgrasp.perception.objects import ObjectConfig
+
+    x, y = _pieces(source.images["train"], mnf, cfg.block_rows)
+    try:
+        model = fit_object_model(x, y, source.labels)
+    except FieldError as e:  # too few pieces: the pixel model is still usable; objects average its pixels
+        return None, {"train_pieces": int(y.size), "skipped": str(e)}
+    figures: dict[str, Any] = {"train_pieces": int(y.size)}
+    min_conf = ObjectConfig().min_confidence
+    for split in ("validation", "test") if evaluate_test else ("validation",):
+        if not source.images.get(split):
+            continue
+        xs, ys = _pieces(source.images[split], mnf, cfg.block_rows)
+        if ys.size == 0:
+            continue
+        p = model.predict_proba(xs)
+        right = p.argmax(1) == ys
+        figures[split] = {"pieces": int(ys.size), "accuracy": float(right.mean()),
+                          "confident_and_right": float(np.mean(right & (p.max(1) >= min_conf)))}
+    return model, figures
 
 
 def model_card(result: TrainResult, source: PixelSource, command: str | None = None) -> str:
@@ -398,6 +445,17 @@ def model_card(result: TrainResult, source: PixelSource, command: str | None = N
         lines.append(f"- Test split (every labelled pixel of the test images, {t['n']} pixels): OA {t['oa']:.4f} "
                      f"(95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}, pixels treated as independent), "
                      f"AA {t['aa']:.4f}, kappa {t['kappa']:.4f}.")
+    if result.objects and "skipped" in result.objects:
+        lines.append(f"- No object-level model: {result.objects['skipped']}")
+    if result.object_model is not None and result.objects:
+        o = result.objects
+        line = (f"- Object-level model (linear discriminant on a piece's mean MNF features, "
+                f"perception/object_model.py): fitted on {o['train_pieces']} training pieces")
+        for split in ("validation", "test"):
+            if split in o:
+                line += (f"; {split}: {o[split]['accuracy']:.4f} of {o[split]['pieces']} pieces right "
+                         f"({o[split]['confident_and_right']:.4f} right at confidence >= 0.6)")
+        lines.append(line + ".")
     if command:
         lines += ["", "Made by:", "", f"    {command}"]
     lines += ["", "Training configuration:", "", "```", str(asdict(result.config)), "```", ""]
@@ -419,8 +477,10 @@ def save_result(out: str | Path, result: TrainResult, source: PixelSource, comma
               "pools": result.pools, "best_epoch": result.fit.best_epoch, "train_s": result.fit.train_s,
               "history": result.fit.history,
               "test": {k: v for k, v in (result.test or {}).items()}, "command": command}
+    if result.objects:
+        config["objects"] = result.objects
     return write_model_dir(out, config=config, labels=result.labels, mnf=result.mnf, model=result.model,
-                           card=model_card(result, source, command))
+                           card=model_card(result, source, command), object_model=result.object_model)
 
 
 __all__ = ["TrainConfig", "PixelPool", "FitResult", "TrainResult", "BalancedSampler", "fit_source_mnf",

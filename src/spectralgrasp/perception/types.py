@@ -27,6 +27,11 @@ class PixelProbabilities:
     probabilities: np.ndarray  # float32 (H, W, C)
     mask: np.ndarray  # bool (H, W): the pixels that were classified
     labels: tuple[str, ...]  # class names; channel k is labels[k]
+    # Optional, from classifiers with an object-level model (perception/object_model.py): the
+    # pixels' MNF features (float32 (H, W, k), 0 where not classified) and the model that labels a
+    # piece from their mean. Without them the object stage averages the pixel probabilities.
+    features: np.ndarray | None = None
+    object_model: object | None = None  # has predict_proba(mean_features (k,)) -> (C,)
 
     def label_image(self) -> np.ndarray:
         """int16 (H, W): index of the most probable class, -1 where not classified."""

@@ -57,9 +57,9 @@ def test_native_heap_tells_in_use_from_free_held_and_trim_gives_pages_back():
     assert h1["in_use"] - h0["in_use"] > 70 * 2**20
     for b in blocks:
         libc.free(b)
-    h2 = native_heap()
-    assert h2["in_use"] - h0["in_use"] < 10 * 2**20  # freed: no longer in use ...
-    assert h2["free_held"] - h0["free_held"] > 60 * 2**20  # ... but still held by the allocator
+    h2 = native_heap()  # (compared with h1: earlier tests may have left free chunks these reused)
+    assert h1["in_use"] - h2["in_use"] > 70 * 2**20  # freed: no longer in use ...
+    assert h2["free_held"] - h1["free_held"] > 70 * 2**20  # ... but still held by the allocator
     before = rss_bytes()
     assert trim_heap()
     assert before - rss_bytes() > 50 * 2**20  # the pages went back to the OS
