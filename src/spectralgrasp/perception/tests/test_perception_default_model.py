@@ -3,8 +3,9 @@
 Fresh: a new dataset plan (seed 2024, not the seed the models were trained on) draws new physical
 samples; a test-split scene of it is simulated and scored on its labelled pixels (fibre labels;
 background and invalid pixels not counted). The bounds are floors below what the model cards report
-on their own test splits (full 0.92, quick 0.81, each over its dataset's two test scenes): one scene
-holds few pieces per class, so its OA spreads widely (the full model scored 0.838 on this fresh scene).
+on their own test splits (full 0.91 over its dataset's seven test scenes, quick 0.81 over two): one
+scene holds few pieces per class, so its OA spreads widely.
+The full model's object-level discriminant is also scored there, on the scene's pieces.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, DEFAULT_QUICK_M
 
 QUICK_BOUND = 0.70
 FULL_BOUND = 0.80
+OBJECT_BOUND = 0.85  # pieces of the fresh scene labelled right by the object-level model (its card: 0.99)
 
 
-def _fresh_scene_oa(quick: bool) -> float:
+def _fresh_scene_oa(quick: bool, objects: list | None = None) -> float:
     from spectralgrasp.datasets.make import generate_scene, plan_dataset
     from spectralgrasp.world import materials
 
@@ -35,6 +37,12 @@ def _fresh_scene_oa(quick: bool) -> float:
     truth = fibre[cls[lab]]
     pred = probs.label_image()[lab]
     assert (truth >= 0).all()
+    if objects is not None and probs.object_model is not None:
+        from spectralgrasp.perception.object_model import piece_means
+
+        targets = np.where(lab, fibre[np.clip(cls, 0, None)], -1).astype(np.int16)
+        x, y = piece_means(probs.features, rec.ground_truth.instance_id, targets)
+        objects.extend((probs.object_model.predict_proba(x).argmax(1) == y).tolist())
     return float(np.mean(pred == truth))
 
 
@@ -44,6 +52,12 @@ def test_default_models_load_and_are_small():
         assert md.labels == ("linen", "wool", "silk", "acetate") and md.config["n_bands"] == bands
         assert sum(f.stat().st_size for f in d.iterdir()) < 1_000_000
     assert load_classifier().model_dir.path == DEFAULT_MODEL_DIR
+    # the full model labels pieces from their mean spectrum (perception/object_model.py); its card
+    # holds the validation and test figures of that object-level model
+    full = ModelDir.load(DEFAULT_MODEL_DIR)
+    assert full.object_model is not None and full.object_model.labels == full.labels
+    assert full.object_model.n_features == full.mnf.n_components
+    assert full.config["objects"]["validation"]["pieces"] >= 100
 
 
 def test_default_quick_model_scores_on_a_fresh_scene():
@@ -52,4 +66,6 @@ def test_default_quick_model_scores_on_a_fresh_scene():
 
 @pytest.mark.slow
 def test_default_full_model_scores_on_a_fresh_full_size_scene():
-    assert _fresh_scene_oa(quick=False) > FULL_BOUND
+    objects: list[bool] = []
+    assert _fresh_scene_oa(quick=False, objects=objects) > FULL_BOUND
+    assert len(objects) >= 10 and np.mean(objects) >= OBJECT_BOUND, objects
