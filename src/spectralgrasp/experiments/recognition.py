@@ -8,8 +8,9 @@ dyes (the paper's recognition set); the classes are the four *fibres* (the mater
 bin; the dye is a nuisance), as in the shipped spectral model.
 
 The sample pool and its split are those of `spectralgrasp dataset make --seed SEED` (the same
-`plan_dataset` draw), so the shipped model -- trained on that dataset's training samples -- is
-tested here only on its test samples, in new scenes. Classifiers (nothing tuned on the test split):
+`plan_dataset` draw); only its test samples are scored, in new scenes. The shipped model never saw
+them: it was trained on another draw (seed 1, perception/default_model/README.md), and the
+baselines trained here use only this pool's training samples. Classifiers (nothing tuned on the test split):
 
 * hsi: `--model DIR` (a spectral model folder), or by default the shipped model for the cube's
   band count (MNF + 1-D CNN, perception/default_model), or `--model gaussian`: the Gaussian
