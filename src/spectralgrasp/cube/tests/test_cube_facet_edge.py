@@ -106,6 +106,36 @@ def test_rows_off_the_facet_are_masked_in_the_cube_and_the_raw_image():
     np.testing.assert_array_equal(raw.valid.any(axis=1), ~off_raw)
 
 
+def test_an_off_facet_row_beyond_the_sweep_is_masked_for_both_reasons():
+    g = PrismGeometry(width_px=32, rows=80, nadir_pixel_mm=0.6067 * 512 / 32, optical_center_px=15.5)
+    scan = _linear_scan(g)
+    g_high = dataclasses.replace(g, camera_axis_height_mm=g.camera_axis_height_mm + 1.5)
+    model = ExactModel(g_high)
+    theta = model.theta_for_y(default_grid(model).y_mm)
+    off = ~model.on_facet(theta)
+    assert off.any()
+    # drop the frames that cover the off-facet rows (and two steps more): those rows are gaps too
+    keep = scan.motor_angle_rad < theta[off].min() - 2 * g.theta_step_rad
+    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
+                scan.dark, scan.white, geometry=g)
+    cube = reconstruct(s, model=model)
+    assert cube.masks["off_facet"][off].all() and cube.masks["gap"][off].all()
+    assert not cube.masks["off_facet"][~off].any()
+
+
+def test_the_raw_image_applies_the_facet_margin():
+    g = PrismGeometry(width_px=32, rows=80, nadir_pixel_mm=0.6067 * 512 / 32, optical_center_px=15.5)
+    scan = _linear_scan(g)
+    scan.geometry = dataclasses.replace(g, camera_axis_height_mm=g.camera_axis_height_mm + 1.5)
+    model = ExactModel(scan.geometry)
+    plain = assemble_raw(scan)
+    wide = assemble_raw(scan, options=ReconstructOptions(facet_margin_mm=2.0))
+    off = ~model.on_facet(wide.theta_rad, 2.0)
+    assert off.sum() > plain.masks["off_facet"].all(axis=1).sum()
+    np.testing.assert_array_equal(wide.masks["off_facet"].all(axis=1), off)
+    np.testing.assert_array_equal(wide.valid.any(axis=1), ~off)
+
+
 # --- through the simulator (the as-built rig) ----------------------------------------------------
 
 class _FarEnd:

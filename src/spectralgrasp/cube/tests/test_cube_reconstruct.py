@@ -347,3 +347,239 @@ def test_dot_positions_are_recovered_through_an_independent_ray_trace():
     node_p, _ = t.nearest_dot(xp, yp)
     err_p = np.hypot(xp - t.positions_mm()[node_p, 0], yp - t.positions_mm()[node_p, 1])
     assert err_p.max() > 1.5
+
+
+# --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
+
+def _with_bands_that_differ(scan: RawScan) -> RawScan:
+    """The same frames with a dark, a white level and a dead element that differ from band to
+    band, so that a band subset calibrated with another band's references shows."""
+    b = np.arange(scan.n_bands)
+    dark = (scan.dark.astype(np.int64) + 7 * b[None, :, None]).astype(np.uint16)
+    white = (scan.white.astype(np.int64) + 150 * b[None, :, None]).astype(np.uint16)
+    white[:, 2, 11] = dark[:, 2, 11]  # dead in band 2 only
+    return RawScan(scan.frames, scan.motor_angle_rad, scan.timestamp_s, scan.wavelength_nm, dark, white,
+                   geometry=scan.geometry)
+
+
+def test_order_frames_sorts_drops_repeats_and_refuses_what_is_not_a_sweep():
+    from spectralgrasp.cube.reconstruct import order_frames
+
+    o = order_frames(np.array([0.5, 0.4], dtype=np.float32), G)  # two frames are a sweep
+    np.testing.assert_array_equal(o.index, [1, 0])
+    assert o.angle_rad.dtype == np.float64 and o.n_duplicates == 0
+    o = order_frames(np.array([0.5, 0.4, 0.5]), G)  # two left after the repeat is dropped
+    np.testing.assert_array_equal(o.index, [1, 0])
+    assert o.n_duplicates == 1
+    for bad in (np.array([0.5]), np.zeros((2, 2))):
+        with pytest.raises(StreamError, match="at least 2 frames with angles"):
+            order_frames(bad, G)
+    with pytest.raises(StreamError, match=r"1 frames have non-finite motor angles \(first: frame 1\)"):
+        order_frames(np.array([0.5, np.nan, 0.4]), G)
+    with pytest.raises(StreamError, match="same motor angle"):
+        order_frames(np.array([0.5, 0.5]), G)
+
+
+def test_bracket_rows_on_a_hand_made_sweep():
+    from spectralgrasp.cube.kernel import FLAG_GAP, FLAG_OUTSIDE
+    from spectralgrasp.cube.reconstruct import FrameOrder, bracket_rows
+
+    s = 0.5  # the angle step (rad); defaults: gaps beyond 2.5 steps, edges within 0.5 step
+    index = np.array([4, 0, 6, 2, 5, 1, 3])  # frame numbers in the scan, not positions
+    a = s * np.array([10.0, 11, 12, 14.5, 15.5, 19, 20])
+    rows = {  # row angle (steps): (position of f_lo, of f_hi, w, flag)
+        9.4: (0, 1, 0.0, FLAG_GAP),  # 0.6 step before the first frame: beyond the edge
+        9.6: (0, 1, 0.0, 0),  # 0.4 step before it: takes its value
+        10.0: (0, 0, 0.0, 0),  # at a frame: that frame
+        10.25: (0, 1, 0.25, 0),
+        11.0: (1, 1, 0.0, 0),
+        13.0: (2, 3, 0.4, 0),  # frames 2.5 steps apart: bridged ("at most")
+        17.0: (4, 5, 3 / 7, FLAG_GAP),  # 3.5 steps apart: a gap
+        19.0: (5, 5, 0.0, 0),  # a frame's angle at the end of a gap: that frame
+        20.0: (6, 6, 0.0, 0),
+        20.4: (5, 6, 1.0, 0),  # 0.4 step after the last frame: its value
+        20.6: (5, 6, 1.0, FLAG_GAP),
+    }
+    theta = np.r_[s * np.array(list(rows)), np.nan]
+    f_lo, f_hi, w, flag = bracket_rows(theta, FrameOrder(index, a, s, 0))
+    exp = np.array(list(rows.values()))
+    np.testing.assert_array_equal(f_lo[:-1], index[exp[:, 0].astype(int)])
+    np.testing.assert_array_equal(f_hi[:-1], index[exp[:, 1].astype(int)])
+    np.testing.assert_allclose(w[:-1], exp[:, 2], atol=1e-6)
+    np.testing.assert_array_equal(flag, np.r_[exp[:, 3], FLAG_OUTSIDE])  # NaN: off the facet
+    # a row at the first frame is that frame even when the next one is a gap away
+    f_lo, f_hi, w, flag = bracket_rows(np.array([5.0]), FrameOrder(np.array([2, 0, 1]), s * np.array([10.0, 13, 14]), s, 0))
+    assert (f_lo[0], f_hi[0], w[0], flag[0]) == (2, 2, 0.0, 0)
+
+
+def test_a_band_subset_is_those_bands_of_the_full_cube():
+    scan = _with_bands_that_differ(_linear_scan(n_bands=6, jitter=0.2))
+    full, raw = reconstruct(scan), assemble_raw(scan)
+    assert full.masks["repaired"].any()
+    for bands in (slice(1, 4), slice(2, 3), slice(0, 6, 2)):
+        np.testing.assert_array_equal(reconstruct(scan, bands=bands).reflectance, full.reflectance[..., bands])
+        sub = assemble_raw(scan, bands=bands)
+        np.testing.assert_array_equal(sub.reflectance, raw.reflectance[..., bands])
+        np.testing.assert_array_equal(sub.wavelength_nm, scan.wavelength_nm[bands])
+
+
+def test_attrs_describe_the_run():
+    scan = _linear_scan(jitter=0.2)
+    n = scan.n_frames
+    keep = np.setdiff1d(np.arange(n), np.r_[40:44])  # a hole of 5 steps: gap rows
+    order = np.r_[keep, keep[:3]]  # and three frames delivered twice
+    wl32 = scan.wavelength_nm.astype(np.float32)
+    s = RawScan(scan.frames[order], scan.motor_angle_rad[order], scan.timestamp_s[order], wl32, scan.dark,
+                scan.white, geometry=G)
+    model = ExactModel(G)
+    cube = reconstruct(s, model=model, bands=slice(0, 5, 2))
+    gap_rows = int(cube.masks["gap"].any(axis=1).sum())
+    assert gap_rows > 0
+    step = max(G.theta_step_rad, float(np.median(np.diff(np.sort(scan.motor_angle_rad[keep])))))
+    expect = {"projection_model": model.name, "bands": [0, 5], "frames_used": keep.size, "duplicates_dropped": 3,
+              "gap_rows": gap_rows, "off_facet_rows": 0, "replaced_elements": 0, "white": "static"}
+    for k, v in expect.items():
+        assert cube.attrs[k] == v, k
+    assert cube.attrs["angle_step_rad"] == pytest.approx(step, rel=1e-12)
+    assert cube.attrs["geometry"] == G.to_dict()
+    assert cube.wavelength_nm.dtype == np.float64
+    np.testing.assert_array_equal(cube.wavelength_nm, wl32[0:5:2].astype(np.float64))
+    raw = assemble_raw(s, bands=slice(0, 5, 2))
+    assert raw.attrs["bands"] == [0, 5] and raw.attrs["frames_used"] == keep.size and raw.attrs["white"] == "static"
+    assert raw.attrs["gap_rows"] == int(raw.masks["gap"].any(axis=1).sum()) > 0
+    assert raw.wavelength_nm.dtype == np.float64 and raw.u_px.dtype == np.float64
+    np.testing.assert_array_equal(raw.u_px, np.arange(G.width_px))
+    s.white_motor_angle_rad = np.linspace(*G.theta_range_rad, s.white.shape[0])
+    assert reconstruct(s).attrs["white"] == "sweep" and assemble_raw(s).attrs["white"] == "sweep"
+
+
+def test_the_given_calibration_and_options_are_used():
+    from spectralgrasp.cube.radiometry import RadiometryOptions, calibrate_radiometry
+
+    scan = _linear_scan()
+    half = calibrate_radiometry(scan.dark, scan.white, scan.saturation_dn, white_reflectance=np.full(5, 0.5))
+    np.testing.assert_allclose(reconstruct(scan, calibration=half).reflectance, 0.5 * reconstruct(scan).reflectance,
+                               rtol=1e-6)
+    np.testing.assert_allclose(assemble_raw(scan, calibration=half).reflectance,
+                               0.5 * assemble_raw(scan).reflectance, rtol=1e-6)
+    # options.radiometry: an element at 30 % of the white signal is dead only above dead_fraction 0.3
+    white = scan.white.copy()
+    white[:, 1, 9] = DARK + 0.3 * (WHITE - DARK)
+    scan.white = white
+    strict = ReconstructOptions(radiometry=RadiometryOptions(dead_fraction=0.4))
+    assert not assemble_raw(scan).masks["repaired"].any() and not reconstruct(scan).masks["repaired"].any()
+    assert assemble_raw(scan, options=strict).masks["repaired"][:, 9].all()
+    assert reconstruct(scan, options=strict).masks["repaired"].any()
+    # the duplicate tolerance: frames 0.3 step after others are repeats at 0.5, not at the default 0.05
+    extra = np.arange(10, 20)
+    s = RawScan(np.r_[scan.frames, scan.frames[extra]], np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
+                np.r_[scan.timestamp_s, scan.timestamp_s[extra]], scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    assert reconstruct(s).attrs["duplicates_dropped"] == 0
+    assert reconstruct(s, options=ReconstructOptions(duplicate_tolerance_steps=0.5)).attrs["duplicates_dropped"] == 10
+
+
+def test_errors_name_the_caller_and_the_problem():
+    from spectralgrasp.cube.radiometry import calibrate_radiometry
+    from spectralgrasp.errors import ScanFormatError
+
+    scan = _linear_scan()
+    scan.saturation_dn = 70000
+    with pytest.raises(ScanFormatError, match=r"^reconstruct: field 'saturation_dn'"):
+        reconstruct(scan)
+    with pytest.raises(ScanFormatError, match=r"^assemble_raw: field 'saturation_dn'"):
+        assemble_raw(scan)
+    scan.saturation_dn = 4095
+    other = calibrate_radiometry(scan.dark[:, :3], scan.white[:, :3], 4095)
+    with pytest.raises(StreamError, match=r"calibration is for frames \(3, 48\), the scan's are \(5, 48\)"):
+        reconstruct(scan, calibration=other)
+    with pytest.raises(ValueError, match="must be a slice of sensor rows"):
+        reconstruct(scan, bands=[1, 2])
+    with pytest.raises(ValueError, match="increasing wavelength order"):
+        reconstruct(scan, bands=slice(4, 1, -1))
+    g1 = PrismGeometry(width_px=1, rows=10)
+    one = RawScan(np.full((4, 2, 1), 1000, np.uint16), np.linspace(0.7, 0.2, 4), np.arange(4.0), np.array([500.0, 600.0]),
+                  np.full((1, 2, 1), 100, np.uint16), np.full((1, 2, 1), 3100, np.uint16), geometry=g1)
+    with pytest.raises(StreamError, match="1 pixel wide; interpolation along the slit needs at least 2"):
+        assemble_raw(one)
+    g2 = PrismGeometry(width_px=2, rows=10)  # two pixels are enough
+    two = RawScan(np.full((12, 2, 2), 1600, np.uint16), np.linspace(*g2.theta_range_rad, 12)[::-1], np.arange(12.0),
+                  np.array([500.0, 600.0]), np.full((1, 2, 2), 100, np.uint16), np.full((1, 2, 2), 3100, np.uint16),
+                  geometry=g2)
+    np.testing.assert_allclose(assemble_raw(two).reflectance, 0.5, atol=1e-6)
+
+
+def _sweep_scan(saturation_dn=4000) -> RawScan:
+    """A scan with a white sweep, a grey panel grade, an element that only a strict dead fraction
+    kills, one value at a non-default saturation, and frames 0.3 step after others."""
+    scan = _linear_scan(jitter=0.2)
+    f = scan.frames.copy()
+    f[20, 2, 30] = saturation_dn
+    white = np.concatenate([scan.white, scan.white - 200]).astype(np.uint16)
+    white[:, 1, 9] = DARK + 0.3 * (WHITE - DARK)
+    extra = np.arange(50, 56)
+    return RawScan(np.r_[f, f[extra]], np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
+                   np.r_[scan.timestamp_s, scan.timestamp_s[extra]], scan.wavelength_nm, scan.dark, white, geometry=G,
+                   saturation_dn=saturation_dn, white_motor_angle_rad=np.linspace(*G.theta_range_rad, 6),
+                   white_reflectance=np.linspace(0.9, 0.99, 5))
+
+
+def test_the_stream_keeps_the_white_sweep_panel_saturation_and_options():
+    from _same import assert_same
+
+    from spectralgrasp.cube.radiometry import RadiometryOptions
+
+    s = _sweep_scan()
+    opts = ReconstructOptions(duplicate_tolerance_steps=0.5, radiometry=RadiometryOptions(dead_fraction=0.4))
+    st_ = StreamingReconstructor(G, s.wavelength_nm, s.dark, s.white, saturation_dn=s.saturation_dn,
+                                 white_motor_angle_rad=s.white_motor_angle_rad, white_reflectance=s.white_reflectance,
+                                 capacity=300, options=opts)
+    for k in range(s.n_frames):
+        st_.push(s.frames[k], float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
+    assert_same(st_.to_scan(), s)
+    grid = MetricGrid(np.linspace(-60, 80, 37), np.linspace(-150, 120, 53))
+    for kw in ({}, {"grid": grid, "bands": slice(1, 4)}):
+        a, b = st_.finalize(**kw), reconstruct(s, options=opts, **kw)
+        np.testing.assert_array_equal(a.reflectance, b.reflectance)
+        for k in b.masks:
+            np.testing.assert_array_equal(a.masks[k], b.masks[k])
+        assert a.attrs == b.attrs
+        if not kw:
+            assert a.masks["saturated"].any() and a.masks["repaired"].any()
+            # they matter: the same frames with the default options differ
+            assert not np.array_equal(a.reflectance, reconstruct(s).reflectance, equal_nan=True)
+    assert a.shape == (53, 37, 3) and a.attrs["white"] == "sweep" and a.attrs["duplicates_dropped"] >= 6
+
+
+def test_stream_defaults_capacity_saturation_and_reuse():
+    scan = _linear_scan(jitter=0.2)
+    st_ = StreamingReconstructor(G, scan.wavelength_nm, scan.dark, scan.white)
+    assert st_.capacity == 2 * G.rows  # room for a sweep with run-in and jitter
+    f = scan.frames.copy()
+    f[10, 3, 4] = 4095  # a 12-bit sensor's ceiling: saturated by default
+    for k in range(scan.n_frames):
+        st_.push(f[k], float(scan.motor_angle_rad[k]), float(scan.timestamp_s[k]))
+    assert st_.finalize().masks["saturated"].any()
+    for k in range(2 * G.rows - scan.n_frames):
+        st_.push(f[k % scan.n_frames], 0.4, 0.0)
+    with pytest.raises(StreamError, match=rf"stream buffer full \({2 * G.rows} frames\)"):
+        st_.push(f[0], 0.4, 0.0)
+    # reset: the next sweep starts empty and reuses the buffer
+    st_.reset()
+    keep = np.r_[0:30, 60:scan.n_frames]
+    for k in keep:
+        st_.push(scan.frames[k], float(scan.motor_angle_rad[k]), float(scan.timestamp_s[k]))
+    batch = reconstruct(RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
+                                scan.dark, scan.white, geometry=G))
+    np.testing.assert_array_equal(st_.finalize().reflectance, batch.reflectance)
+    # two frames are enough to finalize (most rows are then gaps)
+    st_.reset()
+    for k in (40, 41):
+        st_.push(scan.frames[k], float(scan.motor_angle_rad[k]), float(scan.timestamp_s[k]))
+    two = st_.finalize()
+    assert two.masks["gap"].any() and two.valid.any()
+    with pytest.raises(StreamError, match="4 wavelengths for 5 spectral rows"):
+        StreamingReconstructor(G, scan.wavelength_nm[:4], scan.dark, scan.white)
+    with pytest.raises(StreamError, match="capacity must be >= 2 frames, got 1"):
+        StreamingReconstructor(G, scan.wavelength_nm, scan.dark, scan.white, capacity=1)
+    with pytest.raises(StreamError, match=r"frame shape \(2, 48\), expected \(5, 48\)"):
+        st_.push(scan.frames[0, :2], 0.5, 0.0)
