@@ -170,16 +170,18 @@ def test_stacked_heights_accumulate_ply_by_ply():
 
 
 def test_same_seed_is_bit_identical_different_seeds_differ():
-    pts_x = np.random.default_rng(0).uniform(-140, 140, 5000)
-    pts_y = np.random.default_rng(1).uniform(-230, 240, 5000)
+    # 8 pieces: enough for overlaps, stacks and folds, and 3x faster than a full scene (this test
+    # runs for every surviving mutant of the scene generator: docs/mutation.md)
+    pts_x = np.random.default_rng(0).uniform(-140, 140, 2000)
+    pts_y = np.random.default_rng(1).uniform(-230, 240, 2000)
     for layout in ("discrete", "cluttered"):
-        a, b = make_scene(seed=5, layout=layout), make_scene(seed=5, layout=layout)
+        a, b = make_scene(seed=5, layout=layout, n_pieces=8), make_scene(seed=5, layout=layout, n_pieces=8)
         assert a.to_dict() == b.to_dict()
         ga, gb = a.ground_truth(GRID.x_mm, GRID.y_mm), b.ground_truth(GRID.x_mm, GRID.y_mm)
         for name in ("class_id", "instance_id", "layer_count", "instance_stack", "back_side", "visible_fraction"):
             np.testing.assert_array_equal(getattr(ga, name), getattr(gb, name))
         assert np.array_equal(a.reflectance_at(pts_x, pts_y, WL), b.reflectance_at(pts_x, pts_y, WL))
-        c = make_scene(seed=6, layout=layout)
+        c = make_scene(seed=6, layout=layout, n_pieces=8)
         assert c.to_dict() != a.to_dict()
         assert not np.array_equal(c.ground_truth(GRID.x_mm, GRID.y_mm).instance_id, ga.instance_id)
 
