@@ -26,10 +26,13 @@ test-fast: setup
 # pyproject's [tool.mutmut] only_mutate, `make mutants MODULE=cube/scanfile.py` one of them.
 # Writes out/mutation/report.md and report.json.
 # `make mutants MODULE=... SURVIVORS=1` re-tests only the last run's survivors (after adding tests).
+# `make mutants MODULE=world/scenes.py SAMPLE=300` tests a seeded random sample of 300 mutants (SEED=0).
 MODULE ?=
 SURVIVORS ?=
+SAMPLE ?=
+SEED ?= 0
 mutants: setup
-	uv run --frozen python tools/mutation.py run $(if $(SURVIVORS),--survivors) $(MODULE)
+	uv run --frozen python tools/mutation.py run $(if $(SURVIVORS),--survivors) $(if $(SAMPLE),--sample $(SAMPLE) --seed $(SEED)) $(MODULE)
 
 mutation-report: setup
 	uv run --frozen python tools/mutation.py report

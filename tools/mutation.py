@@ -2,6 +2,7 @@
 
     uv run --frozen python tools/mutation.py run [MODULE ...]   # e.g. cube/scanfile.py; none: all
     uv run --frozen python tools/mutation.py report             # report of what mutants/ holds
+    uv run --frozen python tools/mutation.py run world/scenes.py --sample 300 --seed 0   # a random sample
 
 `run` hands mutmut (configured in pyproject.toml, [tool.mutmut]) the mutant names of the chosen
 modules, so only their mutants are (re)tested, then writes the report. Each mutant runs only the
@@ -73,11 +74,39 @@ def _survivors(modules: list[str]) -> list[str]:
     return names
 
 
-def run(modules: list[str], max_children: int, survivors_only: bool = False) -> int:
+def _all_mutants(modules: list[str]) -> list[str]:
+    names = []
+    for m in modules:
+        meta = MUTANTS / "src" / "spectralgrasp" / (m + ".meta")
+        if not meta.exists():
+            sys.exit(f"no mutants of {m} generated yet: run `make mutants MODULE={m}` once (or any module: "
+                     "mutmut generates every module's mutants at the start of a run)")
+        names += sorted(json.loads(meta.read_text())["exit_code_by_key"])
+    return names
+
+
+def sample_names(modules: list[str], n: int, seed: int) -> list[str]:
+    """A reproducible random sample of n mutants of the modules (all of them if there are fewer)."""
+    import random
+
+    names = _all_mutants(modules)
+    return sorted(random.Random(seed).sample(names, min(n, len(names))))
+
+
+def run(modules: list[str], max_children: int, survivors_only: bool = False, sample: int | None = None,
+        seed: int = 0) -> int:
     modules = _resolve(modules) if modules else _modules()
     # Named mutants are always re-tested; --survivors re-tests only the last run's survivors (after
     # adding tests: a killed mutant stays killed when tests are only added or made stricter).
-    names = _survivors(modules) if survivors_only else [f"{_dotted(m)}.*" for m in modules]
+    # --sample N tests a seeded random sample of N mutants (for a module too large to run whole in
+    # the time at hand; with --survivors, only the sample's survivors).
+    if sample is not None:
+        names = sample_names(modules, sample, seed)
+        if survivors_only:
+            surv = set(_survivors(modules))
+            names = [n for n in names if n in surv]
+    else:
+        names = _survivors(modules) if survivors_only else [f"{_dotted(m)}.*" for m in modules]
     if not names:
         print("no survivors to re-test")
         return 0
@@ -90,8 +119,12 @@ def run(modules: list[str], max_children: int, survivors_only: bool = False) -> 
     t0 = datetime.now(timezone.utc)
     rc = subprocess.call(cmd, cwd=ROOT, env=env)
     elapsed = (datetime.now(timezone.utc) - t0).total_seconds()
-    report(run_info={"modules": modules, "survivors_only": survivors_only, "started_utc": t0.isoformat(timespec="seconds"),
-                     "elapsed_s": round(elapsed, 1), "max_children": max_children, "mutmut_exit_code": rc})
+    info = {"modules": modules, "survivors_only": survivors_only, "started_utc": t0.isoformat(timespec="seconds"),
+            "elapsed_s": round(elapsed, 1), "max_children": max_children, "mutmut_exit_code": rc,
+            "load_avg_1_5_15": [round(x, 2) for x in os.getloadavg()]}
+    if sample is not None:
+        info |= {"sample": sample, "sample_seed": seed, "mutants_tested": len(names)}
+    report(run_info=info, sample=sample_names(modules, sample, seed) if sample is not None else None)
     return rc
 
 
@@ -114,7 +147,8 @@ def _function(mutant: str) -> str:
     return name.removeprefix("x_")
 
 
-def report(run_info: dict | None = None) -> dict:
+def report(run_info: dict | None = None, sample: list[str] | None = None) -> dict:
+    """Write the report. With `sample` (mutant names), also count the sample's mutants alone."""
     os.chdir(ROOT)
     from mutmut.mutation.diff_apply import get_diff_for_mutant
 
@@ -149,6 +183,8 @@ def report(run_info: dict | None = None) -> dict:
         "survivors": survivors,
         "stale_triage_entries": sorted(set(triage) - used_triage),
     }
+    if sample is not None:
+        doc["sample_counts"] = _sample_counts(sample, survivors, columns)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "report.json").write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     lines = ["# Mutation report", "", f"Generated {doc['generated_utc']}"
@@ -156,6 +192,12 @@ def report(run_info: dict | None = None) -> dict:
              "| module | " + " | ".join(columns) + " | total |", "|---" * (len(columns) + 2) + "|"]
     for m, c in doc["counts"].items():
         lines.append(f"| {m} | " + " | ".join(str(c[k]) for k in columns) + f" | {c['total']} |")
+    if sample is not None:
+        lines += ["", f"Sample of {len(sample)} mutants (seed {run_info.get('sample_seed') if run_info else '?'}), "
+                  "counted alone:", "", "| module | " + " | ".join(columns) + " | total |",
+                  "|---" * (len(columns) + 2) + "|"]
+        for m, c in doc["sample_counts"].items():
+            lines.append(f"| {m} | " + " | ".join(str(c[k]) for k in columns) + f" | {c['total']} |")
     open_ = [s for s in survivors if s["status"] == "survived"]
     lines += ["", f"## Survivors not triaged ({len(open_)})", ""]
     for s in open_:
@@ -170,6 +212,21 @@ def report(run_info: dict | None = None) -> dict:
     return doc
 
 
+def _sample_counts(sample: list[str], survivors: list[dict], columns: list[str]) -> dict:
+    status_of = {s["mutant"]: s["status"] for s in survivors}
+    out: dict[str, Counter] = {}
+    for module in _modules():
+        meta = MUTANTS / "src" / "spectralgrasp" / (module + ".meta")
+        if not meta.exists():
+            continue
+        codes = json.loads(meta.read_text())["exit_code_by_key"]
+        for name in sample:
+            if name in codes:
+                st = status_of.get(name) or _STATUS.get(codes[name], "suspicious")
+                out.setdefault(module, Counter())[st] += 1
+    return {m: {c: v.get(c, 0) for c in columns} | {"total": sum(v.values())} for m, v in out.items()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -177,11 +234,18 @@ def main() -> int:
     r.add_argument("modules", nargs="*", help="e.g. cube/scanfile.py or spectralgrasp.cube.scanfile")
     r.add_argument("--max-children", type=int, default=os.cpu_count() or 2)
     r.add_argument("--survivors", action="store_true", help="re-test only the survivors of the last run")
-    sub.add_parser("report", help="write out/mutation/report.{md,json} from mutants/")
+    r.add_argument("--sample", type=int, default=None, help="test a seeded random sample of this many mutants")
+    r.add_argument("--seed", type=int, default=0, help="seed of --sample")
+    rep = sub.add_parser("report", help="write out/mutation/report.{md,json} from mutants/")
+    rep.add_argument("modules", nargs="*", help="with --sample: the modules the sample was drawn from")
+    rep.add_argument("--sample", type=int, default=None, help="also count this sample (same --seed as the run)")
+    rep.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     if a.cmd == "run":
-        return run(a.modules, a.max_children, a.survivors)
-    report()
+        return run(a.modules, a.max_children, a.survivors, a.sample, a.seed)
+    mods = _resolve(a.modules) if a.modules else _modules()
+    report(run_info={"sample_seed": a.seed} if a.sample is not None else None,
+           sample=sample_names(mods, a.sample, a.seed) if a.sample is not None else None)
     return 0
 
 
