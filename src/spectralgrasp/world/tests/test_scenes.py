@@ -239,3 +239,197 @@ def test_errors():
         make_scene(fibres=("kevlar",))
     with pytest.raises(FieldError, match="min_gap_mm"):
         SceneConfig(min_gap_mm=-1)
+
+
+# --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
+
+def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None):
+    """A scene of hand-placed square-ish pieces: polys[i] is piece i's front (layer i), backs[i]
+    its folded flap or None. No generator involved, so every label and height is known exactly."""
+    from spectralgrasp.world.scenes import PhysicalSample, TextilePiece, TextileScene
+
+    config = config or SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0))
+    backs = backs or [None] * len(polys)
+    pieces, samples = [], {}
+    for i, (front, back) in enumerate(zip(polys, backs)):
+        front = np.asarray(front, dtype=np.float64)
+        back = np.zeros((0, 2)) if back is None else np.asarray(back, dtype=np.float64)
+        sid = f"H{i}"
+        var = materials.SampleVariation()
+        samples[sid] = PhysicalSample(sid, fibre, dye, materials.material_id(fibre, dye), var, front - front.mean(0),
+                                      0.5, 100 + i)
+        pieces.append(TextilePiece(i, sid, fibre, dye, materials.material_id(fibre, dye), var, float(front[:, 0].mean()),
+                                   float(front[:, 1].mean()), 0.0, 0.0, i, front, front, back, None))
+    wrinkles = np.zeros((len(polys), 3, 4))
+    return TextileScene(pieces, samples, config, wrinkles, seed=None, layout="cluttered")
+
+
+def _square(x0, y0, side):
+    return [[x0, y0], [x0 + side, y0], [x0 + side, y0 + side], [x0, y0 + side]]
+
+
+def test_rasterise_stacks_labels_heights_and_areas_of_hand_placed_pieces():
+    # A (layer 0) 0..20, B (1) 10..30 lying on A, C (2) 15..25 lying on B; on a 0.25 mm raster the
+    # axis-aligned squares are exact: 400 mm2 each, overlaps 100 mm2 (A-B) and 100 mm2 (B-C).
+    scene = _hand_scene([_square(0, 0, 20), _square(10, 10, 20), _square(15, 15, 10)])
+    t = scene.config.fabric_thickness_mm
+    np.testing.assert_allclose([p.z_mm for p in scene.pieces], [0.0, t, 2 * t])
+    xs = np.array([5.0, 12.0, 17.0, 27.0, 35.0])
+    gt = scene.ground_truth(xs, xs)
+    diag = np.arange(xs.size)
+    np.testing.assert_array_equal(gt.instance_id[diag, diag], [0, 1, 2, 1, -1])
+    np.testing.assert_array_equal(gt.layer_count[diag, diag], [1, 2, 3, 1, 0])
+    np.testing.assert_array_equal(gt.instance_stack[diag, diag], [[0, -1, -1], [1, 0, -1], [2, 1, 0], [1, -1, -1],
+                                                                  [-1, -1, -1]])
+    cls = materials.material_id("linen", "blue")
+    np.testing.assert_array_equal(gt.class_id[diag, diag], [cls, cls, cls, cls, -1])
+    np.testing.assert_allclose(gt.full_area_mm2, [400, 400, 100])
+    np.testing.assert_allclose(gt.visible_area_mm2, [300, 300, 100])
+    np.testing.assert_allclose(gt.visible_fraction, [0.75, 0.75, 1.0])
+    assert not gt.back_side.any()
+    np.testing.assert_array_equal(gt.instance_class, [cls] * 3)
+    assert gt.instance_sample == ("H0", "H1", "H2")
+    np.testing.assert_array_equal(scene.surface_index(xs, xs), [0, 2, 4, 2, -1])
+    # a piece lying partly on a stack: its underside is the top of the highest ply it covers
+    tall = _hand_scene([_square(0, 0, 20), _square(0, 0, 20), _square(10, -10, 20)])
+    np.testing.assert_allclose([p.z_mm for p in tall.pieces], [0.0, t, 2 * t])
+    import dataclasses
+
+    from spectralgrasp.world.scenes import TextileScene
+
+    swapped = [dataclasses.replace(p, instance_id=(1, 0, 2)[i]) for i, p in enumerate(scene.pieces)]
+    with pytest.raises(FieldError, match="instance ids must be 0..n-1 in layer order"):
+        TextileScene(swapped, scene.samples, scene.config, np.zeros((3, 3, 4)))
+
+
+def test_a_folded_flap_shows_the_back_two_plies_up():
+    front = [[0, 0], [20, 0], [20, 10], [10, 20], [0, 20]]  # the corner beyond x + y = 30 folded over
+    flap = [[10, 10], [20, 10], [10, 20]]  # ... onto the piece (reflected over the fold line)
+    scene = _hand_scene([front, _square(2, 2, 6)], backs=[flap, None])
+    t = scene.config.fabric_thickness_mm
+    pts = np.array([[5.0, 15.0], [12.0, 12.0], [18.0, 18.0], [4.0, 4.0]])  # front, flap, folded away, piece 1
+    np.testing.assert_array_equal(scene.surface_index(pts[:, 0], pts[:, 1]), [0, 1, -1, 2])
+    gt = scene.ground_truth(pts[:, 0], pts[:, 1])
+    np.testing.assert_array_equal(np.diag(gt.back_side), [False, True, False, False])
+    np.testing.assert_array_equal(np.diag(gt.instance_id), [0, 0, -1, 1])
+    # piece 1 lies on the front of piece 0 (one ply), not on the flap
+    assert scene.pieces[1].z_mm == pytest.approx(t)
+    np.testing.assert_allclose(gt.full_area_mm2[0], 400 - 50, rtol=1e-2)  # the flap lies over the front (raster: the diagonal edge)
+
+
+def test_labels_at_the_edges_of_the_raster():
+    cfg = SceneConfig(area_mm=(-10.0, 10.0, -10.0, 10.0))
+    scene = _hand_scene([_square(-15, -15, 30)], config=cfg)  # covers the whole area
+    r = cfg.raster_mm
+    v = np.array([-10 - r / 2, -10 + r / 2, 10 - r / 2, 10 + r / 2])  # outside, first cell, last cell, outside
+    gt = scene.ground_truth(v, v)
+    expect = np.array([-1, 0, 0, -1])
+    np.testing.assert_array_equal(gt.instance_id, np.where((expect[:, None] >= 0) & (expect[None, :] >= 0), 0, -1))
+    np.testing.assert_array_equal(scene.surface_index(v, v), [-1, 0, 0, -1])
+    np.testing.assert_array_equal(scene.surface_index(v, np.zeros(4)), [-1, 0, 0, -1])
+
+
+def test_reflectance_at_the_table_points_and_integer_coordinates():
+    empty = make_scene(seed=0, n_pieces=0)
+    table = materials.background_reflectance("table", WL)
+    r = empty.reflectance_at(np.array([0.0, 50.0]), np.array([0.0, -80.0]), WL)
+    np.testing.assert_allclose(r, np.broadcast_to(table, r.shape), rtol=1e-6)
+    scene = make_scene(seed=4, fibres=("linen",), dyes=("yellow",), n_pieces=2)
+    c = np.rint(scene.pieces[0].front_mm.mean(0)).astype(int)
+    xi, yi = np.array([c[0], c[0] + 1]), np.array([c[1], c[1] - 1])
+    np.testing.assert_array_equal(scene.reflectance_at(xi, yi, WL), scene.reflectance_at(xi.astype(float), yi.astype(float), WL))
+    with pytest.raises(FieldError, match=r"^reflectance_at: field 'y_mm': shape \(3,\) differs from x_mm \(2,\)"):
+        scene.reflectance_at(np.zeros(2), np.zeros(3), WL)
+
+
+def test_wrinkle_shading_follows_a_unit_light_direction():
+    """Linen (no gloss): R = D t m with m = 1 + a slope, |slope| <= 1 along a unit light vector, so
+    with the lamp on the opposite side (R+ - R-) / (R+ + R-) = a slope: nonzero, at most a."""
+    a = SceneConfig().wrinkle_amplitude
+    for az in (0.0, np.pi / 2):
+        sides = [make_scene(seed=4, fibres=("linen",), dyes=("yellow",), n_pieces=1,
+                            config=SceneConfig(light_azimuth_rad=az + k * np.pi)) for k in (0, 1)]
+        p = sides[0].pieces[0]
+        pts = p.front_mm.mean(0) + np.random.default_rng(0).uniform(-12, 12, (600, 2))
+        pts = pts[MplPath(p.front_mm).contains_points(pts)]
+        rp, rm = (s.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float) for s in sides)
+        contrast = (rp - rm) / (rp + rm)
+        assert np.abs(contrast).max() > 0.3 * a, az  # the light from this side shades the wrinkles
+        assert np.abs(contrast).max() <= a + 1e-5, az
+
+
+def test_surface_spectra_are_each_pieces_front_spectrum():
+    scene = make_scene(seed=8, fibres=("linen", "silk"), dyes=("white", "yellow"), n_pieces=4,
+                       config=SceneConfig(fold_probability=1.0))
+    spectra = scene.surface_spectra(WL)
+    assert spectra.shape == (4, WL.size) and spectra.dtype == np.float64
+    for i, p in enumerate(scene.pieces):
+        # the texture-free front: the material model's reflectance of that sample (its gloss
+        # included), not its back's (less dye, matte)
+        want = materials.reflectance(p.fibre, p.dye, WL, p.variation)
+        np.testing.assert_allclose(spectra[i], want, atol=1e-6)
+    assert any(p.fibre == "silk" for p in scene.pieces)
+
+
+def test_polygon_area():
+    from spectralgrasp.world.scenes import polygon_area
+
+    tri = np.array([[1.0, 2.0], [5.0, 2.0], [1.0, 5.0]])  # legs 4 and 3
+    assert polygon_area(tri) == pytest.approx(6.0)
+    assert polygon_area(tri[::-1]) == pytest.approx(6.0)  # either orientation
+    assert polygon_area(np.array(_square(3, -1, 2.5), dtype=float)) == pytest.approx(6.25)
+    assert polygon_area(tri[:2]) == 0.0 and polygon_area(np.zeros((0, 2))) == 0.0
+
+
+def test_scene_description_rebuilds_the_same_scene():
+    """to_dict is 'everything needed to describe the scene': a scene rebuilt from its JSON alone has
+    the same pieces, samples, labels and spectra."""
+    import dataclasses
+    import json
+
+    from spectralgrasp.world.scenes import PhysicalSample, TextilePiece, TextileScene
+
+    scene = make_scene(seed=9, layout="cluttered", n_pieces=6, config=SceneConfig(fold_probability=0.5))
+    assert any(p.folded for p in scene.pieces) and not all(p.folded for p in scene.pieces)
+    d = json.loads(json.dumps(scene.to_dict()))
+    assert d["seed"] == 9 and d["layout"] == "cluttered"
+    cfg = SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["config"].items()})
+    assert cfg == scene.config
+    samples = {s["sample_id"]: PhysicalSample.from_dict(s) for s in d["samples"]}
+    assert [s["sample_id"] for s in d["samples"]] == sorted(scene.samples)
+    for sid, s in samples.items():
+        want = scene.samples[sid]
+        for f in dataclasses.fields(want):
+            np.testing.assert_array_equal(getattr(s, f.name), getattr(want, f.name), err_msg=f.name)
+    pieces = []
+    for pd in d["pieces"]:
+        kw = dict(pd, variation=materials.SampleVariation(**pd["variation"]))
+        for k in ("footprint_mm", "front_mm", "back_mm"):
+            kw[k] = np.asarray(pd[k], dtype=np.float64).reshape(-1, 2)
+        kw["fold_line_mm"] = None if pd["fold_line_mm"] is None else np.asarray(pd["fold_line_mm"])
+        pieces.append(TextilePiece(**kw))
+    for got, want in zip(pieces, scene.pieces):
+        for f in dataclasses.fields(want):
+            np.testing.assert_array_equal(getattr(got, f.name), getattr(want, f.name), err_msg=f.name)
+    again = TextileScene(pieces, samples, cfg, np.asarray(d["wrinkles"]), seed=d["seed"], layout=d["layout"])
+    pts = np.random.default_rng(2).uniform(-140, 140, (3000, 2))
+    np.testing.assert_array_equal(again.reflectance_at(pts[:, 0], pts[:, 1], WL), scene.reflectance_at(pts[:, 0], pts[:, 1], WL))
+    ga, gb = again.ground_truth(GRID.x_mm, GRID.y_mm), scene.ground_truth(GRID.x_mm, GRID.y_mm)
+    for f in dataclasses.fields(gb):
+        np.testing.assert_array_equal(getattr(ga, f.name), getattr(gb, f.name), err_msg=f.name)
+
+
+def test_sample_pools_are_named_seeded_and_configured():
+    pool = make_samples(7, ("silk", "wool"), ("black", "blue"), n_per_class=2)
+    assert len(pool) == 8
+    ids = [s.sample_id for s in pool]
+    assert ids[:2] == [f"S{materials.material_id('silk', 'black'):02d}-000", f"S{materials.material_id('silk', 'black'):02d}-001"]
+    assert all(s.class_id == materials.material_id(s.fibre, s.dye) for s in pool)
+    again = make_samples(7, ("silk", "wool"), ("black", "blue"), n_per_class=2)
+    assert all(np.array_equal(a.outline_mm, b.outline_mm) and a.texture_seed == b.texture_seed for a, b in zip(pool, again))
+    gen = make_samples(np.random.default_rng(7), ("silk", "wool"), ("black", "blue"), n_per_class=2)
+    assert all(np.array_equal(a.outline_mm, b.outline_mm) for a, b in zip(pool, gen))
+    small = make_samples(7, ("silk",), ("black",), 3, config=SceneConfig(piece_size_mm=20.0), prefix="T")
+    assert [s.sample_id[0] for s in small] == ["T"] * 3
+    for s in small:
+        assert 15 < np.ptp(s.outline_mm[:, 0]) < 25  # ~20 mm, not the default 50
