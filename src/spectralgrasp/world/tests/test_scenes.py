@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from matplotlib.path import Path as MplPath
@@ -243,15 +245,16 @@ def test_errors():
 
 # --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
 
-def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None):
+def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=None):
     """A scene of hand-placed square-ish pieces: polys[i] is piece i's front (layer i), backs[i]
     its folded flap or None. No generator involved, so every label and height is known exactly."""
     from spectralgrasp.world.scenes import PhysicalSample, TextilePiece, TextileScene
 
     config = config or SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0))
     backs = backs or [None] * len(polys)
+    yaws = yaws or [0.0] * len(polys)
     pieces, samples = [], {}
-    for i, (front, back) in enumerate(zip(polys, backs)):
+    for i, (front, back, yaw) in enumerate(zip(polys, backs, yaws)):
         front = np.asarray(front, dtype=np.float64)
         back = np.zeros((0, 2)) if back is None else np.asarray(back, dtype=np.float64)
         sid = f"H{i}"
@@ -259,7 +262,7 @@ def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None):
         samples[sid] = PhysicalSample(sid, fibre, dye, materials.material_id(fibre, dye), var, front - front.mean(0),
                                       0.5, 100 + i)
         pieces.append(TextilePiece(i, sid, fibre, dye, materials.material_id(fibre, dye), var, float(front[:, 0].mean()),
-                                   float(front[:, 1].mean()), 0.0, 0.0, i, front, front, back, None))
+                                   float(front[:, 1].mean()), 0.0, yaw, i, front, front, back, None))
     wrinkles = np.zeros((len(polys), 3, 4))
     return TextileScene(pieces, samples, config, wrinkles, seed=None, layout="cluttered")
 
@@ -293,8 +296,6 @@ def test_rasterise_stacks_labels_heights_and_areas_of_hand_placed_pieces():
     # a piece lying partly on a stack: its underside is the top of the highest ply it covers
     tall = _hand_scene([_square(0, 0, 20), _square(0, 0, 20), _square(10, -10, 20)])
     np.testing.assert_allclose([p.z_mm for p in tall.pieces], [0.0, t, 2 * t])
-    import dataclasses
-
     from spectralgrasp.world.scenes import TextileScene
 
     swapped = [dataclasses.replace(p, instance_id=(1, 0, 2)[i]) for i, p in enumerate(scene.pieces)]
@@ -384,7 +385,6 @@ def test_polygon_area():
 def test_scene_description_rebuilds_the_same_scene():
     """to_dict is 'everything needed to describe the scene': a scene rebuilt from its JSON alone has
     the same pieces, samples, labels and spectra."""
-    import dataclasses
     import json
 
     from spectralgrasp.world.scenes import PhysicalSample, TextilePiece, TextileScene
@@ -433,3 +433,182 @@ def test_sample_pools_are_named_seeded_and_configured():
     assert [s.sample_id[0] for s in small] == ["T"] * 3
     for s in small:
         assert 15 < np.ptp(s.outline_mm[:, 0]) < 25  # ~20 mm, not the default 50
+
+
+def test_polygon_distance_and_inside_tests():
+    from spectralgrasp.world.scenes import points_in_polygon, polygon_distance
+
+    sq = np.array(_square(0, 0, 1), dtype=float)
+    far = np.array(_square(4, 0, 1), dtype=float)
+    assert polygon_distance(sq, far) == pytest.approx(3.0)
+    assert polygon_distance(far, sq) == pytest.approx(3.0)
+    assert polygon_distance(sq, np.array(_square(2, 2, 1), dtype=float)) == pytest.approx(np.sqrt(2))
+    tall = np.array([[1.5, -3.0], [2.5, -3.0], [2.5, 3.0], [1.5, 3.0]])  # nearest: a vertex to an edge
+    assert polygon_distance(sq, tall) == pytest.approx(0.5)
+    assert polygon_distance(tall, sq) == pytest.approx(0.5)
+    assert polygon_distance(sq, np.array(_square(0.5, 0.5, 1), dtype=float)) == 0.0  # overlap
+    assert polygon_distance(sq, np.array(_square(0.25, 0.25, 0.5), dtype=float)) == 0.0  # one inside the other
+    assert polygon_distance(np.array(_square(0.25, 0.25, 0.5), dtype=float), sq) == 0.0
+    # a plus sign: the bars cross, but no vertex of one lies inside the other
+    h = np.array([[-3.0, -0.5], [3.0, -0.5], [3.0, 0.5], [-3.0, 0.5]])
+    assert polygon_distance(h, h[:, ::-1].copy()) == 0.0
+    assert polygon_distance(sq, sq[:2]) == np.inf
+    # even-odd rule on a concave L, either orientation
+    ell = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
+    pts = np.array([[0.5, 0.5], [2.5, 0.5], [0.5, 2.5], [2.0, 2.0], [-0.5, 0.5], [3.5, 0.5], [0.5, 3.5]])
+    want = [True, True, True, False, False, False, False]
+    np.testing.assert_array_equal(points_in_polygon(pts, ell), want)
+    np.testing.assert_array_equal(points_in_polygon(pts, ell[::-1]), want)
+
+
+def test_a_fold_reflects_the_corner_over_the_fold_line():
+    from spectralgrasp.world.scenes import _fold_polygons, _Fold, polygon_area
+
+    sq = np.array(_square(-10, -10, 20), dtype=float)
+    n = np.array([1.0, 1.0]) / np.sqrt(2)  # towards the corner (10, 10); the line x + y = 10
+    front, back = _fold_polygons(sq, _Fold(np.array([5.0, 5.0]), n))
+    assert polygon_area(front) == pytest.approx(350.0) and polygon_area(back) == pytest.approx(50.0)
+    assert np.all((front - 5.0) @ n <= 1e-9) and np.all((back - 5.0) @ n <= 1e-9)  # both on the piece's side
+    assert {tuple(np.round(p, 9) + 0.0) for p in back} == {(10.0, 0.0), (0.0, 0.0), (0.0, 10.0)}
+    signed = lambda p: 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))  # noqa: E731
+    assert signed(front) > 0 and signed(back) > 0  # counter-clockwise, like the outline
+    same, none = _fold_polygons(sq, None)
+    assert same is sq and none.shape == (0, 2)
+
+
+def test_generated_folds_cut_a_corner_of_the_planned_depth():
+    cfg = SceneConfig(fold_probability=1.0)
+    scene = make_scene(seed=21, layout="cluttered", n_pieces=10, config=cfg)
+    from spectralgrasp.world.scenes import polygon_area
+
+    lo, hi = cfg.fold_depth_frac
+    for p in scene.pieces:
+        assert p.folded and p.fold_line_mm is not None
+        side = np.sqrt(polygon_area(p.footprint_mm))
+        share = polygon_area(p.back_mm) / side**2
+        # a cut at depth d along the diagonal of a square corner has area ~d^2 (tilted: a little more)
+        assert 0.8 * lo**2 < share < 1.3 * hi**2, share
+        # the fold line (20 mm long) is the mirror between the flap and the corner it came from
+        a, b = p.fold_line_mm
+        assert np.hypot(*(b - a)) == pytest.approx(20.0)
+        t = (b - a) / 20.0
+        nrm = np.array([-t[1], t[0]])
+        mirrored = p.back_mm - 2.0 * ((p.back_mm - a) @ nrm)[:, None] * nrm[None, :]
+        assert _inside_any([p.footprint_mm], mirrored.mean(0, keepdims=True)).all()
+        assert not _inside_any([p.front_mm], mirrored.mean(0, keepdims=True)).any()
+    # the fold draw does not depend on the probability: fewer folds are a subset of more folds
+    folded = [{p.sample_id for p in make_scene(seed=22, layout="cluttered", n_pieces=10,
+                                                config=SceneConfig(fold_probability=q)).pieces if p.folded}
+              for q in (0.3, 0.7)]
+    assert folded[0] < folded[1]
+
+
+def test_outline_is_a_square_of_the_configured_size_traced_counter_clockwise():
+    from spectralgrasp.world.scenes import make_outline, polygon_area
+
+    exact = SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0, edge_jitter_mm=0.0, piece_size_mm=40.0,
+                        edge_points_per_side=5)
+    p = make_outline(np.random.default_rng(0), exact)
+    assert p.shape == (20, 2)
+    np.testing.assert_allclose(p[::5], [[-20, -20], [20, -20], [20, 20], [-20, 20]])  # corners at k * side
+    np.testing.assert_allclose(p[:6, 0], [-20, -12, -4, 4, 12, 20])  # evenly along the first side
+    assert polygon_area(p) == pytest.approx(1600.0)
+    assert float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))) > 0
+    rough = make_outline(np.random.default_rng(1), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0,
+                                                                edge_jitter_mm=1.0, piece_size_mm=40.0))
+    dev = np.abs(np.abs(rough) - 20.0).min(axis=1)  # distance from the ideal square's nearest side line
+    assert 0.2 < dev.max() < 4.0 and dev.mean() < 1.5
+
+
+def test_scene_config_refuses_each_bad_field():
+    for kw, field in [({"area_mm": (10.0, 0.0, 0.0, 10.0)}, "area_mm"), ({"area_mm": (0.0, 10.0, 5.0, 5.0)}, "area_mm"),
+                      ({"raster_mm": 0.0}, "raster_mm"), ({"piece_size_mm": -1.0}, "piece_size_mm"),
+                      ({"fabric_thickness_mm": 0.0}, "fabric_thickness_mm"), ({"fold_probability": 1.5}, "fold_probability"),
+                      ({"fold_probability": -0.1}, "fold_probability"), ({"edge_points_per_side": 0}, "edge_points_per_side")]:
+        with pytest.raises(FieldError, match=rf"^SceneConfig: field '{field}'"):
+            SceneConfig(**kw)
+    SceneConfig(fold_probability=0.0, min_gap_mm=0.0, edge_points_per_side=1)  # the bounds themselves are fine
+    SceneConfig(fold_probability=1.0)
+
+
+def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes(discrete, cluttered):
+    from spectralgrasp.world.scenes import PAPER_FIBRES
+
+    for scene, layout, n, seed in ((discrete, "discrete", 16, 11), (cluttered, "cluttered", 20, 12)):
+        assert len(scene.pieces) == n and scene.layout == layout and scene.seed == seed
+        x0, x1, y0, y1 = scene.config.area_mm
+        classes = []
+        for i, p in enumerate(scene.pieces):
+            assert p.instance_id == i and p.layer == i and p.sample_id == f"seed{seed}-{i:03d}"
+            assert p.fibre in PAPER_FIBRES and p.dye in materials.DYES
+            assert p.class_id == materials.material_id(p.fibre, p.dye) == scene.samples[p.sample_id].class_id
+            assert 0.0 <= p.yaw_rad < 2 * np.pi
+            for q in _piece_polys(p):
+                assert q[:, 0].min() >= x0 and q[:, 0].max() <= x1 and q[:, 1].min() >= y0 and q[:, 1].max() <= y1
+            # the footprint is the sample's outline turned by yaw about, and moved to, the pose
+            c, s = np.cos(p.yaw_rad), np.sin(p.yaw_rad)
+            want = scene.samples[p.sample_id].outline_mm @ np.array([[c, s], [-s, c]]) + (p.x_mm, p.y_mm)
+            np.testing.assert_allclose(p.footprint_mm, want, atol=1e-9)
+            classes.append(p.class_id)
+        counts = np.bincount(classes, minlength=max(classes) + 1)[np.unique(classes)]
+        assert len(np.unique(classes)) == 16 and counts.max() - counts.min() <= 1  # every class once per round
+
+
+def test_cluttered_pieces_gather_in_piles_and_stack_where_told():
+    cfg = SceneConfig(cluster_count=(1, 1), cluster_sigma_mm=10.0, stack_probability=0.0, fold_probability=0.0)
+    scene = make_scene(seed=41, layout="cluttered", n_pieces=10, config=cfg)
+    xy = np.array([(p.x_mm, p.y_mm) for p in scene.pieces])
+    assert np.hypot(*(xy - xy.mean(0)).T).max() < 45.0  # one pile of sigma 10 mm
+    spread = make_scene(seed=41, layout="cluttered", n_pieces=10,
+                        config=SceneConfig(cluster_count=(4, 4), cluster_sigma_mm=10.0, stack_probability=0.0))
+    xy4 = np.array([(p.x_mm, p.y_mm) for p in spread.pieces])
+    assert np.hypot(*(xy4 - xy4.mean(0)).T).max() > 45.0  # four piles spread over the table
+    stacked = make_scene(seed=42, layout="cluttered", n_pieces=10,
+                         config=SceneConfig(stack_probability=1.0, stack_offset_mm=2.0, cluster_sigma_mm=80.0))
+    xy = np.array([(p.x_mm, p.y_mm) for p in stacked.pieces])
+    for k in range(1, len(xy)):  # each dropped onto an earlier piece, within a few offsets of its centre
+        assert np.hypot(*(xy[:k] - xy[k]).T).min() < 10.0
+    assert stacked.ground_truth(GRID.x_mm, GRID.y_mm).layer_count.max() >= 5
+
+
+def test_a_flap_shows_the_back_spectrum_with_the_fronts_texture():
+    """The front and back of a piece share its texture; only the back's spectrum differs (less dye).
+    With back factors of 1 the flap looks exactly like the front would there."""
+    front = [[0, 0], [20, 0], [20, 10], [10, 20], [0, 20]]
+    flap = [[10, 10], [20, 10], [10, 20]]
+    pts = np.array([[12.0, 12.0], [13.0, 11.5], [11.5, 14.0]])  # on the flap
+    plain = _hand_scene([_square(0, 0, 20)])
+    same = _hand_scene([front], backs=[flap], config=SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0),
+                                                                 back_dye_load_factor=1.0, back_gloss_factor=1.0))
+    dyed = _hand_scene([front], backs=[flap])
+    r0, r1, r2 = (s.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float) for s in (plain, same, dyed))
+    np.testing.assert_allclose(r1, r0, rtol=1e-6)
+    v = materials.SampleVariation()
+    ratio = materials.reflectance("linen", "blue", WL, dataclasses.replace(v, dye_load=0.85)) / materials.reflectance("linen", "blue", WL, v)
+    np.testing.assert_allclose(r2 / r0, np.broadcast_to(ratio, r0.shape), rtol=1e-5)
+    assert np.mean(ratio) > 1.0  # less dye: lighter
+
+
+def test_the_texture_moves_and_turns_with_the_piece():
+    base = np.array(_square(-10, -10, 20), dtype=float)
+    yaw = np.pi / 2
+    rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+    moved = base @ rot + (7.0, -4.0)
+    a = _hand_scene([base])
+    b = _hand_scene([moved], yaws=[yaw])
+    pts = np.random.default_rng(3).uniform(-8, 8, (200, 2))
+    ra = a.reflectance_at(pts[:, 0], pts[:, 1], WL)
+    q = pts @ rot + (7.0, -4.0)
+    rb = b.reflectance_at(q[:, 0], q[:, 1], WL)
+    np.testing.assert_allclose(rb, ra, rtol=1e-5)
+    assert ra[:, 0].std() > 0.01 * ra[:, 0].mean()  # there is a texture to move
+
+
+def test_wrinkles_are_drawn_in_the_configured_wavelength_range():
+    cfg = SceneConfig(wrinkle_wavelength_mm=(12.0, 20.0))
+    w = np.asarray(make_scene(seed=5, n_pieces=6, config=cfg).to_dict()["wrinkles"])
+    assert w.shape == (6, 3, 4)
+    k = np.hypot(w[..., 0], w[..., 1])
+    assert np.all((k >= 2 * np.pi / 20.0 - 1e-12) & (k <= 2 * np.pi / 12.0 + 1e-12))
+    assert np.all((w[..., 2] >= 0) & (w[..., 2] < 2 * np.pi)) and np.all((w[..., 3] >= 0.5) & (w[..., 3] <= 1.0))
+    assert np.ptp(np.arctan2(w[..., 1], w[..., 0])) > 1.0  # directions spread
