@@ -568,6 +568,7 @@ def test_stream_defaults_capacity_saturation_and_reuse():
     keep = np.r_[0:30, 60:scan.n_frames]
     for k in keep:
         st_.push(scan.frames[k], float(scan.motor_angle_rad[k]), float(scan.timestamp_s[k]))
+    assert st_.n_frames == st_.to_scan().n_frames == keep.size
     batch = reconstruct(RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
                                 scan.dark, scan.white, geometry=G))
     np.testing.assert_array_equal(st_.finalize().reflectance, batch.reflectance)
