@@ -93,9 +93,33 @@ def sample_names(modules: list[str], n: int, seed: int) -> list[str]:
     return sorted(random.Random(seed).sample(names, min(n, len(names))))
 
 
+STATS = MUTANTS / "mutmut-stats.json"
+STATS_SOURCES = MUTANTS / "stats-sources.json"
+
+
+def _fresh_stats_if_sources_changed() -> None:
+    """mutmut 3.10 keeps its test -> function map across runs and re-records it only for test files
+    that changed. A function added or renamed in the source since (e.g. by a merge) is then mapped
+    to those test files alone, so its mutants run too few tests and survive falsely (seen: a new
+    scanfile._read_scan mapped to 5 CLI tests, not the 40 that read scans). So whenever a mutated
+    module's source differs from the one the map was recorded on, drop the map: mutmut records it
+    afresh from every selected test (a few minutes)."""
+    import hashlib
+
+    now = {m: hashlib.sha256((ROOT / "src" / "spectralgrasp" / m).read_bytes()).hexdigest() for m in _modules()}
+    before = json.loads(STATS_SOURCES.read_text()) if STATS_SOURCES.exists() else None
+    if before != now:
+        if STATS.exists():
+            print("mutated sources changed since mutmut's test map was recorded: recording it afresh", flush=True)
+            STATS.unlink()
+        MUTANTS.mkdir(exist_ok=True)
+        STATS_SOURCES.write_text(json.dumps(now, indent=1) + "\n")
+
+
 def run(modules: list[str], max_children: int, survivors_only: bool = False, sample: int | None = None,
         seed: int = 0) -> int:
     modules = _resolve(modules) if modules else _modules()
+    _fresh_stats_if_sources_changed()
     # Named mutants are always re-tested; --survivors re-tests only the last run's survivors (after
     # adding tests: a killed mutant stays killed when tests are only added or made stricter).
     # --sample N tests a seeded random sample of N mutants (for a module too large to run whole in

@@ -245,7 +245,7 @@ def test_errors():
 
 # --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
 
-def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=None):
+def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=None, variation=None):
     """A scene of hand-placed square-ish pieces: polys[i] is piece i's front (layer i), backs[i]
     its folded flap or None. No generator involved, so every label and height is known exactly."""
     from spectralgrasp.world.scenes import PhysicalSample, TextilePiece, TextileScene
@@ -258,7 +258,7 @@ def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=
         front = np.asarray(front, dtype=np.float64)
         back = np.zeros((0, 2)) if back is None else np.asarray(back, dtype=np.float64)
         sid = f"H{i}"
-        var = materials.SampleVariation()
+        var = variation or materials.SampleVariation()
         samples[sid] = PhysicalSample(sid, fibre, dye, materials.material_id(fibre, dye), var, front - front.mean(0),
                                       0.5, 100 + i)
         pieces.append(TextilePiece(i, sid, fibre, dye, materials.material_id(fibre, dye), var, float(front[:, 0].mean()),
@@ -453,6 +453,7 @@ def test_polygon_distance_and_inside_tests():
     h = np.array([[-3.0, -0.5], [3.0, -0.5], [3.0, 0.5], [-3.0, 0.5]])
     assert polygon_distance(h, h[:, ::-1].copy()) == 0.0
     assert polygon_distance(sq, sq[:2]) == np.inf
+    assert polygon_distance(sq, np.array([[3.0, 0.0], [4.0, 0.0], [3.0, 1.0]])) == pytest.approx(2.0)  # a triangle
     # even-odd rule on a concave L, either orientation
     ell = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
     pts = np.array([[0.5, 0.5], [2.5, 0.5], [0.5, 2.5], [2.0, 2.0], [-0.5, 0.5], [3.5, 0.5], [0.5, 3.5]])
@@ -518,6 +519,18 @@ def test_outline_is_a_square_of_the_configured_size_traced_counter_clockwise():
                                                                 edge_jitter_mm=1.0, piece_size_mm=40.0))
     dev = np.abs(np.abs(rough) - 20.0).min(axis=1)  # distance from the ideal square's nearest side line
     assert 0.2 < dev.max() < 4.0 and dev.mean() < 1.5
+    # every side wanders by about edge_jitter_mm along its own normal (not twice that, not along the side)
+    fine = make_outline(np.random.default_rng(2), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0,
+                                                               edge_jitter_mm=1.0, piece_size_mm=40.0,
+                                                               edge_points_per_side=60))
+    for k, (axis, sign) in enumerate([(1, -1), (0, 1), (1, 1), (0, -1)]):
+        side = fine[60 * k + 1:60 * (k + 1)]  # without the corner
+        assert 0.6 < np.std(side[:, axis] - sign * 20.0) < 1.5, k
+    # aspect jitter changes the shape, not the area: w h = size^2
+    for seed in range(5):
+        a = make_outline(np.random.default_rng(seed), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.2,
+                                                                 edge_jitter_mm=0.0, piece_size_mm=40.0))
+        assert polygon_area(a) == pytest.approx(1600.0)
 
 
 def test_scene_config_refuses_each_bad_field():
@@ -534,6 +547,7 @@ def test_scene_config_refuses_each_bad_field():
 def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes(discrete, cluttered):
     from spectralgrasp.world.scenes import PAPER_FIBRES
 
+    yaws = []
     for scene, layout, n, seed in ((discrete, "discrete", 16, 11), (cluttered, "cluttered", 20, 12)):
         assert len(scene.pieces) == n and scene.layout == layout and scene.seed == seed
         x0, x1, y0, y1 = scene.config.area_mm
@@ -543,6 +557,7 @@ def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes(di
             assert p.fibre in PAPER_FIBRES and p.dye in materials.DYES
             assert p.class_id == materials.material_id(p.fibre, p.dye) == scene.samples[p.sample_id].class_id
             assert 0.0 <= p.yaw_rad < 2 * np.pi
+            yaws.append(p.yaw_rad)
             for q in _piece_polys(p):
                 assert q[:, 0].min() >= x0 and q[:, 0].max() <= x1 and q[:, 1].min() >= y0 and q[:, 1].max() <= y1
             # the footprint is the sample's outline turned by yaw about, and moved to, the pose
@@ -552,6 +567,7 @@ def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes(di
             classes.append(p.class_id)
         counts = np.bincount(classes, minlength=max(classes) + 1)[np.unique(classes)]
         assert len(np.unique(classes)) == 16 and counts.max() - counts.min() <= 1  # every class once per round
+    assert max(yaws) > 5.0 and min(yaws) < 1.0  # any orientation
 
 
 def test_cluttered_pieces_gather_in_piles_and_stack_where_told():
@@ -612,3 +628,113 @@ def test_wrinkles_are_drawn_in_the_configured_wavelength_range():
     assert np.all((k >= 2 * np.pi / 20.0 - 1e-12) & (k <= 2 * np.pi / 12.0 + 1e-12))
     assert np.all((w[..., 2] >= 0) & (w[..., 2] < 2 * np.pi)) and np.all((w[..., 3] >= 0.5) & (w[..., 3] <= 1.0))
     assert np.ptp(np.arctan2(w[..., 1], w[..., 0])) > 1.0  # directions spread
+
+
+def test_errors_name_the_field_the_problem_and_the_fix():
+    cases = [
+        (lambda: make_scene(layout="heap"), r"^make_scene: field 'layout': unknown layout 'heap' \(fix: choose one of \['discrete', 'cluttered'\]\)$"),
+        (lambda: make_scene(dyes=("mauve",)), r"^make_scene: field 'dyes': unknown dye 'mauve' \(fix: choose from \["),
+        (lambda: make_scene(n_pieces=-1), r"^make_scene: field 'n_pieces': must be >= 0, got -1$"),
+        (lambda: make_scene(seed=0).ground_truth(np.zeros((2, 2)), np.zeros(3)),
+         r"^ground_truth: field 'x_mm/y_mm': expected 1-D grid axes, got \(2, 2\) and \(3,\) \(fix: pass the cube's x_mm"),
+        (lambda: SceneConfig(area_mm=(10.0, 0.0, 0.0, 10.0)), r"^SceneConfig: field 'area_mm': empty area \(10.0, 0.0, 0.0, 10.0\) \(fix: give \(x0, x1, y0, y1\)"),
+        (lambda: SceneConfig(raster_mm=0.0), r"^SceneConfig: field 'raster_mm': must be > 0, got 0.0$"),
+        (lambda: SceneConfig(min_gap_mm=-1.0), r"^SceneConfig: field 'min_gap_mm': must be >= 0, got -1.0$"),
+        (lambda: SceneConfig(fold_probability=2.0), r"^SceneConfig: field 'fold_probability': must be in \[0, 1\]$"),
+        (lambda: SceneConfig(edge_points_per_side=0), r"^SceneConfig: field 'edge_points_per_side': must be >= 1$"),
+    ]
+    for make, pattern in cases:
+        with pytest.raises(FieldError, match=pattern):
+            make()
+    # a piece that cannot be placed is named, with what to change
+    tight = SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0), placement_restarts=0, max_placement_attempts=50)
+    with pytest.raises(FieldError, match=r"^make_scene: field 'n_pieces': could not place piece 2 of 2 \(discrete.*"
+                                         r"\(fix: use fewer pieces, a smaller min_gap_mm or a larger area_mm\)$"):
+        make_scene(seed=0, n_pieces=2, config=tight)
+
+
+def test_free_space_candidates_keep_their_clearance():
+    from spectralgrasp.world.scenes import _FreeSpace
+
+    free = _FreeSpace((-50.0, 50.0, -30.0, 30.0))
+    block = np.array(_square(-10, -10, 20), dtype=float)
+    free.occupy([block + (20.0, 0.0)])  # 10..30 x -10..10
+    assert free.occ[20, 70] and free.occ[39, 79] and not free.occ[20, 50] and not free.occ[5, 70]
+    rng = np.random.default_rng(0)
+    pts = np.array([free.candidate(rng, 12.0) for _ in range(300)])
+    from spectralgrasp.world.scenes import _point_segment_distance, points_in_polygon
+
+    shifted = block + (20.0, 0.0)
+    assert not points_in_polygon(pts, shifted).any()
+    assert _point_segment_distance(pts, shifted).min() >= 12.0 - 1.5  # a 1 mm map
+    assert np.all((pts[:, 0] >= -50 + 10.5) & (pts[:, 0] <= 50 - 10.5) & (pts[:, 1] >= -30 + 10.5) & (pts[:, 1] <= 30 - 10.5))
+    assert np.ptp(pts[:, 0]) > 40 and np.ptp(pts[:, 1]) > 3  # all the free room, not one spot
+    assert free.candidate(rng, 40.0) is None  # nowhere 40 mm from everything
+
+
+def test_hand_scene_types_default_layout_and_pieces_off_the_grid():
+    from spectralgrasp.world.scenes import TextileScene
+
+    scene = _hand_scene([_square(0, 0, 20), _square(10, 10, 20), _square(-35, -35, 5)])  # the top one far away
+    xs = np.linspace(2.0, 28.0, 14)  # a grid that misses the top piece
+    gt = scene.ground_truth(xs, xs)
+    assert gt.class_id.dtype == np.int16 and gt.instance_id.dtype == np.int16 and gt.instance_stack.dtype == np.int16
+    assert gt.layer_count.dtype == np.int8 and gt.back_side.dtype == bool and gt.instance_class.dtype == np.int16
+    both = (xs[None, :] > 10) & (xs[None, :] < 20) & (xs[:, None] > 10) & (xs[:, None] < 20)
+    assert both.any()
+    np.testing.assert_array_equal(gt.instance_stack[both][:, :2], np.broadcast_to([1, 0], (both.sum(), 2)))
+    np.testing.assert_array_equal(gt.layer_count[both], 2)
+    plain = TextileScene(scene.pieces, scene.samples, scene.config, np.zeros((3, 3, 4)))
+    assert plain.layout == "discrete" and plain.seed is None
+    swapped = [dataclasses.replace(p, instance_id=(1, 0, 2)[i]) for i, p in enumerate(scene.pieces)]
+    with pytest.raises(FieldError, match=r"^TextileScene: field 'pieces': instance ids must be"):
+        TextileScene(swapped, scene.samples, scene.config, np.zeros((3, 3, 4)))
+
+
+def test_the_weave_texture_stays_within_the_fibres_contrast():
+    scene = _hand_scene([_square(-10, -10, 20)])  # linen, no wrinkles, no gloss: R = D t
+    wc = materials.weave_contrast("linen")
+    pts = np.random.default_rng(5).uniform(-9.5, 9.5, (6000, 2))
+    r = scene.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float)
+    t = r / scene.surface_spectra(WL)[0]
+    np.testing.assert_allclose(t, t[:, :1] * np.ones_like(t), rtol=1e-5)  # one factor for all wavelengths
+    assert t.min() >= 1 - wc - 1e-5 and t.max() <= 1 + wc + 1e-5
+    assert np.ptp(t) > wc  # and the texture uses most of it
+
+
+def test_every_surface_of_a_folded_scene_is_shaded():
+    scene = make_scene(seed=3, config=SceneConfig(fold_probability=1.0), fibres=("linen",), dyes=("blue",), n_pieces=4)
+    gt = scene.ground_truth(GRID.x_mm, GRID.y_mm)
+    X, Y = np.meshgrid(GRID.x_mm, GRID.y_mm)
+    on = gt.instance_id >= 0
+    r = scene.reflectance_at(X[on], Y[on], WL)
+    assert np.isfinite(r).all() and (r > 0).all() and (r < 1.2).all()
+    # the flap of every piece (the last one included) has its own piece's texture, not a neighbour's
+    back = gt.back_side[on]
+    assert set(gt.instance_id[on][back]) == set(range(4))
+
+
+def test_spectra_follow_the_wavelengths_asked_for():
+    scene = make_scene(seed=8, fibres=("linen", "wool"), dyes=("yellow",), n_pieces=2)
+    other = np.linspace(450.0, 950.0, WL.size)  # same count, other wavelengths
+    a = scene.surface_spectra(WL)
+    b = scene.surface_spectra(other)
+    for i, p in enumerate(scene.pieces):
+        np.testing.assert_allclose(b[i], materials.reflectance(p.fibre, p.dye, other, p.variation), atol=1e-6)
+    np.testing.assert_array_equal(scene.surface_spectra(WL), a)
+
+
+def test_gloss_is_a_flat_term_of_the_soiled_glossy_surface():
+    """A silk piece without wrinkles: R = (S - g) t + g with S its front spectrum and g its gloss
+    (default gloss x scale, soiled share removed): R is affine in S with slope t and intercept
+    g (1 - t), whatever the point."""
+    v = materials.SampleVariation(soiling=0.25)
+    scene = _hand_scene([_square(-10, -10, 20)], fibre="silk", dye="yellow", variation=v)
+    s = scene.surface_spectra(WL)[0]
+    pts = np.random.default_rng(1).uniform(-9, 9, (400, 2))
+    r = scene.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float)
+    slope, icpt = np.polyfit(s, r.T, 1)
+    ok = np.abs(1 - slope) > 0.02
+    assert ok.sum() > 50
+    g = icpt[ok] / (1 - slope[ok])
+    np.testing.assert_allclose(g, materials.default_gloss("silk") * (1 - 0.25), rtol=0.02)
