@@ -339,3 +339,52 @@ def test_saturation_ceiling_is_a_uint16_value():
         s = _scan()
         s.saturation_dn = bad
         _invalid(s, "saturation_dn", r"must be in 1\.\.65535")
+
+
+# --- the new reader's checks, from the mutation run (docs/mutation.md) --------------------------
+
+def _flip_in(path, name, offset=2):
+    """Flip one bit of the first stored chunk of dataset `name` (under its Fletcher-32 checksum)."""
+    with h5py.File(path) as h5:
+        pos = h5[name].id.get_chunk_info(0).byte_offset + offset
+    data = bytearray(path.read_bytes())
+    data[pos] ^= 0x04
+    path.write_bytes(bytes(data))
+
+
+def test_every_dataset_of_a_scan_is_checksummed(tmp_path):
+    p = tmp_path / "s.h5"
+    s = _scan()
+    s.white_reflectance = np.full(4, 0.98)
+    for name in ("frames", "dark", "white_reflectance"):
+        write_scan(p, s)
+        _flip_in(p, name)
+        e = _error(p, name, r"^checksum mismatch")
+        assert e.fix.startswith("copy the file again")
+
+
+def test_scan_attributes_are_checksummed_too(tmp_path):
+    p = tmp_path / "s.h5"
+    s = _scan()
+    s.metadata = {"operator": "xyzzy"}
+    write_scan(p, s)
+    data = bytearray(p.read_bytes())
+    pos = bytes(data).find(b"xyzzy")
+    assert pos > 0
+    data[pos] ^= 0x01
+    p.write_bytes(bytes(data))
+    with pytest.raises(ScanFormatError) as info:
+        read_scan(p)
+    assert info.value.source == str(p)
+
+
+def test_implausible_rig_geometry_is_refused_with_the_fix(good):
+    _edit(good, "circumradius_mm", 1e7, attr=True)
+    e = _error(good, "circumradius_mm", r"not physically plausible")
+    assert e.fix.startswith("check the attribute's units (mm, rad) against the rig")
+    assert "damaged file or a typo" in e.fix
+
+
+def test_text_wavelengths_are_refused(good):
+    _edit(good, "wavelength_nm", np.array([b"a", b"b", b"c", b"d"]))
+    _error(good, "wavelength_nm", r"one number per spectral row", fix=False)

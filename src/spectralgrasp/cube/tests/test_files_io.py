@@ -406,3 +406,96 @@ def test_envi_import_of_an_invalid_cube_names_the_header(tmp_path):
     with pytest.raises(CubeFormatError) as info:
         import_envi(hdr)
     assert (info.value.source, info.value.field) == (str(hdr), "wavelength_nm")
+
+
+# --- the new readers' error paths, from the mutation run (docs/mutation.md) ---------------------
+
+def _flip_in(path, name, offset=2):
+    """Flip one bit of the first stored chunk of dataset `name` (under its Fletcher-32 checksum)."""
+    import h5py
+
+    with h5py.File(path) as h5:
+        pos = h5[name].id.get_chunk_info(0).byte_offset + offset
+    data = bytearray(Path(path).read_bytes())
+    data[pos] ^= 0x04
+    Path(path).write_bytes(bytes(data))
+
+
+def test_cube_read_errors_for_each_malformed_part(tmp_path):
+    import h5py
+
+    p = tmp_path / "c.h5"
+
+    def fresh():
+        write_cube(p, _cube())
+        return h5py.File(p, "r+")
+
+    with fresh() as h5:
+        del h5["x_mm"]
+        h5.create_group("x_mm")
+    _cube_error(p, "x_mm", r"^is a group, expected a dataset$")
+    with fresh() as h5:
+        del h5["masks"]
+        h5["masks"] = np.zeros(3)
+    _cube_error(p, "masks", r"^is a dataset, expected a group of bool masks$")
+    with fresh() as h5:
+        h5.attrs["provenance"] = "{not json"
+    e = _cube_error(p, "provenance", r"^not valid JSON \(", fix=True)
+    assert e.fix == "rewrite the attribute as a JSON object"
+    with fresh() as h5:
+        h5.attrs["provenance"] = "[1, 2]"
+    _cube_error(p, "provenance", r"^is a JSON list, expected an object$")
+    with fresh() as h5:
+        del h5["y_mm"]
+        h5["y_mm"] = 3.0
+    _cube_error(p, "y_mm", r"^is a scalar, expected an array$")
+    # every dataset is checksummed: a flipped bit in any of them is refused, naming it
+    for name in ("reflectance", "x_mm", "masks/gap"):
+        write_cube(p, _cube())
+        _flip_in(p, name)
+        e = _cube_error(p, name, r"^checksum mismatch", fix=True)
+        assert e.fix.startswith("copy the file again")
+
+
+def test_cube_attributes_are_checksummed_too(tmp_path):
+    """The 1.10 format checksums the object headers that hold the provenance: a flipped bit in its
+    text is refused, not read back as another value."""
+    p = tmp_path / "c.h5"
+    write_cube(p, _cube())
+    data = bytearray(p.read_bytes())
+    pos = bytes(data).find(b'"exact"')
+    assert pos > 0
+    data[pos + 1] ^= 0x01  # "exact" -> "dxact"
+    p.write_bytes(bytes(data))
+    with pytest.raises(CubeFormatError) as info:
+        read_cube(p)
+    assert info.value.source == str(p)
+
+
+def test_damaged_structure_is_named_with_the_file(tmp_path, monkeypatch):
+    from spectralgrasp.cube import cubefile, scanfile
+
+    write_cube(tmp_path / "c.h5", _cube())
+    write_scan(tmp_path / "s.h5", _scan())
+
+    def broken(src):
+        raise KeyError("unable to open object (bad object header)")
+
+    monkeypatch.setattr(cubefile, "_read_cube", broken)  # h5py raises several types for structural damage
+    e = _cube_error(tmp_path / "c.h5", "(file)", r"^damaged HDF5 structure \(KeyError: ", fix=True)
+    assert e.fix == "copy the file again from its source, or reconstruct it again"
+    monkeypatch.setattr(scanfile, "_read_scan", broken)
+    with pytest.raises(ScanFormatError) as info:
+        read_scan(tmp_path / "s.h5")
+    e = info.value
+    assert (e.source, e.field) == (str(tmp_path / "s.h5"), "(file)")
+    assert e.problem.startswith("damaged HDF5 structure (KeyError: ")
+    assert e.fix == "copy the file again from its source, or re-record the scan"
+
+
+def test_cube_axes_are_numbers():
+    c = _cube()
+    Cube(c.reflectance, np.arange(10), np.arange(8), np.arange(450, 455), c.valid).validate()  # integers are fine
+    with pytest.raises(CubeFormatError) as info:
+        Cube(c.reflectance, np.array(list("abcdefghij")), c.y_mm, c.wavelength_nm, c.valid).validate()
+    assert info.value.field == "x_mm"
