@@ -4,7 +4,7 @@
 UV_VERSION := 0.13.13
 UV := $(shell command -v uv 2>/dev/null)
 
-.PHONY: demo test test-fast setup mutants mutation-report
+.PHONY: demo test test-fast setup mutants mutants-check mutation-report
 
 setup:
 ifeq ($(UV),)
@@ -33,6 +33,12 @@ SAMPLE ?=
 SEED ?= 0
 mutants: setup
 	uv run --frozen python tools/mutation.py run $(if $(SURVIVORS),--survivors) $(if $(SAMPLE),--sample $(SAMPLE) --seed $(SEED)) $(MODULE)
+
+# The check that fits in about 30 minutes on this 2-core machine (docs/mutation.md): the five
+# smaller modules whole, the scene generator (2026 mutants, ~1 h whole here) on a seeded sample.
+mutants-check: setup
+	uv run --frozen python tools/mutation.py run cube/scanfile.py cube/cubefile.py cube/radiometry.py cube/reconstruct.py cli/main.py
+	uv run --frozen python tools/mutation.py run world/scenes.py --sample 300 --seed 0
 
 mutation-report: setup
 	uv run --frozen python tools/mutation.py report
