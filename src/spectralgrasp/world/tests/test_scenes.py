@@ -453,6 +453,11 @@ def test_polygon_distance_and_inside_tests():
     h = np.array([[-3.0, -0.5], [3.0, -0.5], [3.0, 0.5], [-3.0, 0.5]])
     assert polygon_distance(h, h[:, ::-1].copy()) == 0.0
     assert polygon_distance(sq, sq[:2]) == np.inf
+    # two thin triangles side by side, apart: no edge crosses (against fine samples of both boundaries)
+    t1 = np.array([[-1.75, 0.52], [-0.9, 1.33], [-1.12, 0.17]])
+    t2 = np.array([[-0.54, 0.14], [1.27, 0.32], [-1.69, -0.36]])
+    sampled = cKDTree(_boundary_points(t1, 0.001)).query(_boundary_points(t2, 0.001))[0].min()
+    assert polygon_distance(t1, t2) == pytest.approx(sampled, abs=2e-3) and sampled > 0.1
     assert polygon_distance(sq, np.array([[3.0, 0.0], [4.0, 0.0], [3.0, 1.0]])) == pytest.approx(2.0)  # a triangle
     # even-odd rule on a concave L, either orientation
     ell = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
@@ -544,11 +549,14 @@ def test_scene_config_refuses_each_bad_field():
     SceneConfig(fold_probability=1.0)
 
 
-def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes(discrete, cluttered):
+def test_generated_pieces_lie_in_the_area_at_their_pose_with_balanced_classes():
+    # (its own scenes, not the module fixtures: mutmut maps a module fixture's calls to the first
+    # test that uses it, so checks on a fixture's scene would not run against the generator's mutants)
     from spectralgrasp.world.scenes import PAPER_FIBRES
 
     yaws = []
-    for scene, layout, n, seed in ((discrete, "discrete", 16, 11), (cluttered, "cluttered", 20, 12)):
+    for layout, n, seed in (("discrete", 16, 11), ("cluttered", 20, 12)):
+        scene = make_scene(seed=seed, layout=layout)
         assert len(scene.pieces) == n and scene.layout == layout and scene.seed == seed
         x0, x1, y0, y1 = scene.config.area_mm
         classes = []
@@ -593,10 +601,11 @@ def test_a_flap_shows_the_back_spectrum_with_the_fronts_texture():
     front = [[0, 0], [20, 0], [20, 10], [10, 20], [0, 20]]
     flap = [[10, 10], [20, 10], [10, 20]]
     pts = np.array([[12.0, 12.0], [13.0, 11.5], [11.5, 14.0]])  # on the flap
-    plain = _hand_scene([_square(0, 0, 20)])
-    same = _hand_scene([front], backs=[flap], config=SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0),
-                                                                 back_dye_load_factor=1.0, back_gloss_factor=1.0))
-    dyed = _hand_scene([front], backs=[flap])
+    other = _square(-35, -35, 10)  # a second piece elsewhere: each surface must keep its own piece's texture
+    plain = _hand_scene([_square(0, 0, 20), other])
+    same = _hand_scene([front, other], backs=[flap, None], config=SceneConfig(
+        area_mm=(-40.0, 40.0, -40.0, 40.0), back_dye_load_factor=1.0, back_gloss_factor=1.0))
+    dyed = _hand_scene([front, other], backs=[flap, None])
     r0, r1, r2 = (s.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float) for s in (plain, same, dyed))
     np.testing.assert_allclose(r1, r0, rtol=1e-6)
     v = materials.SampleVariation()
