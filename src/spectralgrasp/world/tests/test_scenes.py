@@ -293,6 +293,12 @@ def test_rasterise_stacks_labels_heights_and_areas_of_hand_placed_pieces():
     np.testing.assert_array_equal(gt.instance_class, [cls] * 3)
     assert gt.instance_sample == ("H0", "H1", "H2")
     np.testing.assert_array_equal(scene.surface_index(xs, xs), [0, 2, 4, 2, -1])
+    np.testing.assert_array_equal(gt.x_mm, xs)
+    np.testing.assert_array_equal(gt.y_mm, xs)
+    # the raster is aligned to the outline: 0.1 mm inside an edge is the piece, 0.1 mm outside is not
+    e = np.array([-0.1, 0.1, 19.9, 20.1])
+    np.testing.assert_array_equal(scene.surface_index(e, np.full(4, 5.0)), [-1, 0, 0, -1])
+    np.testing.assert_array_equal(scene.surface_index(np.full(4, 5.0), e), [-1, 0, 0, -1])
     # a piece lying partly on a stack: its underside is the top of the highest ply it covers
     tall = _hand_scene([_square(0, 0, 20), _square(0, 0, 20), _square(10, -10, 20)])
     np.testing.assert_allclose([p.z_mm for p in tall.pieces], [0.0, t, 2 * t])
@@ -306,9 +312,10 @@ def test_rasterise_stacks_labels_heights_and_areas_of_hand_placed_pieces():
 def test_a_folded_flap_shows_the_back_two_plies_up():
     front = [[0, 0], [20, 0], [20, 10], [10, 20], [0, 20]]  # the corner beyond x + y = 30 folded over
     flap = [[10, 10], [20, 10], [10, 20]]  # ... onto the piece (reflected over the fold line)
-    scene = _hand_scene([front, _square(2, 2, 6)], backs=[flap, None])
+    scene = _hand_scene([front, _square(2, 2, 6), _square(11, 11, 3)], backs=[flap, None, None])
     t = scene.config.fabric_thickness_mm
-    pts = np.array([[5.0, 15.0], [12.0, 12.0], [18.0, 18.0], [4.0, 4.0]])  # front, flap, folded away, piece 1
+    assert scene.pieces[2].z_mm == pytest.approx(2 * t)  # lying on the flap: the front ply and the flap
+    pts = np.array([[5.0, 15.0], [10.5, 15.0], [18.0, 18.0], [4.0, 4.0]])  # front, flap, folded away, piece 1
     np.testing.assert_array_equal(scene.surface_index(pts[:, 0], pts[:, 1]), [0, 1, -1, 2])
     gt = scene.ground_truth(pts[:, 0], pts[:, 1])
     np.testing.assert_array_equal(np.diag(gt.back_side), [False, True, False, False])
@@ -433,6 +440,8 @@ def test_sample_pools_are_named_seeded_and_configured():
     assert [s.sample_id[0] for s in small] == ["T"] * 3
     for s in small:
         assert 15 < np.ptp(s.outline_mm[:, 0]) < 25  # ~20 mm, not the default 50
+    lo, hi = SceneConfig().weave_pitch_mm
+    assert all(lo <= s.weave_pitch_mm <= hi for s in pool + small)
 
 
 def test_polygon_distance_and_inside_tests():
@@ -458,6 +467,14 @@ def test_polygon_distance_and_inside_tests():
     t2 = np.array([[-0.54, 0.14], [1.27, 0.32], [-1.69, -0.36]])
     sampled = cKDTree(_boundary_points(t1, 0.001)).query(_boundary_points(t2, 0.001))[0].min()
     assert polygon_distance(t1, t2) == pytest.approx(sampled, abs=2e-3) and sampled > 0.1
+    # short edges (under 1 mm): the nearest point of an edge is found along it, not at its ends
+    small = np.array(_square(0, 0, 0.5), dtype=float)
+    dot = np.array([[0.25, 0.8], [0.3, 0.8], [0.25, 0.85]])
+    assert polygon_distance(small, dot) == pytest.approx(0.3)
+    # slanted edges: the crossing of the ray with an edge is interpolated along it
+    wedge = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 2.0]])  # hypotenuse x = 4 - 2 y
+    np.testing.assert_array_equal(points_in_polygon(np.array([[2.9, 0.5], [3.1, 0.5], [1.0, 1.4], [1.4, 1.4]]), wedge),
+                                  [True, False, True, False])
     assert polygon_distance(sq, np.array([[3.0, 0.0], [4.0, 0.0], [3.0, 1.0]])) == pytest.approx(2.0)  # a triangle
     # even-odd rule on a concave L, either orientation
     ell = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
@@ -528,9 +545,14 @@ def test_outline_is_a_square_of_the_configured_size_traced_counter_clockwise():
     fine = make_outline(np.random.default_rng(2), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0,
                                                                edge_jitter_mm=1.0, piece_size_mm=40.0,
                                                                edge_points_per_side=60))
+    devs = []
     for k, (axis, sign) in enumerate([(1, -1), (0, 1), (1, 1), (0, -1)]):
         side = fine[60 * k + 1:60 * (k + 1)]  # without the corner
         assert 0.6 < np.std(side[:, axis] - sign * 20.0) < 1.5, k
+        devs.append(side[:, axis] - sign * 20.0)
+    # smoothed (a 3-tap average): neighbouring points wander together (correlation 2/3), no zig-zag
+    pairs = np.concatenate([np.stack([d[:-1], d[1:]]) for d in devs], axis=1)
+    assert np.corrcoef(pairs)[0, 1] > 0.45
     # aspect jitter changes the shape, not the area: w h = size^2
     for seed in range(5):
         a = make_outline(np.random.default_rng(seed), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.2,
@@ -587,6 +609,11 @@ def test_cluttered_pieces_gather_in_piles_and_stack_where_told():
                         config=SceneConfig(cluster_count=(4, 4), cluster_sigma_mm=10.0, stack_probability=0.0))
     xy4 = np.array([(p.x_mm, p.y_mm) for p in spread.pieces])
     assert np.hypot(*(xy4 - xy4.mean(0)).T).max() > 45.0  # four piles spread over the table
+    for seed in range(4):  # pile centres lie a piece size inside the area, so the pile fits in it
+        one = make_scene(seed=seed, layout="cluttered", n_pieces=3, config=SceneConfig(
+            area_mm=(-100.0, 100.0, -100.0, 100.0), cluster_count=(1, 1), cluster_sigma_mm=3.0, stack_probability=0.0))
+        c = np.array([(p.x_mm, p.y_mm) for p in one.pieces]).mean(0)
+        assert np.all(np.abs(c) <= 50.0 + 6.0), c
     stacked = make_scene(seed=42, layout="cluttered", n_pieces=10,
                          config=SceneConfig(stack_probability=1.0, stack_offset_mm=2.0, cluster_sigma_mm=80.0))
     xy = np.array([(p.x_mm, p.y_mm) for p in stacked.pieces])
@@ -637,12 +664,14 @@ def test_wrinkles_are_drawn_in_the_configured_wavelength_range():
     assert np.all((k >= 2 * np.pi / 20.0 - 1e-12) & (k <= 2 * np.pi / 12.0 + 1e-12))
     assert np.all((w[..., 2] >= 0) & (w[..., 2] < 2 * np.pi)) and np.all((w[..., 3] >= 0.5) & (w[..., 3] <= 1.0))
     assert np.ptp(np.arctan2(w[..., 1], w[..., 0])) > 1.0  # directions spread
+    assert np.all(np.ptp(w[..., 3], axis=1) > 0)  # each wave its own weight
 
 
 def test_errors_name_the_field_the_problem_and_the_fix():
     cases = [
         (lambda: make_scene(layout="heap"), r"^make_scene: field 'layout': unknown layout 'heap' \(fix: choose one of \['discrete', 'cluttered'\]\)$"),
         (lambda: make_scene(dyes=("mauve",)), r"^make_scene: field 'dyes': unknown dye 'mauve' \(fix: choose from \["),
+        (lambda: make_scene(fibres=("kevlar",)), r"^make_scene: field 'fibres': unknown fibre 'kevlar' \(fix: choose from \["),
         (lambda: make_scene(n_pieces=-1), r"^make_scene: field 'n_pieces': must be >= 0, got -1$"),
         (lambda: make_scene(seed=0).ground_truth(np.zeros((2, 2)), np.zeros(3)),
          r"^ground_truth: field 'x_mm/y_mm': expected 1-D grid axes, got \(2, 2\) and \(3,\) \(fix: pass the cube's x_mm"),
