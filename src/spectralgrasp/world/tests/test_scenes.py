@@ -609,7 +609,7 @@ def test_cluttered_pieces_gather_in_piles_and_stack_where_told():
                         config=SceneConfig(cluster_count=(4, 4), cluster_sigma_mm=10.0, stack_probability=0.0))
     xy4 = np.array([(p.x_mm, p.y_mm) for p in spread.pieces])
     assert np.hypot(*(xy4 - xy4.mean(0)).T).max() > 45.0  # four piles spread over the table
-    for seed in range(4):  # pile centres lie a piece size inside the area, so the pile fits in it
+    for seed in range(12):  # pile centres lie a piece size inside the area, so the pile fits in it
         one = make_scene(seed=seed, layout="cluttered", n_pieces=3, config=SceneConfig(
             area_mm=(-100.0, 100.0, -100.0, 100.0), cluster_count=(1, 1), cluster_sigma_mm=3.0, stack_probability=0.0))
         c = np.array([(p.x_mm, p.y_mm) for p in one.pieces]).mean(0)
@@ -776,3 +776,15 @@ def test_gloss_is_a_flat_term_of_the_soiled_glossy_surface():
     assert ok.sum() > 50
     g = icpt[ok] / (1 - slope[ok])
     np.testing.assert_allclose(g, materials.default_gloss("silk") * (1 - 0.25), rtol=0.02)
+
+
+def test_the_gap_check_looks_at_corners_not_only_at_circles():
+    from spectralgrasp.world.scenes import _clear_of
+
+    sq = np.array(_square(-10, -10, 20), dtype=float)  # circumradius 14.14 mm
+    r = float(np.hypot(10, 10))
+    d = 2 * r + 5.0  # along the diagonal: the facing corners are 5 mm apart
+    other = sq + d / np.sqrt(2)
+    centre = (d / np.sqrt(2), d / np.sqrt(2))
+    assert not _clear_of([other], centre, r, [(0.0, 0.0, 0.0)], [[sq]], [r], 10.0)  # 5 mm < a 10 mm gap
+    assert _clear_of([other], centre, r, [(0.0, 0.0, 0.0)], [[sq]], [r], 4.0)
