@@ -185,6 +185,17 @@ def import_envi(hdr_path: str | os.PathLike, valid: np.ndarray | None = None) ->
     src = str(hdr_path)
     try:
         img = envi.open(src)
+    except Exception as e:  # spectral raises several unrelated types for bad files
+        raise CubeFormatError(src, "(file)", f"not a readable ENVI image ({type(e).__name__}: {e})") from e
+    for key in ("samples", "lines", "bands"):
+        try:
+            n = int(img.metadata.get(key, 1))
+        except (TypeError, ValueError):
+            n = 1  # spectral opened it: leave the reading to load() below
+        if n < 1:
+            raise CubeFormatError(src, key, f"must be >= 1, got {img.metadata[key]}",
+                                  "an image has at least one sample, line and band: fix the header")
+    try:
         arr = np.asarray(img.load(), dtype=np.float32)
     except Exception as e:  # spectral raises several unrelated types for bad files
         raise CubeFormatError(src, "(file)", f"not a readable ENVI image ({type(e).__name__}: {e})") from e

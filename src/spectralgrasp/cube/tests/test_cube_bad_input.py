@@ -323,6 +323,19 @@ def test_any_value_in_an_exported_envi_header_reads_valid_or_is_a_typed_error(ke
             pass
 
 
+@pytest.mark.parametrize("key", ["samples", "lines", "bands"])
+def test_an_envi_header_with_an_empty_axis_is_a_typed_error_naming_it(key, tmp_path):
+    """Found by the fuzz test above with --hypothesis-seed=0: Spectral Python raised a bare ValueError."""
+    from spectralgrasp.datasets.loaders import load_envi
+
+    hdr, _ = export_envi(_cube(), tmp_path / "c.hdr")
+    hdr.write_text("\n".join(ln if not ln.startswith(key + " ") else f"{key} = 0"
+                             for ln in hdr.read_text().splitlines()) + "\n")
+    for read in (import_envi, lambda p: load_envi(p, labels=np.zeros((6, 5), np.int64))):
+        with pytest.raises(CubeFormatError, match=key):
+            read(hdr)
+
+
 # --- calibration and target JSON -------------------------------------------------------------------
 
 JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=8),
