@@ -44,6 +44,30 @@ def experiment_sorting(
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
 
 
+@experiment_app.command("sorting-plot")
+def experiment_sorting_plot(
+    runs: list[Path] = typer.Argument(..., help="JSON files written by `experiment sorting`."),
+    out: Path = typer.Option(Path("out/sorting.png"), "--out", "-o", help="The figure (PNG)."),
+) -> None:
+    """Redraw the paper's sorting figure from saved runs, side by side (no simulation)."""
+    from spectralgrasp.experiments.sorting import plot
+    from spectralgrasp.errors import FieldError
+
+    results = []
+    for p in runs:
+        try:
+            r = json.loads(Path(p).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            _fail(FieldError(str(p), "(file)", f"not a readable JSON file ({e})", "pass files written by "
+                             "`spectralgrasp experiment sorting --json`"))
+        if not isinstance(r, dict) or "per_material" not in r or "scenario" not in r:
+            _fail(FieldError(str(p), "per_material", "missing: not a sorting run", "pass files written by "
+                             "`spectralgrasp experiment sorting --json`"))
+        results.append(r)
+    plot(results, out)
+    typer.echo(f"wrote {out}")
+
+
 @hw_app.command("sort")
 def hw_sort(
     config: Path = typer.Argument(..., help="Hardware configuration (TOML; see docs/hardware.md)."),
