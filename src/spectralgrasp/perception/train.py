@@ -124,10 +124,19 @@ def _image_features(im: LabelledImage, mnf: MNFTransform, rows: int) -> np.ndarr
     return out
 
 
+def _add_pieces(pieces: list | None, im: LabelledImage, feats: np.ndarray) -> None:
+    """Append the image's piece means (perception/object_model.py) to `pieces`, if collecting."""
+    if pieces is not None and im.instances is not None:
+        from spectralgrasp.perception.object_model import piece_means
+
+        pieces.append(piece_means(feats, im.instances, im.targets))
+
+
 def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, cap_per_class: int,
                 cap_unlabelled: int, seed: int, input_kind: str, patch_px: int = 1,
-                rows: int = 32) -> tuple[PixelPool, PixelPool]:
-    """(labelled pool, unlabelled pool) of seeded per-class capped draws from `images`."""
+                rows: int = 32, pieces: list | None = None) -> tuple[PixelPool, PixelPool]:
+    """(labelled pool, unlabelled pool) of seeded per-class capped draws from `images`. `pieces`,
+    if given, receives each image's piece means while its features are at hand (no second pass)."""
     rng = np.random.default_rng(seed)
     counts = [np.bincount(im.targets[im.targets >= 0].astype(np.int64), minlength=n_classes) for im in images]
     draws = _draw(counts, cap_per_class, rng)
@@ -136,6 +145,7 @@ def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, 
     xs, ys, xu = [], [], []
     for i, im in enumerate(images):
         feats = _image_features(im, mnf, rows)
+        _add_pieces(pieces, im, feats)
         flat_t = im.targets.ravel()
         take = lambda idx: (feats.reshape(-1, feats.shape[2])[idx] if input_kind == "spectrum"  # noqa: E731
                             else patches_at(feats, idx // im.shape[1], idx % im.shape[1], patch_px))
@@ -308,12 +318,15 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
 # --- 6. evaluation on whole images ---------------------------------------------------------------
 
 def evaluate(images: list[LabelledImage], mnf: MNFTransform, run: Callable[[np.ndarray], np.ndarray],
-             n_classes: int, input_kind: str, patch_px: int = 1, rows: int = 32) -> dict[str, Any]:
+             n_classes: int, input_kind: str, patch_px: int = 1, rows: int = 32,
+             pieces: list | None = None) -> dict[str, Any]:
     """Confusion and figures over every labelled pixel (targets >= 0) of `images`. For patch
-    models the neighbourhood features come from every usable pixel of the image, as at inference."""
+    models the neighbourhood features come from every usable pixel of the image, as at inference.
+    `pieces`, if given, receives each image's piece means (as in gather_pool)."""
     conf = np.zeros((n_classes, n_classes), np.int64)
     for im in images:
         feats = _image_features(im, mnf, rows)
+        _add_pieces(pieces, im, feats)
         lab = im.targets >= 0
         probs = predict_features(feats, lab, run, n_classes, input_kind, patch_px)
         pred = np.argmax(probs[lab], axis=1)
@@ -363,11 +376,16 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
         mnf = fit_source_mnf(source, cfg)
     t1 = time.perf_counter()
     n_cls = len(source.labels)
+    # The object-level model's piece means are taken in the passes below (rank 0, sources with pieces)
+    with_pieces = rank == 0 and all(im.instances is not None for ims in source.images.values() for im in ims)
+    pieces: dict[str, list] = {"train": [], "validation": [], "test": []}
     say(f"gathering pixels ({mnf.n_components} MNF components)")
     train, unl = gather_pool(source.images["train"], n_cls, mnf, cfg.max_train_per_class, cfg.max_unlabelled,
-                             cfg.seed, spec.input, spec.patch_px, cfg.block_rows)
+                             cfg.seed, spec.input, spec.patch_px, cfg.block_rows,
+                             pieces["train"] if with_pieces else None)
     val, _ = gather_pool(source.images.get("validation", []), n_cls, mnf, cfg.max_validation_per_class, 0,
-                         cfg.seed + 1, spec.input, spec.patch_px, cfg.block_rows) \
+                         cfg.seed + 1, spec.input, spec.patch_px, cfg.block_rows,
+                         pieces["validation"] if with_pieces else None) \
         if source.images.get("validation") else (PixelPool(train.x[:0], train.y[:0]), None)
     t2 = time.perf_counter()
     model = build_model(cfg.model, mnf.n_components, n_cls, cfg.seed)
@@ -376,47 +394,40 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
     test = None
     if evaluate_test and source.images.get("test"):
         say("evaluating on the test split")
-        test = evaluate(source.images["test"], mnf, torch_run(model), n_cls, spec.input, spec.patch_px, cfg.block_rows)
+        test = evaluate(source.images["test"], mnf, torch_run(model), n_cls, spec.input, spec.patch_px, cfg.block_rows,
+                        pieces["test"] if with_pieces else None)
     obj_model = obj_figures = None
-    if rank == 0 and all(im.instances is not None for ims in source.images.values() for im in ims):
+    if with_pieces:
         say("fitting the object-level model on the training pieces")
-        obj_model, obj_figures = fit_source_object_model(source, mnf, cfg, evaluate_test)
+        obj_model, obj_figures = fit_pieces_object_model(pieces, source.labels, mnf.n_components)
     return TrainResult(model, mnf, source.labels, res, {"train": len(train), "validation": len(val),
                                                         "unlabelled": len(unl)}, t1 - t0, t2 - t1, test, cfg,
                        obj_model, obj_figures)
 
 
-def _pieces(images: list[LabelledImage], mnf: MNFTransform, rows: int) -> tuple[np.ndarray, np.ndarray]:
-    from spectralgrasp.perception.object_model import piece_means
-
-    xs, ys = [], []
-    for im in images:
-        x, y = piece_means(_image_features(im, mnf, rows), im.instances, im.targets)
-        xs.append(x)
-        ys.append(y)
-    k = mnf.n_components
-    return (np.concatenate(xs) if xs else np.zeros((0, k)), np.concatenate(ys) if ys else np.zeros(0, np.int64))
+def _stack(parts: list, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (mean features, class) pairs of several images as one (n, k) array and one (n,) array."""
+    if not parts:
+        return np.zeros((0, k)), np.zeros(0, np.int64)
+    return np.concatenate([x for x, _ in parts]), np.concatenate([y for _, y in parts])
 
 
-def fit_source_object_model(source: PixelSource, mnf: MNFTransform, cfg: TrainConfig,
-                            evaluate_test: bool = True) -> tuple[Any, dict[str, Any]]:
-    """The object-level discriminant (perception/object_model.py) on the training split's pieces,
-    scored on the validation (and test) pieces: label accuracy, and the share at or above the
-    object stage's default confidence (what would not abstain)."""
+def fit_pieces_object_model(pieces: dict[str, list], labels: tuple[str, ...], k: int) -> tuple[Any, dict[str, Any]]:
+    """The object-level discriminant (perception/object_model.py) on the training split's piece
+    means, scored on the validation (and test, where collected) pieces: label accuracy, and the
+    share at or above the object stage's default confidence (what would not abstain)."""
     from spectralgrasp.perception.object_model import fit_object_model
     from spectralgrasp.perception.objects import ObjectConfig
 
-    x, y = _pieces(source.images["train"], mnf, cfg.block_rows)
+    x, y = _stack(pieces["train"], k)
     try:
-        model = fit_object_model(x, y, source.labels)
+        model = fit_object_model(x, y, labels)
     except FieldError as e:  # too few pieces: the pixel model is still usable; objects average its pixels
         return None, {"train_pieces": int(y.size), "skipped": str(e)}
     figures: dict[str, Any] = {"train_pieces": int(y.size)}
     min_conf = ObjectConfig().min_confidence
-    for split in ("validation", "test") if evaluate_test else ("validation",):
-        if not source.images.get(split):
-            continue
-        xs, ys = _pieces(source.images[split], mnf, cfg.block_rows)
+    for split in ("validation", "test"):
+        xs, ys = _stack(pieces.get(split, []), k)
         if ys.size == 0:
             continue
         p = model.predict_proba(xs)
@@ -484,4 +495,4 @@ def save_result(out: str | Path, result: TrainResult, source: PixelSource, comma
 
 
 __all__ = ["TrainConfig", "PixelPool", "FitResult", "TrainResult", "BalancedSampler", "fit_source_mnf",
-           "gather_pool", "make_optimizer", "fit", "evaluate", "train_model", "save_result", "model_card", "torch_run"]
+           "gather_pool", "fit_pieces_object_model", "make_optimizer", "fit", "evaluate", "train_model", "save_result", "model_card", "torch_run"]
