@@ -28,32 +28,29 @@ sys.path.insert(0, str(ROOT / "src"))
 
 
 def _scene_pieces(ds: Path, scene: dict, clf, labels: tuple[str, ...]):
-    """(mean features (n, k), mean pixel probabilities (n, C), class (n,), is_black (n,))."""
-    from scipy.ndimage import binary_erosion
-
+    """(mean features (n, k), mean pixel probabilities (n, C), class (n,), is_black (n,)) of the
+    scene's pieces, over their interiors exactly as training takes them (object_model.piece_means)."""
     from spectralgrasp.cube.cubefile import read_cube
     from spectralgrasp.datasets.make import read_labels
-    from spectralgrasp.perception.object_model import INTERIOR_EROSION_PX, MIN_INTERIOR_PX
+    from spectralgrasp.perception.object_model import piece_means
 
     cube = read_cube(ds / scene["files"]["cube"])
     lab = read_labels(ds / scene["files"]["labels"])
     fg = cube.valid & (lab.instance_id >= 0)
     feats = np.zeros(fg.shape + (clf.mnf.n_components,), np.float32)
     probs = clf.predict_array(cube.reflectance, fg, features_out=feats)
-    f_rows, p_rows, ys, black = [], [], [], []
+    # per-pixel fibre and "is black" maps of the labelled pieces; the same pieces pass piece_means'
+    # size test in every call, so the rows line up
+    fibre, black = np.full(fg.shape, -1, np.int16), np.full(fg.shape, -1, np.int16)
     for i in range(len(lab.instances["sample_id"])):
-        fibre = lab.instances["fibre"][i]
-        if fibre not in labels:
-            continue
-        m = fg & (lab.instance_id == int(lab.instances["instance_id"][i]))
-        inner = binary_erosion(np.pad(m, 1), iterations=INTERIOR_EROSION_PX)[1:-1, 1:-1]
-        if inner.sum() < MIN_INTERIOR_PX:
-            continue
-        f_rows.append(feats[inner].astype(np.float64).mean(0))
-        p_rows.append(probs[inner].astype(np.float64).mean(0))
-        ys.append(labels.index(fibre))
-        black.append(lab.instances["dye"][i] == "black")
-    return f_rows, p_rows, ys, black
+        if lab.instances["fibre"][i] in labels:
+            m = fg & (lab.instance_id == int(lab.instances["instance_id"][i]))
+            fibre[m] = labels.index(lab.instances["fibre"][i])
+            black[m] = int(lab.instances["dye"][i] == "black")
+    f, y = piece_means(feats, lab.instance_id, fibre)
+    p, _ = piece_means(probs, lab.instance_id, fibre)
+    _, b = piece_means(feats, lab.instance_id, black)
+    return list(f), list(p), list(y), list(b.astype(bool))
 
 
 def study(data: Path, models: list[str | None], components: list[int]) -> dict:
