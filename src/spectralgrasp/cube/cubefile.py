@@ -178,6 +178,19 @@ def export_envi(cube: Cube, hdr_path: str | os.PathLike) -> tuple[Path, Path]:
     return hdr, data_path
 
 
+def require_image_axes(meta: dict, src: str) -> None:
+    """Refuse an ENVI header whose samples, lines or bands is an integer below 1 (Spectral Python
+    then fails with a bare ValueError); values that are not integers are left to the caller."""
+    for key in ("samples", "lines", "bands"):
+        try:
+            n = int(meta.get(key, 1))
+        except (TypeError, ValueError):
+            continue
+        if n < 1:
+            raise CubeFormatError(src, key, f"must be >= 1, got {meta[key]}",
+                                  "an image has at least one sample, line and band: fix the header")
+
+
 def import_envi(hdr_path: str | os.PathLike, valid: np.ndarray | None = None) -> Cube:
     """Read an ENVI cube written by `export_envi` (or any ENVI reflectance cube with map info)."""
     import spectral.io.envi as envi
@@ -187,14 +200,7 @@ def import_envi(hdr_path: str | os.PathLike, valid: np.ndarray | None = None) ->
         img = envi.open(src)
     except Exception as e:  # spectral raises several unrelated types for bad files
         raise CubeFormatError(src, "(file)", f"not a readable ENVI image ({type(e).__name__}: {e})") from e
-    for key in ("samples", "lines", "bands"):
-        try:
-            n = int(img.metadata.get(key, 1))
-        except (TypeError, ValueError):
-            n = 1  # spectral opened it: leave the reading to load() below
-        if n < 1:
-            raise CubeFormatError(src, key, f"must be >= 1, got {img.metadata[key]}",
-                                  "an image has at least one sample, line and band: fix the header")
+    require_image_axes(img.metadata, src)
     try:
         arr = np.asarray(img.load(), dtype=np.float32)
     except Exception as e:  # spectral raises several unrelated types for bad files

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.cube.cubefile import require_image_axes
 from spectralgrasp.errors import CubeFormatError, FieldError
 
 # Class names of the public benchmark scenes, index = label value (0 = unlabelled). Source: the
@@ -320,10 +321,7 @@ def _open_envi(hdr: Path, what: str):
     except (TypeError, ValueError):
         raise CubeFormatError(src, "samples/lines/bands", "not integers in the header",
                               "write them as plain integers, e.g. samples = 512") from None
-    for key in ("samples", "lines", "bands"):
-        if int(meta[key]) < 1:
-            raise CubeFormatError(src, key, f"must be >= 1, got {meta[key]}", "an image has at least one "
-                                  "sample, line and band: fix the header")
+    require_image_axes(meta, src)
     size = data_file.stat().st_size
     if size < expected:
         raise CubeFormatError(str(data_file), "(data file)", f"truncated: {size} bytes, the header needs {expected}",
