@@ -27,6 +27,8 @@ heap columns are None and nothing is trimmed.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import gc
 import os
 import tempfile
@@ -104,13 +106,19 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+class _MallInfo2(ctypes.Structure):  # glibc's struct mallinfo2 (malloc.h)
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                               "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+
+@functools.cache
 def _libc():
-    import ctypes
+    """The C library with mallinfo2 (glibc >= 2.33) and malloc_trim, loaded once; None elsewhere."""
     import ctypes.util
 
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.mallinfo2  # glibc >= 2.33
+        libc.mallinfo2.restype = _MallInfo2
         libc.malloc_trim
     except (OSError, AttributeError):
         return None
@@ -120,17 +128,9 @@ def _libc():
 def native_heap() -> dict[str, int] | None:
     """The C heap per glibc's mallinfo2: bytes in use (arenas + mmapped blocks) and bytes free but
     still held by the allocator; None where that is not glibc."""
-    import ctypes
-
     libc = _libc()
     if libc is None:
         return None
-
-    class MallInfo2(ctypes.Structure):
-        _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
-                                                   "fsmblks", "uordblks", "fordblks", "keepcost")]
-
-    libc.mallinfo2.restype = MallInfo2
     m = libc.mallinfo2()
     return {"in_use": int(m.uordblks + m.hblkhd), "free_held": int(m.fordblks)}
 
