@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.experiments.textile_separability import interior_pixels
 from spectralgrasp.util_io import atomic_path, write_json
 
 MIN_VISIBLE_MM2 = 100.0  # assumed: under ~1 cm^2 visible a piece is neither detectable nor pickable
@@ -98,23 +99,6 @@ def rgb_cube(rgb: np.ndarray, cube: Any) -> Any:
 
     refl = (rgb[..., ::-1].astype(np.float32) + 0.5) / 256.0
     return Cube(np.ascontiguousarray(refl), cube.x_mm, cube.y_mm, RGB_WAVELENGTH_NM.copy(), cube.valid.copy())
-
-
-def _train_pixels(gt, valid: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.ndimage import binary_erosion
-
-    rows, cols = [], []
-    for i in np.unique(gt.instance_id[gt.instance_id >= 0]):
-        m = binary_erosion(gt.instance_id == i, iterations=1) & valid
-        r, c = np.nonzero(m)
-        if r.size > PIXELS_PER_TRAIN_PIECE:
-            keep = rng.choice(r.size, PIXELS_PER_TRAIN_PIECE, replace=False)
-            r, c = r[keep], c[keep]
-        rows.append(r)
-        cols.append(c)
-    if not rows:
-        return np.zeros(0, int), np.zeros(0, int)
-    return np.concatenate(rows), np.concatenate(cols)
 
 
 # --- scoring ---------------------------------------------------------------------------------------
@@ -321,7 +305,8 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     for i in [k for k in order if plan.scene_splits[k] == "train"]:
         t0 = time.perf_counter()
         rec, references = generate_scene(plan, i, quick=setup.quick, rgb=True, config=config, references=references)
-        r, c = _train_pixels(rec.ground_truth, rec.cube.valid, np.random.default_rng([rec.seed, 7]))
+        r, c = interior_pixels(rec.ground_truth, rec.cube.valid, np.random.default_rng([rec.seed, 7]),
+                               PIXELS_PER_TRAIN_PIECE)
         wl = rec.cube.wavelength_nm
         xs["hsi"].append(rec.cube.reflectance[r, c].astype(np.float32))
         xs["rgb"].append(rgb_cube(rec.rgb, rec.cube).reflectance[r, c])

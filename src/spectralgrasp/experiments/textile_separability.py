@@ -48,16 +48,18 @@ FULL = Setup(n_scenes=6, samples_per_class=(8, 0, 4), quick=False)
 QUICK = Setup(n_scenes=2, samples_per_class=(4, 0, 4), quick=True)
 
 
-def _interior_pixels(gt, valid: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """(row, col) of the pixels used: inside one piece by >= 1 pixel, valid, subsampled per piece."""
+def interior_pixels(gt, valid: np.ndarray, rng: np.random.Generator,
+                    per_piece: int = PIXELS_PER_PIECE) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) of the pixels used: inside one piece by >= 1 pixel, valid, at most `per_piece` of
+    each piece (a seeded draw, kept in scan order)."""
     from scipy.ndimage import binary_erosion
 
     rows, cols = [], []
     for i in np.unique(gt.instance_id[gt.instance_id >= 0]):
         m = binary_erosion(gt.instance_id == i, iterations=1) & valid
         r, c = np.nonzero(m)
-        if r.size > PIXELS_PER_PIECE:
-            keep = np.sort(rng.choice(r.size, PIXELS_PER_PIECE, replace=False))
+        if r.size > per_piece:
+            keep = np.sort(rng.choice(r.size, per_piece, replace=False))
             r, c = r[keep], c[keep]
         rows.append(r)
         cols.append(c)
@@ -83,7 +85,7 @@ def collect(setup: Setup) -> dict[str, Any]:
         rec, references = generate_scene(plan, i, quick=setup.quick, rgb=True, references=references)
         cube, gt, scene = rec.cube, rec.ground_truth, rec.scene
         wl = cube.wavelength_nm
-        r, c = _interior_pixels(gt, cube.valid, np.random.default_rng([rec.seed, 3]))
+        r, c = interior_pixels(gt, cube.valid, np.random.default_rng([rec.seed, 3]))
         data["noise_free"].append(scene.reflectance_at(cube.x_mm[c], cube.y_mm[r], wl))
         data["cube"].append(cube.reflectance[r, c].astype(np.float32))
         data["rgb"].append(rec.rgb[r, c].astype(np.float32))
