@@ -37,7 +37,6 @@ from spectralgrasp.devices.line_server import LineConnection, LineServer
 
 PROTOCOL = "SGARM/1"
 N_JOINTS = 6
-_LOOPBACK = ("127.0.0.1", "::1", "localhost")
 _MAX_LINE_BYTES = 512
 
 # UR5e-like DH (a, d, alpha) in mm / rad: a plausible 6-axis arm for the tool position (assumed).
@@ -180,8 +179,6 @@ class FakeRobotController(LineServer):
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeArmConfig = FakeArmConfig(),
                  faults: Faults = Faults(), lifetime_s: float = 300.0):
-        if host not in _LOOPBACK:
-            raise ValueError(f"FakeRobotController binds to loopback only, got host={host!r}")
         self.config, self.faults = config, faults
         self.arm = _Arm(config)
         self._t_start = time.monotonic()

@@ -43,7 +43,6 @@ from spectralgrasp.cube.geometry import PrismGeometry
 from spectralgrasp.devices.line_server import LineConnection, LineServer
 
 PROTOCOL = "SGSERVO/1"
-_LOOPBACK = ("127.0.0.1", "::1", "localhost")
 _MAX_LINE_BYTES = 256  # no valid command is longer; a longer line is garbage, not a command
 _GARBAGE = b"\x15#~?\xff\xfe GARBAGE %%\n"
 
@@ -209,8 +208,6 @@ class FakeServoServer(LineServer):
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeServoConfig = FakeServoConfig(),
                  faults: Faults = Faults(), lifetime_s: float = 300.0):
-        if host not in _LOOPBACK:
-            raise ValueError(f"FakeServoServer binds to loopback only, got host={host!r} (use 127.0.0.1)")
         self.config = config
         self.faults = faults
         self._t_start = time.monotonic()

@@ -107,6 +107,9 @@ class LineConnection:
         raise NotImplementedError
 
 
+LOOPBACK_HOSTS = ("127.0.0.1", "::1", "localhost")
+
+
 class LineServer:
     """A threaded TCP server on loopback; subclasses set `_connection_class` and implement `handle`."""
 
@@ -114,6 +117,8 @@ class LineServer:
     _accept_thread_name = "fake-line-accept"
 
     def __init__(self, host: str, port: int, lifetime_s: float):
+        if host not in LOOPBACK_HOSTS:  # a stand-in must never be reachable from the network
+            raise ValueError(f"{type(self).__name__} binds to loopback only, got host={host!r} (use 127.0.0.1)")
         self._lifetime_s = float(lifetime_s)
         self._listener = socket.create_server((host, port))
         self._listener.settimeout(0.05)
