@@ -30,29 +30,37 @@ DENSE_FRACTION = 0.5
 STREAM_ROWS = 64  # 64 x 512 px x 448 bands = 59 MB of spectra per block
 
 
-def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int = BLOCK_ROWS) -> np.ndarray:
-    """float32 (H, W, k): MNF features where `mask`, 0 elsewhere (block by block)."""
-    h, w, _ = spectra.shape
-    out = np.zeros((h, w, mnf.n_components), np.float32)
+def _mnf_blocks(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int):
+    """(r0, block mask (h, W), features, dense) for each row block holding masked pixels.
+
+    Where most of the block is wanted (`dense`) it is one GEMM on the contiguous block (no gather
+    copy): features (h * W, k), 0 outside the mask (their NaN spectra must not reach a network).
+    Otherwise only the masked pixels are gathered: features (n masked, k), in mask order."""
     a = mnf.matrix.astype(np.float32)
     b = mnf.offset.astype(np.float32)
-    for r0 in range(0, h, rows):
+    for r0 in range(0, spectra.shape[0], rows):
         m = mask[r0:r0 + rows]
         frac = m.mean()
         if frac == 0:
             continue
         blk = spectra[r0:r0 + rows]
-        if frac > DENSE_FRACTION:
-            # most of the block is wanted: one GEMM on the contiguous block (no gather copy), then
-            # drop the rest (their NaN spectra give NaN features, never used)
-            f = blk.reshape(-1, blk.shape[2]) @ a
-            f += b
-            f = f.reshape(blk.shape[0], w, -1)
-            out[r0:r0 + rows] = np.where(m[..., None], f, 0.0)
+        dense = frac > DENSE_FRACTION
+        f = (blk.reshape(-1, blk.shape[2]) if dense else blk[m]) @ a
+        f += b
+        if dense:
+            f[~m.ravel()] = 0.0
+        yield r0, m, f, dense
+
+
+def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int = BLOCK_ROWS) -> np.ndarray:
+    """float32 (H, W, k): MNF features where `mask`, 0 elsewhere (block by block)."""
+    h, w, _ = spectra.shape
+    out = np.zeros((h, w, mnf.n_components), np.float32)
+    for r0, m, f, dense in _mnf_blocks(spectra, mask, mnf, rows):
+        if dense:
+            out[r0:r0 + m.shape[0]] = f.reshape(m.shape[0], w, -1)
         else:
-            f = blk[m] @ a
-            f += b
-            out[r0:r0 + rows][m] = f
+            out[r0:r0 + m.shape[0]][m] = f
     return out
 
 
@@ -121,30 +129,19 @@ class Classifier:
             return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
         # Spectrum models: MNF and network block by block, so each block's spectra, features and
         # activations stay in cache; dense blocks skip the gather and scatter copies.
-        h, w, nb = spectra.shape
+        h, w, _ = spectra.shape
         out = np.full((h, w, len(self.labels)), np.nan, np.float32)
-        keep = features_out is not None
-        a, b = self.mnf.matrix.astype(np.float32), self.mnf.offset.astype(np.float32)
-        for r0 in range(0, h, rows):
-            m = mask[r0:r0 + rows]
-            frac = m.mean()
-            if frac == 0:
-                continue
-            blk = spectra[r0:r0 + rows]
-            if frac > DENSE_FRACTION:
-                f = blk.reshape(-1, nb) @ a
-                f += b
-                f[~m.ravel()] = 0.0  # NaN spectra outside the mask: keep them out of the network
-                p = self._run(f).reshape(blk.shape[0], w, -1)
-                out[r0:r0 + rows] = np.where(m[..., None], p, np.nan)
-                if keep:
-                    features_out[r0:r0 + rows][m] = f.reshape(blk.shape[0], w, -1)[m]
+        for r0, m, f, dense in _mnf_blocks(spectra, mask, self.mnf, rows):
+            p = self._run(f)
+            win = slice(r0, r0 + m.shape[0])
+            if dense:
+                out[win] = np.where(m[..., None], p.reshape(m.shape[0], w, -1), np.nan)
+                if features_out is not None:
+                    features_out[win][m] = f.reshape(m.shape[0], w, -1)[m]
             else:
-                f = blk[m] @ a
-                f += b
-                out[r0:r0 + rows][m] = self._run(f)
-                if keep:
-                    features_out[r0:r0 + rows][m] = f
+                out[win][m] = p
+                if features_out is not None:
+                    features_out[win][m] = f
         return out
 
     def predict_proba(self, cube, mask: np.ndarray | None = None) -> PixelProbabilities:
