@@ -272,6 +272,33 @@ def dataset_make(
     typer.echo(f"wrote {out}: {manifest['n_scenes']} scenes; manifest {out / 'manifest.json'}")
 
 
+@dataset_app.command("pieces")
+def dataset_pieces_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Piece set to write (.npz, datasets/pieces.py)."),
+    simulate: Optional[int] = typer.Option(None, "--simulate", metavar="SCENES",
+                                           help="Simulate this many discrete scenes of new physical samples."),
+    data: Optional[Path] = typer.Option(None, "--data", help="Or: take the labelled pieces of a dataset folder."),
+    split: str = typer.Option("train", help="With --data: the split whose scenes are read."),
+    seed: int = typer.Option(0, help="With --simulate: seed of the samples and scenes."),
+    dyes: str = typer.Option("black,white,blue,yellow", help="With --simulate: comma-separated dyes."),
+) -> None:
+    """One mean spectrum per textile piece (no cube kept): what `train-objects` fits the object model on."""
+    from spectralgrasp.datasets.pieces import dataset_pieces, simulate_pieces, write_pieces
+
+    if (simulate is None) == (data is None):
+        _fail(SpectralGraspError("dataset pieces: give exactly one of --simulate SCENES and --data DATASET"))
+    try:
+        if simulate is not None:
+            pieces = simulate_pieces(simulate, seed, dyes=tuple(d.strip() for d in dyes.split(",") if d.strip()),
+                                     progress=typer.echo)
+        else:
+            pieces = dataset_pieces(data, split, progress=typer.echo)  # type: ignore[arg-type]
+        write_pieces(out, pieces)
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    typer.echo(f"wrote {out}: {len(pieces)} pieces ({pieces.source})")
+
+
 @app.command()
 def pictures(
     cube_file: Path = typer.Argument(..., help="Corrected cube (or a dataset scene folder)."),

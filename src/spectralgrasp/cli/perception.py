@@ -115,6 +115,30 @@ def train(
     typer.echo(msg + f"; {time.perf_counter() - t0:.1f} s{procs}")
 
 
+@app.command("train-objects")
+def train_objects_cmd(
+    model_dir: Path = typer.Argument(..., help="Model dir whose object model is (re)fitted (its network stays)."),
+    pieces: Path = typer.Option(..., "--pieces", help="Training piece set (`spectralgrasp dataset pieces`)."),
+    validation: Optional[Path] = typer.Option(None, "--validation", help="Piece set of other physical samples, "
+                                              "scored and written into the card."),
+) -> None:
+    """Fit the piece-level model (dye gate + per-dye fibre discriminants on the log mean reflectance)."""
+    from spectralgrasp.datasets.pieces import read_pieces
+    from spectralgrasp.perception.train_objects import train_objects
+
+    try:
+        figs = train_objects(model_dir, read_pieces(pieces), read_pieces(validation) if validation else None,
+                             _command_line())
+    except (SpectralGraspError, ValueError, OSError) as e:
+        _fail(e)
+    msg = f"wrote {model_dir / 'objects.npz'}: {figs['train_pieces']} training pieces, dyes {figs['dyes']}"
+    v = figs.get("validation")
+    if v and v.get("pieces"):
+        msg += (f"; validation {v['pieces']} pieces: right {v['accuracy']:.4f}, confident and wrong "
+                f"{v['confident_and_wrong']}; " + ", ".join(f"{d} {f['accuracy']:.4f}" for d, f in v["per_dye"].items()))
+    typer.echo(msg)
+
+
 @app.command()
 def classify(
     cube_file: Path = typer.Argument(..., help="Corrected cube (HDF5)."),

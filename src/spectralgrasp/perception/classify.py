@@ -154,6 +154,9 @@ class Classifier:
             m &= mask
         if self.object_model is None:
             return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
+        if self.object_model.input == "log_reflectance":  # averages the cube itself: no features kept
+            return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels,
+                                      object_model=self.object_model, spectra=cube.reflectance)
         feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32)
         p = self.predict_array(cube.reflectance, m, features_out=feats)
         return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model)

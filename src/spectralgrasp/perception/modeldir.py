@@ -9,8 +9,9 @@
   MODEL_DIR/model.onnx    the same network, MNF features -> probabilities (softmax included),
                           batch dimension dynamic
   MODEL_DIR/README.md     the model card: data, split, figures, how it was made
-  MODEL_DIR/objects.npz   optional: the object-level discriminant on a piece's mean MNF features
-                          (perception/object_model.py); config.json's "object_model" says it is there
+  MODEL_DIR/objects.npz   optional: the object-level discriminant on a piece's mean MNF features or mean
+                          reflectance (perception/object_model.py); config.json's "object_model"
+                          says it is there
 
 The folder is written beside its destination and renamed into place, so a reader sees the old
 model or the complete new one. `ModelDir.load` refuses a folder with a missing file or files that
@@ -82,6 +83,14 @@ def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
                           dynamo=False)
 
 
+def object_model_config(object_model, **extra) -> dict[str, Any]:
+    """config.json's "object_model" entry: what kind it is and what it was fitted on."""
+    kind = ("linear discriminant on the mean MNF features of a piece" if object_model.input == "mnf" else
+            "linear discriminants on the log mean reflectance of a piece: a gate over dyes, one over "
+            "fibres per dye (perception/object_model.py)")
+    return {"kind": kind, "input": object_model.input, "n_train_objects": object_model.n_train_objects, **extra}
+
+
 def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: tuple[str, ...], mnf: MNFTransform,
                     model, card: str, object_model=None) -> Path:
     """Write a complete model dir atomically (see module docstring). Only rank 0 of a
@@ -102,8 +111,7 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
         cfg = dict(config, format=FORMAT_NAME, format_version=FORMAT_VERSION, labels=list(labels),
                    n_bands=mnf.n_bands, n_features=mnf.n_components)
         if object_model is not None:
-            cfg["object_model"] = {"kind": "linear discriminant on the mean MNF features of a piece",
-                                   "n_train_objects": object_model.n_train_objects}
+            cfg["object_model"] = object_model_config(object_model)
             np.savez(tmp / "objects.npz", **object_model.to_arrays())
         write_json(tmp / "config.json", cfg)
         write_json(tmp / "labels.json", list(labels))
@@ -171,17 +179,18 @@ class ModelDir:
                                  "config.json's", "the files come from different models: retrain")
         obj = None
         if "object_model" in cfg:
-            from spectralgrasp.perception.object_model import ObjectSpectrumModel
+            from spectralgrasp.perception.object_model import load_object_model
 
             if not (p / "objects.npz").is_file():
                 raise FieldError(str(p), "objects.npz", "file missing (config.json names an object model)",
                                  "retrain or copy the complete model dir")
             with np.load(p / "objects.npz", allow_pickle=False) as z:
-                obj = ObjectSpectrumModel.from_arrays(z, str(p / "objects.npz"))
-            if obj.labels != labels or obj.n_features != mnf.n_components:
+                obj = load_object_model(z, str(p / "objects.npz"))
+            want = mnf.n_components if obj.input == "mnf" else mnf.n_bands
+            if obj.labels != labels or obj.n_features != want:
                 raise FieldError(str(p / "objects.npz"), "labels/n_features", f"the object model has labels "
-                                 f"{list(obj.labels)} and {obj.n_features} features, the model dir {list(labels)} and "
-                                 f"{mnf.n_components}", "the files come from different models: retrain")
+                                 f"{list(obj.labels)} and {obj.n_features} inputs ({obj.input}), the model dir "
+                                 f"{list(labels)} and {want}", "the files come from different models: retrain")
         return cls(p, cfg, labels, mnf, obj)
 
     # --- the network ------------------------------------------------------------------------

@@ -21,6 +21,26 @@ probabilities = softmax(features @ coef.T + intercept).
 
 MNF is linear, so the mean of a piece's MNF features is the MNF of its mean spectrum: the object
 model needs no more than the features the pixel network already gets.
+
+Two kinds, both saved as MODEL_DIR/objects.npz (`load_object_model`):
+
+* `ObjectSpectrumModel` with input "mnf": one discriminant on the piece's mean MNF features, one
+  class per fibre; what `spectralgrasp train` fits alongside the pixel network.
+* `DyeGatedObjectModel` (`spectralgrasp train-objects`; the shipped default): on the log of the
+  piece's mean reflectance over all bands, P(fibre | x) = sum over dyes d of P(d | x) P(fibre | x, d),
+  a discriminant over dyes (the gate) and one over fibres per dye (the experts), each with its own
+  shared covariance. Why the log: dye and fibre absorb in the same layer, so (Kubelka-Munk) their
+  absorptions add and, for dark cloth, the reflectance is close to a dye factor times a fibre
+  factor; the log makes that a sum a linear rule can take the dye out of. Why one expert per dye:
+  the scatter of black pieces (dye load, moisture, at a few per cent reflectance) is nothing like
+  that of white ones, and one covariance pooled over all dyes let the bright dyes' scatter set the
+  black linen-acetate boundary. Telling the dye is easy (the visible spectrum differs grossly), so
+  the gate is near-certain and the expert of the piece's own dye decides.
+
+Measured on 384 black pieces of new samples (docs/perception-scene.md, "The object model"): mean
+MNF with one class per fibre 97.9 %; the gated model fitted on the piece set the shipped one was
+fitted on: see there. Both are linear per piece; the mean of a few thousand pixels has ~1/70 of
+one pixel's noise, so what limits them is how many different physical samples they were fitted on.
 """
 
 from __future__ import annotations
@@ -35,25 +55,42 @@ MIN_INTERIOR_PX = 200  # a training piece with fewer interior pixels is a sliver
 INTERIOR_EROSION_PX = 2  # the same rim the object stage drops (perception.objects.ObjectConfig)
 
 
+INPUTS = ("mnf", "log_reflectance")
+REFLECTANCE_FLOOR = 1e-4  # log input: a mean reflectance is never this low on cloth; keeps log finite
+
+
 @dataclass(frozen=True)
 class ObjectSpectrumModel:
-    """Mean MNF features of a piece (k,) -> class probabilities (C,)."""
+    """A piece's mean input vector (k,) -> class probabilities (C,): one linear discriminant."""
 
     labels: tuple[str, ...]
     coef: np.ndarray  # (C, k) float64
     intercept: np.ndarray  # (C,) float64
     n_train_objects: int = 0
+    input: str = "mnf"  # one of INPUTS: what the mean is taken of (module docstring)
+
+    def __post_init__(self) -> None:
+        if self.input not in INPUTS:
+            raise FieldError("object model", "input", f"unknown input {self.input!r}", f"one of {list(INPUTS)}")
 
     @property
     def n_features(self) -> int:
         return int(self.coef.shape[1])
 
-    def predict_proba(self, mean_features: np.ndarray) -> np.ndarray:
-        """(n, k) or (k,) mean features -> (n, C) or (C,) probabilities."""
-        x = np.asarray(mean_features, np.float64)
+    def transform(self, mean_input: np.ndarray) -> np.ndarray:
+        x = np.asarray(mean_input, np.float64)
+        if self.input == "log_reflectance":
+            x = np.log(np.maximum(x, REFLECTANCE_FLOOR))
+        return x
+
+    def predict_proba(self, mean_input: np.ndarray) -> np.ndarray:
+        """(n, k) or (k,) mean inputs (MNF features or reflectance, per `input`) -> (n, C) or (C,)."""
+        x = self.transform(mean_input)
         if x.shape[-1] != self.n_features:
-            raise FieldError("object model", "n_features", f"got {x.shape[-1]} features, the model takes "
-                             f"{self.n_features}", "use the MNF of the same model dir")
+            raise FieldError("object model", "n_features", f"got {x.shape[-1]} values, the model takes "
+                             f"{self.n_features} ({self.input})",
+                             "use the MNF of the same model dir" if self.input == "mnf" else
+                             "classify cubes of the camera the object model was fitted on")
         s = x @ self.coef.T + self.intercept
         s = s - s.max(axis=-1, keepdims=True)
         e = np.exp(s)
@@ -61,43 +98,156 @@ class ObjectSpectrumModel:
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"labels": np.array(self.labels), "coef": self.coef, "intercept": self.intercept,
-                "n_train_objects": np.array(self.n_train_objects)}
+                "n_train_objects": np.array(self.n_train_objects), "input": np.array(self.input)}
 
     @classmethod
-    def from_arrays(cls, z, source: str = "objects.npz") -> "ObjectSpectrumModel":
+    def from_arrays(cls, z, source: str = "objects.npz", prefix: str = "") -> "ObjectSpectrumModel":
         try:
-            labels = tuple(str(v) for v in z["labels"])
-            coef = np.asarray(z["coef"], np.float64)
-            intercept = np.asarray(z["intercept"], np.float64)
+            labels = tuple(str(v) for v in z[prefix + "labels"])
+            coef = np.asarray(z[prefix + "coef"], np.float64)
+            intercept = np.asarray(z[prefix + "intercept"], np.float64)
             n = int(z["n_train_objects"])
         except KeyError as e:
             raise FieldError(source, str(e).strip("'"), "missing", "retrain the model") from e
+        kind = str(z["input"]) if "input" in _keys(z) else "mnf"  # files from before the log input: MNF
         if coef.ndim != 2 or coef.shape[0] != len(labels) or intercept.shape != (len(labels),) \
                 or not np.all(np.isfinite(coef)) or not np.all(np.isfinite(intercept)):
-            raise FieldError(source, "coef", f"shapes {coef.shape} / {intercept.shape} do not fit {len(labels)} "
-                             "classes, or are not finite", "retrain the model")
-        return cls(labels, coef, intercept, n)
+            raise FieldError(source, prefix + "coef", f"shapes {coef.shape} / {intercept.shape} do not fit "
+                             f"{len(labels)} classes, or are not finite", "retrain the model")
+        if kind not in INPUTS:
+            raise FieldError(source, "input", f"unknown input {kind!r}", f"one of {list(INPUTS)}: retrain")
+        return cls(labels, coef, intercept, n, kind)
 
 
-def fit_object_model(mean_features: np.ndarray, y: np.ndarray, labels: tuple[str, ...]) -> ObjectSpectrumModel:
-    """Fit on one row of mean features per training piece; `y` indexes `labels`."""
+def _keys(z) -> set[str]:
+    return set(z.files) if hasattr(z, "files") else set(z.keys())
+
+
+@dataclass(frozen=True)
+class DyeGatedObjectModel:
+    """P(label | x) = sum_d P(dye d | x) P(label | x, dye d): a gate over dyes, an expert per dye
+    (module docstring: why). Same interface as ObjectSpectrumModel."""
+
+    gate: ObjectSpectrumModel  # labels: the dyes
+    experts: tuple[ObjectSpectrumModel, ...]  # experts[d]: the labels, fitted on pieces of dye d
+
+    def __post_init__(self) -> None:
+        if len(self.experts) != len(self.gate.labels) or not self.experts:
+            raise FieldError("object model", "experts", f"{len(self.experts)} experts for "
+                             f"{len(self.gate.labels)} dyes", "one expert per dye of the gate")
+        for e in self.experts:
+            if e.labels != self.experts[0].labels or e.n_features != self.gate.n_features or e.input != self.gate.input:
+                raise FieldError("object model", "experts", "experts differ in labels, inputs or input kind",
+                                 "fit them together with fit_dye_gated_model")
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self.experts[0].labels
+
+    @property
+    def input(self) -> str:
+        return self.gate.input
+
+    @property
+    def n_features(self) -> int:
+        return self.gate.n_features
+
+    @property
+    def n_train_objects(self) -> int:
+        return self.gate.n_train_objects
+
+    def predict_proba(self, mean_input: np.ndarray) -> np.ndarray:
+        g = self.gate.predict_proba(mean_input)  # (..., D)
+        return sum(g[..., d, None] * e.predict_proba(mean_input) for d, e in enumerate(self.experts))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"kind": np.array("dye_gated"), "labels": np.array(self.labels), "input": np.array(self.input),
+                "n_train_objects": np.array(self.n_train_objects), "gate_labels": np.array(self.gate.labels),
+                "gate_coef": self.gate.coef, "gate_intercept": self.gate.intercept,
+                "expert_coef": np.stack([e.coef for e in self.experts]),
+                "expert_intercept": np.stack([e.intercept for e in self.experts])}
+
+    @classmethod
+    def from_arrays(cls, z, source: str = "objects.npz") -> "DyeGatedObjectModel":
+        gate = ObjectSpectrumModel.from_arrays(z, source, prefix="gate_")
+        try:
+            coef, icpt = np.asarray(z["expert_coef"], np.float64), np.asarray(z["expert_intercept"], np.float64)
+            labels = tuple(str(v) for v in z["labels"])
+        except KeyError as e:
+            raise FieldError(source, str(e).strip("'"), "missing", "run `spectralgrasp train-objects` again") from e
+        want = (len(gate.labels), len(labels), gate.n_features)
+        if coef.shape != want or icpt.shape != want[:2] or not (np.all(np.isfinite(coef)) and np.all(np.isfinite(icpt))):
+            raise FieldError(source, "expert_coef", f"shape {coef.shape} / {icpt.shape}, expected {want} (dyes, "
+                             "labels, inputs), or not finite", "run `spectralgrasp train-objects` again")
+        experts = tuple(ObjectSpectrumModel(labels, coef[d], icpt[d], gate.n_train_objects, gate.input)
+                        for d in range(want[0]))
+        return cls(gate, experts)
+
+
+def load_object_model(z, source: str = "objects.npz"):
+    """The model saved in an objects.npz (either kind)."""
+    if "kind" in _keys(z) and str(z["kind"]) == "dye_gated":
+        return DyeGatedObjectModel.from_arrays(z, source)
+    return ObjectSpectrumModel.from_arrays(z, source)
+
+
+def fit_object_model(mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, ...],
+                     input: str = "mnf") -> ObjectSpectrumModel:
+    """Fit on one row of mean inputs per training piece (MNF features, or reflectance for input
+    "log_reflectance": the log is taken here); `y` indexes `labels`."""
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
 
-    x = np.asarray(mean_features, np.float64)
     y = np.asarray(y, np.int64)
-    present = np.unique(y)
+    x = ObjectSpectrumModel(tuple(labels), np.zeros((len(labels), 1)), np.zeros(len(labels)), input=input
+                            ).transform(mean_input)
     if x.ndim != 2 or x.shape[0] != y.size:
-        raise FieldError("object model", "mean_features", f"expected (n, k) rows for {y.size} labels, got {x.shape}")
-    if present.size != len(labels) or np.bincount(y, minlength=len(labels)).min() < 2:
+        raise FieldError("object model", "mean_input", f"expected (n, k) rows for {y.size} labels, got {x.shape}")
+    counts = np.bincount(y, minlength=len(labels))
+    if np.unique(y).size != len(labels) or counts.min() < 2:
         raise FieldError("object model", "training pieces", f"need at least 2 pieces of every class, got counts "
-                         f"{np.bincount(y, minlength=len(labels)).tolist()} for {list(labels)}",
+                         f"{counts.tolist()} for {list(labels)}",
                          "train on a dataset with more physical samples per class")
     lda = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto", priors=np.full(len(labels), 1.0 / len(labels)))
     lda.fit(x, y)
     coef, intercept = np.asarray(lda.coef_, np.float64), np.asarray(lda.intercept_, np.float64)
     if len(labels) == 2:  # scikit-learn gives one discriminant for two classes: as two score rows
         coef, intercept = np.vstack([-coef / 2, coef / 2]), np.array([-intercept[0] / 2, intercept[0] / 2])
-    return ObjectSpectrumModel(tuple(labels), coef, intercept, int(y.size))
+    return ObjectSpectrumModel(tuple(labels), coef, intercept, int(y.size), input)
+
+
+def fit_dye_gated_model(mean_reflectance: np.ndarray, y: np.ndarray, dye: np.ndarray, labels: tuple[str, ...],
+                        dyes: tuple[str, ...]) -> DyeGatedObjectModel:
+    """The gate on all pieces (class = dye), an expert per dye on that dye's pieces (class = label).
+    `y` indexes `labels`, `dye` indexes `dyes`; every dye needs 2 pieces of every label."""
+    dye = np.asarray(dye, np.int64)
+    y = np.asarray(y, np.int64)
+    gate = fit_object_model(mean_reflectance, dye, tuple(dyes), input="log_reflectance")
+    experts = []
+    for d, name in enumerate(dyes):
+        try:
+            experts.append(fit_object_model(np.asarray(mean_reflectance)[dye == d], y[dye == d], tuple(labels),
+                                            input="log_reflectance"))
+        except FieldError as e:
+            raise FieldError("object model", f"training pieces of dye {name!r}", e.problem,
+                             "every dye needs at least 2 pieces of every fibre") from e
+    return DyeGatedObjectModel(gate, tuple(experts))
+
+
+def _interiors(instances: np.ndarray, min_px: int):
+    """(instance, window, interior mask in the window) of every instance >= 0 of `instances` with at
+    least `min_px` pixels left after the object stage's rim (INTERIOR_EROSION_PX) is taken off."""
+    from scipy.ndimage import binary_erosion, find_objects
+
+    shifted = np.asarray(instances).astype(np.int64) + 1  # find_objects wants labels >= 1
+    shifted[shifted < 1] = 0
+    for i, sl in enumerate(find_objects(shifted)):
+        if sl is None:  # index i holds label i + 1, i.e. instance i
+            continue
+        sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+        m = shifted[sl] == i + 1
+        inner = binary_erosion(np.pad(m, 1), iterations=INTERIOR_EROSION_PX)[1:-1, 1:-1]
+        if inner.sum() >= min_px:
+            yield i, sl, inner
 
 
 def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray,
@@ -105,19 +255,9 @@ def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray
     """(mean features (n, k), class (n,)) of every labelled piece of one image: the mean over its
     visible pixels minus a rim of INTERIOR_EROSION_PX (as the object stage aggregates), pieces with
     fewer than `min_px` such pixels left out. `targets` >= 0 marks the labelled pixels (their class)."""
-    from scipy.ndimage import binary_erosion, find_objects
-
     rows, ys = [], []
-    lab = np.where(targets >= 0, instances, -1).astype(np.int64)
-    shifted = lab + 1  # find_objects wants labels >= 1
-    for i, sl in enumerate(find_objects(shifted)):
-        if sl is None:  # index i holds label i + 1, i.e. instance i
-            continue
-        sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
-        m = shifted[sl] == i + 1
-        inner = binary_erosion(np.pad(m, 1), iterations=INTERIOR_EROSION_PX)[1:-1, 1:-1]
-        if inner.sum() < min_px:
-            continue
+    lab = np.where(targets >= 0, instances, -1)
+    for _, sl, inner in _interiors(lab, min_px):
         f = features[sl][inner]
         f = f[np.isfinite(f).all(axis=1)]
         cls = np.bincount(targets[sl][inner]).argmax()
@@ -128,4 +268,23 @@ def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray
     return (np.array(rows).reshape(-1, k), np.array(ys, np.int64))
 
 
-__all__ = ["ObjectSpectrumModel", "fit_object_model", "piece_means", "MIN_INTERIOR_PX"]
+def interior_means(values: np.ndarray, instances: np.ndarray, min_px: int = MIN_INTERIOR_PX
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean values (n, k), instance id (n,), pixels used (n,)) of every instance >= 0 of
+    `instances` (H, W): the mean of `values` (H, W, k) over its interior (as piece_means), over
+    the finite pixels; instances with fewer than `min_px` of them left out. E.g. the mean
+    reflectance of every labelled piece of a scene, for fitting a "log_reflectance" model."""
+    rows, ids, counts = [], [], []
+    for i, sl, inner in _interiors(instances, min_px):
+        v = values[sl][inner]
+        v = v[np.isfinite(v).all(axis=1)]
+        if v.shape[0] >= min_px:
+            rows.append(v.astype(np.float64).mean(axis=0))
+            ids.append(i)
+            counts.append(v.shape[0])
+    k = values.shape[-1]
+    return np.array(rows).reshape(-1, k), np.array(ids, np.int64), np.array(counts, np.int64)
+
+
+__all__ = ["ObjectSpectrumModel", "DyeGatedObjectModel", "fit_object_model", "fit_dye_gated_model",
+           "load_object_model", "piece_means", "interior_means", "MIN_INTERIOR_PX", "INPUTS"]

@@ -123,9 +123,10 @@ def aggregate(probs: PixelProbabilities, mask: np.ndarray, cfg: ObjectConfig,
     n = int(use.sum())
     if n == 0:
         return np.full(len(probs.labels), np.nan), 0
-    if probs.features is not None and probs.object_model is not None:
+    src = probs.object_input()
+    if src is not None:
         # the piece's mean spectrum, then one decision (perception/object_model.py: why)
-        f = probs.features[win][use].astype(np.float64)
+        f = src[win][use].astype(np.float64)
         f = f[np.isfinite(f).all(axis=1)]
         if f.shape[0] == 0:
             return np.full(len(probs.labels), np.nan), 0

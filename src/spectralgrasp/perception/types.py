@@ -28,10 +28,19 @@ class PixelProbabilities:
     mask: np.ndarray  # bool (H, W): the pixels that were classified
     labels: tuple[str, ...]  # class names; channel k is labels[k]
     # Optional, from classifiers with an object-level model (perception/object_model.py): the
-    # pixels' MNF features (float32 (H, W, k), 0 where not classified) and the model that labels a
-    # piece from their mean. Without them the object stage averages the pixel probabilities.
+    # model that labels a piece from a mean over its pixels, and what it takes the mean of: the
+    # pixels' MNF features (float32 (H, W, k), 0 where not classified; input "mnf") or the cube's
+    # reflectance itself (the cube's own array, not a copy; input "log_reflectance"). Without them
+    # the object stage averages the pixel probabilities.
     features: np.ndarray | None = None
-    object_model: object | None = None  # has predict_proba(mean_features (k,)) -> (C,)
+    object_model: object | None = None  # has .input and predict_proba(mean input (k,)) -> (C,)
+    spectra: np.ndarray | None = None
+
+    def object_input(self) -> np.ndarray | None:
+        """The (H, W, k) array the object model averages, or None when there is no object model."""
+        if self.object_model is None:
+            return None
+        return self.spectra if getattr(self.object_model, "input", "mnf") == "log_reflectance" else self.features
 
     def label_image(self) -> np.ndarray:
         """int16 (H, W): index of the most probable class, -1 where not classified."""

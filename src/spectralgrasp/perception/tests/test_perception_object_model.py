@@ -109,3 +109,93 @@ def test_objects_decide_black_cloth_from_the_mean_where_pixel_votes_fail():
         assert o.label is None or o.confidence < 0.6  # averaged votes: not sure
     assert [o.label for o in means] == ["linen", "wool"]
     assert all(o.confidence > 0.95 for o in means)
+
+
+# --- the dye-gated model on the log mean reflectance --------------------------------------------
+
+DYES = ("black", "white")
+WL = np.linspace(420.0, 980.0, 16)
+
+
+def _reflectance_pieces(rng, n_per_class: int):
+    """Mean reflectance of pieces, dye factor x fibre factor (the Kubelka-Munk picture for dark
+    cloth): black at ~3 % and white at ~70 %, each fibre a broad NIR absorption of its own; pieces
+    differ in brightness (+-10 %) and a little in the fibre's band depth."""
+    fibre_band = np.stack([np.exp(-0.5 * ((WL - c) / 60.0) ** 2) for c in (700.0, 800.0, 900.0)])
+    dye_level = {"black": 0.03, "white": 0.7}
+    r, y, d = [], [], []
+    for di, dye in enumerate(DYES):
+        for fi in range(len(LABELS)):
+            for _ in range(n_per_class):
+                depth = 0.3 * (1 + rng.normal(0, 0.05))
+                r.append(dye_level[dye] * (1 + rng.normal(0, 0.1)) * (1 - depth * fibre_band[fi]))
+                y.append(fi)
+                d.append(di)
+    return np.array(r), np.array(y), np.array(d)
+
+
+def test_dye_gated_model_tells_fibres_of_every_dye_and_round_trips():
+    from spectralgrasp.perception.object_model import fit_dye_gated_model, load_object_model
+
+    r, y, d = _reflectance_pieces(np.random.default_rng(6), 12)
+    m = fit_dye_gated_model(r, y, d, LABELS, DYES)
+    rt, yt, dt = _reflectance_pieces(np.random.default_rng(7), 30)
+    p = m.predict_proba(rt)
+    assert p.shape == (yt.size, 3) and np.allclose(p.sum(1), 1.0)
+    for di in range(len(DYES)):
+        assert np.mean(p.argmax(1)[dt == di] == yt[dt == di]) > 0.98
+    assert m.predict_proba(rt[0]).shape == (3,)
+    assert m.input == "log_reflectance" and m.n_features == WL.size and m.labels == LABELS
+    m2 = load_object_model(m.to_arrays())
+    np.testing.assert_array_equal(m2.predict_proba(rt), p)
+    # where the gate is sure of the dye, the answer is that dye's expert's
+    g = m.gate.predict_proba(rt)
+    sure = g[:, 0] > 1 - 1e-9
+    assert sure.any()
+    np.testing.assert_allclose(p[sure], m.experts[0].predict_proba(rt[sure]), atol=1e-8)
+
+
+def test_dye_gated_model_refuses_a_dye_without_two_pieces_of_every_fibre_and_bad_files():
+    from spectralgrasp.perception.object_model import fit_dye_gated_model, load_object_model
+
+    r, y, d = _reflectance_pieces(np.random.default_rng(8), 4)
+    drop = (d == 1) & (y == 2)
+    with pytest.raises(FieldError, match="dye 'white'"):
+        fit_dye_gated_model(r[~drop], y[~drop], d[~drop], LABELS, DYES)
+    arrays = fit_dye_gated_model(r, y, d, LABELS, DYES).to_arrays()
+    with pytest.raises(FieldError, match="expert_coef"):
+        load_object_model(dict(arrays, expert_coef=arrays["expert_coef"][:, :2]))
+    with pytest.raises(FieldError, match="expert_intercept"):
+        load_object_model({k: v for k, v in arrays.items() if k != "expert_intercept"})
+
+
+def test_an_object_model_file_from_before_the_log_input_reads_as_mnf():
+    rng = np.random.default_rng(9)
+    x, y = _pieces(rng, 5)
+    arrays = fit_object_model(x, y, LABELS).to_arrays()
+    del arrays["input"]
+    from spectralgrasp.perception.object_model import load_object_model
+
+    assert load_object_model(arrays).input == "mnf"
+
+
+def test_objects_take_the_log_reflectance_model_s_mean_from_the_cube_itself():
+    """With a log-reflectance object model the object stage averages the spectra (not the MNF
+    features, which need not exist): two pieces whose pixel votes say the opposite come out right."""
+    from spectralgrasp.perception.object_model import fit_dye_gated_model
+
+    r, y, d = _reflectance_pieces(np.random.default_rng(10), 12)
+    model = fit_dye_gated_model(r, y, d, LABELS, DYES)
+    h, w = 40, 90
+    labels = np.zeros((h, w), np.int32)
+    labels[5:35, 5:40], labels[5:35, 50:85] = 1, 2
+    spectra = np.full((h, w, WL.size), 0.2, np.float32)
+    spectra[labels == 1] = r[(y == 2) & (d == 0)][0]  # black silk
+    spectra[labels == 2] = r[(y == 0) & (d == 1)][0]  # white linen
+    fg = labels > 0
+    probs = np.full((h, w, 3), np.nan, np.float32)
+    probs[fg] = (0.1, 0.8, 0.1)  # the pixels vote wool
+    grid = Grid(np.arange(w) * 0.6, np.arange(h) * 0.6)
+    cfg = ObjectConfig(split_min_fraction=1.0)
+    objs, _ = detect_objects(labels, PixelProbabilities(probs, fg, LABELS, object_model=model, spectra=spectra), grid, cfg)
+    assert [o.label for o in objs] == ["silk", "linen"]
