@@ -74,8 +74,6 @@ def feature_bands(wavelength_nm: np.ndarray, n_bands: int, lo_nm: float = 420.0,
 def band_features(cube: Any, n_bands: int, smooth_px: float) -> tuple[np.ndarray, np.ndarray]:
     """(features float32 (H, W, K), valid bool (H, W)): a few bands, NaN-free, lightly smoothed
     (the weave texture and sensor noise are finer than any piece edge)."""
-    from scipy.ndimage import gaussian_filter
-
     idx = feature_bands(cube.wavelength_nm, n_bands)
     f = np.take(cube.reflectance, idx, axis=2).astype(np.float32)
     valid = cube.valid & np.isfinite(f).all(axis=2)
@@ -85,11 +83,33 @@ def band_features(cube: Any, n_bands: int, smooth_px: float) -> tuple[np.ndarray
     fill = np.median(vf[:: max(1, vf.shape[0] // 20_000)], axis=0)
     f[~valid] = fill
     if smooth_px > 0:
-        # band-first and contiguous: the same filter, ~1.5x faster than along the interleaved axes
-        g = gaussian_filter(np.ascontiguousarray(np.moveaxis(f, 2, 0)), sigma=(0, smooth_px, smooth_px),
-                            mode="nearest", truncate=2.5)
-        f = np.ascontiguousarray(np.moveaxis(g, 0, 2))
+        f = gaussian_blur(f, smooth_px)
     return f, valid
+
+
+BLUR_TRUNCATE = 2.5  # the kernel reaches 2.5 sigma (7 taps at sigma 1 px)
+
+
+def gaussian_kernel(sigma_px: float, truncate: float = BLUR_TRUNCATE) -> np.ndarray:
+    """The normalised 1-D Gaussian scipy.ndimage.gaussian_filter uses (radius int(truncate sigma + 0.5))."""
+    r = int(truncate * sigma_px + 0.5)
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma_px) ** 2)
+    return (k / k.sum()).astype(np.float32)
+
+
+def gaussian_blur(f: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Blur every channel of (H, W, K) float32 over the image axes, edges replicated: the same
+    filter as scipy.ndimage.gaussian_filter(sigma=(s, s, 0), mode="nearest", truncate=2.5), through
+    OpenCV's separable filter, which takes the channels interleaved and is ~15x faster here
+    (0.006 s vs 0.089 s for 871 x 512 x 12; equal to 3e-7)."""
+    import cv2
+
+    k = gaussian_kernel(sigma_px)
+    if f.shape[-1] > 512:  # OpenCV's channel limit (CV_CN_MAX)
+        return np.concatenate([gaussian_blur(f[..., i:i + 512], sigma_px) for i in range(0, f.shape[-1], 512)], -1)
+    out = cv2.sepFilter2D(np.ascontiguousarray(f, np.float32), -1, k, k, borderType=cv2.BORDER_REPLICATE)
+    return out.reshape(f.shape)  # OpenCV drops a single channel's axis
 
 
 # --- the table model -----------------------------------------------------------------------------

@@ -99,3 +99,17 @@ def test_touching_pieces_of_the_same_cloth_are_cut_by_shape():
     c = rect(SHAPE, 30, 110, 40, 120) | rect(SHAPE, 100, 125, 60, 90)
     cube, _ = make_cube(SHAPE, [(c, "wool/black")])
     assert SpectralSegmenter().segment(cube).labels.max() == 1
+
+
+@pytest.mark.parametrize("shape,sigma", [((40, 30, 12), 1.0), ((25, 33, 1), 1.0), ((20, 21, 3), 2.2)])
+def test_gaussian_blur_is_scipys_gaussian_filter(shape, sigma):
+    """The OpenCV blur the segmenter uses is the filter it replaced: scipy's, edges replicated."""
+    from scipy.ndimage import gaussian_filter
+
+    from spectralgrasp.perception.segment import gaussian_blur
+
+    f = np.random.default_rng(0).random(shape).astype(np.float32)
+    want = gaussian_filter(f, sigma=(sigma, sigma, 0), mode="nearest", truncate=2.5)
+    got = gaussian_blur(f, sigma)
+    assert got.shape == f.shape and got.dtype == np.float32
+    np.testing.assert_allclose(got, want, atol=1e-6)
