@@ -125,12 +125,18 @@ def aggregate(probs: PixelProbabilities, mask: np.ndarray, cfg: ObjectConfig,
         return np.full(len(probs.labels), np.nan), 0
     src = probs.object_input()
     if src is not None:
-        # the piece's mean spectrum, then one decision (perception/object_model.py: why)
-        f = src[win][use].astype(np.float64)
-        f = f[np.isfinite(f).all(axis=1)]
-        if f.shape[0] == 0:
+        # the piece's mean spectrum, then one decision (perception/object_model.py: why). One
+        # gather and one float64 sum: the 448-band spectra of a piece are ~10 MB; the finite test
+        # runs per pixel only when the sum says some value is not finite.
+        f = src[win][use]
+        total = f.sum(axis=0, dtype=np.float64)
+        n_used = f.shape[0]
+        if not np.all(np.isfinite(total)):
+            f = f[np.isfinite(f).all(axis=1)]
+            total, n_used = f.sum(axis=0, dtype=np.float64), f.shape[0]
+        if n_used == 0:
             return np.full(len(probs.labels), np.nan), 0
-        return np.asarray(probs.object_model.predict_proba(f.mean(axis=0)), np.float64), int(f.shape[0])
+        return np.asarray(probs.object_model.predict_proba(total / n_used), np.float64), int(n_used)
     p = probs.probabilities[win][use].astype(np.float64)
     p = p[np.isfinite(p).all(axis=1)]
     if p.shape[0] == 0:
