@@ -281,6 +281,7 @@ def dataset_pieces_cmd(
     split: str = typer.Option("train", help="With --data: the split whose scenes are read."),
     seed: int = typer.Option(0, help="With --simulate: seed of the samples and scenes."),
     dyes: str = typer.Option("black,white,blue,yellow", help="With --simulate: comma-separated dyes."),
+    layout: str = typer.Option("discrete", help="With --simulate: discrete, cluttered or mixed (alternating)."),
 ) -> None:
     """One mean spectrum per textile piece (no cube kept): what `train-objects` fits the object model on."""
     from spectralgrasp.datasets.pieces import dataset_pieces, simulate_pieces, write_pieces
@@ -290,7 +291,7 @@ def dataset_pieces_cmd(
     try:
         if simulate is not None:
             pieces = simulate_pieces(simulate, seed, dyes=tuple(d.strip() for d in dyes.split(",") if d.strip()),
-                                     progress=typer.echo)
+                                     progress=typer.echo, layout=layout)
         else:
             pieces = dataset_pieces(data, split, progress=typer.echo)  # type: ignore[arg-type]
         write_pieces(out, pieces)

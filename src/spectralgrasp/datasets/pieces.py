@@ -9,7 +9,7 @@ reconstructed, measured and dropped.
 Two sources, one format:
 
 * `simulate_pieces`: new physical samples drawn from `seed` (all given fibres x dyes, in turn),
-  16 to a discrete scene, scanned with the simulated PRISM exactly as a dataset scene is
+  16 to a scene (discrete, cluttered or alternating), scanned with the simulated PRISM exactly as a dataset scene is
   (datasets.make.image_scene);
 * `dataset_pieces`: the labelled pieces of one split of a dataset folder (real or simulated
   cubes with labels.h5), e.g. its training split.
@@ -88,9 +88,14 @@ def measure_pieces(reflectance: np.ndarray, valid: np.ndarray, instance_id: np.n
     return {"mean_reflectance": means, "n_px": n, "fibre": pick(fibre), "dye": pick(dye), "sample_id": pick(sample_id)}
 
 
+LAYOUTS = ("discrete", "cluttered", "mixed")
+
+
 def simulate_pieces(n_scenes: int, seed: int, fibres: Sequence[str] | None = None, dyes: Sequence[str] | None = None,
-                    progress: Callable[[str], None] | None = None) -> PieceSet:
-    """Pieces of new physical samples in `n_scenes` simulated discrete scenes (module docstring)."""
+                    progress: Callable[[str], None] | None = None, layout: str = "discrete") -> PieceSet:
+    """Pieces of new physical samples in `n_scenes` simulated scenes (module docstring); `layout`
+    "mixed" alternates discrete and cluttered scenes (in a heap a piece's visible part is smaller
+    and its rim borders other cloth: the object model should see such pieces too)."""
     from spectralgrasp.datasets.make import image_scene
     from spectralgrasp.world.materials import DYES
     from spectralgrasp.world.scenes import PAPER_FIBRES, make_samples, make_scene
@@ -98,11 +103,14 @@ def simulate_pieces(n_scenes: int, seed: int, fibres: Sequence[str] | None = Non
     fibres, dyes = tuple(fibres or PAPER_FIBRES), tuple(dyes or DYES)
     if n_scenes < 1:
         raise FieldError("pieces", "n_scenes", f"must be >= 1, got {n_scenes}")
+    if layout not in LAYOUTS:
+        raise FieldError("pieces", "layout", f"unknown layout {layout!r}", f"choose one of {list(LAYOUTS)}")
     per = max(1, PIECES_PER_SCENE // (len(fibres) * len(dyes)))
     parts, refs, wl = [], None, None
     for k in range(n_scenes):
         samples = make_samples(np.random.default_rng([seed, _STREAM, k]), fibres, dyes, per, prefix=f"P{seed}-{k}-")
-        scene = make_scene(seed=seed * 100_003 + k, layout="discrete", samples=samples)
+        kind = layout if layout != "mixed" else ("discrete", "cluttered")[k % 2]
+        scene = make_scene(seed=seed * 100_003 + k, layout=kind, samples=samples)
         cube, _, refs = image_scene(scene, seed * 100_003 + k, references=refs)
         gt = scene.ground_truth(cube.x_mm, cube.y_mm)
         ok = np.asarray(cube.valid) & np.isfinite(cube.reflectance).all(-1)
@@ -112,7 +120,8 @@ def simulate_pieces(n_scenes: int, seed: int, fibres: Sequence[str] | None = Non
         wl = np.asarray(cube.wavelength_nm)
         if progress:
             progress(f"scene {k + 1}/{n_scenes}: {len(parts[-1]['n_px'])} pieces")
-    return _concat(parts, wl, f"simulated: {n_scenes} scenes, seed {seed}, fibres {list(fibres)}, dyes {list(dyes)}")
+    return _concat(parts, wl, f"simulated: {n_scenes} {layout} scenes, seed {seed}, fibres {list(fibres)}, "
+                               f"dyes {list(dyes)}")
 
 
 def dataset_pieces(path: str | os.PathLike, split: str = "train", progress: Callable[[str], None] | None = None,

@@ -65,3 +65,7 @@ def test_simulated_pieces_are_new_samples_of_every_fibre_and_dye(monkeypatch):
     assert np.unique(p.sample_id).size == len(p)
     with pytest.raises(FieldError, match="n_scenes"):
         simulate_pieces(0, seed=5)
+    with pytest.raises(FieldError, match="layout"):
+        simulate_pieces(1, seed=5, layout="stacked")
+    heap = simulate_pieces(1, seed=5, dyes=("black", "white"), layout="cluttered")
+    assert 0 < len(heap) <= 16 and "cluttered" in heap.source
