@@ -70,7 +70,8 @@ def score(model, pieces: PieceSet, min_confidence: float) -> dict[str, Any]:
 def _card_section(figures: dict[str, Any], command: str) -> str:
     lines = [CARD_HEADING, "",
              "A gate over dyes and a linear discriminant over fibres per dye, on the log of a piece's mean "
-             "reflectance (perception/object_model.py). Made by:", "", f"    {command}", "",
+             "reflectance (perception/object_model.py). It replaces any object model `train` fitted (an "
+             "'Object-level model' line above describes that one). Made by:", "", f"    {command}", "",
              f"- Training pieces: {figures['train_pieces']} ({figures['train_source']})"]
     v = figures.get("validation")
     if v and v.get("pieces"):
@@ -104,7 +105,12 @@ def train_objects(model_dir: str | Path, train: PieceSet, validation: PieceSet |
     with atomic_path(path / "objects.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **model.to_arrays())
     cfg = json.loads((path / "config.json").read_text())
-    cfg["object_model"] = object_model_config(model, figures=figures, command=command)
+    # the figures of the object model `train` fitted (if any) describe a model no longer in the dir
+    replaced = {k: cfg.pop(k) for k in ("objects",) if k in cfg}
+    if "replaced" in cfg.get("object_model", {}):
+        replaced = cfg["object_model"]["replaced"]
+    cfg["object_model"] = object_model_config(model, figures=figures, command=command, **({"replaced": replaced}
+                                                                                           if replaced else {}))
     write_json(path / "config.json", cfg)
     card = (path / "README.md").read_text()
     card = card.split(CARD_HEADING)[0].rstrip() + "\n\n" + _card_section(figures, command)

@@ -18,7 +18,7 @@ from spectralgrasp.perception.modeldir import DEFAULT_MODEL_DIR, DEFAULT_QUICK_M
 
 QUICK_BOUND = 0.70
 FULL_BOUND = 0.80
-OBJECT_BOUND = 0.85  # pieces of the fresh scene labelled right by the object-level model (its card: 0.99)
+OBJECT_BOUND = 0.85  # pieces of the fresh scene labelled right by the object model (its card: 0.999)
 
 
 def _fresh_scene_oa(quick: bool, objects: list | None = None) -> float:
@@ -41,7 +41,7 @@ def _fresh_scene_oa(quick: bool, objects: list | None = None) -> float:
         from spectralgrasp.perception.object_model import piece_means
 
         targets = np.where(lab, fibre[np.clip(cls, 0, None)], -1).astype(np.int16)
-        x, y = piece_means(probs.features, rec.ground_truth.instance_id, targets)
+        x, y = piece_means(probs.object_input(), rec.ground_truth.instance_id, targets)
         objects.extend((probs.object_model.predict_proba(x).argmax(1) == y).tolist())
     return float(np.mean(pred == truth))
 
@@ -52,12 +52,14 @@ def test_default_models_load_and_are_small():
         assert md.labels == ("linen", "wool", "silk", "acetate") and md.config["n_bands"] == bands
         assert sum(f.stat().st_size for f in d.iterdir()) < 1_000_000
     assert load_classifier().model_dir.path == DEFAULT_MODEL_DIR
-    # the full model labels pieces from their mean spectrum (perception/object_model.py); its card
-    # holds the validation and test figures of that object-level model
+    # the full model labels pieces from their log mean reflectance (perception/object_model.py,
+    # `train-objects`); its config and card hold the validation figures of that object model
     full = ModelDir.load(DEFAULT_MODEL_DIR)
     assert full.object_model is not None and full.object_model.labels == full.labels
-    assert full.object_model.n_features == full.mnf.n_components
-    assert full.config["objects"]["validation"]["pieces"] >= 100
+    assert full.object_model.input == "log_reflectance" and full.object_model.n_features == full.mnf.n_bands
+    v = full.config["object_model"]["figures"]["validation"]
+    assert v["pieces"] >= 500 and set(v["per_dye"]) == {"black", "white", "blue", "yellow"}
+    assert "## Object model (train-objects)" in (DEFAULT_MODEL_DIR / "README.md").read_text()
 
 
 def test_default_quick_model_scores_on_a_fresh_scene():

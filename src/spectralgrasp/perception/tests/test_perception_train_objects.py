@@ -45,6 +45,12 @@ def test_train_objects_replaces_the_object_model_and_keeps_the_network(tiny_mode
     assert isinstance(loaded.object_model, DyeGatedObjectModel) and loaded.object_model.input == "log_reflectance"
     assert loaded.config["object_model"]["figures"]["validation"]["pieces"] == 2 * len(labels) * 6
     assert (md / "model.onnx").read_bytes() == before
+    # the figures of the object model `train` fitted are kept apart: they describe the replaced model
+    import json
+
+    old_cfg = json.loads((src / "config.json").read_text())
+    assert "objects" not in loaded.config
+    assert loaded.config["object_model"].get("replaced") == ({"objects": old_cfg["objects"]} if "objects" in old_cfg else None)
     train_objects(md, _pieces(labels, seed=2))  # again: the card's section is replaced, not repeated
     assert (md / "README.md").read_text().count(CARD_HEADING) == 1
     assert not [p for p in md.iterdir() if p.name.startswith(".")]  # no temporary left behind
