@@ -14,6 +14,15 @@ simulated time:
 `PerceptionPerceiver` wraps perception.pipeline.perceive (segment -> classify -> objects -> suction
 -> decide) for the loop; if the decider's pick falls where the loop has used up its retries, the
 loop's own rule (cell.oracle.decide) picks among the same objects.
+
+`last_resort` (opt-in; `experiment sorting --last-resort`): when the decider finds nothing pickable
+but labelled pieces are left, the loop would stop and leave them. Instead it tries the best of them:
+first a piece taken to lie under another but with a suction point clear of it (its point already
+keeps `cover_margin_mm` from the piece on top), then a piece too small for the whole cup, at its point
+of largest clearance if that is at least `last_resort_clearance_frac` of the cup radius (the ground
+truth cell, cell.oracle, picks such partial footprints too). The physics decides what the cup takes:
+a miss is retried and then left by the loop's rules, a second piece carried along is a double pick.
+Nothing here is worse than stopping: every piece it tries would otherwise stay on the table.
 """
 
 from __future__ import annotations
@@ -125,6 +134,8 @@ class PerceptionPerceiver:
     name: str = "perception"
     last: Any = None  # the last Perception (for the report)
     timings_s: dict = field(default_factory=dict)
+    last_resort: bool = False  # module docstring
+    last_resort_clearance_frac: float = 0.6  # as cell.oracle.decide's partial footprints
 
     def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):
         from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
@@ -139,8 +150,42 @@ class PerceptionPerceiver:
             (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < 15.0 ** 2 for x, y in excluded_xy_mm)
         if not clash:
             if d.object_id is None:
+                if self.last_resort and objects:
+                    alt = self._last_resort(p, excluded_xy_mm)
+                    if alt is not None:
+                        return objects, alt
                 return objects, d
             fib = fibre_of(d.label)
             if fib in self.bins:  # the cell's bins are named by fibre
                 return objects, replace(d, bin_name=self.bins[fib])
         return objects, fallback_decide(objects, self.bins, self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
+
+    def _last_resort(self, p, excluded_xy_mm: Sequence[tuple[float, float]]):
+        """The best pick among labelled pieces the decider left, or None (module docstring)."""
+        from spectralgrasp.perception.suction import SuctionConfig, clearance_map, cover_mask
+        from spectralgrasp.perception.types import PickDecision
+
+        margin = SuctionConfig().cover_margin_mm
+        need = self.last_resort_clearance_frac * self.cup_radius_mm
+        tries: list[tuple[int, float, Any, tuple[float, float], str]] = []
+        for o in p.objects:
+            if o.label is None or fibre_of(o.label) not in self.bins:
+                continue
+            if o.suction:  # the whole cup fits, clear of the piece(s) on top
+                xy, cl, kind = o.suction[0].xy_mm, o.suction[0].clearance_mm, "under another piece, cup clear of it"
+                rank = 0
+            else:
+                edge, score = clearance_map(o.mask, cover_mask(p.labels, o.covered_by), p.grid, margin)
+                r, c = np.unravel_index(int(np.argmax(score)), score.shape)
+                xy, cl, kind = (float(p.grid.x_mm[c]), float(p.grid.y_mm[r])), float(score[r, c]), "partial footprint"
+                rank = 1
+                if cl < need:
+                    continue
+            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < 15.0 ** 2 for x, y in excluded_xy_mm):
+                continue
+            tries.append((rank, -cl, o, xy, kind))
+        if not tries:
+            return None
+        rank, neg_cl, o, xy, kind = min(tries, key=lambda t: (t[0], t[1], t[2].object_id))
+        return PickDecision(o.object_id, o.label, self.bins[fibre_of(o.label)], xy,
+                            f"last resort ({kind}), clearance {-neg_cl:.1f} mm", p.decision.skipped)

@@ -26,6 +26,8 @@ def experiment_sorting(
     batch_size: int = typer.Option(13, help="Pieces that enter the field of view at once."),
     seed: int = typer.Option(0),
     compare: Optional[list[Path]] = typer.Option(None, "--compare", help="Other runs' JSON to draw beside this one."),
+    last_resort: bool = typer.Option(False, "--last-resort", help="When nothing is pickable, try the best piece left "
+                                     "(under another but clear of it, or a partial cup footprint) instead of stopping."),
 ) -> None:
     """The paper's sorting experiment in the simulated cell: success per material, failures by cause."""
     from spectralgrasp.experiments.sorting import SortingSetup, run_and_write
@@ -33,7 +35,7 @@ def experiment_sorting(
     try:
         setup = SortingSetup(scenario=scenario, sensor=sensor, pieces=pieces, trials=trials, seed=seed,
                              batch_size=batch_size, perception=perception, model_dir=str(model) if model else None,
-                             executor=executor, quick=quick)
+                             executor=executor, quick=quick, last_resort=last_resort)
         result = run_and_write(setup, json_path, compare or [], progress=lambda s: console.print(s))
     except (SpectralGraspError, OSError) as e:
         _fail(e)

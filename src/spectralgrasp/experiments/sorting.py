@@ -71,6 +71,7 @@ class SortingSetup:
     executor: str = "arm"
     train_scenes: int = 4
     quick: bool = False
+    last_resort: bool = False  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
 
     def __post_init__(self) -> None:
         for name, allowed in (("scenario", SCENARIOS), ("sensor", SENSORS), ("perception", PERCEPTIONS),
@@ -185,7 +186,7 @@ def run_batch(scene, setup: SortingSetup, scanner, classifier, bins: dict[str, s
         perceiver = OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
         scan = None
     else:
-        perceiver = PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm)
+        perceiver = PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm, last_resort=setup.last_resort)
         scan = scanner
     result = run_sorting(cell, perceiver, make_executor(setup.executor, cell), bins, scanner=scan, feed=feed,
                          config=loop_config or LoopConfig())
@@ -265,7 +266,7 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         "camera": (getattr(getattr(scanner, "camera", None), "name", None) or ("RGB render" if setup.sensor == "rgb" else "VNIR"))
         if scanner is not None else "none (oracle reads the ground truth)",
         "executor": "6-axis arm (MuJoCo, LQT + IK)" if setup.executor == "arm" else "kinematic cup, no arm",
-        "batch_size": setup.batch_size, "seed": setup.seed, "quick": setup.quick,
+        "batch_size": setup.batch_size, "seed": setup.seed, "quick": setup.quick, "last_resort": setup.last_resort,
         "sim_time_s": round(sim_s, 2), "wall_time_s": round(time.perf_counter() - t_wall, 1),
         "paper": PAPER_NOTE,
         "per_trial": per_trial,

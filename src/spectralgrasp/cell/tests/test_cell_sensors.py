@@ -65,3 +65,70 @@ def test_hsi_scanner_records_references_once_and_reports_sweep_time():
     assert cube1.reflectance.shape[2] == QUICK.n_bands and s.n_scans == 2
     assert 0 < t2 < t1  # the first scan also recorded the darks and the white sweep
     np.testing.assert_allclose(cube1.x_mm, cube2.x_mm)
+
+
+def _obj(oid, mask, label="wool", covered_by=(), suction=()):
+    from spectralgrasp.perception.types import DetectedObject
+
+    return DetectedObject(object_id=oid, label=label, confidence=0.9 if label else 0.3, class_scores={},
+                          mask=mask, area_mm2=float(mask.sum()), centroid_mm=(0.0, 0.0), axes_rad=0.0,
+                          axis_lengths_mm=(1.0, 1.0), bbox_mm=(0, 0, 1, 1), covered=bool(covered_by),
+                          suction=suction, covered_by=tuple(covered_by))
+
+
+def _perception(objects, labels):
+    from spectralgrasp.perception.objects import Grid
+    from spectralgrasp.perception.pipeline import Perception
+    from spectralgrasp.perception.types import PickDecision
+
+    grid = Grid(np.arange(labels.shape[1], dtype=float), np.arange(labels.shape[0], dtype=float))  # 1 mm pixels
+    return Perception(tuple(objects), PickDecision(None, None, None, None, "nothing to pick: all left"), labels, grid, {})
+
+
+def test_last_resort_tries_a_covered_piece_clear_of_its_cover_then_a_partial_footprint():
+    from spectralgrasp.cell.sensors import PerceptionPerceiver
+    from spectralgrasp.perception.types import SuctionCandidate
+
+    bins = {"wool": "bin_wool", "silk": "bin_silk"}
+    labels = np.zeros((60, 120), np.int32)
+    narrow = np.zeros_like(labels, bool)
+    narrow[10:32, 5:60] = True  # 22 mm wide: max clearance ~11 mm, no room for the 30 mm cup
+    labels[narrow] = 1
+    tiny = np.zeros_like(labels, bool)
+    tiny[40:50, 5:40] = True  # 10 mm wide: ~5 mm clearance, below 0.6 x 15 mm
+    labels[tiny] = 2
+    under = np.zeros_like(labels, bool)
+    under[5:55, 70:118] = True
+    labels[under] = 3
+    abstained = np.zeros_like(labels, bool)
+    perc = PerceptionPerceiver(classifier=None, bins=bins, cup_radius_mm=15.0, last_resort=True)
+    fit = (SuctionCandidate(xy_mm=(95.0, 30.0), score=17.0, clearance_mm=17.0, footprint_fits=True),)
+    objs = [_obj(1, narrow, "silk"), _obj(2, tiny), _obj(3, under, covered_by=(9,), suction=fit),
+            _obj(4, abstained, None)]
+    d = perc._last_resort(_perception(objs, labels), ())
+    assert d.object_id == 3 and d.suction_xy_mm == (95.0, 30.0) and d.bin_name == "bin_wool"
+    assert "under another piece" in d.reason
+    # that spot's retries used up: the partial footprint of the narrow piece, at its widest point
+    d = perc._last_resort(_perception(objs, labels), ((95.0, 31.0),))
+    assert d.object_id == 1 and d.bin_name == "bin_silk" and "partial footprint" in d.reason
+    x, y = d.suction_xy_mm
+    assert 10 <= y <= 31 and narrow[int(y), int(x)]
+    # nothing left worth a try: the tiny piece alone has too little room, and abstentions are never tried
+    assert perc._last_resort(_perception([objs[1], objs[3]], labels), ()) is None
+
+
+def test_the_loop_gets_a_last_resort_pick_only_when_asked(monkeypatch):
+    from spectralgrasp.cell.sensors import PerceptionPerceiver
+    from spectralgrasp.perception import pipeline
+
+    labels = np.zeros((40, 60), np.int32)
+    narrow = np.zeros_like(labels, bool)
+    narrow[5:27, 5:55] = True
+    labels[narrow] = 1
+    p = _perception([_obj(1, narrow)], labels)
+    monkeypatch.setattr(pipeline, "perceive", lambda *a, **k: p)
+    bins = {"wool": "bin_wool"}
+    _, d = PerceptionPerceiver(None, bins)(cube=None)
+    assert d.object_id is None  # the default: stop, as the decider says
+    _, d = PerceptionPerceiver(None, bins, last_resort=True)(cube=None)
+    assert d.object_id == 1 and d.bin_name == "bin_wool"
