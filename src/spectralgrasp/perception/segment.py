@@ -23,7 +23,7 @@ Labels: int32 (H, W), 0 = table / invalid, 1..n = segments. Masks in pixel [row,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -75,12 +75,12 @@ def band_features(cube: Any, n_bands: int, smooth_px: float) -> tuple[np.ndarray
     """(features float32 (H, W, K), valid bool (H, W)): a few bands, NaN-free, lightly smoothed
     (the weave texture and sensor noise are finer than any piece edge)."""
     idx = feature_bands(cube.wavelength_nm, n_bands)
-    f = np.take(cube.reflectance, idx, axis=2).astype(np.float32)
+    f = np.asarray(np.take(cube.reflectance, idx, axis=2), np.float32)  # take copies: f is ours to fill
     valid = cube.valid & np.isfinite(f).all(axis=2)
     if not valid.any():
         raise FieldError("segment", "valid", "the cube has no valid pixel", "check the scan and its reconstruction")
-    vf = f[valid]
-    fill = np.median(vf[:: max(1, vf.shape[0] // 20_000)], axis=0)
+    at = np.flatnonzero(valid)
+    fill = np.median(f.reshape(-1, f.shape[-1])[at[:: max(1, at.size // 20_000)]], axis=0)  # a subsample's median
     f[~valid] = fill
     if smooth_px > 0:
         f = gaussian_blur(f, smooth_px)
@@ -185,8 +185,13 @@ class SpectralSegmenterConfig:
     # scene generator jitters sizes by 8 %, so one piece stays under ~3000 mm^2. None: never.
     max_piece_mm2: float | None = 3600.0
     shape_split_min_radius_mm: float = 12.0  # a part must hold a disk this large to be a piece
+    # Segment k x k block means, then refine the rim on the cube's pixels (SpectralSegmenter.segment);
+    # 1: every step on the cube's own pixels.
+    downsample: int = 1
 
     def __post_init__(self) -> None:
+        if self.downsample not in (1, 2, 3, 4):
+            raise FieldError("SpectralSegmenterConfig", "downsample", f"must be 1 to 4, got {self.downsample}")
         for name in ("n_bands", "foreground_z", "min_segment_mm2", "marker_gradient", "merge_angle_deg"):
             if not getattr(self, name) > 0:
                 raise FieldError("SpectralSegmenterConfig", name, f"must be > 0, got {getattr(self, name)}")
@@ -297,7 +302,7 @@ def _refine_boundary(labels: np.ndarray, features: np.ndarray, table_mean: np.nd
     return out
 
 
-def _split_by_shape(labels: np.ndarray, cube: Any, cfg: SpectralSegmenterConfig) -> np.ndarray:
+def _split_by_shape(labels: np.ndarray, pixel_mm: tuple[float, float], cfg: SpectralSegmenterConfig) -> np.ndarray:
     """Cut segments larger than one piece at the necks of their distance transform."""
     from scipy.ndimage import distance_transform_edt, find_objects
     from skimage.feature import peak_local_max
@@ -305,7 +310,7 @@ def _split_by_shape(labels: np.ndarray, cube: Any, cfg: SpectralSegmenterConfig)
 
     if cfg.max_piece_mm2 is None:
         return labels
-    dy, dx = (abs(v) for v in cube.pixel_mm)
+    dy, dx = (abs(v) for v in pixel_mm)
     px_mm2 = dy * dx
     out = labels.copy()
     nxt = int(labels.max()) + 1
@@ -361,44 +366,93 @@ class SpectralSegmenter:
     table: TableModel | None = None  # from an empty-table scan; None: estimated from each scene
 
     def segment(self, cube: Any) -> Segmentation:
-        from skimage.measure import label as cc_label
-        from scipy.ndimage import binary_erosion
-        from skimage.segmentation import watershed
-
         cfg = self.config
-        px_mm2 = _pixel_area_mm2(cube)
-        f, valid = band_features(cube, cfg.n_bands, cfg.smooth_px)
+        dy, dx = (abs(v) for v in cube.pixel_mm)
         idx = feature_bands(cube.wavelength_nm, cfg.n_bands)
+        wl = np.asarray(cube.wavelength_nm)[idx]
+        k = cfg.downsample
+        if k == 1:
+            f, valid = band_features(cube, cfg.n_bands, cfg.smooth_px)
+            return _segment_features(f, valid, wl, (dy, dx), cfg, self.table)[0]
+        # Coarse to fine: segment k x k block means (what a pixel k times larger would see, with
+        # 1/k the noise), then bring the labels back to the cube's pixels and re-decide the rim
+        # pixels there. The blur is scaled with the pixel.
+        f_full, valid_full = band_features(cube, cfg.n_bands, 0.0)
+        f, valid = block_mean(f_full, valid_full, k)
+        if cfg.smooth_px / k > 0:
+            f = gaussian_blur(f, cfg.smooth_px / k)
         table = self.table
-        if table is not None and table.mean.shape[0] != f.shape[-1]:
-            raise FieldError("SpectralSegmenter", "table", f"table model has {table.mean.shape[0]} bands, the cube "
-                             f"gives {f.shape[-1]}", "build the table model from a scan with the same camera and bands")
-        if table is None:
-            table = TableModel.estimate(f, valid, np.asarray(cube.wavelength_nm)[idx])
-        min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
-        fg, dist = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)))
-        if not fg.any():
-            return Segmentation(np.zeros(fg.shape, np.int32), fg, {"table": table.source, "segments": 0})
-        shape, logb = _shape_features(f, cfg.brightness_weight)
-        grad = _gradient(shape, logb, cfg.brightness_weight)
-        g_ref = float(np.median(grad[fg]))
-        seeds = fg & (grad < cfg.marker_gradient * g_ref)
-        if cfg.marker_erosion_px > 0:
-            seeds &= binary_erosion(fg, iterations=cfg.marker_erosion_px)
-        markers = cc_label(seeds, connectivity=1)
-        markers = _relabel_sequential(markers, max(int(round(cfg.min_marker_mm2 / px_mm2)), 1))
-        labels = watershed(grad, markers, mask=fg).astype(np.int32)
-        # foreground blobs that got no seed (small or all edge) are pieces of their own
-        orphans = cc_label(fg & (labels == 0), connectivity=1)
-        if orphans.max() > 0:
-            labels = np.where(orphans > 0, orphans + labels.max(), labels).astype(np.int32)
-        labels = _merge_similar(labels, shape, logb, cfg)  # merges only adjacent regions: still connected
-        labels = _refine_boundary(labels, f, table.mean)
-        labels = _split_by_shape(labels, cube, cfg)
-        labels = _relabel_sequential(labels, min_px)
-        info = {"table": table.source, "segments": int(labels.max()), "gradient_median": g_ref,
-                "foreground_fraction": float(fg.mean())}
+        if table is not None:  # an empty-table scan's noise scale is per pixel: a block mean has 1/k of it
+            table = TableModel(table.wavelength_nm, table.mean, (table.scale / k).astype(np.float32), table.source)
+        coarse_cfg = replace(cfg, marker_erosion_px=max(int(round(cfg.marker_erosion_px / k)), 1), downsample=1)
+        seg, table = _segment_features(f, valid, wl, (dy * k, dx * k), coarse_cfg, table)
+        h, w = valid_full.shape
+        labels = np.repeat(np.repeat(seg.labels, k, axis=0), k, axis=1)[:h, :w]
+        labels = np.where(valid_full, labels, 0).astype(np.int32)
+        if cfg.smooth_px > 0:
+            f_full = gaussian_blur(f_full, cfg.smooth_px)
+        labels = _refine_boundary(labels, f_full, table.mean)
+        labels = _relabel_sequential(labels, max(int(round(cfg.min_segment_mm2 / (dy * dx))), 1))
+        info = dict(seg.info, segments=int(labels.max()), downsample=k)
         return Segmentation(labels, labels > 0, info)
+
+
+def block_mean(f: np.ndarray, valid: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(k x k block means (ceil(H/k), ceil(W/k), K), valid where every pixel of the block is valid);
+    the last row / column of blocks repeats the edge pixels."""
+    h, w, c = f.shape
+    ph, pw = -h % k, -w % k
+    if ph or pw:
+        f = np.pad(f, ((0, ph), (0, pw), (0, 0)), mode="edge")
+        valid = np.pad(valid, ((0, ph), (0, pw)), mode="edge")
+    hb, wb = f.shape[0] // k, f.shape[1] // k
+    out = np.zeros((hb, wb, c), np.float32)
+    for i in range(k):  # k^2 strided adds: several times faster than a mean over the reshaped block axes
+        for j in range(k):
+            out += f[i::k, j::k]
+    out *= np.float32(1.0 / (k * k))
+    ok = valid.reshape(hb, k, wb, k).all(axis=(1, 3))
+    return out, ok
+
+
+def _segment_features(f: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarray, pixel_mm: tuple[float, float],
+                      cfg: SpectralSegmenterConfig, table: TableModel | None) -> tuple[Segmentation, TableModel]:
+    """(segmentation, the table model used): the default segmenter on band features (H, W, K)
+    whose pixels are `pixel_mm` (dy, dx)."""
+    from scipy.ndimage import binary_erosion
+    from skimage.measure import label as cc_label
+    from skimage.segmentation import watershed
+
+    px_mm2 = pixel_mm[0] * pixel_mm[1]
+    if table is not None and table.mean.shape[0] != f.shape[-1]:
+        raise FieldError("SpectralSegmenter", "table", f"table model has {table.mean.shape[0]} bands, the cube "
+                         f"gives {f.shape[-1]}", "build the table model from a scan with the same camera and bands")
+    if table is None:
+        table = TableModel.estimate(f, valid, wavelength_nm)
+    min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
+    fg, dist = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)))
+    if not fg.any():
+        return Segmentation(np.zeros(fg.shape, np.int32), fg, {"table": table.source, "segments": 0}), table
+    shape, logb = _shape_features(f, cfg.brightness_weight)
+    grad = _gradient(shape, logb, cfg.brightness_weight)
+    g_ref = float(np.median(grad[fg]))
+    seeds = fg & (grad < cfg.marker_gradient * g_ref)
+    if cfg.marker_erosion_px > 0:
+        seeds &= binary_erosion(fg, iterations=cfg.marker_erosion_px)
+    markers = cc_label(seeds, connectivity=1)
+    markers = _relabel_sequential(markers, max(int(round(cfg.min_marker_mm2 / px_mm2)), 1))
+    labels = watershed(grad, markers, mask=fg).astype(np.int32)
+    # foreground blobs that got no seed (small or all edge) are pieces of their own
+    orphans = cc_label(fg & (labels == 0), connectivity=1)
+    if orphans.max() > 0:
+        labels = np.where(orphans > 0, orphans + labels.max(), labels).astype(np.int32)
+    labels = _merge_similar(labels, shape, logb, cfg)  # merges only adjacent regions: still connected
+    labels = _refine_boundary(labels, f, table.mean)
+    labels = _split_by_shape(labels, pixel_mm, cfg)
+    labels = _relabel_sequential(labels, min_px)
+    info = {"table": table.source, "segments": int(labels.max()), "gradient_median": g_ref,
+            "foreground_fraction": float(fg.mean())}
+    return Segmentation(labels, labels > 0, info), table
 
 
 # --- Segment Anything -----------------------------------------------------------------------------

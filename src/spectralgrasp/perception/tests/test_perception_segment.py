@@ -113,3 +113,37 @@ def test_gaussian_blur_is_scipys_gaussian_filter(shape, sigma):
     got = gaussian_blur(f, sigma)
     assert got.shape == f.shape and got.dtype == np.float32
     np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_block_mean_averages_blocks_and_keeps_only_wholly_valid_ones():
+    from spectralgrasp.perception.segment import block_mean
+
+    f = np.arange(5 * 7 * 2, dtype=np.float32).reshape(5, 7, 2)
+    valid = np.ones((5, 7), bool)
+    valid[0, 0] = False
+    out, ok = block_mean(f, valid, 2)
+    assert out.shape == (3, 4, 2) and ok.shape == (3, 4)
+    np.testing.assert_allclose(out[1, 1], f[2:4, 2:4].reshape(-1, 2).mean(0))
+    np.testing.assert_allclose(out[2, 3], f[4, 6])  # the edge block repeats the edge pixel
+    assert not ok[0, 0] and ok[1:].all() and ok[0, 1:].all()
+
+
+def test_coarse_to_fine_segmentation_agrees_with_the_full_resolution_one():
+    """downsample=2 segments 2 x 2 block means and re-decides the rim on the cube's pixels: the
+    same pieces come out, with the same outlines to within a pixel or two."""
+    from spectralgrasp.perception.segment import SpectralSegmenterConfig
+
+    shape = (91, 101)  # odd: the last blocks are part edge
+    cube, inst = make_cube(shape, [(rect(shape, 10, 40, 10, 45), "wool/black"), (rect(shape, 10, 40, 46, 80), "linen/white"),
+                                   (rect(shape, 50, 75, 20, 60), "silk/blue")], seed=3)
+    full = SpectralSegmenter().segment(cube)
+    coarse = SpectralSegmenter(SpectralSegmenterConfig(downsample=2)).segment(cube)
+    assert coarse.labels.shape == full.labels.shape and coarse.labels.max() == full.labels.max() == 3
+    assert coarse.info["downsample"] == 2
+    for k in range(3):
+        t = inst == k
+        assert max(iou(coarse.labels == j, t) for j in range(1, 4)) > 0.9
+        assert max(iou(coarse.labels == j, full.labels == i) for j in range(1, 4) for i in range(1, 4)
+                   if iou(full.labels == i, t) > 0.5) > 0.9
+    with pytest.raises(FieldError, match="downsample"):
+        SpectralSegmenterConfig(downsample=0)
