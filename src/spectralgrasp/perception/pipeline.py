@@ -21,7 +21,7 @@ from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.decide import DecisionConfig, decide
 from spectralgrasp.perception.objects import Grid, ObjectConfig, detect_objects, with_suction
 from spectralgrasp.perception.segment import Segmenter, SpectralSegmenter
-from spectralgrasp.perception.suction import SuctionConfig, cover_mask, suction_candidates
+from spectralgrasp.perception.suction import SuctionConfig, cover_window, suction_candidates
 from spectralgrasp.perception.types import DetectedObject, PickDecision, PixelClassifier
 
 
@@ -109,7 +109,7 @@ def perceive(cube: Any, classifier: PixelClassifier, segmenter: Segmenter | None
     t0 = time.perf_counter()
     with_points = []
     for o in objs:
-        cands, why = suction_candidates(o, grid, config.suction, cover_mask(labels, o.covered_by))
+        cands, why = suction_candidates(o, grid, config.suction, cover_window(labels, o.covered_by))
         with_points.append(with_suction(o, cands, why))
     t["suction_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()

@@ -75,20 +75,21 @@ def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = Suc
                        cover: np.ndarray | None = None) -> tuple[tuple[SuctionCandidate, ...], str]:
     """(ranked candidates whose footprint fits, reason when there are none) for one object.
 
-    `cover`: bool mask of the pieces lying on this one (None: nothing)."""
+    `cover`: bool mask of the pieces lying on this one (None: nothing), or a function
+    (r0, r1, c0, c1) -> that mask in the window (cover_window: only the window is computed)."""
     from skimage.feature import peak_local_max
 
     m = obj.mask
-    if not m.any():
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))  # the box, not every pixel
+    if rows.size == 0:
         return (), "no suction point: empty mask"
-    rows, cols = np.nonzero(m)
     need = cfg.needed_clearance_mm
     pad = int(np.ceil((need + cfg.cover_margin_mm) / min(abs(grid.dx_mm), abs(grid.dy_mm)))) + 2
-    r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, m.shape[0])
-    c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, m.shape[1])
+    r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, m.shape[0])
+    c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, m.shape[1])
     sub = m[r0:r1, c0:c1]
     sub_grid = Grid(grid.x_mm[c0:c1], grid.y_mm[r0:r1])
-    cov = cover[r0:r1, c0:c1] if cover is not None else None
+    cov = cover(r0, r1, c0, c1) if callable(cover) else (cover[r0:r1, c0:c1] if cover is not None else None)
     edge, score = clearance_map(sub, cov, sub_grid, cfg.cover_margin_mm)
     best = float(edge.max())
 
@@ -130,6 +131,14 @@ def cover_mask(labels: np.ndarray, on_top: tuple[int, ...]) -> np.ndarray | None
     return np.isin(labels, np.asarray(on_top))
 
 
+def cover_window(labels: np.ndarray, on_top: tuple[int, ...]):
+    """cover_mask restricted to the window suction_candidates looks at (a function of it), or None."""
+    if not on_top:
+        return None
+    ids = np.asarray(on_top)
+    return lambda r0, r1, c0, c1: np.isin(labels[r0:r1, c0:c1], ids)
+
+
 def footprint_on(mask: np.ndarray, xy_mm: tuple[float, float], grid: Grid, diameter_mm: float) -> bool:
     """Does the cup footprint (a disk, pixel centres within the radius) at xy lie wholly on `mask`?
     (The experiment checks its candidates against the ground truth with this.)"""
@@ -148,4 +157,4 @@ def footprint_on(mask: np.ndarray, xy_mm: tuple[float, float], grid: Grid, diame
     return bool(mask[np.ix_(rs, cs)][inside].all())
 
 
-__all__ = ["SuctionConfig", "clearance_map", "suction_candidates", "cover_mask", "footprint_on"]
+__all__ = ["SuctionConfig", "clearance_map", "suction_candidates", "cover_mask", "cover_window", "footprint_on"]

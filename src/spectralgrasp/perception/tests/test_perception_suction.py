@@ -57,6 +57,11 @@ def test_partly_covered_piece_point_on_its_visible_part_away_from_the_cover():
         assert d >= 10.0 + 3.0
     # the centre of the whole piece (what a detector seeing through the cover would pick) is under it
     assert out[80, 80] == 1 and out[100, 100] == 2
+    # the pipeline hands the cover as a function of the window: the same points
+    from spectralgrasp.perception.suction import cover_window
+
+    assert suction_candidates(under, GRID, cfg, cover_window(out, under.covered_by)) == (cands, why)
+    assert cover_window(out, ()) is None
 
 
 def test_piece_too_small_for_the_cup_has_no_point_and_a_reason():
