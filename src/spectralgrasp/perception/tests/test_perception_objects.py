@@ -115,3 +115,15 @@ def test_piece_under_another_is_covered_and_the_top_one_is_not():
     by = {o.object_id: o for o in objs}
     assert by[1].covered and by[1].covered_by == (2,)
     assert not by[2].covered
+
+
+def test_masked_sum_is_the_sum_over_the_masked_pixels():
+    from spectralgrasp.perception.objects import masked_sum
+
+    rng = np.random.default_rng(0)
+    v = rng.random((30, 40, 7)).astype(np.float32)
+    use = rng.random((30, 40)) < 0.3
+    use[5] = False  # an empty row
+    total, n = masked_sum(v, use)
+    assert n == int(use.sum()) and total.dtype == np.float64
+    np.testing.assert_allclose(total, v[use].astype(np.float64).sum(0), rtol=1e-6)
