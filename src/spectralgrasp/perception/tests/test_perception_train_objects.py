@@ -92,6 +92,9 @@ def test_dataset_pieces_reads_the_labelled_pieces_of_a_split(tiny_dataset):
     assert all(m["sample_split"][s] == "train" for s in p.sample_id)
     with pytest.raises(FieldError, match="no 'nosuch' scene"):
         dataset_pieces(tiny_dataset, "nosuch")
+    none = dataset_pieces(tiny_dataset, "train", min_px=10**6)  # no piece that large: an empty set, not an error
+    assert len(none) == 0 and none.mean_reflectance.shape == (0, WL.size) and none.fibre.shape == (0,)
+    assert none.n_px.dtype == np.int64
 
 
 def test_cli_dataset_pieces_and_train_objects(tiny_model, tmp_path):
