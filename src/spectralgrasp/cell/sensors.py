@@ -15,14 +15,18 @@ simulated time:
 -> decide) for the loop; if the decider's pick falls where the loop has used up its retries, the
 loop's own rule (cell.oracle.decide) picks among the same objects.
 
-`last_resort` (opt-in; `experiment sorting --last-resort`): when the decider finds nothing pickable
-but labelled pieces are left, the loop would stop and leave them. Instead it tries the best of them:
+`last_resort` (on by default; `experiment sorting --no-last-resort` turns it off): when the decider
+finds nothing pickable but labelled pieces are left, the loop would stop and leave them. Instead it
+tries the best of them:
 first a piece taken to lie under another but with a suction point clear of it (its point already
 keeps `cover_margin_mm` from the piece on top), then a piece too small for the whole cup, at its point
 of largest clearance if that is at least `last_resort_clearance_frac` of the cup radius (the ground
 truth cell, cell.oracle, picks such partial footprints too). The physics decides what the cup takes:
 a miss is retried and then left by the loop's rules, a second piece carried along is a double pick.
 Nothing here is worse than stopping: every piece it tries would otherwise stay on the table.
+Measured (52 x 5 black pieces, docs/cell.md): cluttered heaps 98.1 % with it, 77.3 % without;
+discrete 100 % with it, 99.2 % without (two glossy silk pieces the segmenter cut into
+fragments too small for the whole cup).
 """
 
 from __future__ import annotations
@@ -134,7 +138,7 @@ class PerceptionPerceiver:
     name: str = "perception"
     last: Any = None  # the last Perception (for the report)
     timings_s: dict = field(default_factory=dict)
-    last_resort: bool = False  # module docstring
+    last_resort: bool = True  # module docstring
     last_resort_clearance_frac: float = 0.6  # as cell.oracle.decide's partial footprints
 
     def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):

@@ -26,8 +26,9 @@ def experiment_sorting(
     batch_size: int = typer.Option(13, help="Pieces that enter the field of view at once."),
     seed: int = typer.Option(0),
     compare: Optional[list[Path]] = typer.Option(None, "--compare", help="Other runs' JSON to draw beside this one."),
-    last_resort: bool = typer.Option(False, "--last-resort", help="When nothing is pickable, try the best piece left "
-                                     "(under another but clear of it, or a partial cup footprint) instead of stopping."),
+    last_resort: bool = typer.Option(True, "--last-resort/--no-last-resort", help="When nothing is pickable, try the "
+                                     "best piece left (under another but clear of it, or a partial cup footprint) "
+                                     "instead of stopping."),
 ) -> None:
     """The paper's sorting experiment in the simulated cell: success per material, failures by cause."""
     from spectralgrasp.experiments.sorting import SortingSetup, run_and_write

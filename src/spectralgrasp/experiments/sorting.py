@@ -71,7 +71,7 @@ class SortingSetup:
     executor: str = "arm"
     train_scenes: int = 4
     quick: bool = False
-    last_resort: bool = False  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
+    last_resort: bool = True  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
 
     def __post_init__(self) -> None:
         for name, allowed in (("scenario", SCENARIOS), ("sensor", SENSORS), ("perception", PERCEPTIONS),

@@ -117,7 +117,7 @@ def test_last_resort_tries_a_covered_piece_clear_of_its_cover_then_a_partial_foo
     assert perc._last_resort(_perception([objs[1], objs[3]], labels), ()) is None
 
 
-def test_the_loop_gets_a_last_resort_pick_only_when_asked(monkeypatch):
+def test_the_loop_gets_a_last_resort_pick_unless_turned_off(monkeypatch):
     from spectralgrasp.cell.sensors import PerceptionPerceiver
     from spectralgrasp.perception import pipeline
 
@@ -128,7 +128,7 @@ def test_the_loop_gets_a_last_resort_pick_only_when_asked(monkeypatch):
     p = _perception([_obj(1, narrow)], labels)
     monkeypatch.setattr(pipeline, "perceive", lambda *a, **k: p)
     bins = {"wool": "bin_wool"}
-    _, d = PerceptionPerceiver(None, bins)(cube=None)
-    assert d.object_id is None  # the default: stop, as the decider says
-    _, d = PerceptionPerceiver(None, bins, last_resort=True)(cube=None)
+    _, d = PerceptionPerceiver(None, bins, last_resort=False)(cube=None)
+    assert d.object_id is None  # turned off: stop, as the decider says
+    _, d = PerceptionPerceiver(None, bins)(cube=None)  # the default
     assert d.object_id == 1 and d.bin_name == "bin_wool"
