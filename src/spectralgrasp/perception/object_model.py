@@ -6,8 +6,8 @@ black piece reflects a few per cent, so each pixel's fibre signature (weak NIR a
 the dye) sits at or below the pixel noise, and averaging thousands of uncertain pixel decisions
 does not recover what averaging the spectra first would. Averaging first raises the SNR by the
 square root of the pixel count (a 50 mm piece has ~5000 pixels: ~70x), after which a linear rule
-separates the fibres. Measured on simulated scenes (docs/perception-scene.md): black pieces of
-unseen samples were labelled right ~76 % of the time by averaged pixel decisions and ~100 % by a
+separates the fibres. Measured on simulated scenes (docs/perception-classifiers.md, "The default
+models"): black pieces of unseen samples were labelled right ~76 % of the time by averaged pixel decisions and ~100 % by a
 discriminant on their mean MNF features, with the other dyes right either way.
 
 What it is. Linear discriminant analysis (Fisher 1936; the shared-covariance Gaussian classifier,
@@ -37,9 +37,9 @@ Two kinds, both saved as MODEL_DIR/objects.npz (`load_object_model`):
   black linen-acetate boundary. Telling the dye is easy (the visible spectrum differs grossly), so
   the gate is near-certain and the expert of the piece's own dye decides.
 
-Measured on 384 black pieces of new samples (docs/perception-scene.md, "The object model"): mean
-MNF with one class per fibre 97.9 %; the gated model fitted on the piece set the shipped one was
-fitted on: see there. Both are linear per piece; the mean of a few thousand pixels has ~1/70 of
+Measured on 384 black pieces of new samples (docs/perception-classifiers.md, "The object model
+now"): mean MNF with one class per fibre 97.7 %, the gated model fitted on the shipped one's piece
+set 100 %. Both are linear per piece; the mean of a few thousand pixels has ~1/70 of
 one pixel's noise, so what limits them is how many different physical samples they were fitted on.
 """
 
@@ -57,6 +57,15 @@ INTERIOR_EROSION_PX = 2  # the same rim the object stage drops (perception.objec
 
 INPUTS = ("mnf", "log_reflectance")
 REFLECTANCE_FLOOR = 1e-4  # log input: a mean reflectance is never this low on cloth; keeps log finite
+
+
+def model_input(mean_input: np.ndarray, input: str) -> np.ndarray:
+    """What a discriminant of `input` kind is applied to: the means as they are ("mnf"), or the log
+    of the mean reflectance ("log_reflectance")."""
+    x = np.asarray(mean_input, np.float64)
+    if input == "log_reflectance":
+        x = np.log(np.maximum(x, REFLECTANCE_FLOOR))
+    return x
 
 
 @dataclass(frozen=True)
@@ -78,10 +87,7 @@ class ObjectSpectrumModel:
         return int(self.coef.shape[1])
 
     def transform(self, mean_input: np.ndarray) -> np.ndarray:
-        x = np.asarray(mean_input, np.float64)
-        if self.input == "log_reflectance":
-            x = np.log(np.maximum(x, REFLECTANCE_FLOOR))
-        return x
+        return model_input(mean_input, self.input)
 
     def predict_proba(self, mean_input: np.ndarray) -> np.ndarray:
         """(n, k) or (k,) mean inputs (MNF features or reflectance, per `input`) -> (n, C) or (C,)."""
@@ -197,9 +203,10 @@ def fit_object_model(mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, .
     "log_reflectance": the log is taken here); `y` indexes `labels`."""
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
 
+    if input not in INPUTS:
+        raise FieldError("object model", "input", f"unknown input {input!r}", f"one of {list(INPUTS)}")
     y = np.asarray(y, np.int64)
-    x = ObjectSpectrumModel(tuple(labels), np.zeros((len(labels), 1)), np.zeros(len(labels)), input=input
-                            ).transform(mean_input)
+    x = model_input(mean_input, input)
     if x.ndim != 2 or x.shape[0] != y.size:
         raise FieldError("object model", "mean_input", f"expected (n, k) rows for {y.size} labels, got {x.shape}")
     counts = np.bincount(y, minlength=len(labels))
@@ -250,20 +257,25 @@ def _interiors(instances: np.ndarray, min_px: int):
             yield i, sl, inner
 
 
+def _interior_values(values: np.ndarray, instances: np.ndarray, min_px: int):
+    """(instance, window, interior mask, its finite values (n, k)) of every instance of `instances`
+    whose interior holds at least `min_px` pixels with finite values."""
+    for i, sl, inner in _interiors(instances, min_px):
+        v = values[sl][inner]
+        v = v[np.isfinite(v).all(axis=1)]
+        if v.shape[0] >= min_px:
+            yield i, sl, inner, v
+
+
 def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray,
                 min_px: int = MIN_INTERIOR_PX) -> tuple[np.ndarray, np.ndarray]:
     """(mean features (n, k), class (n,)) of every labelled piece of one image: the mean over its
     visible pixels minus a rim of INTERIOR_EROSION_PX (as the object stage aggregates), pieces with
     fewer than `min_px` such pixels left out. `targets` >= 0 marks the labelled pixels (their class)."""
     rows, ys = [], []
-    lab = np.where(targets >= 0, instances, -1)
-    for _, sl, inner in _interiors(lab, min_px):
-        f = features[sl][inner]
-        f = f[np.isfinite(f).all(axis=1)]
-        cls = np.bincount(targets[sl][inner]).argmax()
-        if f.shape[0] >= min_px:
-            rows.append(f.astype(np.float64).mean(axis=0))
-            ys.append(int(cls))
+    for _, sl, inner, f in _interior_values(features, np.where(targets >= 0, instances, -1), min_px):
+        rows.append(f.astype(np.float64).mean(axis=0))
+        ys.append(int(np.bincount(targets[sl][inner]).argmax()))
     k = features.shape[-1]
     return (np.array(rows).reshape(-1, k), np.array(ys, np.int64))
 
@@ -275,16 +287,13 @@ def interior_means(values: np.ndarray, instances: np.ndarray, min_px: int = MIN_
     the finite pixels; instances with fewer than `min_px` of them left out. E.g. the mean
     reflectance of every labelled piece of a scene, for fitting a "log_reflectance" model."""
     rows, ids, counts = [], [], []
-    for i, sl, inner in _interiors(instances, min_px):
-        v = values[sl][inner]
-        v = v[np.isfinite(v).all(axis=1)]
-        if v.shape[0] >= min_px:
-            rows.append(v.astype(np.float64).mean(axis=0))
-            ids.append(i)
-            counts.append(v.shape[0])
+    for i, _, _, v in _interior_values(values, instances, min_px):
+        rows.append(v.astype(np.float64).mean(axis=0))
+        ids.append(i)
+        counts.append(v.shape[0])
     k = values.shape[-1]
     return np.array(rows).reshape(-1, k), np.array(ids, np.int64), np.array(counts, np.int64)
 
 
 __all__ = ["ObjectSpectrumModel", "DyeGatedObjectModel", "fit_object_model", "fit_dye_gated_model",
-           "load_object_model", "piece_means", "interior_means", "MIN_INTERIOR_PX", "INPUTS"]
+           "load_object_model", "model_input", "piece_means", "interior_means", "MIN_INTERIOR_PX", "INPUTS"]
