@@ -88,9 +88,12 @@ def ground_truth_objects(scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray
     return objects
 
 
+EXCLUSION_RADIUS_MM = 15.0  # a pick point this close to a spot whose retries are used up is that spot
+
+
 def decide(objects: Sequence[DetectedObject], bins: dict[str, str], cup_radius_mm: float,
            min_clearance_frac: float = 0.6, excluded_xy_mm: Sequence[tuple[float, float]] = (),
-           exclusion_radius_mm: float = 15.0) -> PickDecision:
+           exclusion_radius_mm: float = EXCLUSION_RADIUS_MM) -> PickDecision:
     """Next pick: uncovered, labelled, footprint fits, largest clearance first (see the module)."""
     skipped: list[tuple[int, str]] = []
     ok: list[tuple[float, DetectedObject]] = []

@@ -38,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from spectralgrasp.cell.oracle import decide as fallback_decide
-from spectralgrasp.cell.oracle import fibre_of
+from spectralgrasp.cell.oracle import EXCLUSION_RADIUS_MM, fibre_of
 
 
 def binned_vnir():
@@ -151,7 +151,8 @@ class PerceptionPerceiver:
         objects = list(p.objects)
         d = p.decision
         clash = d.suction_xy_mm is not None and any(
-            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < 15.0 ** 2 for x, y in excluded_xy_mm)
+            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < EXCLUSION_RADIUS_MM ** 2
+            for x, y in excluded_xy_mm)
         if not clash:
             if d.object_id is None:
                 if self.last_resort and objects:
@@ -166,10 +167,9 @@ class PerceptionPerceiver:
 
     def _last_resort(self, p, excluded_xy_mm: Sequence[tuple[float, float]]):
         """The best pick among labelled pieces the decider left, or None (module docstring)."""
-        from spectralgrasp.perception.suction import SuctionConfig, clearance_map, cover_mask
+        from spectralgrasp.perception.suction import best_point, cover_window
         from spectralgrasp.perception.types import PickDecision
 
-        margin = SuctionConfig().cover_margin_mm
         need = self.last_resort_clearance_frac * self.cup_radius_mm
         tries: list[tuple[int, float, Any, tuple[float, float], str]] = []
         for o in p.objects:
@@ -179,13 +179,11 @@ class PerceptionPerceiver:
                 xy, cl, kind = o.suction[0].xy_mm, o.suction[0].clearance_mm, "under another piece, cup clear of it"
                 rank = 0
             else:
-                edge, score = clearance_map(o.mask, cover_mask(p.labels, o.covered_by), p.grid, margin)
-                r, c = np.unravel_index(int(np.argmax(score)), score.shape)
-                xy, cl, kind = (float(p.grid.x_mm[c]), float(p.grid.y_mm[r])), float(score[r, c]), "partial footprint"
-                rank = 1
-                if cl < need:
+                point = best_point(o, p.grid, cover=cover_window(p.labels, o.covered_by))
+                if point is None or point[1] < need:
                     continue
-            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < 15.0 ** 2 for x, y in excluded_xy_mm):
+                (xy, cl), kind, rank = point, "partial footprint", 1
+            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < EXCLUSION_RADIUS_MM ** 2 for x, y in excluded_xy_mm):
                 continue
             tries.append((rank, -cl, o, xy, kind))
         if not tries:

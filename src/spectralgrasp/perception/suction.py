@@ -22,7 +22,7 @@ The cup diameter is a parameter: the paper gives none; REFERENCE-DATA.md assumes
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal, Union
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from spectralgrasp.perception.objects import Grid
 from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
 
 Method = Literal["clearance", "centroid"]
+# pieces lying on the object: a bool mask of the image, a function of the window -> that mask in it
+# (cover_window), or None
+Cover = Union[np.ndarray, Callable[[int, int, int, int], np.ndarray], None]
 
 
 @dataclass(frozen=True)
@@ -71,26 +74,50 @@ def clearance_map(mask: np.ndarray, cover: np.ndarray | None, grid: Grid, cover_
     return edge, score
 
 
-def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(),
-                       cover: np.ndarray | None = None) -> tuple[tuple[SuctionCandidate, ...], str]:
-    """(ranked candidates whose footprint fits, reason when there are none) for one object.
-
-    `cover`: bool mask of the pieces lying on this one (None: nothing), or a function
-    (r0, r1, c0, c1) -> that mask in the window (cover_window: only the window is computed)."""
-    from skimage.feature import peak_local_max
-
+def _clearance_window(obj: DetectedObject, grid: Grid, cfg: SuctionConfig, cover: Cover):
+    """(window mask, its grid, edge clearance, score) of clearance_map around `obj`, or None for an
+    empty mask. The window pads the object's box by more than the cup radius plus the cover margin,
+    so every value up to that clearance is what the whole image would give (a pixel outside the
+    window is farther than that from any of the object's pixels)."""
     m = obj.mask
     rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))  # the box, not every pixel
     if rows.size == 0:
-        return (), "no suction point: empty mask"
-    need = cfg.needed_clearance_mm
-    pad = int(np.ceil((need + cfg.cover_margin_mm) / min(abs(grid.dx_mm), abs(grid.dy_mm)))) + 2
+        return None
+    pad = int(np.ceil((cfg.needed_clearance_mm + cfg.cover_margin_mm) / min(abs(grid.dx_mm), abs(grid.dy_mm)))) + 2
     r0, r1 = max(rows[0] - pad, 0), min(rows[-1] + pad + 1, m.shape[0])
     c0, c1 = max(cols[0] - pad, 0), min(cols[-1] + pad + 1, m.shape[1])
     sub = m[r0:r1, c0:c1]
     sub_grid = Grid(grid.x_mm[c0:c1], grid.y_mm[r0:r1])
     cov = cover(r0, r1, c0, c1) if callable(cover) else (cover[r0:r1, c0:c1] if cover is not None else None)
     edge, score = clearance_map(sub, cov, sub_grid, cfg.cover_margin_mm)
+    return sub, sub_grid, edge, score
+
+
+def best_point(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(),
+               cover: Cover = None) -> tuple[tuple[float, float], float] | None:
+    """(xy_mm, score) of the object's pixel of largest score (clearance, kept off `cover`), whether
+    or not the whole cup fits there; None for an empty mask (the loop's last resort tries it)."""
+    win = _clearance_window(obj, grid, cfg, cover)
+    if win is None:
+        return None
+    _, sub_grid, _, score = win
+    r, c = np.unravel_index(int(np.argmax(score)), score.shape)
+    return (float(sub_grid.x_mm[c]), float(sub_grid.y_mm[r])), float(score[r, c])
+
+
+def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(),
+                       cover: Cover = None) -> tuple[tuple[SuctionCandidate, ...], str]:
+    """(ranked candidates whose footprint fits, reason when there are none) for one object.
+
+    `cover`: bool mask of the pieces lying on this one (None: nothing), or a function
+    (r0, r1, c0, c1) -> that mask in the window (cover_window: only the window is computed)."""
+    from skimage.feature import peak_local_max
+
+    win = _clearance_window(obj, grid, cfg, cover)
+    if win is None:
+        return (), "no suction point: empty mask"
+    sub, sub_grid, edge, score = win
+    need = cfg.needed_clearance_mm
     best = float(edge.max())
 
     def cand(r: int, c: int) -> SuctionCandidate:
@@ -157,4 +184,5 @@ def footprint_on(mask: np.ndarray, xy_mm: tuple[float, float], grid: Grid, diame
     return bool(mask[np.ix_(rs, cs)][inside].all())
 
 
-__all__ = ["SuctionConfig", "clearance_map", "suction_candidates", "cover_mask", "cover_window", "footprint_on"]
+__all__ = ["SuctionConfig", "clearance_map", "suction_candidates", "best_point", "cover_mask", "cover_window",
+           "footprint_on"]
