@@ -88,6 +88,12 @@ def predict_features(features: np.ndarray, mask: np.ndarray, run: Callable[[np.n
     return out
 
 
+def grid_difference_nm(wavelength_nm: np.ndarray, reference_nm: np.ndarray) -> float:
+    """Largest |difference| between two wavelength grids, band by band; inf when the band counts differ."""
+    wl, ref = np.asarray(wavelength_nm, np.float64), np.asarray(reference_nm, np.float64)
+    return float(np.max(np.abs(wl - ref))) if wl.shape == ref.shape and wl.size else float("inf")
+
+
 class Classifier:
     """A trained model dir ready to classify cubes; implements perception.types.PixelClassifier."""
 
@@ -110,13 +116,11 @@ class Classifier:
             raise FieldError(source, "n_bands", f"the cube has {n_bands} bands, model {self.model_dir.path} expects "
                              f"{self.mnf.n_bands}", "classify cubes of the camera the model was trained on, or retrain")
         if wavelength_nm is not None:
-            wl = np.asarray(wavelength_nm, np.float64)
-            if wl.shape != self.mnf.wavelength_nm.shape or \
-                    np.max(np.abs(wl - self.mnf.wavelength_nm)) > WAVELENGTH_TOL_NM:
-                d = np.max(np.abs(wl - self.mnf.wavelength_nm)) if wl.shape == self.mnf.wavelength_nm.shape else None
+            d = grid_difference_nm(wavelength_nm, self.mnf.wavelength_nm)
+            if d > WAVELENGTH_TOL_NM:
                 raise FieldError(source, "wavelength_nm", f"the cube's wavelength grid differs from the model's "
-                                 f"(max difference {d} nm, tolerance {WAVELENGTH_TOL_NM} nm)",
-                                 "resample the cube to the model's grid or retrain")
+                                 f"(max difference {d if np.isfinite(d) else None} nm, tolerance "
+                                 f"{WAVELENGTH_TOL_NM} nm)", "resample the cube to the model's grid or retrain")
 
     def predict_array(self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS,
                       features_out: np.ndarray | None = None) -> np.ndarray:

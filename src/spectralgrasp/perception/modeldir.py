@@ -142,7 +142,7 @@ class ModelDir:
     config: dict[str, Any]
     labels: tuple[str, ...]
     mnf: MNFTransform
-    object_model: Any = None  # perception.object_model.ObjectSpectrumModel, or None
+    object_model: Any = None  # perception.object_model: ObjectSpectrumModel or DyeGatedObjectModel, or None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ModelDir":

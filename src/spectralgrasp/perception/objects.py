@@ -4,9 +4,9 @@ The paper aggregates pixel labels per object ("PCA" clustering) and the public r
 mean of contour points, which breaks when a mask has several contours. Here an object is the set
 of its pixels, whatever its topology (several parts, holes): its class scores come from the segment's
 *interior* (rim pixels mix cloth and table or two cloths; they are used only when the interior is
-too small) -- the object-level model on the interior's mean MNF features where the classifier has
-one (perception/object_model.py: black cloth is told apart from its mean spectrum, not from its
-pixels' votes), else the mean of the pixel probabilities -- and
+too small) -- the object-level model on the interior's mean (reflectance, or MNF features) where
+the classifier has one (perception/object_model.py: black cloth is told apart from its mean
+spectrum, not from its pixels' votes), else the mean of the pixel probabilities -- and
 
 * confidence = the top class score; below `min_confidence` (or with too few classified pixels)
   the object **abstains** (label None, with the reason) instead of guessing;

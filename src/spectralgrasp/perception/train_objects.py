@@ -21,12 +21,16 @@ from spectralgrasp.datasets.pieces import PieceSet
 from spectralgrasp.errors import FieldError
 
 CARD_HEADING = "## Object model (train-objects)"
-WAVELENGTH_TOL_NM = 0.05  # as perception.classify: the grid of the cubes the model reads
+# Pieces must be on the model's own grid, to 0.05 nm: ten times tighter than the 0.5 nm classify
+# accepts of a cube (perception.classify.WAVELENGTH_TOL_NM), as the object model is fitted on them.
+WAVELENGTH_TOL_NM = 0.05
 
 
 def _check_grid(pieces: PieceSet, wavelength_nm: np.ndarray, what: str) -> None:
+    from spectralgrasp.perception.classify import grid_difference_nm
+
     wl = np.asarray(wavelength_nm, np.float64)
-    if pieces.wavelength_nm.shape != wl.shape or np.max(np.abs(pieces.wavelength_nm - wl)) > WAVELENGTH_TOL_NM:
+    if grid_difference_nm(pieces.wavelength_nm, wl) > WAVELENGTH_TOL_NM:
         raise FieldError(what, "wavelength_nm", f"the pieces have {pieces.wavelength_nm.size} bands on another grid "
                          f"than the model's {wl.size}", "make the piece set with the camera the model reads")
 
@@ -105,12 +109,12 @@ def train_objects(model_dir: str | Path, train: PieceSet, validation: PieceSet |
     with atomic_path(path / "objects.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **model.to_arrays())
     cfg = json.loads((path / "config.json").read_text())
-    # the figures of the object model `train` fitted (if any) describe a model no longer in the dir
-    replaced = {k: cfg.pop(k) for k in ("objects",) if k in cfg}
-    if "replaced" in cfg.get("object_model", {}):
-        replaced = cfg["object_model"]["replaced"]
-    cfg["object_model"] = object_model_config(model, figures=figures, command=command, **({"replaced": replaced}
-                                                                                           if replaced else {}))
+    # the figures of the object model `train` fitted (if any) describe a model no longer in the dir:
+    # kept under "replaced", and kept there when train-objects runs again
+    trained = cfg.pop("objects", None)
+    replaced = cfg.get("object_model", {}).get("replaced") or ({"objects": trained} if trained is not None else None)
+    extra = {"replaced": replaced} if replaced else {}
+    cfg["object_model"] = object_model_config(model, figures=figures, command=command, **extra)
     write_json(path / "config.json", cfg)
     card = (path / "README.md").read_text()
     card = card.split(CARD_HEADING)[0].rstrip() + "\n\n" + _card_section(figures, command)
