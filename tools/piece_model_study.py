@@ -48,9 +48,10 @@ def study(train_path: Path, test_paths: list[Path], sizes: list[int]) -> dict:
     from spectralgrasp.perception.train_objects import fit_pieces
 
     min_conf = ObjectConfig().min_confidence
-    mnf = load_classifier(None).mnf
+    shipped = load_classifier(None)
+    mnf, labels = shipped.mnf, tuple(shipped.labels)
     train = read_pieces(train_path)
-    labels = tuple(sorted(set(train.fibre.tolist()), key=["linen", "wool", "silk", "acetate"].index))
+    train = train.select(np.isin(train.fibre, labels))
     y = np.array([labels.index(f) for f in train.fibre])
     models = {
         "mnf_per_fibre": (lambda r: mnf.apply(r), fit_object_model(mnf.apply(train.mean_reflectance), y, labels)),
