@@ -199,7 +199,7 @@ def test_arbitrary_bytes_are_not_a_scan_or_a_cube(data):
 
 ATTR_VALUES = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**63, 2**63 - 1), st.booleans(),
-    st.text(st.characters(exclude_characters="\0"), max_size=20),
+    st.text(st.characters(exclude_characters="\0", exclude_categories=["Cs"]), max_size=20),  # HDF5 text is UTF-8
     st.binary(max_size=20).map(lambda b: b.replace(b"\0", b"")),
     st.lists(st.floats(allow_nan=False, width=32), min_size=0, max_size=4).map(np.array))
 
@@ -265,7 +265,8 @@ def test_any_dataset_replaced_reads_valid_or_is_a_scan_format_error(name, value)
 
 @FUZZ
 @given(st.sampled_from(["reflectance", "x_mm", "y_mm", "wavelength_nm", "valid", "masks/gap", "masks"]),
-       DATASET_VALUES, st.text(st.characters(exclude_characters="\0"), max_size=30))
+       # no lone surrogates ("Cs"): HDF5 stores UTF-8, so no file can hold them (h5py refuses to write one)
+       DATASET_VALUES, st.text(st.characters(exclude_characters="\0", exclude_categories=["Cs"]), max_size=30))
 def test_any_cube_dataset_or_provenance_reads_valid_or_is_a_cube_format_error(name, value, provenance):
     path = _flipped(CUBE_BYTES, [])
     try:
