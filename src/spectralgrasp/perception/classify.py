@@ -10,10 +10,18 @@ classified and come back NaN.
 Runtime: ONNX Runtime runs the exported graph (`model.onnx`); torch runs the saved weights. Both
 are measured by `spectralgrasp bench --only classifier_throughput`; the default is `DEFAULT_RUNTIME`,
 the faster one on the 2-core machine (see docs/perception-classifiers.md for the figures).
+
+With ONNX Runtime, spectrum models run the MNF inside the graph (`modeldir.with_mnf`: spectra in,
+probabilities and features out), on small row blocks (`FUSED_ROWS`, ~4 k pixels: a block's
+activations stay in the core's cache) spread over the cores by a thread pool, one single-threaded
+graph run per block. On the 2-core machine that was faster than running each block with two
+intra-op threads, whose per-operator fork and join costs more than these small GEMMs take.
 """
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
@@ -28,6 +36,7 @@ BATCH = 65536
 WAVELENGTH_TOL_NM = 0.5
 DENSE_FRACTION = 0.5
 STREAM_ROWS = 64  # 64 x 512 px x 448 bands = 59 MB of spectra per block
+FUSED_ROWS = 8  # 8 x 512 px x 448 bands = 7 MB of spectra per graph run
 
 
 def _mnf_blocks(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int):
@@ -109,6 +118,11 @@ class Classifier:
             raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", "choose onnx or torch")
         self.runtime = runtime
         self._run = model_dir.onnx_runner(threads) if runtime == "onnx" else model_dir.torch_runner(threads)
+        self._run_spectra = None  # spectra -> (probabilities, features), one graph (ONNX, spectrum models)
+        if runtime == "onnx" and self.input_kind == "spectrum":
+            self._run_spectra = model_dir.onnx_spectra_runner(threads=1)
+            self._workers = max(1, threads or os.cpu_count() or 1)
+            self._pool: ThreadPoolExecutor | None = None
         self.object_model = model_dir.object_model  # None: objects average their pixels' probabilities
 
     def check_cube(self, n_bands: int, wavelength_nm: np.ndarray | None, source: str = "cube") -> None:
@@ -131,6 +145,8 @@ class Classifier:
             if features_out is not None:
                 features_out[mask] = feats[mask]
             return predict_features(feats, mask, self._run, len(self.labels), self.input_kind, self.patch_px)
+        if self._run_spectra is not None:
+            return self._predict_fused(spectra, mask, features_out)
         # Spectrum models: MNF and network block by block, so each block's spectra, features and
         # activations stay in cache; dense blocks skip the gather and scatter copies.
         h, w, _ = spectra.shape
@@ -146,6 +162,43 @@ class Classifier:
                 out[win][m] = p
                 if features_out is not None:
                     features_out[win][m] = f
+        return out
+
+    def _predict_fused(self, spectra: np.ndarray, mask: np.ndarray, features_out: np.ndarray | None,
+                       rows: int = FUSED_ROWS) -> np.ndarray:
+        """predict_array through the one-graph runner, row blocks spread over the thread pool.
+        Dense blocks go in whole (no gather copy): their invalid pixels' NaN spectra give NaN rows,
+        pixel by pixel, which are replaced by NaN anyway; features_out is written only in `mask`."""
+        h, w, b = spectra.shape
+        out = np.full((h, w, len(self.labels)), np.nan, np.float32)
+
+        def block(r0: int) -> None:
+            m = mask[r0:r0 + rows]
+            frac = m.mean()
+            if frac == 0:
+                return
+            blk = spectra[r0:r0 + rows]
+            dense = frac > DENSE_FRACTION
+            p, f = self._run_spectra(blk.reshape(-1, b) if dense else blk[m])
+            win = slice(r0, r0 + m.shape[0])
+            if dense:
+                out[win] = np.where(m[..., None], p.reshape(m.shape[0], w, -1), np.nan)
+                if features_out is not None:
+                    features_out[win][m] = f.reshape(m.shape[0], w, -1)[m]
+            else:
+                out[win][m] = p
+                if features_out is not None:
+                    features_out[win][m] = f
+
+        starts = range(0, h, rows)
+        if self._workers == 1:
+            for r0 in starts:
+                block(r0)
+        else:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self._workers, thread_name_prefix="classify")
+            for _ in self._pool.map(block, starts):  # re-raises a block's error here
+                pass
         return out
 
     def predict_proba(self, cube, mask: np.ndarray | None = None) -> PixelProbabilities:

@@ -7,7 +7,8 @@
                           with the wavelength grid it was fitted on
   MODEL_DIR/weights.pt    torch state_dict
   MODEL_DIR/model.onnx    the same network, MNF features -> probabilities (softmax included),
-                          batch dimension dynamic
+                          batch dimension dynamic; for spectrum models it is run with the MNF put in
+                          front of it at load time (`with_mnf`: spectra -> probabilities, one graph)
   MODEL_DIR/README.md     the model card: data, split, figures, how it was made
   MODEL_DIR/objects.npz   optional: the object-level discriminant on a piece's mean MNF features or mean
                           reflectance (perception/object_model.py); config.json's "object_model"
@@ -81,6 +82,36 @@ def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
         torch.onnx.export(net, (dummy,), str(path), input_names=["features"], output_names=["probabilities"],
                           dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}}, opset_version=ONNX_OPSET,
                           dynamo=False)
+
+
+def with_mnf(model, mnf: MNFTransform):
+    """The spectrum network `model` (an onnx.ModelProto, input (n, k) MNF features) with the MNF in
+    front: input "spectra" (n, B), outputs "probabilities" (n, C) and the MNF "features" (n, k).
+
+    Why one graph: ONNX Runtime's GEMM projects the 448-band spectra about twice as fast as
+    numpy's BLAS on this machine, and a block's features then stay in cache for the network instead
+    of going through memory and a Python call (`spectralgrasp bench --only classifier_throughput`).
+    The same arithmetic as `MNFTransform.apply` followed by the network: float32 spectra @
+    matrix + offset."""
+    import onnx
+    from onnx import helper, numpy_helper
+
+    fused = onnx.ModelProto()
+    fused.CopyFrom(model)
+    g = fused.graph
+    (old,) = [i for i in g.input if i.name not in {t.name for t in g.initializer}]
+    feat = old.name
+    g.initializer.extend([numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
+                          numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset")])
+    nodes = [helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
+             helper.make_node("Add", ["mnf_projected", "mnf_offset"], [feat])]
+    for n in reversed(nodes):
+        g.node.insert(0, n)
+    g.input.remove(old)
+    g.input.insert(0, helper.make_tensor_value_info("spectra", onnx.TensorProto.FLOAT, ["n", mnf.n_bands]))
+    g.output.append(helper.make_tensor_value_info(feat, onnx.TensorProto.FLOAT, ["n", mnf.n_components]))
+    onnx.checker.check_model(fused)
+    return fused
 
 
 def object_model_config(object_model, **extra) -> dict[str, Any]:
@@ -228,7 +259,8 @@ class ModelDir:
                 return torch.softmax(model(torch.from_numpy(np.ascontiguousarray(x, np.float32))), dim=1).numpy()
         return run
 
-    def onnx_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    def _onnx_session(self, threads: int | None, mnf_in_front: bool = False):
+        import onnx
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -236,21 +268,46 @@ class ModelDir:
             opts.intra_op_num_threads = threads
             opts.inter_op_num_threads = 1
         try:
-            sess = ort.InferenceSession(str(self.path / "model.onnx"), opts, providers=["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own unrelated types for bad files
+            model = onnx.load(str(self.path / "model.onnx"))
+            if mnf_in_front:
+                model = with_mnf(model, self.mnf)
+            return ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnx and onnxruntime raise their own unrelated types for bad files
             raise FieldError(str(self.path / "model.onnx"), "model.onnx", f"not a loadable ONNX model ({e})",
                              "retrain the model") from e
+
+    def onnx_spectra_runner(self, threads: int | None = 1) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """Spectrum models only: spectra (n, B) -> (probabilities (n, C), MNF features (n, k)), the
+        MNF and the network in one ONNX Runtime graph (`with_mnf`). One session may be run from
+        several threads at once (ONNX Runtime allows it); with `threads=1` each call runs on its
+        caller's thread, which is how `Classifier` spreads row blocks over the cores."""
+        if self.config["input"] != "spectrum":
+            raise FieldError(str(self.path), "input", f"{self.config['input']!r} model: the MNF cannot go in front "
+                             "of a patch network", "use onnx_runner on MNF features")
+        self._check_input(self._onnx_session(threads))  # the network as saved: loadable, input size
+        sess = self._onnx_session(threads, mnf_in_front=True)
+
+        def run(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            p, f = sess.run(None, {"spectra": np.ascontiguousarray(x, np.float32)})
+            return p, f
+        return run
+
+    def onnx_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        sess = self._onnx_session(threads)
+        name = self._check_input(sess)
+
+        def run(x: np.ndarray) -> np.ndarray:
+            return sess.run(None, {name: np.ascontiguousarray(x, np.float32)})[0]
+        return run
+
+    def _check_input(self, sess) -> str:
         inp = sess.get_inputs()[0]
         want = tuple(self.input_shape())
         got = tuple(inp.shape[1:])
         if got != want:
             raise FieldError(str(self.path / "model.onnx"), "n_features", f"ONNX input {got} differs from "
                              f"MNF + config's {want}", "the files come from different models: retrain")
-        name = inp.name
-
-        def run(x: np.ndarray) -> np.ndarray:
-            return sess.run(None, {name: np.ascontiguousarray(x, np.float32)})[0]
-        return run
+        return inp.name
 
 
 __all__ = ["ModelDir", "write_model_dir", "export_onnx", "DEFAULT_MODEL_DIR", "DEFAULT_QUICK_MODEL_DIR",

@@ -75,6 +75,31 @@ def test_model_dir_round_trip_and_runtimes_agree(tiny_model, tiny_dataset):
     assert result.test["oa"] > 0.5
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_mnf_in_the_onnx_graph_equals_mnf_then_network(tiny_model, tiny_dataset, threads):
+    """The one-graph path (MNF inside ONNX Runtime, row blocks over a thread pool) gives the two-step
+    path's probabilities and features, on dense blocks (most pixels wanted, no gather) and on
+    sparse ones (a scattered mask), and NaN outside the mask; invalid pixels' NaN spectra stay theirs."""
+    path = tiny_model[0]
+    md = ModelDir.load(path)
+    scene = read_manifest(tiny_dataset)["splits"]["test"][0]
+    cube = read_cube(tiny_dataset / scene / "cube.h5")
+    spectra = cube.reflectance.copy()
+    spectra[~cube.valid] = np.nan
+    run = md.onnx_runner(threads=1)
+    fused = Classifier(md, "onnx", threads=threads)
+    assert fused._run_spectra is not None
+    rng = np.random.default_rng(0)
+    for mask in (cube.valid, cube.valid & (rng.random(cube.valid.shape) < 0.2)):
+        feats = np.zeros(mask.shape + (md.mnf.n_components,), np.float32)
+        p = fused.predict_array(spectra, mask, features_out=feats)
+        want_f = md.mnf.apply(spectra[mask])
+        np.testing.assert_allclose(feats[mask], want_f, rtol=1e-4, atol=1e-3)
+        assert (feats[~mask] == 0).all()
+        np.testing.assert_allclose(p[mask], run(want_f), atol=1e-5)
+        assert np.isnan(p[~mask]).all() and np.isfinite(p[mask]).all()
+
+
 @pytest.mark.parametrize("missing", ["mnf.npz", "model.onnx", "labels.json", "weights.pt"])
 def test_model_dir_with_a_missing_file_is_refused(tiny_model, tmp_path, missing):
     path = tmp_path / "m"
