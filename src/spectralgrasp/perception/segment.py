@@ -75,8 +75,18 @@ def band_features(cube: Any, n_bands: int, smooth_px: float) -> tuple[np.ndarray
     """(features float32 (H, W, K), valid bool (H, W)): a few bands, NaN-free, lightly smoothed
     (the weave texture and sensor noise are finer than any piece edge)."""
     idx = feature_bands(cube.wavelength_nm, n_bands)
-    f = np.asarray(np.take(cube.reflectance, idx, axis=2), np.float32)  # take copies: f is ours to fill
-    valid = cube.valid & np.isfinite(f).all(axis=2)
+    r = cube.reflectance
+    if isinstance(r, np.ndarray) and r.dtype == np.float32 and r.flags.c_contiguous:
+        from spectralgrasp.perception._segment_kernels import gather_bands
+
+        h, w, b = r.shape
+        f = np.empty((h, w, idx.size), np.float32)
+        finite = np.empty((h, w), bool)
+        gather_bands(r.reshape(h * w, b), idx.astype(np.int64), f.reshape(h * w, -1), finite.reshape(-1))
+    else:
+        f = np.asarray(np.take(r, idx, axis=2), np.float32)  # take copies: f is ours to fill
+        finite = np.isfinite(f).all(axis=2)
+    valid = cube.valid & finite
     if not valid.any():
         raise FieldError("segment", "valid", "the cube has no valid pixel", "check the scan and its reconstruction")
     at = np.flatnonzero(valid)
@@ -140,9 +150,10 @@ class TableModel:
                  max_pixels: int = 20_000, source: str = "scene") -> "TableModel":
         """Median / MAD over the valid pixels, then re-estimated on the pixels within `inlier_z`
         of that (so pieces, a minority, do not bias the table). Subsampled for speed."""
-        f = features[valid]
-        if f.shape[0] > max_pixels:
-            f = f[np.linspace(0, f.shape[0] - 1, max_pixels).astype(np.int64)]
+        at = np.flatnonzero(valid)
+        if at.size > max_pixels:  # subsample before gathering (a copy of every pixel costs 20x more)
+            at = at[np.linspace(0, at.size - 1, max_pixels).astype(np.int64)]
+        f = features.reshape(-1, features.shape[-1])[at]
         med, scale = cls._robust(f, scale_floor)
         for _ in range(iterations):
             z = np.sqrt(np.mean(((f - med) / scale) ** 2, axis=-1))
@@ -207,6 +218,20 @@ def _shape_features(f: np.ndarray, brightness_weight: float) -> tuple[np.ndarray
     norm = np.linalg.norm(f, axis=-1)
     shape = f / np.maximum(norm, _EPS)[..., None]
     return shape, np.log(np.maximum(norm, _EPS)).astype(np.float32)
+
+
+def _distance_and_shape(f: np.ndarray, table: TableModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(table.distance(f), *_shape_features(f)) in one compiled pass over the pixels (the numpy
+    forms above are the reference; they agree to float32 rounding)."""
+    from spectralgrasp.perception._segment_kernels import table_distance_and_shape
+
+    h, w, k = f.shape
+    f2 = np.ascontiguousarray(f, np.float32).reshape(h * w, k)
+    dist, logb = np.empty((h, w), np.float32), np.empty((h, w), np.float32)
+    shape = np.empty((h, w, k), np.float32)
+    table_distance_and_shape(f2, np.ascontiguousarray(table.mean, np.float32), np.ascontiguousarray(table.scale, np.float32),
+                             _EPS, dist.reshape(-1), shape.reshape(h * w, k), logb.reshape(-1))
+    return dist, shape, logb
 
 
 def _gradient(shape: np.ndarray, logb: np.ndarray, brightness_weight: float) -> np.ndarray:
@@ -347,11 +372,13 @@ def _relabel_sequential(labels: np.ndarray, min_px: int) -> np.ndarray:
 
 
 def foreground_mask(features: np.ndarray, valid: np.ndarray, table: TableModel, z_thr: float,
-                    min_px: int, hole_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """(foreground bool (H, W), distance (H, W)): far from the table, cleaned of specks and pinholes."""
+                    min_px: int, hole_px: int, dist: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(foreground bool (H, W), distance (H, W)): far from the table, cleaned of specks and pinholes.
+    `dist`: `table.distance(features)` when the caller has it already."""
     from skimage.morphology import remove_small_holes, remove_small_objects
 
-    dist = table.distance(features)
+    if dist is None:
+        dist = table.distance(features)
     fg = (dist > z_thr) & valid
     fg = remove_small_objects(fg, max_size=max(min_px - 1, 0))
     fg = remove_small_holes(fg, max_size=max(hole_px, 1)) & valid
@@ -430,10 +457,10 @@ def _segment_features(f: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarra
     if table is None:
         table = TableModel.estimate(f, valid, wavelength_nm)
     min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
-    fg, dist = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)))
+    dist, shape, logb = _distance_and_shape(f, table)
+    fg, _ = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)), dist)
     if not fg.any():
         return Segmentation(np.zeros(fg.shape, np.int32), fg, {"table": table.source, "segments": 0}), table
-    shape, logb = _shape_features(f, cfg.brightness_weight)
     grad = _gradient(shape, logb, cfg.brightness_weight)
     g_ref = float(np.median(grad[fg]))
     seeds = fg & (grad < cfg.marker_gradient * g_ref)

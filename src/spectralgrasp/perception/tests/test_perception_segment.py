@@ -147,3 +147,37 @@ def test_coarse_to_fine_segmentation_agrees_with_the_full_resolution_one():
                    if iou(full.labels == i, t) > 0.5) > 0.9
     with pytest.raises(FieldError, match="downsample"):
         SpectralSegmenterConfig(downsample=0)
+
+
+def test_compiled_pixel_passes_equal_the_numpy_forms():
+    """The numba passes (band gather with its finiteness check; table distance + unit spectrum +
+    log brightness) give what the numpy forms give, to float32 rounding, NaN pixels included."""
+    from types import SimpleNamespace
+
+    from spectralgrasp.perception.segment import _distance_and_shape, _shape_features, band_features, feature_bands
+
+    rng = np.random.default_rng(3)
+    wl = np.linspace(400.0, 1000.0, 60)
+    refl = rng.uniform(0.0, 0.9, (40, 30, 60)).astype(np.float32)
+    refl[3, 4, 17] = np.nan
+    refl[5, 6, :] = np.inf
+    valid = np.ones((40, 30), bool)
+    valid[0, 0] = False
+    cube = SimpleNamespace(reflectance=refl, wavelength_nm=wl, valid=valid)
+    f, ok = band_features(cube, 12, 0.0)
+    idx = feature_bands(wl, 12)
+    want = np.take(refl, idx, axis=2)
+    want_ok = valid & np.isfinite(want).all(axis=2)
+    np.testing.assert_array_equal(ok, want_ok)
+    np.testing.assert_array_equal(f[want_ok], want[want_ok])
+    # the numpy path (a non-contiguous cube) gives the same features
+    cube2 = SimpleNamespace(reflectance=np.asfortranarray(refl), wavelength_nm=wl, valid=valid)
+    f2, ok2 = band_features(cube2, 12, 0.0)
+    np.testing.assert_array_equal(ok2, ok)
+    np.testing.assert_array_equal(f2, f)
+    table = TableModel.estimate(f, ok, wl[idx])
+    dist, shape, logb = _distance_and_shape(f, table)
+    want_shape, want_logb = _shape_features(f, 0.25)
+    np.testing.assert_allclose(dist, table.distance(f), rtol=2e-6)
+    np.testing.assert_allclose(shape, want_shape, rtol=2e-6, atol=1e-7)
+    np.testing.assert_allclose(logb, want_logb, rtol=2e-6, atol=1e-6)
