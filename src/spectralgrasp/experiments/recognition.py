@@ -17,7 +17,8 @@ baselines trained here use only this pool's training samples. Classifiers (nothi
   baseline (PCA 20 + QDA, perception/baselines.py) trained here on the training scenes;
 * rgb: the Gaussian baseline on the RGB render's log channels (an RGB pixel classifier trained
   on the same training scenes). YOLO11 (the paper's RGB detector) is AGPL-3.0 with no weights
-  here: not used.
+  here: not a dependency; `tools/yolo_rgb_baseline.py` trains it from scratch on RGB renders of
+  this plan's training samples from a separate environment and scores it the same way (match).
 
 The same pipeline (perception/pipeline.py: segmentation, classification, objects, suction points)
 runs on both; the RGB picture is passed as a 3-band "cube" (B, G, R at 460, 550, 640 nm).
