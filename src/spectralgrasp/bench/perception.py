@@ -2,9 +2,10 @@
 
 * `classifier_throughput`: the shipped default model (ours) over every valid pixel of one full-size
   871 x 512 x 448 corrected cube (a simulated textile scene, generated before timing), MNF
-  included, through ONNX Runtime and through torch, 2 threads each. `pixels_per_s` is the default
-  runtime's figure; both runtimes' figures and the MNF's share are beside it. Target >= 2 Mpx/s
-  (issue 6); the paper: ~21 kpx/s on an RTX 4090 (871 x 512 px in 21.0 s).
+  included, through each runtime (numba: the compiled network after ONNX Runtime's MNF; ONNX
+  Runtime; torch), 2 threads each. `pixels_per_s` is the default runtime's figure; every
+  runtime's figure and the MNF's share are beside it. Target >= 2 Mpx/s (issue 6); the paper:
+  ~21 kpx/s on an RTX 4090 (871 x 512 px in 21.0 s).
 * `train_textile_model`: training our model on the standard simulated dataset (made once into
   the cache folder and reused; generation is not timed), MNF fit and pixel gathering included.
   One run. Target <= 10 minutes on 2 cores (the paper: 1.41 h on a GPU).
@@ -39,8 +40,10 @@ def classifier_throughput(runs: int = 3) -> dict[str, Any]:
     cube = _full_cube()
     n = int(cube.valid.sum())
     out: dict[str, Any] = {}
-    for runtime in ("onnx", "torch"):
+    default = load_classifier(runtime=DEFAULT_RUNTIME, threads=2).runtime  # what "auto" resolves to
+    for runtime in ("numba", "onnx", "torch"):
         clf = load_classifier(runtime=runtime, threads=2)
+        clf.predict_proba(cube)  # compile / warm up outside the timing (timed() warms up once more)
         c0 = time.process_time()
         t = timed(lambda: clf.predict_proba(cube), runs=runs)
         # CPU seconds of this process per run (all threads): on a shared machine the wall time
@@ -49,15 +52,13 @@ def classifier_throughput(runs: int = 3) -> dict[str, Any]:
         out[runtime] = dict(t, pixels_per_s=n / t["median_s"], cpu_s=cpu_s)
     mnf = load_classifier(threads=2).mnf
     t_mnf = timed(lambda: mnf_features(cube.reflectance, cube.valid, mnf), runs=runs)
-    best = out[DEFAULT_RUNTIME]
+    best = out[default]
+    per_runtime = {f"{r}_{k}": out[r][k] for r in out for k in ("pixels_per_s", "median_s", "cpu_s")}
     return {
         "median_s": best["median_s"], "min_s": best["min_s"], "max_s": best["max_s"], "runs": runs,
         "pixels": n, "cube_shape": list(cube.shape), "pixels_per_s": best["pixels_per_s"],
-        "runtime": DEFAULT_RUNTIME, "threads": 2,
-        "onnx_pixels_per_s": out["onnx"]["pixels_per_s"], "torch_pixels_per_s": out["torch"]["pixels_per_s"],
-        "onnx_median_s": out["onnx"]["median_s"], "torch_median_s": out["torch"]["median_s"],
-        "onnx_cpu_s": out["onnx"]["cpu_s"], "torch_cpu_s": out["torch"]["cpu_s"],
-        "pixels_per_cpu_s": n / out[DEFAULT_RUNTIME]["cpu_s"],
+        "runtime": default, "threads": 2, **per_runtime,
+        "pixels_per_cpu_s": n / best["cpu_s"],
         "mnf_median_s": t_mnf["median_s"], "mnf_components": mnf.n_components,
         "target_pixels_per_s": TARGET_PIXELS_PER_S, "meets_target": best["pixels_per_s"] >= TARGET_PIXELS_PER_S,
         "paper_pixels_per_s": 871 * 512 / 21.0,

@@ -48,7 +48,7 @@ def classify_batch_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Folder for the probabilities files and summary.json."),
     ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS|auto",
                                       help="One Ray task per cube on this cluster (docs/cluster.md)."),
-    runtime: str = typer.Option("onnx", help="onnx (ONNX Runtime) or torch."),
+    runtime: str = typer.Option("auto", help="auto (numba where the model allows it, else onnx), numba (ours: compiled network), onnx (ONNX Runtime) or torch."),
     threads: int = typer.Option(1, help="Runtime threads in-process (a Ray task uses the CPUs Ray gives it)."),
 ) -> None:
     """Classify every cube of a folder (in-process, or as Ray tasks) with progress and a summary table."""

@@ -147,7 +147,7 @@ def classify(
     out: Path = typer.Option(..., "--out", "-o", help="Labels file to write (HDF5)."),
     png: Optional[Path] = typer.Option(None, help="Also write a colour label picture here."),
     mask: Optional[Path] = typer.Option(None, help="Classify only inside this mask (.npy bool H x W)."),
-    runtime: str = typer.Option("onnx", help="onnx (ONNX Runtime) or torch."),
+    runtime: str = typer.Option("auto", help="auto (numba where the model allows it, else onnx), numba (ours: compiled network), onnx (ONNX Runtime) or torch."),
     threads: int = typer.Option(2, help="Threads of the runtime."),
 ) -> None:
     """Per-pixel class probabilities of the valid pixels of a cube (or inside a mask)."""
@@ -167,7 +167,7 @@ def classify(
         t0 = time.perf_counter()
         probs = clf.predict_proba(cube, m)
         dt = time.perf_counter() - t0
-        write_probabilities(out, probs, cube, {"model": str(clf.model_dir.path), "runtime": runtime,
+        write_probabilities(out, probs, cube, {"model": str(clf.model_dir.path), "runtime": clf.runtime,
                                                "cube": str(cube_file)})
         if png:
             from spectralgrasp.cube.cubefile import save_png
@@ -178,7 +178,7 @@ def classify(
     n = int(probs.mask.sum())
     counts = np.bincount(probs.label_image()[probs.mask].astype(np.int64), minlength=len(probs.labels))
     share = ", ".join(f"{lab} {c / max(n, 1):.1%}" for lab, c in zip(probs.labels, counts))
-    typer.echo(f"wrote {out}: {n} pixels classified in {dt:.2f} s ({n / max(dt, 1e-9) / 1e6:.2f} Mpx/s, {runtime}); {share}")
+    typer.echo(f"wrote {out}: {n} pixels classified in {dt:.2f} s ({n / max(dt, 1e-9) / 1e6:.2f} Mpx/s, {clf.runtime}); {share}")
 
 
 @experiment_app.command("classifiers")

@@ -84,7 +84,7 @@ def classify_file(cube_path: str, out_path: str, model: str | None, runtime: str
     t1 = time.perf_counter()
     probs = clf.predict_proba(cube)
     t2 = time.perf_counter()
-    write_probabilities(out_path, probs, cube, {"model": str(clf.model_dir.path), "runtime": runtime,
+    write_probabilities(out_path, probs, cube, {"model": str(clf.model_dir.path), "runtime": clf.runtime,
                                                 "cube": rel})
     n = int(probs.mask.sum())
     counts = np.bincount(probs.label_image()[probs.mask].astype(np.int64), minlength=len(probs.labels))
@@ -102,7 +102,7 @@ def _ray_file(*args: Any) -> dict[str, Any]:
 
 
 def classify_batch(folder: str | os.PathLike, out: str | os.PathLike, model: str | None = None, *,
-                   runtime: str = "onnx", threads: int = 1, address: str | None = None,
+                   runtime: str = "auto", threads: int = 1, address: str | None = None,
                    progress: Progress | None = None, max_retries: int = 2) -> dict[str, Any]:
     """Classify every cube under `folder` into `out` (layout: module docstring) -> the summary.
     `address` None: in-process with `threads`; else Ray tasks of one CPU each."""

@@ -11,6 +11,10 @@ Runtime: ONNX Runtime runs the exported graph (`model.onnx`); torch runs the sav
 are measured by `spectralgrasp bench --only classifier_throughput`; the default is `DEFAULT_RUNTIME`,
 the faster one on the 2-core machine (see docs/perception-classifiers.md for the figures).
 
+The `numba` runtime (the default through "auto" where the model dir allows it: `ours` with its
+weights.npz) runs the MNF in ONNX Runtime and the network as a compiled loop
+(`models/ours_kernel.py`), block by block like the ONNX path below; about twice as fast again.
+
 With ONNX Runtime, spectrum models run the MNF inside the graph (`modeldir.with_mnf`: spectra in,
 probabilities and features out), on small row blocks (`FUSED_ROWS`, ~4 k pixels: a block's
 activations stay in the core's cache) spread over the cores by a thread pool, one single-threaded
@@ -30,7 +34,8 @@ from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.mnf import MNFTransform
 from spectralgrasp.perception.types import PixelProbabilities
 
-DEFAULT_RUNTIME = "onnx"
+DEFAULT_RUNTIME = "auto"  # "numba" where the model dir allows it (ours with weights.npz), else "onnx"
+RUNTIMES = ("auto", "numba", "onnx", "torch")
 BLOCK_ROWS = 32
 BATCH = 65536
 WAVELENGTH_TOL_NM = 0.5
@@ -114,15 +119,21 @@ class Classifier:
         self.mnf = model_dir.mnf
         self.input_kind = model_dir.config["input"]
         self.patch_px = int(model_dir.config.get("patch_px", 1))
-        if runtime not in ("onnx", "torch"):
-            raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", "choose onnx or torch")
-        self.runtime = runtime
-        self._run = model_dir.onnx_runner(threads) if runtime == "onnx" else model_dir.torch_runner(threads)
-        self._run_spectra = None  # spectra -> (probabilities, features), one graph (ONNX, spectrum models)
-        if runtime == "onnx" and self.input_kind == "spectrum":
+        if runtime not in RUNTIMES:
+            raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", f"choose one of {list(RUNTIMES)}")
+        kernel = model_dir.kernel_spectra_runner() if runtime in ("auto", "numba") else None
+        if runtime == "numba" and kernel is None:
+            raise FieldError(str(model_dir.path), "runtime", "the numba runtime needs an `ours` model dir with "
+                             "weights.npz (two blocks of kernel 3)", "use --runtime onnx, or retrain to get weights.npz")
+        self.runtime = "numba" if kernel is not None else ("onnx" if runtime == "auto" else runtime)
+        self._run = model_dir.torch_runner(threads) if self.runtime == "torch" else model_dir.onnx_runner(threads)
+        self._run_spectra = None  # spectra -> (probabilities, features) per block (spectrum models, not torch)
+        if kernel is not None:
+            self._run_spectra = kernel
+        elif self.runtime == "onnx" and self.input_kind == "spectrum":
             self._run_spectra = model_dir.onnx_spectra_runner(threads=1)
-            self._workers = max(1, threads or os.cpu_count() or 1)
-            self._pool: ThreadPoolExecutor | None = None
+        self._workers = max(1, threads or os.cpu_count() or 1)
+        self._pool: ThreadPoolExecutor | None = None
         self.object_model = model_dir.object_model  # None: objects average their pixels' probabilities
 
     def check_cube(self, n_bands: int, wavelength_nm: np.ndarray | None, source: str = "cube") -> None:

@@ -6,6 +6,8 @@
   MODEL_DIR/mnf.npz       the MNF transform fitted on the training pixels (perception/mnf.py),
                           with the wavelength grid it was fitted on
   MODEL_DIR/weights.pt    torch state_dict
+  MODEL_DIR/weights.npz   optional: the same state_dict as numpy arrays, for the runtimes that do not
+                          import torch (the compiled `ours` kernel, `models/ours_kernel.py`)
   MODEL_DIR/model.onnx    the same network, MNF features -> probabilities (softmax included),
                           batch dimension dynamic; for spectrum models it is run with the MNF put in
                           front of it at load time (`with_mnf`: spectra -> probabilities, one graph)
@@ -114,6 +116,30 @@ def with_mnf(model, mnf: MNFTransform):
     return fused
 
 
+def write_weights_npz(state: dict, path: Path) -> None:
+    """A torch state_dict as an .npz of numpy arrays (same keys), written to a temporary name first."""
+    from spectralgrasp.util_io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **{k: v.detach().cpu().numpy() for k, v in state.items()})
+
+
+def mnf_graph(mnf: MNFTransform):
+    """The MNF alone as an ONNX graph: "spectra" (n, B) -> "features" (n, k), float32."""
+    import onnx
+    from onnx import helper, numpy_helper
+
+    g = helper.make_graph(
+        [helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
+         helper.make_node("Add", ["mnf_projected", "mnf_offset"], ["features"])], "mnf",
+        [helper.make_tensor_value_info("spectra", onnx.TensorProto.FLOAT, ["n", mnf.n_bands])],
+        [helper.make_tensor_value_info("features", onnx.TensorProto.FLOAT, ["n", mnf.n_components])],
+        [numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
+         numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset")])
+    return helper.make_model(g, opset_imports=[helper.make_opsetid("", ONNX_OPSET)])
+
+
 def object_model_config(object_model, **extra) -> dict[str, Any]:
     """config.json's "object_model" entry: what kind it is and what it was fitted on."""
     kind = ("linear discriminant on the mean MNF features of a piece" if object_model.input == "mnf" else
@@ -151,6 +177,7 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
 
         model = model.eval()
         torch.save(model.state_dict(), tmp / "weights.pt")
+        write_weights_npz(model.state_dict(), tmp / "weights.npz")
         shape = (mnf.n_components,) if cfg["input"] == "spectrum" else (mnf.n_components, cfg["patch_px"], cfg["patch_px"])
         export_onnx(get_spec(cfg["model"]).for_inference(model, mnf.n_components), tmp / "model.onnx", shape)
         (tmp / "README.md").write_text(card)
@@ -292,6 +319,44 @@ class ModelDir:
             return p, f
         return run
 
+    def numpy_state(self) -> dict[str, np.ndarray] | None:
+        """weights.npz as a dict (the state_dict without torch), or None when the dir has none."""
+        path = self.path / "weights.npz"
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError) as e:
+            raise FieldError(str(path), "weights.npz", f"not a readable .npz ({e})", "retrain or delete the file") from e
+
+    def kernel_spectra_runner(self) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None:
+        """`ours` only: spectra (n, B) -> (probabilities, features) through the MNF in ONNX Runtime
+        (one thread) and the compiled network (`models/ours_kernel.py`); None where that does not
+        apply (another model, no weights.npz, a shape the kernel does not compile)."""
+        if self.config["model"] != "ours" or self.config["input"] != "spectrum":
+            return None
+        state = self.numpy_state()
+        from spectralgrasp.perception.models.ours_kernel import OursKernel
+
+        if state is None or not OursKernel.supports(state, self.mnf.n_components):
+            return None
+        if state["head.weight"].shape[0] != len(self.labels):
+            raise FieldError(str(self.path / "weights.npz"), "head.weight", f"{state['head.weight'].shape[0]} "
+                             f"outputs, the model dir has {len(self.labels)} labels", "the files come from different "
+                             "models: retrain")
+        import onnxruntime as ort
+
+        kernel = OursKernel.from_state(state, self.mnf.n_components)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+        sess = ort.InferenceSession(mnf_graph(self.mnf).SerializeToString(), opts, providers=["CPUExecutionProvider"])
+
+        def run(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            f = sess.run(None, {"spectra": np.ascontiguousarray(x, np.float32)})[0]
+            return kernel(f), f
+        return run
+
     def onnx_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
         sess = self._onnx_session(threads)
         name = self._check_input(sess)
@@ -310,5 +375,5 @@ class ModelDir:
         return inp.name
 
 
-__all__ = ["ModelDir", "write_model_dir", "export_onnx", "DEFAULT_MODEL_DIR", "DEFAULT_QUICK_MODEL_DIR",
+__all__ = ["ModelDir", "write_model_dir", "export_onnx", "with_mnf", "mnf_graph", "write_weights_npz", "DEFAULT_MODEL_DIR", "DEFAULT_QUICK_MODEL_DIR",
            "default_model_dir", "FILES"]

@@ -110,7 +110,7 @@ def test_crashed_worker_is_retried(ray_cluster, in_process, tmp_path):
 
 
 def test_classify_batch_on_ray_is_identical_to_in_process(ray_cluster, in_process, tmp_path):
-    """The in-process dataset's quick cubes, the shipped quick-sensor model, ONNX Runtime with one
+    """The in-process dataset's quick cubes, the shipped quick-sensor model, the default runtime with one
     thread in both runs (a Ray task gets one CPU): the same probabilities files, byte for byte."""
     from typer.testing import CliRunner
 

@@ -62,6 +62,19 @@ def test_default_models_load_and_are_small():
     assert "## Object model (train-objects)" in (DEFAULT_MODEL_DIR / "README.md").read_text()
 
 
+def test_default_models_weights_npz_is_weights_pt_and_runs_compiled():
+    """weights.npz (what the default numba runtime reads) holds exactly weights.pt's tensors, and
+    "auto" picks the compiled kernel for the shipped models."""
+    import torch
+
+    for d in (DEFAULT_MODEL_DIR, DEFAULT_QUICK_MODEL_DIR):
+        pt = torch.load(d / "weights.pt", map_location="cpu", weights_only=True)
+        npz = ModelDir.load(d).numpy_state()
+        assert set(npz) == set(pt)
+        assert all(np.array_equal(npz[k], pt[k].numpy()) for k in pt)
+        assert load_classifier(d).runtime == "numba"
+
+
 def test_default_quick_model_scores_on_a_fresh_scene():
     assert _fresh_scene_oa(quick=True) > QUICK_BOUND
 

@@ -86,3 +86,33 @@ def test_ours_inference_forms_equal_the_trained_net(n_features, channels):
         dense = OursDense(net, n_features).eval()
         np.testing.assert_allclose(dense(x).numpy(), want.numpy(), atol=1e-4, rtol=1e-4)
         np.testing.assert_allclose(OursFolded(dense).eval()(x).numpy(), want.numpy(), atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("n_features", [14, 13, 20, 30])
+def test_ours_compiled_kernel_equals_the_trained_net(n_features):
+    """The numba forward pass (models/ours_kernel.py), from the state_dict as numpy arrays, gives the
+    trained net's probabilities (odd and even lengths, BatchNorm of either sign, more pixels than
+    one tile and a ragged last tile); shapes it does not compile are reported, not run."""
+    from spectralgrasp.perception.models.ours import OursNet
+    from spectralgrasp.perception.models.ours_kernel import TILE, OursKernel
+
+    torch.manual_seed(1)
+    net = OursNet(n_features, 4)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm1d):
+                m.weight.copy_(torch.randn_like(m.weight))
+                m.bias.copy_(torch.randn_like(m.bias))
+                m.running_mean.copy_(torch.randn_like(m.running_mean))
+                m.running_var.copy_(torch.rand_like(m.running_var) + 0.1)
+    net.eval()
+    state = {k: v.numpy() for k, v in net.state_dict().items()}
+    assert OursKernel.supports(state, n_features)
+    x = torch.randn(2 * TILE + 37, n_features) * 3
+    with torch.inference_mode():
+        want = torch.softmax(net(x), 1).numpy()
+    got = OursKernel.from_state(state, n_features)(x.numpy())
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    assert not OursKernel.supports({k: v.numpy() for k, v in OursNet(n_features, 4, channels=(4, 8, 8)).state_dict().items()},
+                                   n_features)
+    assert not OursKernel.supports(state, n_features + 4)  # head sized for another input length

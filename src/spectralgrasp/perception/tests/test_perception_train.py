@@ -60,6 +60,10 @@ def test_model_dir_round_trip_and_runtimes_agree(tiny_model, tiny_dataset):
     cube = read_cube(tiny_dataset / scene / "cube.h5")
     p_onnx = load_classifier(path, "onnx").predict_proba(cube)
     p_torch = load_classifier(path, "torch").predict_proba(cube)
+    assert (path / "weights.npz").is_file() and load_classifier(path).runtime == "numba"
+    p_numba = load_classifier(path, "numba").predict_proba(cube)
+    np.testing.assert_allclose(p_numba.probabilities[cube.valid], p_torch.probabilities[cube.valid], atol=1e-5)
+    assert np.isnan(p_numba.probabilities[~cube.valid]).all()
     assert p_onnx.labels == src.labels
     np.testing.assert_array_equal(p_onnx.mask, cube.valid)
     assert np.isnan(p_onnx.probabilities[~cube.valid]).all()
@@ -98,6 +102,22 @@ def test_mnf_in_the_onnx_graph_equals_mnf_then_network(tiny_model, tiny_dataset,
         assert (feats[~mask] == 0).all()
         np.testing.assert_allclose(p[mask], run(want_f), atol=1e-5)
         assert np.isnan(p[~mask]).all() and np.isfinite(p[mask]).all()
+
+
+def test_runtime_choice_without_weights_npz_or_for_another_model(tiny_model, tmp_path):
+    """Without weights.npz "auto" falls back to ONNX Runtime and "numba" is refused, naming the
+    field; an unknown runtime is refused too."""
+    path = tmp_path / "m"
+    shutil.copytree(tiny_model[0], path)
+    (path / "weights.npz").unlink()
+    assert load_classifier(path).runtime == "onnx"
+    with pytest.raises(FieldError, match="runtime"):
+        load_classifier(path, "numba")
+    with pytest.raises(FieldError, match="runtime"):
+        load_classifier(path, "tensorrt")
+    (path / "weights.npz").write_bytes(b"not an npz")
+    with pytest.raises(FieldError, match="weights.npz"):
+        load_classifier(path)
 
 
 @pytest.mark.parametrize("missing", ["mnf.npz", "model.onnx", "labels.json", "weights.pt"])
