@@ -7,6 +7,10 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
 
   oa, aa, kappa       pixel overall / average accuracy and Cohen's kappa on the test split
   oa_ci95             Wilson interval over test pixels (treats pixels as independent: optimistic)
+  oa_ci95_by_sample   (datasets) bootstrap interval over the test split's physical samples, the
+                      independent unit; `test_samples` of them. At the top level,
+                      `ours_minus_best_oa_ci95_by_sample`: paired bootstrap of ours' OA minus the
+                      best model's over the same samples (does another draw of samples keep the gap?)
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
   infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
@@ -109,7 +113,8 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     from spectralgrasp.perception.models import MODEL_NAMES, get_spec
     from spectralgrasp.perception.modeldir import ModelDir
     from spectralgrasp.perception.pixels import labelled_image_source, open_source
-    from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, save_result, train_model
+    from spectralgrasp.perception.train import (TrainConfig, fit_source_mnf, paired_sample_bootstrap_ci, save_result,
+                                                train_model)
 
     json_path = Path(json_path)
     names = [m.strip() for m in (models or MODEL_NAMES) if m.strip()]
@@ -153,7 +158,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                   "train_s": train_s, "infer_s_per_image": infer, "pixels_per_s": float(mask.sum()) / infer,
                   "params": int(sum(p.numel() for p in res.model.parameters())), "best_epoch": res.fit.best_epoch,
                   "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
-                  "test_pixels": t.get("n"), "per_class_accuracy": t.get("per_class_accuracy"),
+                  "test_pixels": t.get("n"), "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
+                  "test_samples": t.get("n_samples"), "sample_counts": t.get("sample_counts"),
+                  "per_class_accuracy": t.get("per_class_accuracy"),
                   "confusion": t.get("confusion"), "source": get_spec(n).source}
         say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
             f"{infer:.2f} s / image")
@@ -161,6 +168,12 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
                    "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
+    if "ours" in out:
+        best_name = max(out, key=lambda k: out[k]["oa"])
+        summary["best_model"] = best_name
+        if out["ours"].get("sample_counts") and out[best_name].get("sample_counts"):
+            summary["ours_minus_best_oa_ci95_by_sample"] = paired_sample_bootstrap_ci(
+                out[best_name]["sample_counts"], out["ours"]["sample_counts"])
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
         summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]

@@ -51,6 +51,9 @@ class LabelledImage:
     # Optional: int32 (H, W) physical piece of each labelled pixel (-1 none), for the object-level
     # model (perception/object_model.py); dataset scenes have it, single labelled images do not.
     instances: np.ndarray | None = None
+    # Optional: the physical sample of each instance id (index = instance id), so accuracies can be
+    # bootstrapped over samples, the independent unit (the pieces of one sample share its material).
+    samples: tuple[str, ...] | None = None
 
     def blocks(self, rows: int = 32) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """(r0, spectra (h, W, B), targets (h, W)) for consecutive row blocks."""
@@ -132,7 +135,8 @@ def dataset_source(folder: str | Path, max_scenes: dict[str, int] | None = None)
         piece = valid & (cls >= 0) & in_split
         targets[piece] = fibre_of_class[cls[piece]]
         instances = np.where(targets >= 0, lab.instance_id, -1).astype(np.int32)
-        images[split].append(LabelledImage(s["id"], shape, wl, _h5_rows(cube_path), targets, instances))
+        images[split].append(LabelledImage(s["id"], shape, wl, _h5_rows(cube_path), targets, instances,
+                                           tuple(str(x) for x in lab.instances["sample_id"])))
     if not images["train"]:
         raise FieldError(str(folder), "splits", "the dataset has no training scene", "make it with more scenes")
     desc = {"data": {"kind": "dataset", "path": str(folder), "seed": m.get("seed"), "n_scenes": m["n_scenes"],

@@ -317,6 +317,52 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
 
 # --- 6. evaluation on whole images ---------------------------------------------------------------
 
+BOOTSTRAP_DRAWS = 2000
+
+
+def sample_bootstrap_ci(counts: dict[str, tuple[int, int]], draws: int = BOOTSTRAP_DRAWS,
+                        seed: int = 0) -> list[float]:
+    """95 % percentile interval of the OA, resampling physical samples with replacement.
+
+    `counts`: sample -> (correct pixels, labelled pixels). Unlike the per-pixel Wilson interval this
+    one spreads as much as the samples' accuracies do; it is what says whether another draw of
+    test samples could move the OA (docs/perception-classifiers.md). NaN with no sample."""
+    if not counts:
+        return [float("nan")] * 2
+    ok, tot = (np.array([counts[k][i] for k in sorted(counts)], float) for i in (0, 1))
+    pick = np.random.default_rng(seed).integers(0, ok.size, size=(draws, ok.size))
+    oa = ok[pick].sum(axis=1) / tot[pick].sum(axis=1)
+    return [float(v) for v in np.percentile(oa, [2.5, 97.5])]
+
+
+def paired_sample_bootstrap_ci(a: dict[str, tuple[int, int]], b: dict[str, tuple[int, int]],
+                               draws: int = BOOTSTRAP_DRAWS, seed: int = 0) -> list[float]:
+    """95 % percentile interval of OA(b) - OA(a) over the same test samples, both models scored on
+    the same resampled samples (paired: what the samples share cancels). NaN unless the keys agree."""
+    if not a or sorted(a) != sorted(b):
+        return [float("nan")] * 2
+    keys = sorted(a)
+    ok_a, ok_b, tot = (np.array([d[k][i] for k in keys], float) for d, i in ((a, 0), (b, 0), (a, 1)))
+    pick = np.random.default_rng(seed).integers(0, len(keys), size=(draws, len(keys)))
+    diff = (ok_b[pick].sum(axis=1) - ok_a[pick].sum(axis=1)) / tot[pick].sum(axis=1)
+    return [float(v) for v in np.percentile(diff, [2.5, 97.5])]
+
+
+def _add_sample_counts(counts: dict[str, list[int]] | None, im: LabelledImage, lab: np.ndarray,
+                       correct: np.ndarray) -> None:
+    """Add the image's correct / labelled pixels per physical sample to `counts` (images without
+    sample ids add nothing)."""
+    if counts is None or im.instances is None or im.samples is None:
+        return
+    inst = im.instances[lab]
+    n_ok = np.bincount(inst[correct], minlength=len(im.samples))
+    n_all = np.bincount(inst, minlength=len(im.samples))
+    for q in np.flatnonzero(n_all):
+        c = counts.setdefault(im.samples[q], [0, 0])
+        c[0] += int(n_ok[q])
+        c[1] += int(n_all[q])
+
+
 def evaluate(images: list[LabelledImage], mnf: MNFTransform, run: Callable[[np.ndarray], np.ndarray],
              n_classes: int, input_kind: str, patch_px: int = 1, rows: int = 32,
              pieces: list | None = None) -> dict[str, Any]:
@@ -324,16 +370,23 @@ def evaluate(images: list[LabelledImage], mnf: MNFTransform, run: Callable[[np.n
     models the neighbourhood features come from every usable pixel of the image, as at inference.
     `pieces`, if given, receives each image's piece means (as in gather_pool)."""
     conf = np.zeros((n_classes, n_classes), np.int64)
+    per_sample: dict[str, list[int]] = {}
     for im in images:
         feats = _image_features(im, mnf, rows)
         _add_pieces(pieces, im, feats)
         lab = im.targets >= 0
         probs = predict_features(feats, lab, run, n_classes, input_kind, patch_px)
         pred = np.argmax(probs[lab], axis=1)
-        np.add.at(conf, (im.targets[lab].astype(np.int64), pred), 1)
+        truth = im.targets[lab].astype(np.int64)
+        np.add.at(conf, (truth, pred), 1)
+        _add_sample_counts(per_sample, im, lab, pred == truth)
         del feats, probs
     out = _accuracy_stats(conf)
     out["confusion"] = conf.tolist()
+    if per_sample:  # dataset sources: the interval over physical samples, and how many there were
+        out["oa_ci95_by_sample"] = sample_bootstrap_ci(per_sample)
+        out["n_samples"] = len(per_sample)
+        out["sample_counts"] = {k: per_sample[k] for k in sorted(per_sample)}
     return out
 
 

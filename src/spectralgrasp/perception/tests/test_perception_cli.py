@@ -52,6 +52,14 @@ def test_experiment_classifiers_quick_runs_all_five_models(tiny_dataset, tmp_pat
         for k in ("oa", "aa", "kappa", "oa_ci95", "train_s", "infer_s_per_image", "pixels_per_s", "params"):
             assert m[k] is not None, k
         assert 0.0 <= m["oa"] <= 1.0 and m["oa_ci95"][0] <= m["oa"] <= m["oa_ci95"][1]
+        # the interval over physical samples: from the same test pixels, as many samples as the split has
+        counts = m["sample_counts"]
+        assert m["test_samples"] == len(counts) > 0 and sum(c[1] for c in counts.values()) == m["test_pixels"]
+        assert sum(c[0] for c in counts.values()) == round(m["oa"] * m["test_pixels"])
+        lo, hi = m["oa_ci95_by_sample"]
+        assert lo <= hi and lo <= m["oa"] + 1e-9 and hi >= m["oa"] - 1e-9
+    lo, hi = doc["summary"]["ours_minus_best_oa_ci95_by_sample"]
+    assert lo <= hi and lo <= 0.0  # ours minus the best: the interval reaches zero or below
     assert doc["data"]["kind"] == "dataset" and "machine" in doc and doc["image"]["bands"] == 16
     assert out.with_suffix(".png").stat().st_size > 0
 

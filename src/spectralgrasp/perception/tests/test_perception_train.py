@@ -14,7 +14,8 @@ from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.classify import Classifier, load_classifier
 from spectralgrasp.perception.modeldir import FILES, ModelDir
 from spectralgrasp.perception.pixels import UNLABELLED, UNUSED, open_source
-from spectralgrasp.perception.train import BalancedSampler, TrainConfig, gather_pool
+from spectralgrasp.perception.train import (BalancedSampler, TrainConfig, gather_pool, paired_sample_bootstrap_ci,
+                                            sample_bootstrap_ci)
 
 
 def test_dataset_source_labels_fibres_by_sample_split(tiny_dataset):
@@ -177,3 +178,42 @@ def test_same_seed_same_weights(tiny_dataset):
                                            seed=1), evaluate_test=False).model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a if a[k].dtype.is_floating_point)
+
+
+def test_sample_bootstrap_interval_spreads_with_the_samples_not_the_pixels():
+    # ten samples of 1000 px each, all at 0.9: the interval is that point, however few samples
+    same = {f"s{i}": (900, 1000) for i in range(10)}
+    assert sample_bootstrap_ci(same) == pytest.approx([0.9, 0.9])
+    # the same pixel count and OA, but samples at 0.8 and 1.0: wide, as the per-pixel one is not
+    mixed = {f"s{i}": ((800, 1000) if i % 2 else (1000, 1000)) for i in range(10)}
+    lo, hi = sample_bootstrap_ci(mixed)
+    assert lo < 0.87 < 0.93 < hi and lo <= 0.9 <= hi
+    assert sample_bootstrap_ci(mixed, seed=0) == sample_bootstrap_ci(mixed, seed=0)  # seeded
+    assert np.isnan(sample_bootstrap_ci({})).all()
+
+
+def test_paired_sample_bootstrap_cancels_what_the_samples_share():
+    # b is right on 10 more pixels of every sample than a; the samples differ a lot in difficulty
+    a = {f"s{i}": (500 + 50 * i, 1000) for i in range(10)}
+    b = {k: (ok + 10, n) for k, (ok, n) in a.items()}
+    assert paired_sample_bootstrap_ci(a, b) == pytest.approx([0.01, 0.01])
+    lo, hi = paired_sample_bootstrap_ci(b, a)
+    assert hi < 0 and lo == pytest.approx(-0.01)
+    assert np.isnan(paired_sample_bootstrap_ci(a, {"other": (1, 2)})).all()  # not the same samples
+
+
+def test_dataset_test_evaluation_counts_pixels_per_physical_sample(tiny_dataset):
+    from spectralgrasp.perception.train import _add_sample_counts
+
+    src = open_source(tiny_dataset)
+    im = src.images["test"][0]
+    assert im.samples is not None and len(im.samples) >= int(im.instances.max()) + 1
+    lab = im.targets >= 0
+    counts: dict = {}
+    correct = np.zeros(int(lab.sum()), bool)
+    correct[::2] = True
+    _add_sample_counts(counts, im, lab, correct)
+    manifest = read_manifest(tiny_dataset)
+    assert sum(c[1] for c in counts.values()) == int(lab.sum())
+    assert sum(c[0] for c in counts.values()) == int(correct.sum())
+    assert all(manifest["sample_split"][k] == "test" for k in counts)  # only the test split's samples
