@@ -67,18 +67,6 @@ def by_sample(counts: dict, folder: Path) -> dict:
     return out
 
 
-def paired_bootstrap(a: dict, b: dict, n: int = 2000, seed: int = 0) -> list[float]:
-    """95 % interval of OA(b) - OA(a), resampling units (pieces or samples) with replacement, the
-    same draw for both."""
-    import numpy as np
-
-    keys = sorted(a)
-    ca, cb, tot = (np.array([d[k][i] for k in keys], float) for d, i in ((a, 0), (b, 0), (a, 1)))
-    draw = np.random.default_rng(seed).integers(0, len(keys), size=(n, len(keys)))
-    diff = (cb[draw].sum(1) - ca[draw].sum(1)) / tot[draw].sum(1)
-    return [round(float(x), 4) for x in np.percentile(diff, [2.5, 97.5])]
-
-
 def _samples(folder: Path) -> list[dict]:
     import json
 
@@ -107,7 +95,8 @@ def main() -> None:
 
     from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.pixels import open_source
-    from spectralgrasp.perception.train import TrainConfig, _accuracy_stats, fit_source_mnf, torch_run, train_model
+    from spectralgrasp.perception.train import (TrainConfig, _accuracy_stats, fit_source_mnf,
+                                                paired_sample_bootstrap_ci, torch_run, train_model)
 
     torch.set_num_threads(1)
     src, new = open_source(a.data), open_source(a.new)
@@ -132,8 +121,8 @@ def main() -> None:
                       "pieces": len(counts[name]), "samples": len(samples), "pixels": int(conf.sum()),
                       "train_s": round(t1 - t0, 1), "score_s": round(time.perf_counter() - t1, 1)}
         if name != "ours" and "ours" in counts:
-            rows[name]["oa_minus_ours_ci95_by_piece"] = paired_bootstrap(counts["ours"], counts[name])
-            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_bootstrap(by_sample(counts["ours"], a.new), samples)
+            rows[name]["oa_minus_ours_ci95_by_piece"] = paired_sample_bootstrap_ci(counts["ours"], counts[name])
+            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_sample_bootstrap_ci(by_sample(counts["ours"], a.new), samples)
         print(name, rows[name], flush=True)
         rows[name]["piece_counts"] = counts[name]
     out = {"train_data": str(a.data), "new_data": str(a.new), "mnf_components": mnf.n_components,

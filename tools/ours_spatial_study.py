@@ -70,38 +70,6 @@ def _variants():
             "ours_centre_mean5": spec("ours_centre_mean5", 5, True)}
 
 
-def _piece_counts(images, mnf, run, n_classes: int, input_kind: str, patch_px: int) -> dict[str, list[int]]:
-    """{"<image>/<piece>": [correct, total]} over every labelled test pixel."""
-    import numpy as np
-
-    from spectralgrasp.perception.classify import predict_features
-    from spectralgrasp.perception.train import _image_features
-
-    out = {}
-    for im in images:
-        feats = _image_features(im, mnf, 32)
-        lab = im.targets >= 0
-        pred = np.argmax(predict_features(feats, lab, run, n_classes, input_kind, patch_px)[lab], axis=1)
-        ok = pred == im.targets[lab]
-        piece = im.instances[lab]
-        for q in np.unique(piece):
-            sel = piece == q
-            out[f"{im.name}/{int(q)}"] = [int(ok[sel].sum()), int(sel.sum())]
-    return out
-
-
-def _paired_bootstrap(a: dict, b: dict, n: int = 2000, seed: int = 0) -> list[float]:
-    """95 % interval of OA(b) - OA(a), resampling pieces with replacement (the same draw for both)."""
-    import numpy as np
-
-    keys = sorted(a)
-    ca, cb, tot = (np.array([d[k][i] for k in keys], float) for d, i in ((a, 0), (b, 0), (a, 1)))
-    rng = np.random.default_rng(seed)
-    draw = rng.integers(0, len(keys), size=(n, len(keys)))
-    diff = (cb[draw].sum(1) - ca[draw].sum(1)) / tot[draw].sum(1)
-    return [round(float(x), 4) for x in np.percentile(diff, [2.5, 97.5])]
-
-
 RUNS = (("ours, as it is", "ours"), ("ours, 3 x 3 mean", "ours_mean3"), ("ours, 5 x 5 mean", "ours_mean5"),
         ("ours, centre + 5 x 5 mean", "ours_centre_mean5"), ("mei2019, as it is", "mei2019"))
 
@@ -119,7 +87,10 @@ def main() -> None:
 
     import spectralgrasp.perception.models as models
     from spectralgrasp.perception.pixels import open_source
-    from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, torch_run, train_model
+    from spectralgrasp.perception.train import (TrainConfig, fit_source_mnf, paired_sample_bootstrap_ci, torch_run,
+                                                train_model)
+
+    from classifier_new_samples import by_sample, piece_counts  # tools/, beside this script
 
     registered = models._specs
     extra = _variants()
@@ -138,11 +109,13 @@ def main() -> None:
                      "best_epoch": res.fit.best_epoch, "train_s": round(time.perf_counter() - t0, 1)})
         if a.test:
             spec = models.get_spec(name)
-            counts = _piece_counts(src.images["test"], mnf, torch_run(res.model), len(src.labels), spec.input,
-                                   spec.patch_px)
+            counts, _ = piece_counts(src.images["test"], mnf, torch_run(res.model), len(src.labels), spec.input,
+                                     spec.patch_px)
             rows[-1]["test"] = {k: res.test[k] for k in ("oa", "aa", "kappa", "oa_ci95")}
             if rows[0].get("pieces"):
-                rows[-1]["test"]["oa_minus_first_ci95_by_piece"] = _paired_bootstrap(rows[0]["pieces"], counts)
+                rows[-1]["test"]["oa_minus_first_ci95_by_piece"] = paired_sample_bootstrap_ci(rows[0]["pieces"], counts)
+                rows[-1]["test"]["oa_minus_first_ci95_by_sample"] = paired_sample_bootstrap_ci(
+                    by_sample(rows[0]["pieces"], a.data), by_sample(counts, a.data))
             rows[-1]["pieces"] = counts
         print({k: v for k, v in rows[-1].items() if k != "pieces"}, flush=True)
     if a.json:
