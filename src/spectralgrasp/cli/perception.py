@@ -194,6 +194,8 @@ def experiment_classifiers(
                                           "(default ~/.cache/spectralgrasp/standard-10-seed0)."),
     quick: bool = typer.Option(False, help="Tiny dataset and pools, for a test."),
     threads: int = typer.Option(2, help="Torch / ONNX Runtime threads."),
+    new_samples: Optional[Path] = typer.Option(None, "--new-samples", help="Also score every labelled pixel of "
+                                               "this dataset of other physical samples (dataset make --seed S)."),
 ) -> None:
     """All classifiers on the same split, same machine, same run: accuracy, training and inference time."""
     import json
@@ -202,7 +204,7 @@ def experiment_classifiers(
 
     try:
         result = run(json_path, data=data, cube=cube, gt=gt, split=split, models=models.split(","), seed=seed,
-                     cache=cache, quick=quick, threads=threads, console=console)
+                     cache=cache, quick=quick, threads=threads, new_samples=new_samples, console=console)
     except (SpectralGraspError, ValueError, OSError) as e:
         _fail(e)
     typer.echo(json.dumps(result["summary"], indent=2, default=str))

@@ -11,6 +11,9 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
                       independent unit; `test_samples` of them. At the top level,
                       `ours_minus_best_oa_ci95_by_sample`: paired bootstrap of ours' OA minus the
                       best model's over the same samples (does another draw of samples keep the gap?)
+  new_samples         (with --new-samples DATASET) the same figures, and oa_ci95_by_sample, on every
+                      labelled pixel of a dataset of other physical samples (all its splits): a larger
+                      test than the split's few dozen samples; checked to share no sample with the data
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
   infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
@@ -30,6 +33,7 @@ they are context, not targets).
 
 from __future__ import annotations
 
+import json
 import statistics
 import time
 from pathlib import Path
@@ -103,9 +107,45 @@ def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None
     plt.close(fig)
 
 
+def _samples_of(folder: Path) -> set[tuple[str, str, str]]:
+    """A dataset's physical samples as (fibre, dye, material draw): equal only for the same sample."""
+    samples = json.loads((Path(folder) / "samples.json").read_text())
+    return {(s["fibre"], s["dye"], repr(sorted(s["variation"].items()))) for s in samples}
+
+
+def shared_samples(a: Path, b: Path) -> int:
+    """How many physical samples of dataset `b` are also in dataset `a`."""
+    return len(_samples_of(a) & _samples_of(b))
+
+
+def new_sample_images(source, data: Path | None, new: Path) -> list:
+    """Every labelled image of dataset `new` (all splits), after checking that it can score models
+    trained on `source` (a dataset at `data`): same classes and bands, no physical sample shared."""
+    from spectralgrasp.errors import FieldError
+    from spectralgrasp.perception.classify import WAVELENGTH_TOL_NM, grid_difference_nm
+    from spectralgrasp.perception.pixels import open_source
+
+    if data is None:
+        raise FieldError("experiment classifiers", "new_samples", "scoring new samples needs a dataset to train on",
+                         "train on a dataset folder (--data, or the standard one), not on --cube")
+    other = open_source(new)
+    if tuple(other.labels) != tuple(source.labels):
+        raise FieldError(str(new), "labels", f"classes {list(other.labels)} differ from the training data's "
+                         f"{list(source.labels)}", "make the new dataset with the same fibres")
+    if other.n_bands != source.n_bands or grid_difference_nm(other.wavelength_nm, source.wavelength_nm) > WAVELENGTH_TOL_NM:
+        raise FieldError(str(new), "wavelength_nm", "the new dataset's bands differ from the training data's",
+                         "make it with the same sensor (--quick or not, as the training data)")
+    n = shared_samples(data, new)
+    if n:
+        raise FieldError(str(new), "samples", f"{n} physical samples are also in the training data {data}",
+                         "make the new dataset with another --seed")
+    return [im for ims in other.images.values() for im in ims]
+
+
 def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, gt: Path | None = None,
         split: str = "random:0.1", models: list[str] | None = None, seed: int = 0, cache: Path | None = None,
-        quick: bool = False, threads: int = 2, train_threads: int = 1, console=None) -> dict[str, Any]:
+        quick: bool = False, threads: int = 2, train_threads: int = 1, new_samples: Path | None = None,
+        console=None) -> dict[str, Any]:
     import torch
 
     from spectralgrasp.bench import machine_info
@@ -113,8 +153,8 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     from spectralgrasp.perception.models import MODEL_NAMES, get_spec
     from spectralgrasp.perception.modeldir import ModelDir
     from spectralgrasp.perception.pixels import labelled_image_source, open_source
-    from spectralgrasp.perception.train import (TrainConfig, fit_source_mnf, paired_sample_bootstrap_ci, save_result,
-                                                train_model)
+    from spectralgrasp.perception.train import (TrainConfig, evaluate, fit_source_mnf, paired_sample_bootstrap_ci,
+                                                save_result, torch_run, train_model)
 
     json_path = Path(json_path)
     names = [m.strip() for m in (models or MODEL_NAMES) if m.strip()]
@@ -127,7 +167,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
 
         source = labelled_image_source(load_labeled(cube, gt), split, seed)
     else:
-        source = open_source(data if data is not None else standard_dataset(cache, quick, console))
+        data = data if data is not None else standard_dataset(cache, quick, console)
+        source = open_source(data)
+    extra = new_sample_images(source, None if cube is not None else data, new_samples) if new_samples else None
     cfg_of = (lambda n: TrainConfig.quick(model=n, seed=seed)) if quick else (lambda n: TrainConfig(model=n, seed=seed))
     torch.set_num_threads(train_threads)
     say(f"fitting MNF on the training pixels ({source.n_bands} bands)")
@@ -164,6 +206,13 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                   "confusion": t.get("confusion"), "source": get_spec(n).source}
         say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
             f"{infer:.2f} s / image")
+        if extra is not None:
+            say(f"{n}: scoring the new samples")
+            spec = get_spec(n)
+            e = evaluate(extra, res.mnf, torch_run(res.model), len(source.labels), spec.input, spec.patch_px)
+            out[n]["new_samples"] = {k: e.get(k) for k in ("oa", "aa", "kappa", "oa_ci95", "oa_ci95_by_sample",
+                                                           "n_samples", "n", "sample_counts", "confusion")}
+            say(f"{n}: OA {e['oa']:.4f} on {e.get('n_samples')} new samples")
         write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
@@ -174,6 +223,13 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         if out["ours"].get("sample_counts") and out[best_name].get("sample_counts"):
             summary["ours_minus_best_oa_ci95_by_sample"] = paired_sample_bootstrap_ci(
                 out[best_name]["sample_counts"], out["ours"]["sample_counts"])
+    if "ours" in out and extra is not None:
+        new_oa = {k: m["new_samples"]["oa"] for k, m in out.items()}
+        best_new = max(new_oa, key=new_oa.get)
+        summary["new_samples"] = {"path": str(new_samples), "oa": new_oa, "best_model": best_new,
+                                  "ours_minus_best_oa_ci95_by_sample": paired_sample_bootstrap_ci(
+                                      out[best_new]["new_samples"]["sample_counts"],
+                                      out["ours"]["new_samples"]["sample_counts"])}
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
         summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]

@@ -36,6 +36,18 @@ def tiny_dataset(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def tiny_dataset_other_samples(tmp_path_factory):
+    """Like tiny_dataset, with another seed: none of its physical samples is in tiny_dataset."""
+    from spectralgrasp.datasets import make
+
+    out = tmp_path_factory.mktemp("perception") / "ds_other"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(make, "image_scene", fake_image)
+        make.make_dataset(out, n_scenes=2, seed=4, layout="discrete", rgb=False, samples_per_class=(1, 0, 1))
+    return out
+
+
+@pytest.fixture(scope="session")
 def tiny_model(tiny_dataset, tmp_path_factory):
     import torch
 

@@ -76,3 +76,19 @@ def test_train_keeps_the_mnf_components_asked_for(tiny_dataset, tmp_path):
         res = runner.invoke(app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "bad"), "--components", bad])
         assert res.exit_code != 0 and "--components" in res.output, bad
         assert not (tmp_path / "bad").exists()
+
+
+def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tiny_dataset_other_samples, tmp_path):
+    from spectralgrasp.errors import FieldError
+    from spectralgrasp.experiments.classifiers import run
+
+    doc = run(tmp_path / "c.json", data=tiny_dataset, models=["ours"], quick=True, threads=1,
+              new_samples=tiny_dataset_other_samples)
+    ns = doc["models"]["ours"]["new_samples"]
+    assert 0.0 <= ns["oa"] <= 1.0 and ns["n_samples"] == len(ns["sample_counts"]) > 0
+    assert sum(c[1] for c in ns["sample_counts"].values()) == ns["n"] == int(np.sum(ns["confusion"]))
+    assert doc["summary"]["new_samples"]["best_model"] == "ours"
+    assert doc["summary"]["new_samples"]["ours_minus_best_oa_ci95_by_sample"] == [0.0, 0.0]
+    with pytest.raises(FieldError) as e:  # the training data itself is not new
+        run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=tiny_dataset)
+    assert e.value.field == "samples" and not (tmp_path / "d.json").exists()
