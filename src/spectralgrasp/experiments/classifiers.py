@@ -8,9 +8,10 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
   oa, aa, kappa       pixel overall / average accuracy and Cohen's kappa on the test split
   oa_ci95             Wilson interval over test pixels (treats pixels as independent: optimistic)
   oa_ci95_by_sample   (datasets) bootstrap interval over the test split's physical samples, the
-                      independent unit; `test_samples` of them. At the top level,
-                      `ours_minus_best_oa_ci95_by_sample`: paired bootstrap of ours' OA minus the
-                      best model's over the same samples (does another draw of samples keep the gap?)
+                      independent unit; `test_samples` of them. In the summary,
+                      `ours_minus_best_other`: paired bootstrap over the same samples of ours' OA
+                      minus the best other model's (would another draw of samples keep the gap, or
+                      the lead?)
   new_samples         (with --new-samples DATASET) the same figures, and oa_ci95_by_sample, on every
                       labelled pixel of a dataset of other physical samples (all its splits): a larger
                       test than the split's few dozen samples; checked to share no sample with the data
@@ -217,19 +218,23 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
                    "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
-    if "ours" in out:
-        best_name = max(out, key=lambda k: out[k]["oa"])
-        summary["best_model"] = best_name
-        if out["ours"].get("sample_counts") and out[best_name].get("sample_counts"):
-            summary["ours_minus_best_oa_ci95_by_sample"] = paired_sample_bootstrap_ci(
-                out[best_name]["sample_counts"], out["ours"]["sample_counts"])
+    others = [k for k in out if k != "ours"]
+    if out:
+        summary["best_model"] = max(out, key=lambda k: out[k]["oa"])
+    if "ours" in out and others and out["ours"].get("sample_counts"):
+        # ours against the best of the others, paired over the same samples: the gap to the leader,
+        # or ours' lead over the runner-up when ours leads
+        rival = max(others, key=lambda k: out[k]["oa"])
+        summary["ours_minus_best_other"] = {"model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
+            out[rival]["sample_counts"], out["ours"]["sample_counts"])}
     if "ours" in out and extra is not None:
         new_oa = {k: m["new_samples"]["oa"] for k, m in out.items()}
-        best_new = max(new_oa, key=new_oa.get)
-        summary["new_samples"] = {"path": str(new_samples), "oa": new_oa, "best_model": best_new,
-                                  "ours_minus_best_oa_ci95_by_sample": paired_sample_bootstrap_ci(
-                                      out[best_new]["new_samples"]["sample_counts"],
-                                      out["ours"]["new_samples"]["sample_counts"])}
+        summary["new_samples"] = {"path": str(new_samples), "oa": new_oa, "best_model": max(new_oa, key=new_oa.get)}
+        if others:
+            rival = max(others, key=new_oa.get)
+            summary["new_samples"]["ours_minus_best_other"] = {
+                "model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
+                    out[rival]["new_samples"]["sample_counts"], out["ours"]["new_samples"]["sample_counts"])}
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
         summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]

@@ -58,8 +58,9 @@ def test_experiment_classifiers_quick_runs_all_five_models(tiny_dataset, tmp_pat
         assert sum(c[0] for c in counts.values()) == round(m["oa"] * m["test_pixels"])
         lo, hi = m["oa_ci95_by_sample"]
         assert lo <= hi and lo <= m["oa"] + 1e-9 and hi >= m["oa"] - 1e-9
-    lo, hi = doc["summary"]["ours_minus_best_oa_ci95_by_sample"]
-    assert lo <= hi and lo <= 0.0  # ours minus the best: the interval reaches zero or below
+    rival = doc["summary"]["ours_minus_best_other"]
+    lo, hi = rival["oa_ci95_by_sample"]
+    assert rival["model"] != "ours" and lo <= hi
     assert doc["data"]["kind"] == "dataset" and "machine" in doc and doc["image"]["bands"] == 16
     assert out.with_suffix(".png").stat().st_size > 0
 
@@ -82,13 +83,18 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     from spectralgrasp.errors import FieldError
     from spectralgrasp.experiments.classifiers import run
 
-    doc = run(tmp_path / "c.json", data=tiny_dataset, models=["ours"], quick=True, threads=1,
+    doc = run(tmp_path / "c.json", data=tiny_dataset, models=["ours", "hu2015"], quick=True, threads=1,
               new_samples=tiny_dataset_other_samples)
-    ns = doc["models"]["ours"]["new_samples"]
-    assert 0.0 <= ns["oa"] <= 1.0 and ns["n_samples"] == len(ns["sample_counts"]) > 0
-    assert sum(c[1] for c in ns["sample_counts"].values()) == ns["n"] == int(np.sum(ns["confusion"]))
-    assert doc["summary"]["new_samples"]["best_model"] == "ours"
-    assert doc["summary"]["new_samples"]["ours_minus_best_oa_ci95_by_sample"] == [0.0, 0.0]
+    for m in doc["models"].values():
+        ns = m["new_samples"]
+        assert 0.0 <= ns["oa"] <= 1.0 and ns["n_samples"] == len(ns["sample_counts"]) > 0
+        assert sum(c[1] for c in ns["sample_counts"].values()) == ns["n"] == int(np.sum(ns["confusion"]))
+        assert sum(c[0] for c in ns["sample_counts"].values()) == int(np.trace(ns["confusion"]))
+    summary = doc["summary"]["new_samples"]
+    assert summary["best_model"] == max(summary["oa"], key=summary["oa"].get)
+    assert summary["ours_minus_best_other"]["model"] == "hu2015"
+    lo, hi = summary["ours_minus_best_other"]["oa_ci95_by_sample"]
+    assert lo <= hi
     with pytest.raises(FieldError) as e:  # the training data itself is not new
         run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=tiny_dataset)
     assert e.value.field == "samples" and not (tmp_path / "d.json").exists()
