@@ -181,6 +181,29 @@ def classify(
     typer.echo(f"wrote {out}: {n} pixels classified in {dt:.2f} s ({n / max(dt, 1e-9) / 1e6:.2f} Mpx/s, {clf.runtime}); {share}")
 
 
+@experiment_app.command("classifiers-plot")
+def experiment_classifiers_plot(
+    run_json: Path = typer.Argument(..., help="A JSON file written by `experiment classifiers`."),
+    out: Path = typer.Option(Path("out/classifiers.png"), "--out", "-o", help="The figure (PNG)."),
+) -> None:
+    """Redraw the classifier comparison's figure from a saved run (no training)."""
+    import json
+
+    from spectralgrasp.errors import FieldError
+    from spectralgrasp.experiments.classifiers import plot
+
+    try:
+        r = json.loads(Path(run_json).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        _fail(FieldError(str(run_json), "(file)", f"not a readable JSON file ({e})",
+                         "pass a file written by `spectralgrasp experiment classifiers --json`"))
+    if not isinstance(r, dict) or r.get("experiment") != "classifiers" or not isinstance(r.get("models"), dict):
+        _fail(FieldError(str(run_json), "experiment", "not a classifier comparison",
+                         "pass a file written by `spectralgrasp experiment classifiers --json`"))
+    plot(r, out)
+    typer.echo(f"wrote {out}")
+
+
 @experiment_app.command("classifiers")
 def experiment_classifiers(
     json_path: Path = typer.Option(Path("out/classifiers.json"), "--json"),

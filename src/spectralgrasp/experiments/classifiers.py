@@ -76,23 +76,38 @@ def _timing_image(source) -> tuple[np.ndarray, np.ndarray, str]:
     return spectra, np.isfinite(spectra).all(axis=2), im.name
 
 
+def _pct(ci) -> str:
+    return f"[{ci[0] * 100:.1f}, {ci[1] * 100:.1f}]" if ci and None not in ci else ""
+
+
 def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(13, 3.2), gridspec_kw={"width_ratios": [1.6, 1]})
-    rows = [[n, f"{m['oa'] * 100:.2f} [{m['oa_ci95'][0] * 100:.2f}, {m['oa_ci95'][1] * 100:.2f}]",
-             f"{m['aa'] * 100:.2f}", f"{m['kappa']:.4f}", f"{m['train_s']:.0f}", f"{m['infer_s_per_image']:.2f}",
-             f"{m['pixels_per_s'] / 1e6:.3f}", f"{m['params']}"] for n, m in models.items()]
-    t = axes[0].table(cellText=rows, colLabels=["model", "OA % [95 % CI]", "AA %", "kappa", "train s",
-                                                "infer s / image", "Mpx/s", "params"], loc="center")
+    by_sample = any(m.get("oa_ci95_by_sample") for m in models.values())
+    new = all(m.get("new_samples") for m in models.values()) and bool(models)
+    cols = ["model", "OA % [95 % CI, pixels]"] + (["CI, samples"] if by_sample else []) + [
+        "AA %", "kappa", "train s", "infer s / image", "Mpx/s", "params"] + (
+        [f"OA % new samples ({next(iter(models.values()))['new_samples'].get('n_samples')})"] if new else [])
+    rows = []
+    for n, m in models.items():
+        row = [n, f"{m['oa'] * 100:.2f} [{m['oa_ci95'][0] * 100:.2f}, {m['oa_ci95'][1] * 100:.2f}]"]
+        row += [_pct(m.get("oa_ci95_by_sample"))] if by_sample else []
+        row += [f"{m['aa'] * 100:.2f}", f"{m['kappa']:.4f}", f"{m['train_s']:.0f}", f"{m['infer_s_per_image']:.2f}",
+                f"{m['pixels_per_s'] / 1e6:.3f}", f"{m['params']}"]
+        if new:
+            ns = m["new_samples"]
+            row += [f"{ns['oa'] * 100:.2f} {_pct(ns.get('oa_ci95_by_sample'))}"]
+        rows.append(row)
+    fig, axes = plt.subplots(1, 2, figsize=(15 if new else 13, 3.2), gridspec_kw={"width_ratios": [2.2 if new else 1.6, 1]})
+    t = axes[0].table(cellText=rows, colLabels=cols, loc="center")
     t.auto_set_font_size(False)
     t.set_fontsize(8)
-    t.auto_set_column_width(list(range(8)))
+    t.auto_set_column_width(list(range(len(cols))))
     t.scale(1, 1.4)
-    axes[0].set_title("measured here (CPU)", fontsize=8)
+    axes[0].set_title("measured here (CPU); CIs over samples: bootstrap over physical samples", fontsize=8)
     fig.suptitle(caption, fontsize=7)
     prow = [[n, f"{p['train_h']:.2f}", f"{p['infer_s']:.1f}", f"{p['accuracy'] * 100:.2f}"] for n, p in PAPER.items()]
     t2 = axes[1].table(cellText=prow, colLabels=["model", "train h", "infer s / image", "accuracy %"], loc="center")
@@ -254,11 +269,20 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     }
     write_json(json_path, result)
     json_path.with_suffix(".partial.json").unlink(missing_ok=True)
-    d = result["data"] or {}
-    caption = (f"{d.get('kind')} {d.get('path', '')}, split {result['split'].get('kind') if result['split'] else ''}, "
-               f"seed {seed}, image {spectra.shape[0]}x{spectra.shape[1]}x{spectra.shape[2]}")
-    _figure(json_path.with_suffix(".png"), out, caption)
+    plot(result, json_path.with_suffix(".png"))
     return result
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    """The comparison table as a figure beside the paper's, from a result of `run` (or its JSON)."""
+    d = result.get("data") or {}
+    split = result.get("split") or {}
+    shape = result.get("image", {}).get("shape") or ["?"] * 3
+    caption = (f"{d.get('kind')} {d.get('path', '')}, split {split.get('kind', '')}, seed {result.get('seed')}, "
+               f"image {shape[0]}x{shape[1]}x{shape[2]}"
+               + (f"; new samples: {result['summary']['new_samples']['path']}"
+                  if "new_samples" in result.get("summary", {}) else ""))
+    _figure(Path(path), result["models"], caption)
 
 
 __all__ = ["run", "standard_dataset", "PAPER"]

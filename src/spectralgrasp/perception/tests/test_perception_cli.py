@@ -95,6 +95,13 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     assert summary["ours_minus_best_other"]["model"] == "hu2015"
     lo, hi = summary["ours_minus_best_other"]["oa_ci95_by_sample"]
     assert lo <= hi
+    # the figure is redrawn from the saved run, with the new samples' column; a file of another kind is refused
+    res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "c.json"), "-o", str(tmp_path / "f.png")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "other.json").write_text('{"experiment": "sorting", "models": {}}')
+    res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "other.json"), "-o", str(tmp_path / "g.png")])
+    assert res.exit_code != 0 and "experiment" in res.output and not (tmp_path / "g.png").exists()
     with pytest.raises(FieldError) as e:  # the training data itself is not new
         run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=tiny_dataset)
     assert e.value.field == "samples" and not (tmp_path / "d.json").exists()
