@@ -217,8 +217,9 @@ def experiment_classifiers(
                                           "(default ~/.cache/spectralgrasp/standard-10-seed0)."),
     quick: bool = typer.Option(False, help="Tiny dataset and pools, for a test."),
     threads: int = typer.Option(2, help="Torch / ONNX Runtime threads."),
-    new_samples: Optional[Path] = typer.Option(None, "--new-samples", help="Also score every labelled pixel of "
-                                               "this dataset of other physical samples (dataset make --seed S)."),
+    new_samples: Optional[list[Path]] = typer.Option(None, "--new-samples", help="Also score every labelled pixel "
+                                                     "of this dataset of other physical samples (dataset make "
+                                                     "--seed S); repeat for several, pooled."),
 ) -> None:
     """All classifiers on the same split, same machine, same run: accuracy, training and inference time."""
     import json

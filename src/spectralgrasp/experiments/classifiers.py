@@ -12,9 +12,11 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
                       `ours_minus_best_other`: paired bootstrap over the same samples of ours' OA
                       minus the best other model's (would another draw of samples keep the gap, or
                       the lead?)
-  new_samples         (with --new-samples DATASET) the same figures, and oa_ci95_by_sample, on every
-                      labelled pixel of a dataset of other physical samples (all its splits): a larger
-                      test than the split's few dozen samples; checked to share no sample with the data
+  new_samples         (with --new-samples DATASET, repeatable) the same figures, and oa_ci95_by_sample,
+                      on every labelled pixel of datasets of other physical samples (all their splits):
+                      a larger test than the split's few dozen samples; pooled over the datasets, each
+                      one's own figures under `per_dataset`; checked to share no sample with the
+                      training data or with each other
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
   infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
@@ -134,9 +136,10 @@ def shared_samples(a: Path, b: Path) -> int:
     return len(_samples_of(a) & _samples_of(b))
 
 
-def new_sample_images(source, data: Path | None, new: Path) -> list:
+def new_sample_images(source, data: Path | None, new: Path, also: tuple[Path, ...] = ()) -> list:
     """Every labelled image of dataset `new` (all splits), after checking that it can score models
-    trained on `source` (a dataset at `data`): same classes and bands, no physical sample shared."""
+    trained on `source` (a dataset at `data`): same classes and bands, no physical sample shared
+    with the training data or with the datasets `also` (scored beside it, so pooled)."""
     from spectralgrasp.errors import FieldError
     from spectralgrasp.perception.classify import WAVELENGTH_TOL_NM, grid_difference_nm
     from spectralgrasp.perception.pixels import open_source
@@ -151,16 +154,51 @@ def new_sample_images(source, data: Path | None, new: Path) -> list:
     if other.n_bands != source.n_bands or grid_difference_nm(other.wavelength_nm, source.wavelength_nm) > WAVELENGTH_TOL_NM:
         raise FieldError(str(new), "wavelength_nm", "the new dataset's bands differ from the training data's",
                          "make it with the same sensor (--quick or not, as the training data)")
-    n = shared_samples(data, new)
-    if n:
-        raise FieldError(str(new), "samples", f"{n} physical samples are also in the training data {data}",
-                         "make the new dataset with another --seed")
+    for ref, what in [(data, "the training data")] + [(a, "another new-sample dataset") for a in also]:
+        n = shared_samples(ref, new)
+        if n:
+            raise FieldError(str(new), "samples", f"{n} physical samples are also in {what} {ref}",
+                             "make each new dataset with its own --seed")
     return [im for ims in other.images.values() for im in ims]
+
+
+def score_new_samples(sets: list[tuple[Path, list]], mnf, run, n_classes: int, input_kind: str,
+                      patch_px: int) -> dict[str, Any]:
+    """Figures over every labelled pixel of the new-sample datasets, pooled (samples keyed
+    "<dataset index>/<sample>": the same sample id in two datasets is two samples), and each one's."""
+    from spectralgrasp.perception.train import _accuracy_stats, evaluate, sample_bootstrap_ci
+
+    conf, counts, per = np.zeros((n_classes, n_classes), np.int64), {}, {}
+    for i, (path, images) in enumerate(sets):
+        e = evaluate(images, mnf, run, n_classes, input_kind, patch_px)
+        per[str(path)] = {k: e.get(k) for k in ("oa", "aa", "kappa", "oa_ci95_by_sample", "n_samples", "n",
+                                                 "sample_counts")}
+        conf += np.asarray(e["confusion"], np.int64)
+        counts.update({f"{i}/{k}": v for k, v in (e.get("sample_counts") or {}).items()})
+    st = _accuracy_stats(conf)
+    return {"oa": st["oa"], "aa": st["aa"], "kappa": st["kappa"], "oa_ci95": st["oa_ci95"],
+            "oa_ci95_by_sample": sample_bootstrap_ci(counts), "n_samples": len(counts), "n": st["n"],
+            "sample_counts": counts, "confusion": conf.tolist(), "per_dataset": per}
+
+
+def _versus_best_other(scores: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """{oa per model, best model, ours minus the best other model paired over samples} for one set of
+    scores ({model: {"oa", "sample_counts"}}): the gap to the leader, or ours' lead over the runner-up."""
+    from spectralgrasp.perception.train import paired_sample_bootstrap_ci
+
+    oa = {k: m["oa"] for k, m in scores.items()}
+    out: dict[str, Any] = {"oa": oa, "best_model": max(oa, key=oa.get)}
+    others = [k for k in scores if k != "ours"]
+    if "ours" in scores and others and scores["ours"].get("sample_counts"):
+        rival = max(others, key=oa.get)
+        out["ours_minus_best_other"] = {"model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
+            scores[rival]["sample_counts"], scores["ours"]["sample_counts"])}
+    return out
 
 
 def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, gt: Path | None = None,
         split: str = "random:0.1", models: list[str] | None = None, seed: int = 0, cache: Path | None = None,
-        quick: bool = False, threads: int = 2, train_threads: int = 1, new_samples: Path | None = None,
+        quick: bool = False, threads: int = 2, train_threads: int = 1, new_samples: list[Path] | None = None,
         console=None) -> dict[str, Any]:
     import torch
 
@@ -169,8 +207,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     from spectralgrasp.perception.models import MODEL_NAMES, get_spec
     from spectralgrasp.perception.modeldir import ModelDir
     from spectralgrasp.perception.pixels import labelled_image_source, open_source
-    from spectralgrasp.perception.train import (TrainConfig, evaluate, fit_source_mnf, paired_sample_bootstrap_ci,
-                                                save_result, torch_run, train_model)
+    from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, save_result, torch_run, train_model
 
     json_path = Path(json_path)
     names = [m.strip() for m in (models or MODEL_NAMES) if m.strip()]
@@ -185,7 +222,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     else:
         data = data if data is not None else standard_dataset(cache, quick, console)
         source = open_source(data)
-    extra = new_sample_images(source, None if cube is not None else data, new_samples) if new_samples else None
+    new_samples = [Path(p) for p in (new_samples or [])]
+    extra = [(p, new_sample_images(source, None if cube is not None else data, p, tuple(new_samples[:i])))
+             for i, p in enumerate(new_samples)] or None
     cfg_of = (lambda n: TrainConfig.quick(model=n, seed=seed)) if quick else (lambda n: TrainConfig(model=n, seed=seed))
     torch.set_num_threads(train_threads)
     say(f"fitting MNF on the training pixels ({source.n_bands} bands)")
@@ -225,31 +264,24 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         if extra is not None:
             say(f"{n}: scoring the new samples")
             spec = get_spec(n)
-            e = evaluate(extra, res.mnf, torch_run(res.model), len(source.labels), spec.input, spec.patch_px)
-            out[n]["new_samples"] = {k: e.get(k) for k in ("oa", "aa", "kappa", "oa_ci95", "oa_ci95_by_sample",
-                                                           "n_samples", "n", "sample_counts", "confusion")}
-            say(f"{n}: OA {e['oa']:.4f} on {e.get('n_samples')} new samples")
+            e = score_new_samples(extra, res.mnf, torch_run(res.model), len(source.labels), spec.input, spec.patch_px)
+            out[n]["new_samples"] = e
+            say(f"{n}: OA {e['oa']:.4f} on {e['n_samples']} new samples")
         write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
     summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
                    "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
-    others = [k for k in out if k != "ours"]
     if out:
-        summary["best_model"] = max(out, key=lambda k: out[k]["oa"])
-    if "ours" in out and others and out["ours"].get("sample_counts"):
-        # ours against the best of the others, paired over the same samples: the gap to the leader,
-        # or ours' lead over the runner-up when ours leads
-        rival = max(others, key=lambda k: out[k]["oa"])
-        summary["ours_minus_best_other"] = {"model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
-            out[rival]["sample_counts"], out["ours"]["sample_counts"])}
-    if "ours" in out and extra is not None:
-        new_oa = {k: m["new_samples"]["oa"] for k, m in out.items()}
-        summary["new_samples"] = {"path": str(new_samples), "oa": new_oa, "best_model": max(new_oa, key=new_oa.get)}
-        if others:
-            rival = max(others, key=new_oa.get)
-            summary["new_samples"]["ours_minus_best_other"] = {
-                "model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
-                    out[rival]["new_samples"]["sample_counts"], out["ours"]["new_samples"]["sample_counts"])}
+        vs = _versus_best_other(out)
+        summary["best_model"] = vs["best_model"]
+        if "ours_minus_best_other" in vs:
+            summary["ours_minus_best_other"] = vs["ours_minus_best_other"]
+    if out and extra is not None:
+        summary["new_samples"] = {"paths": [str(p) for p in new_samples],
+                                  **_versus_best_other({k: m["new_samples"] for k, m in out.items()}),
+                                  "per_dataset": {str(p): _versus_best_other(
+                                      {k: m["new_samples"]["per_dataset"][str(p)] for k, m in out.items()})
+                                      for p in new_samples}}
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
         summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]
@@ -280,8 +312,8 @@ def plot(result: dict[str, Any], path: Path) -> None:
     shape = result.get("image", {}).get("shape") or ["?"] * 3
     caption = (f"{d.get('kind')} {d.get('path', '')}, split {split.get('kind', '')}, seed {result.get('seed')}, "
                f"image {shape[0]}x{shape[1]}x{shape[2]}"
-               + (f"; new samples: {result['summary']['new_samples']['path']}"
-                  if "new_samples" in result.get("summary", {}) else ""))
+               + (f"; new samples: {', '.join(new.get('paths') or [new.get('path', '')])}"
+                  if (new := result.get("summary", {}).get("new_samples")) else ""))
     _figure(Path(path), result["models"], caption)
 
 

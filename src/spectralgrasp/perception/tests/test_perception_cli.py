@@ -83,18 +83,21 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     from spectralgrasp.errors import FieldError
     from spectralgrasp.experiments.classifiers import run
 
+    other = tiny_dataset_other_samples
     doc = run(tmp_path / "c.json", data=tiny_dataset, models=["ours", "hu2015"], quick=True, threads=1,
-              new_samples=tiny_dataset_other_samples)
+              new_samples=[other])
     for m in doc["models"].values():
         ns = m["new_samples"]
         assert 0.0 <= ns["oa"] <= 1.0 and ns["n_samples"] == len(ns["sample_counts"]) > 0
         assert sum(c[1] for c in ns["sample_counts"].values()) == ns["n"] == int(np.sum(ns["confusion"]))
         assert sum(c[0] for c in ns["sample_counts"].values()) == int(np.trace(ns["confusion"]))
+        assert ns["per_dataset"][str(other)]["oa"] == pytest.approx(ns["oa"])  # one dataset: pooled = its own
     summary = doc["summary"]["new_samples"]
     assert summary["best_model"] == max(summary["oa"], key=summary["oa"].get)
     assert summary["ours_minus_best_other"]["model"] == "hu2015"
     lo, hi = summary["ours_minus_best_other"]["oa_ci95_by_sample"]
     assert lo <= hi
+    assert summary["per_dataset"][str(other)]["best_model"] == summary["best_model"]
     # the figure is redrawn from the saved run, with the new samples' column; a file of another kind is refused
     res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "c.json"), "-o", str(tmp_path / "f.png")])
     assert res.exit_code == 0, res.output
@@ -103,5 +106,8 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "other.json"), "-o", str(tmp_path / "g.png")])
     assert res.exit_code != 0 and "experiment" in res.output and not (tmp_path / "g.png").exists()
     with pytest.raises(FieldError) as e:  # the training data itself is not new
-        run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=tiny_dataset)
+        run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=[tiny_dataset])
     assert e.value.field == "samples" and not (tmp_path / "d.json").exists()
+    with pytest.raises(FieldError) as e:  # nor is a dataset given twice (it would count its samples twice)
+        run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=[other, other])
+    assert e.value.field == "samples" and "another new-sample dataset" in str(e.value)
