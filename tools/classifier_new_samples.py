@@ -1,5 +1,9 @@
 """The classifier comparison's models scored on many more unseen physical samples than its test split.
 
+`spectralgrasp experiment classifiers --new-samples NEW` gives the OAs and the intervals over samples
+in the experiment's own run; this tool, the study that led to that flag, adds the paired intervals
+over pieces beside those over samples, and each model's best validation AA.
+
     uv run --frozen spectralgrasp dataset make --out NEW --scenes 10 --seed 7 --no-rgb
     uv run --frozen python tools/classifier_new_samples.py --new NEW [--json out.json]
 
