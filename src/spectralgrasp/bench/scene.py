@@ -5,8 +5,8 @@ demo's (871 x 512 x 448 float32, a cluttered textile scene through the simulated
 segmentation -> classification (with its band reduction) -> objects -> suction points ->
 decision, per-stage medians in `stages_median_s`. Target (issue 7): median <= 0.5 s on the
 2-core machine. The classifier is the model folder in `SPECTRALGRASP_MODEL` when that is set,
-else the shipped default model (MNF + 1-D CNN through ONNX Runtime, 2 threads); which one ran is
-in the entry. `classify_stride_2` repeats the run classifying one foreground pixel in two.
+else the shipped default model (MNF + 1-D CNN, the default runtime: numba for it, 2 threads); which
+one ran, and its runtime, is in the entry. `classify_stride_2` repeats the run classifying one foreground pixel in two.
 
 `decision_per_pick`: `perception.decide.decide` on that scene's objects (the choice of the next
 pick from objects already found). Target <= 20 ms.
@@ -49,7 +49,7 @@ def _setup() -> dict[str, Any]:
         from spectralgrasp.perception.classify import load_classifier
 
         clf = load_classifier(None, threads=2, n_bands=cube.reflectance.shape[2])
-        kind = "shipped default model (MNF + 1-D CNN, ONNX Runtime, 2 threads)"
+        kind = f"shipped default model (MNF + 1-D CNN, runtime {clf.runtime}, 2 threads)"
     _CACHE.update(cube=cube, classifier=clf, kind=kind)
     return _CACHE
 
