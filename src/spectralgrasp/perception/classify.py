@@ -44,6 +44,33 @@ STREAM_ROWS = 64  # 64 x 512 px x 448 bands = 59 MB of spectra per block
 FUSED_ROWS = 8  # 8 x 512 px x 448 bands = 7 MB of spectra per graph run
 
 
+def _row_block(spectra: np.ndarray, mask: np.ndarray, r0: int, rows: int):
+    """(block mask (h, W), block spectra, dense) of rows r0:r0 + rows, or None when no pixel of it is
+    masked. `dense`: most of the block is wanted, so it goes in whole instead of gathered."""
+    m = mask[r0:r0 + rows]
+    frac = m.mean()
+    if frac == 0:
+        return None
+    return m, spectra[r0:r0 + rows], frac > DENSE_FRACTION
+
+
+def _scatter_block(out: np.ndarray, features_out: np.ndarray | None, r0: int, m: np.ndarray, p: np.ndarray,
+                   f: np.ndarray, dense: bool) -> None:
+    """Write one row block's probabilities `p` (and features `f`) into `out` (and `features_out`):
+    for a dense block p, f cover every pixel of the block (NaN outside the mask); otherwise only the
+    masked pixels, in mask order."""
+    h, w = m.shape
+    win = slice(r0, r0 + h)
+    if dense:
+        out[win] = np.where(m[..., None], p.reshape(h, w, -1), np.nan)
+        if features_out is not None:
+            features_out[win][m] = f.reshape(h, w, -1)[m]
+    else:
+        out[win][m] = p
+        if features_out is not None:
+            features_out[win][m] = f
+
+
 def _mnf_blocks(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: int):
     """(r0, block mask (h, W), features, dense) for each row block holding masked pixels.
 
@@ -53,12 +80,10 @@ def _mnf_blocks(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows: 
     a = mnf.matrix.astype(np.float32)
     b = mnf.offset.astype(np.float32)
     for r0 in range(0, spectra.shape[0], rows):
-        m = mask[r0:r0 + rows]
-        frac = m.mean()
-        if frac == 0:
+        block = _row_block(spectra, mask, r0, rows)
+        if block is None:
             continue
-        blk = spectra[r0:r0 + rows]
-        dense = frac > DENSE_FRACTION
+        m, blk, dense = block
         f = (blk.reshape(-1, blk.shape[2]) if dense else blk[m]) @ a
         f += b
         if dense:
@@ -163,16 +188,7 @@ class Classifier:
         h, w, _ = spectra.shape
         out = np.full((h, w, len(self.labels)), np.nan, np.float32)
         for r0, m, f, dense in _mnf_blocks(spectra, mask, self.mnf, rows):
-            p = self._run(f)
-            win = slice(r0, r0 + m.shape[0])
-            if dense:
-                out[win] = np.where(m[..., None], p.reshape(m.shape[0], w, -1), np.nan)
-                if features_out is not None:
-                    features_out[win][m] = f.reshape(m.shape[0], w, -1)[m]
-            else:
-                out[win][m] = p
-                if features_out is not None:
-                    features_out[win][m] = f
+            _scatter_block(out, features_out, r0, m, self._run(f), f, dense)
         return out
 
     def _predict_fused(self, spectra: np.ndarray, mask: np.ndarray, features_out: np.ndarray | None,
@@ -184,22 +200,12 @@ class Classifier:
         out = np.full((h, w, len(self.labels)), np.nan, np.float32)
 
         def block(r0: int) -> None:
-            m = mask[r0:r0 + rows]
-            frac = m.mean()
-            if frac == 0:
+            blk = _row_block(spectra, mask, r0, rows)
+            if blk is None:
                 return
-            blk = spectra[r0:r0 + rows]
-            dense = frac > DENSE_FRACTION
-            p, f = self._run_spectra(blk.reshape(-1, b) if dense else blk[m])
-            win = slice(r0, r0 + m.shape[0])
-            if dense:
-                out[win] = np.where(m[..., None], p.reshape(m.shape[0], w, -1), np.nan)
-                if features_out is not None:
-                    features_out[win][m] = f.reshape(m.shape[0], w, -1)[m]
-            else:
-                out[win][m] = p
-                if features_out is not None:
-                    features_out[win][m] = f
+            m, x, dense = blk
+            p, f = self._run_spectra(x.reshape(-1, b) if dense else x[m])
+            _scatter_block(out, features_out, r0, m, p, f, dense)
 
         starts = range(0, h, rows)
         if self._workers == 1:

@@ -24,27 +24,26 @@ def fake_image(scene, seed, quick=False, references=None, shape=(72, 48), wl=WL)
     return Cube(r.astype(np.float32), x, y, wl.copy(), valid, attrs={"imager": "fake"}), {"imager": "fake"}, "refs"
 
 
-@pytest.fixture(scope="session")
-def tiny_dataset(tmp_path_factory):
+def _fake_dataset(out, n_scenes: int, seed: int, samples_per_class: tuple[int, int, int]):
+    """A discrete-layout dataset folder imaged by fake_image instead of the simulator."""
     from spectralgrasp.datasets import make
 
-    out = tmp_path_factory.mktemp("perception") / "ds"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(make, "image_scene", fake_image)
-        make.make_dataset(out, n_scenes=4, seed=3, layout="discrete", rgb=False, samples_per_class=(3, 1, 2))
+        make.make_dataset(out, n_scenes=n_scenes, seed=seed, layout="discrete", rgb=False,
+                          samples_per_class=samples_per_class)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    return _fake_dataset(tmp_path_factory.mktemp("perception") / "ds", 4, 3, (3, 1, 2))
 
 
 @pytest.fixture(scope="session")
 def tiny_dataset_other_samples(tmp_path_factory):
     """Like tiny_dataset, with another seed: none of its physical samples is in tiny_dataset."""
-    from spectralgrasp.datasets import make
-
-    out = tmp_path_factory.mktemp("perception") / "ds_other"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(make, "image_scene", fake_image)
-        make.make_dataset(out, n_scenes=2, seed=4, layout="discrete", rgb=False, samples_per_class=(1, 0, 1))
-    return out
+    return _fake_dataset(tmp_path_factory.mktemp("perception") / "ds_other", 2, 4, (1, 0, 1))
 
 
 @pytest.fixture(scope="session")
