@@ -54,37 +54,17 @@ def piece_counts(images, mnf, run, n_classes: int, input_kind: str, patch_px: in
     return out, conf
 
 
-def by_sample(counts: dict, folder: Path) -> dict:
+def by_sample(counts: dict, images) -> dict:
     """Piece counts summed per physical sample (a sample is cut into several pieces, which share its
-    material draw: the sample, not the piece, is the independent unit)."""
-    import json
-
-    sample = {}
-    for scene in sorted(p.parent for p in folder.glob("scene_*/scene.json")):
-        for piece in json.loads((scene / "scene.json").read_text())["pieces"]:
-            sample[f"{scene.name}/{piece['instance_id']}"] = piece["sample_id"]
+    material draw: the sample, not the piece, is the independent unit). `images`: the LabelledImages
+    the counts were taken on (their `samples` name each instance's sample)."""
+    sample = {f"{im.name}/{q}": s for im in images for q, s in enumerate(im.samples)}
     out: dict = {}
     for key, (ok, tot) in counts.items():
         c = out.setdefault(sample[key], [0, 0])
         c[0] += ok
         c[1] += tot
     return out
-
-
-def _samples(folder: Path) -> list[dict]:
-    import json
-
-    return json.loads((folder / "samples.json").read_text())
-
-
-def _n_samples(folder: Path) -> int:
-    return len(_samples(folder))
-
-
-def _shared_samples(a: Path, b: Path) -> int:
-    """Samples of `b` physically identical to one of `a` (same fibre, dye and variation draw)."""
-    key = lambda s: (s["fibre"], s["dye"], repr(sorted(s["variation"].items())))  # noqa: E731
-    return len({key(s) for s in _samples(a)} & {key(s) for s in _samples(b)})
 
 
 def main() -> None:
@@ -97,19 +77,15 @@ def main() -> None:
 
     import torch
 
+    from spectralgrasp.experiments.classifiers import new_sample_images, samples_of
     from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.pixels import open_source
     from spectralgrasp.perception.train import (TrainConfig, _accuracy_stats, fit_source_mnf,
                                                 paired_sample_bootstrap_ci, torch_run, train_model)
 
     torch.set_num_threads(1)
-    src, new = open_source(a.data), open_source(a.new)
-    if tuple(new.labels) != tuple(src.labels):
-        raise SystemExit(f"--new has classes {new.labels}, the training data {src.labels}: make it with the same fibres")
-    same = _shared_samples(a.data, a.new)
-    if same:
-        raise SystemExit(f"--new shares {same} physical samples with the training data: make it with another --seed")
-    new_images = [im for ims in new.images.values() for im in ims]
+    src = open_source(a.data)
+    new_images = new_sample_images(src, a.data, a.new)  # same classes and bands, no sample shared
     mnf = fit_source_mnf(src, TrainConfig())
     rows, counts = {}, {}
     for name in a.models.split(","):
@@ -120,17 +96,17 @@ def main() -> None:
         counts[name], conf = piece_counts(new_images, mnf, torch_run(res.model), len(src.labels), spec.input,
                                           spec.patch_px)
         st = _accuracy_stats(conf)
-        samples = by_sample(counts[name], a.new)
+        samples = by_sample(counts[name], new_images)
         rows[name] = {"oa": round(st["oa"], 4), "aa": round(st["aa"], 4), "best_val_aa": round(res.fit.best_val_aa, 4),
                       "pieces": len(counts[name]), "samples": len(samples), "pixels": int(conf.sum()),
                       "train_s": round(t1 - t0, 1), "score_s": round(time.perf_counter() - t1, 1)}
         if name != "ours" and "ours" in counts:
             rows[name]["oa_minus_ours_ci95_by_piece"] = paired_sample_bootstrap_ci(counts["ours"], counts[name])
-            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_sample_bootstrap_ci(by_sample(counts["ours"], a.new), samples)
+            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_sample_bootstrap_ci(by_sample(counts["ours"], new_images), samples)
         print(name, rows[name], flush=True)
         rows[name]["piece_counts"] = counts[name]
     out = {"train_data": str(a.data), "new_data": str(a.new), "mnf_components": mnf.n_components,
-           "new_samples": _n_samples(a.new), "samples_shared_with_training_data": same, "models": rows}
+           "new_samples": len(samples_of(a.new)), "samples_shared_with_training_data": 0, "models": rows}
     if a.json:
         from spectralgrasp.util_io import write_json
 

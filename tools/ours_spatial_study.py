@@ -115,7 +115,7 @@ def main() -> None:
             if rows[0].get("pieces"):
                 rows[-1]["test"]["oa_minus_first_ci95_by_piece"] = paired_sample_bootstrap_ci(rows[0]["pieces"], counts)
                 rows[-1]["test"]["oa_minus_first_ci95_by_sample"] = paired_sample_bootstrap_ci(
-                    by_sample(rows[0]["pieces"], a.data), by_sample(counts, a.data))
+                    by_sample(rows[0]["pieces"], src.images["test"]), by_sample(counts, src.images["test"]))
             rows[-1]["pieces"] = counts
         print({k: v for k, v in rows[-1].items() if k != "pieces"}, flush=True)
     if a.json:

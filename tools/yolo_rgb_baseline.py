@@ -45,10 +45,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))  # the project beside this tool (its own venv need not install it)
+
+from spectralgrasp.util_io import write_json  # noqa: E402  (stdlib only: atomic JSON writes)
 
 
 def _export(out: Path, n_train: int, n_test: int, seed: int) -> None:
-    sys.path.insert(0, str(ROOT / "src"))
     import cv2
 
     from spectralgrasp.bench.scene import _scene_cube
@@ -95,8 +97,8 @@ def _export(out: Path, n_train: int, n_test: int, seed: int) -> None:
         print(f"{name}: {len(lines)} outlines, {time.perf_counter() - t0:.0f} s", flush=True)
     (out / "data.yaml").write_text(f"path: {out.resolve()}\ntrain: images/train\nval: images/val\n"
                                    f"names:\n" + "".join(f"  {k}: {n}\n" for k, n in enumerate(names)))
-    json.dump({"seed": seed, "train_scenes": n_train, "test_scenes": n_test, "export_s": time.perf_counter() - t0,
-               "grid": [int(y_mm.size), int(x_mm.size)]}, open(out / "export.json", "w"), indent=1)
+    write_json(out / "export.json", {"seed": seed, "train_scenes": n_train, "test_scenes": n_test,
+                                     "export_s": time.perf_counter() - t0, "grid": [int(y_mm.size), int(x_mm.size)]})
 
 
 def _train(out: Path, epochs: int, imgsz: int, threads: int, batch: int) -> None:
@@ -113,9 +115,9 @@ def _train(out: Path, epochs: int, imgsz: int, threads: int, batch: int) -> None
                 seed=0, deterministic=True, verbose=False)
     wall = time.perf_counter() - t0
     per_epoch = np.diff([t0] + stamps).tolist()
-    json.dump({"epochs": epochs, "imgsz": imgsz, "batch": batch, "threads": threads, "train_s": wall,
-               "epoch_s": per_epoch, "weights": str(out / "runs/train/weights/last.pt")},
-              open(out / "train.json", "w"), indent=1)
+    write_json(out / "train.json", {"epochs": epochs, "imgsz": imgsz, "batch": batch, "threads": threads,
+                                    "train_s": wall, "epoch_s": per_epoch,
+                                    "weights": str(out / "runs/train/weights/last.pt")})
     print(f"trained {epochs} epochs in {wall:.0f} s ({np.median(per_epoch):.1f} s per epoch)")
 
 
@@ -141,12 +143,11 @@ def _predict(out: Path, imgsz: int) -> None:
                 conf.append(float(r.boxes.conf[j]))
         np.savez_compressed(out / "pred" / f"{img.stem}.npz", labels=labels, classes=np.array(cls, np.int64),
                             confidence=np.array(conf))
-    json.dump({"images": len(times), "predict_s_median": float(np.median(times)) if times else None},
-              open(out / "predict.json", "w"), indent=1)
+    write_json(out / "predict.json", {"images": len(times),
+                                      "predict_s_median": float(np.median(times)) if times else None})
 
 
 def _score(out: Path, json_out: Path | None) -> None:
-    sys.path.insert(0, str(ROOT / "src"))
     from spectralgrasp.experiments.recognition import match
 
     res: dict = {}
@@ -171,10 +172,10 @@ def _score(out: Path, json_out: Path | None) -> None:
                         "n_pieces": r["pieces"], "images": r["images"]}
     for name in ("export.json", "train.json", "predict.json"):
         if (out / name).exists():
-            summary[name[:-5]] = json.load(open(out / name))
+            summary[name[:-5]] = json.loads((out / name).read_text())
     print(json.dumps(summary, indent=1))
     if json_out:
-        json_out.write_text(json.dumps(summary, indent=1))
+        write_json(json_out, summary)
 
 
 def main() -> None:

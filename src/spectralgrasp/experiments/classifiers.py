@@ -125,7 +125,7 @@ def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None
     plt.close(fig)
 
 
-def _samples_of(folder: Path) -> set[tuple[str, str, str]]:
+def samples_of(folder: Path) -> set[tuple[str, str, str]]:
     """A dataset's physical samples as (fibre, dye, material draw): equal only for the same sample."""
     samples = json.loads((Path(folder) / "samples.json").read_text())
     return {(s["fibre"], s["dye"], repr(sorted(s["variation"].items()))) for s in samples}
@@ -133,7 +133,7 @@ def _samples_of(folder: Path) -> set[tuple[str, str, str]]:
 
 def shared_samples(a: Path, b: Path) -> int:
     """How many physical samples of dataset `b` are also in dataset `a`."""
-    return len(_samples_of(a) & _samples_of(b))
+    return len(samples_of(a) & samples_of(b))
 
 
 def new_sample_images(source, data: Path | None, new: Path, also: tuple[Path, ...] = ()) -> list:
