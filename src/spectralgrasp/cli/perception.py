@@ -204,6 +204,29 @@ def experiment_classifiers_plot(
     typer.echo(f"wrote {out}")
 
 
+@experiment_app.command("classifiers-seeds")
+def experiment_classifiers_seeds(
+    runs: list[Path] = typer.Argument(..., help="JSON files of `experiment classifiers` runs that differ only "
+                                      "in --seed."),
+    json_path: Path = typer.Option(Path("out/classifiers_seeds.json"), "--json"),
+) -> None:
+    """Combine classifier comparisons run with different seeds: OA mean and sd over seeds per model,
+    ours against the best other model per seed and paired over the test samples (no training)."""
+    import json
+
+    from spectralgrasp.experiments.classifier_seeds import combine, plot, read_run
+    from spectralgrasp.util_io import write_json
+
+    try:
+        result = combine([(str(p), read_run(p)) for p in runs])
+    except SpectralGraspError as e:
+        _fail(e)
+    write_json(json_path, result)
+    plot(result, json_path.with_suffix(".png"))
+    typer.echo(json.dumps(result["summary"], indent=2, default=str))
+    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+
+
 @experiment_app.command("classifiers")
 def experiment_classifiers(
     json_path: Path = typer.Option(Path("out/classifiers.json"), "--json"),
