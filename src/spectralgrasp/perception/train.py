@@ -51,6 +51,10 @@ class TrainConfig:
     max_validation_per_class: int = 4000
     max_unlabelled: int = 20000
     n_components: int | float | None = None  # MNF rule of perception/mnf.py when None
+    # > 0: validate and keep an exponential moving average of the weights (and BatchNorm statistics),
+    # updated after every step with this decay, instead of the last step's weights (off by default;
+    # tools/ours_recipe_study.py measures it)
+    ema_decay: float = 0.0
     block_rows: int = 32
 
     @classmethod
@@ -276,6 +280,12 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
                          "use a process count that divides the batch size")
     sampler = BalancedSampler(train.y, cfg.batch_size // world_size, cfg.steps_per_epoch, cfg.seed, rank, world_size)
     ce = torch.nn.CrossEntropyLoss()
+    ema = None
+    if cfg.ema_decay > 0:
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
+    judged = model if ema is None else ema.module  # the weights validated and kept
     best, since = -1.0, 0
     for ep in range(cfg.epochs):
         model.train()
@@ -289,8 +299,10 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
                 loss = loss + model.aux_loss(torch.from_numpy(unl_x[rng.integers(0, len(unl_x), cfg.batch_size)]))
             loss.backward()
             opt.step()
+            if ema is not None:
+                ema.update_parameters(model)
             total += float(loss.detach())
-        pred = _predict_pool(model, val.x)
+        pred = _predict_pool(judged, val.x)
         conf = np.zeros((n_classes, n_classes), np.int64)
         np.add.at(conf, (val.y, pred), 1)
         st = _accuracy_stats(conf)
@@ -304,7 +316,7 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
             score = sync(score)
         if score > best + 1e-6:
             best, since = score, 0
-            res.state, res.best_epoch, res.best_val_aa = copy.deepcopy(model.state_dict()), ep, st["aa"]
+            res.state, res.best_epoch, res.best_val_aa = copy.deepcopy(judged.state_dict()), ep, st["aa"]
         else:
             since += 1
             if since >= cfg.patience:

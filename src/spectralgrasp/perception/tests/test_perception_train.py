@@ -180,6 +180,23 @@ def test_same_seed_same_weights(tiny_dataset):
     assert not all(torch.equal(a[k], c[k]) for k in a if a[k].dtype.is_floating_point)
 
 
+def test_ema_weights_are_validated_and_kept_reproducibly(tiny_dataset):
+    import torch
+
+    from spectralgrasp.perception.train import train_model
+
+    torch.set_num_threads(1)
+    src = open_source(tiny_dataset)
+    kw = dict(model="ours", epochs=2, steps_per_epoch=40, max_train_per_class=300)
+    plain = train_model(src, TrainConfig.quick(**kw), evaluate_test=False)
+    a = train_model(src, TrainConfig.quick(**kw, ema_decay=0.9), evaluate_test=False)
+    b = train_model(src, TrainConfig.quick(**kw, ema_decay=0.9), evaluate_test=False)
+    sa, sb, sp = (r.model.state_dict() for r in (a, b, plain))
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)  # same seed, same averaged weights
+    assert not all(torch.equal(sa[k], sp[k]) for k in sa if sa[k].dtype.is_floating_point)
+    assert set(sa) == set(sp) and a.fit.best_val_aa > 0.5  # a plain model's weights, and they classify
+
+
 def test_sample_bootstrap_interval_spreads_with_the_samples_not_the_pixels():
     # ten samples of 1000 px each, all at 0.9: the interval is that point, however few samples
     same = {f"s{i}": (900, 1000) for i in range(10)}
