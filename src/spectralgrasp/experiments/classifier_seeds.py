@@ -148,9 +148,10 @@ def plot(result: dict[str, Any], path: Path) -> None:
         ax.plot([i + 0.15] * len(m["oa_by_seed"]), [v * 100 for v in m["oa_by_seed"].values()], "o", ms=4,
                 color="tab:orange" if n == "ours" else "tab:blue", alpha=0.7)
     ax.set_xticks(range(len(order)), order)
-    ax.set_ylabel("test OA %")
-    s = result["summary"]
-    ax.set_title(f"OA over seeds {s['seeds']}: mean +- sd (squares), each seed (dots)", fontsize=8)
+    ax.set_ylabel("OA %")
+    s, split = result["summary"], (result.get("split") or {}).get("kind", "")
+    ax.set_title(f"OA on the test pixels ({split}) over seeds {s['seeds']}:\nmean +- sd (squares), each seed (dots)",
+                 fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     with atomic_path(path) as tmp:
