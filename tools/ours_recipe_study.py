@@ -9,7 +9,10 @@ between seeds (`experiment classifiers-seeds`). With Adam at a constant learning
 keep jumping around a minimum; an exponential moving average of the weights (Polyak averaging; the
 "EMA" of Tarvainen & Valpola 2017, Izmailov et al. 2018 for SWA) sits nearer its centre at no
 inference cost. Recipes here: the default (`TrainConfig()`), and `ema_decay` 0.99 and 0.998
-(memories of ~100 and ~500 steps; an epoch is 200).
+(memories of ~100 and ~500 steps; an epoch is 200). Also, as a question of capacity rather than of the
+optimiser (Hu et al.'s 26 k-parameter network varies least over seeds): ours with 16 / 32 and 32 / 64
+channels instead of 8 / 16 (study-only model names, never saved; each costs more per pixel:
+`--time-widths` times the three networks in ONNX Runtime).
 
 Per seed, as `experiment classifiers --seed S` does for ours: the MNF fitted on the training pixels
 with that seed, then each recipe trained. Reported: best validation AA and its epoch, and the test OA
@@ -21,6 +24,7 @@ never used to choose. Figures: docs/perception-classifiers.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -29,15 +33,65 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}))
+RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}),
+           ("channels 16/32", {"model": "ours_16_32"}), ("channels 32/64", {"model": "ours_32_64"}))
+
+
+def _register_widths() -> None:
+    import spectralgrasp.perception.models as models
+    from spectralgrasp.perception.models.ours import SPEC, OursNet
+
+    registered = models._specs
+    extra = {f"ours_{a}_{b}": dataclasses.replace(SPEC, name=f"ours_{a}_{b}",
+                                                   build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch))
+             for a, b in ((16, 32), (32, 64))}
+    models._specs = lambda: {**registered(), **extra}
+
+
+def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) -> dict[str, float]:
+    """Seconds per cube of each width's network (the exported inference form, without the MNF, which
+    is the same for all) in ONNX Runtime on 2 threads, median of `runs`, on random features."""
+    import tempfile
+
+    import numpy as np
+    import onnxruntime as ort
+
+    from spectralgrasp.perception.modeldir import export_onnx
+    from spectralgrasp.perception.models.ours import OursNet, inference_module
+
+    x = np.random.default_rng(0).standard_normal((n_pixels, n_features)).astype(np.float32)
+    out = {}
+    for ch in ((8, 16), (16, 32), (32, 64)):
+        with tempfile.TemporaryDirectory() as d:
+            export_onnx(inference_module(OursNet(n_features, 4, channels=ch), n_features), Path(d) / "m.onnx",
+                        (n_features,))
+            so = ort.SessionOptions()
+            so.intra_op_num_threads, so.inter_op_num_threads = 2, 1
+            sess = ort.InferenceSession(str(Path(d) / "m.onnx"), so, providers=["CPUExecutionProvider"])
+        name = sess.get_inputs()[0].name
+        sess.run(None, {name: x[:1000]})
+        ts = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            sess.run(None, {name: x})
+            ts.append(time.perf_counter() - t0)
+        out[f"{ch[0]}/{ch[1]}"] = statistics.median(ts)
+        print(f"channels {ch[0]}/{ch[1]}: {out[f'{ch[0]}/{ch[1]}']:.3f} s per cube (network only)", flush=True)
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path.home() / ".cache/spectralgrasp/standard-10-seed0")
     ap.add_argument("--seeds", default="0,1,2,3,4")
+    ap.add_argument("--recipes", default=",".join(n for n, _ in RECIPES), help="comma-separated recipe names")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--time-widths", action="store_true", help="only time the three widths' networks and stop")
     a = ap.parse_args()
+    if a.time_widths:
+        time_widths()
+        return
+    recipes = [(n, kw) for n, kw in RECIPES if n in a.recipes.split(",")]
 
     import torch
 
@@ -45,19 +99,21 @@ def main() -> None:
     from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, train_model
 
     torch.set_num_threads(1)
+    _register_widths()
     src = open_source(a.data)
     rows = []
     for seed in (int(s) for s in a.seeds.split(",")):
         mnf = fit_source_mnf(src, TrainConfig(model="ours", seed=seed))
-        for name, kw in RECIPES:
+        for name, kw in recipes:
             t0 = time.perf_counter()
-            res = train_model(src, TrainConfig(model="ours", seed=seed, **kw), mnf=mnf)
-            rows.append({"recipe": name, "seed": seed, "best_val_aa": res.fit.best_val_aa,
+            res = train_model(src, TrainConfig(**{"model": "ours", "seed": seed, **kw}), mnf=mnf)
+            rows.append({"recipe": name, "seed": seed, "params": sum(p.numel() for p in res.model.parameters()),
+                         "best_val_aa": res.fit.best_val_aa,
                          "best_epoch": res.fit.best_epoch, "test_oa": res.test["oa"],
                          "train_s": round(time.perf_counter() - t0, 1), "sample_counts": res.test["sample_counts"]})
             print({k: v for k, v in rows[-1].items() if k != "sample_counts"}, flush=True)
     summary = {}
-    for name, _ in RECIPES:
+    for name, _ in recipes:
         val = [r["best_val_aa"] for r in rows if r["recipe"] == name]
         test = [r["test_oa"] for r in rows if r["recipe"] == name]
         summary[name] = {"val_aa_mean": statistics.fmean(val), "val_aa_sd": statistics.stdev(val) if len(val) > 1 else 0,
