@@ -49,34 +49,50 @@ def _register_widths() -> None:
 
 
 def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) -> dict[str, float]:
-    """Seconds per cube of each width's network (the exported inference form, without the MNF, which
-    is the same for all) in ONNX Runtime on 2 threads, median of `runs`, on random features."""
+    """Seconds per cube of each width's network (without the MNF, which is the same for all), median
+    of `runs`, on random features: the exported inference form in ONNX Runtime on 2 threads, and ours'
+    compiled numba kernel (`models/ours_kernel.py`) on 2 threads (two halves of the pixels, as the
+    `numba` runtime splits row blocks over its threads)."""
     import tempfile
+    from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np
     import onnxruntime as ort
 
     from spectralgrasp.perception.modeldir import export_onnx
     from spectralgrasp.perception.models.ours import OursNet, inference_module
+    from spectralgrasp.perception.models.ours_kernel import OursKernel
+
+    def median_s(fn) -> float:
+        fn(x[:1000])  # warm-up (session start, compilation)
+        ts = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            fn(x)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts)
 
     x = np.random.default_rng(0).standard_normal((n_pixels, n_features)).astype(np.float32)
     out = {}
+    pool = ThreadPoolExecutor(2)
     for ch in ((8, 16), (16, 32), (32, 64)):
+        net = OursNet(n_features, 4, channels=ch).eval()
         with tempfile.TemporaryDirectory() as d:
-            export_onnx(inference_module(OursNet(n_features, 4, channels=ch), n_features), Path(d) / "m.onnx",
-                        (n_features,))
+            export_onnx(inference_module(net, n_features), Path(d) / "m.onnx", (n_features,))
             so = ort.SessionOptions()
             so.intra_op_num_threads, so.inter_op_num_threads = 2, 1
             sess = ort.InferenceSession(str(Path(d) / "m.onnx"), so, providers=["CPUExecutionProvider"])
         name = sess.get_inputs()[0].name
-        sess.run(None, {name: x[:1000]})
-        ts = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            sess.run(None, {name: x})
-            ts.append(time.perf_counter() - t0)
-        out[f"{ch[0]}/{ch[1]}"] = statistics.median(ts)
-        print(f"channels {ch[0]}/{ch[1]}: {out[f'{ch[0]}/{ch[1]}']:.3f} s per cube (network only)", flush=True)
+        kernel = OursKernel.from_state({k: v.numpy() for k, v in net.state_dict().items()}, n_features)
+
+        def both_halves(a):
+            h = len(a) // 2
+            return list(pool.map(kernel, (a[:h], a[h:])))
+
+        key = f"{ch[0]}/{ch[1]}"
+        out[key] = {"onnx_s": median_s(lambda a: sess.run(None, {name: a})), "numba_s": median_s(both_halves)}
+        print(f"channels {key}: {out[key]['onnx_s']:.3f} s per cube in ONNX Runtime, {out[key]['numba_s']:.3f} s "
+              "in the numba kernel (network only)", flush=True)
     return out
 
 
