@@ -53,10 +53,14 @@ def _check_same(runs: list[tuple[str, dict[str, Any]]]) -> None:
     if len(runs) < 2:
         raise FieldError(runs[0][0] if runs else "(runs)", "runs", f"{len(runs)} run given, at least 2 needed",
                          "pass the JSON files of runs with different --seed")
+    def same(r: dict[str, Any], k: str):  # a labelled cube's split names its seed: the seed may differ
+        v = r.get(k)
+        return {kk: vv for kk, vv in v.items() if kk != "seed"} if k == "split" and isinstance(v, dict) else v
+
     (p0, r0), seen = runs[0], {}
     for p, r in runs:
         for k in _SAME:
-            if r.get(k) != r0.get(k):
+            if same(r, k) != same(r0, k):
                 raise FieldError(p, k, f"differs from {p0}'s: not the same comparison",
                                  "combine runs that differ only in --seed")
         if set(r["models"]) != set(r0["models"]):

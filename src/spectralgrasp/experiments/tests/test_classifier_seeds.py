@@ -63,8 +63,9 @@ def test_figures_over_seeds_are_the_runs_combined():
 
 
 def test_repeated_random_splits_have_no_interval_over_samples():
-    runs = [_run(s, s) for s in range(3)]
-    for i, r in enumerate(runs):  # a random split draws other test pixels with every seed
+    # a labelled cube: its split names the seed, and a random split draws other test pixels with every seed
+    runs = [_run(s, s, split={"kind": "random:0.1", "seed": s}) for s in range(3)]
+    for i, r in enumerate(runs):
         for m in r["models"].values():
             m["sample_counts"] = {f"P{i}": [1, 2]}
     res = combine([(str(i), r) for i, r in enumerate(runs)])
