@@ -200,7 +200,8 @@ def overlay(p: Perception, background: np.ndarray) -> np.ndarray:
     for o in p.objects:
         cx, cy = px(o.centroid_mm)
         text = f"{o.object_id}: {o.label or 'abstain'} {o.confidence:.2f}" + (" (covered)" if o.covered else "")
-        dr.text((cx - 30, cy - 18), text, fill=(255, 255, 0))
+        # a black outline keeps the yellow text legible on yellow (and white) pieces
+        dr.text((cx - 30, cy - 18), text, fill=(255, 255, 0), stroke_width=2, stroke_fill=(0, 0, 0))
         for k, s in enumerate(o.suction):
             u, v = px(s.xy_mm)
             rad = 4 if k == 0 else 2
@@ -210,7 +211,7 @@ def overlay(p: Perception, background: np.ndarray) -> np.ndarray:
         u, v = px(d.suction_xy_mm)
         dr.line((u - 10, v, u + 10, v), fill=(255, 0, 0), width=2)
         dr.line((u, v - 10, u, v + 10), fill=(255, 0, 0), width=2)
-        dr.text((u + 8, v + 4), f"next -> {d.bin_name}", fill=(255, 64, 64))
+        dr.text((u + 8, v + 4), f"next -> {d.bin_name}", fill=(255, 64, 64), stroke_width=2, stroke_fill=(0, 0, 0))
     return np.asarray(im)
 
 

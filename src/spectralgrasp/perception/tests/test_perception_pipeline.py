@@ -48,6 +48,9 @@ def test_perceive_finds_labels_poses_points_and_a_pick():
     assert np.array_equal(rle_to_mask(o0["mask_rle"]), p.objects[0].mask)
     img = overlay(p, np.zeros(SHAPE + (3,), np.uint8))
     assert img.shape == SHAPE + (3,) and img.any()
+    # on a yellow piece the yellow labels keep a black outline (nothing else in the overlay is black)
+    yellow = overlay(p, np.full(SHAPE + (3,), (230, 220, 40), np.uint8))
+    assert (yellow == 0).all(axis=2).sum() > 20
 
 
 def test_rle_round_trip_starting_inside():
