@@ -33,8 +33,7 @@ def main() -> None:
 
     import torch
 
-    from spectralgrasp.experiments.classifier_seeds import read_run
-    from spectralgrasp.experiments.classifiers import new_sample_images, score_new_samples
+    from spectralgrasp.experiments.classifiers import new_sample_images, read_run, score_new_samples
     from spectralgrasp.perception.modeldir import ModelDir
     from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.pixels import open_source

@@ -187,19 +187,12 @@ def experiment_classifiers_plot(
     out: Path = typer.Option(Path("out/classifiers.png"), "--out", "-o", help="The figure (PNG)."),
 ) -> None:
     """Redraw the classifier comparison's figure from a saved run (no training)."""
-    import json
-
-    from spectralgrasp.errors import FieldError
-    from spectralgrasp.experiments.classifiers import plot
+    from spectralgrasp.experiments.classifiers import plot, read_run
 
     try:
-        r = json.loads(Path(run_json).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        _fail(FieldError(str(run_json), "(file)", f"not a readable JSON file ({e})",
-                         "pass a file written by `spectralgrasp experiment classifiers --json`"))
-    if not isinstance(r, dict) or r.get("experiment") != "classifiers" or not isinstance(r.get("models"), dict):
-        _fail(FieldError(str(run_json), "experiment", "not a classifier comparison",
-                         "pass a file written by `spectralgrasp experiment classifiers --json`"))
+        r = read_run(run_json)
+    except SpectralGraspError as e:
+        _fail(e)
     plot(r, out)
     typer.echo(f"wrote {out}")
 
@@ -214,7 +207,8 @@ def experiment_classifiers_seeds(
     ours against the best other model per seed and paired over the test samples (no training)."""
     import json
 
-    from spectralgrasp.experiments.classifier_seeds import combine, plot, read_run
+    from spectralgrasp.experiments.classifier_seeds import combine, plot
+    from spectralgrasp.experiments.classifiers import read_run
     from spectralgrasp.util_io import write_json
 
     try:

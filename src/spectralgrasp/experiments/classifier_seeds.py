@@ -26,27 +26,15 @@ random splits (what the benchmark literature reports) and there is no interval o
 
 from __future__ import annotations
 
-import json
 import statistics
 from pathlib import Path
 from typing import Any
 
 from spectralgrasp.errors import FieldError
+from spectralgrasp.experiments.classifiers import _versus_best_other, read_run
 from spectralgrasp.util_io import atomic_path
 
 _SAME = ("data", "split", "labels", "quick")  # what every combined run must share
-
-
-def read_run(path: Path) -> dict[str, Any]:
-    """A saved `experiment classifiers` result, or a FieldError naming what is wrong with the file."""
-    fix = "pass files written by `spectralgrasp experiment classifiers --json`"
-    try:
-        r = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise FieldError(str(path), "(file)", f"not a readable JSON file ({e})", fix) from None
-    if not isinstance(r, dict) or r.get("experiment") != "classifiers" or not isinstance(r.get("models"), dict):
-        raise FieldError(str(path), "experiment", "not a classifier comparison", fix)
-    return r
 
 
 def _check_same(runs: list[tuple[str, dict[str, Any]]]) -> None:
@@ -84,10 +72,11 @@ def _pooled_counts(runs: list[dict[str, Any]], name: str) -> dict[str, list[int]
 
 def combine(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
     """The figures over seeds of runs (path, result) of the same comparison; see the module docstring."""
-    from spectralgrasp.perception.train import paired_sample_bootstrap_ci, sample_bootstrap_ci
+    from spectralgrasp.perception.train import sample_bootstrap_ci
 
     _check_same(runs)
-    results = [r for _, r in sorted(runs, key=lambda pr: pr[1].get("seed"))]
+    ordered = sorted(runs, key=lambda pr: pr[1].get("seed"))
+    results = [r for _, r in ordered]
     seeds = [r.get("seed") for r in results]
     names = list(results[0]["models"])
     models: dict[str, dict[str, Any]] = {}
@@ -108,8 +97,11 @@ def combine(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
                      sample_counts=counts)
         models[n] = m
     mean = {n: m["oa_mean"] for n, m in models.items()}
+    # the experiment's own ranking and paired interval, on the means and the seed-pooled counts
+    vs = _versus_best_other({n: {"oa": m["oa_mean"], "sample_counts": m.get("sample_counts")}
+                             for n, m in models.items()})
     summary: dict[str, Any] = {"seeds": seeds, "oa_mean": mean, "oa_sd": {n: m["oa_sd"] for n, m in models.items()},
-                               "best_model": max(mean, key=mean.get),
+                               "best_model": vs["best_model"],
                                "best_model_by_seed": {str(s): max(r["models"], key=lambda k: r["models"][k]["oa"])
                                                       for s, r in zip(seeds, results)}}
     others = [n for n in names if n != "ours"]
@@ -120,14 +112,12 @@ def combine(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
         summary["ours_minus_best_other"] = {
             "model": rival, "mean_pp": (mean["ours"] - mean[rival]) * 100,
             "by_seed_pp": dict(zip(map(str, seeds), diff)),  # against that seed's best other model
-            "oa_ci95_by_sample": (paired_sample_bootstrap_ci(models[rival]["sample_counts"],
-                                                             models["ours"]["sample_counts"])
-                                  if "sample_counts" in models["ours"] and "sample_counts" in models[rival] else None)}
+            "oa_ci95_by_sample": vs.get("ours_minus_best_other", {}).get("oa_ci95_by_sample")}
         if "li2017" in models:
             summary["li2017_over_ours_inference_time"] = (models["li2017"]["infer_s_per_image_median"]
                                                           / models["ours"]["infer_s_per_image_median"])
     r0 = results[0]
-    return {"experiment": "classifiers-seeds", "runs": [p for p, _ in sorted(runs, key=lambda pr: pr[1].get("seed"))],
+    return {"experiment": "classifiers-seeds", "runs": [p for p, _ in ordered],
             "data": r0.get("data"), "split": r0.get("split"), "labels": r0.get("labels"), "quick": r0.get("quick"),
             "image": r0.get("image"), "mnf": {str(s): r.get("mnf") for s, r in zip(seeds, results)},
             "machine": r0.get("machine"), "models": models, "summary": summary,
@@ -163,4 +153,4 @@ def plot(result: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-__all__ = ["combine", "plot", "read_run"]
+__all__ = ["combine", "plot"]

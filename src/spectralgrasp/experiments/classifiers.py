@@ -125,6 +125,20 @@ def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None
     plt.close(fig)
 
 
+def read_run(path: Path) -> dict[str, Any]:
+    """A saved result of `run` (its --json file), or a FieldError naming what is wrong with the file."""
+    from spectralgrasp.errors import FieldError
+
+    fix = "pass files written by `spectralgrasp experiment classifiers --json`"
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise FieldError(str(path), "(file)", f"not a readable JSON file ({e})", fix) from None
+    if not isinstance(r, dict) or r.get("experiment") != "classifiers" or not isinstance(r.get("models"), dict):
+        raise FieldError(str(path), "experiment", "not a classifier comparison", fix)
+    return r
+
+
 def samples_of(folder: Path) -> set[tuple[str, str, str]]:
     """A dataset's physical samples as (fibre, dye, material draw): equal only for the same sample."""
     samples = json.loads((Path(folder) / "samples.json").read_text())
@@ -317,4 +331,4 @@ def plot(result: dict[str, Any], path: Path) -> None:
     _figure(Path(path), result["models"], caption)
 
 
-__all__ = ["run", "standard_dataset", "PAPER"]
+__all__ = ["run", "plot", "read_run", "standard_dataset", "PAPER"]
