@@ -33,8 +33,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+WIDTHS = ((8, 16), (16, 32), (32, 64))  # channels of ours' two blocks; the first is the default
 RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}),
-           ("channels 16/32", {"model": "ours_16_32"}), ("channels 32/64", {"model": "ours_32_64"}))
+           *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]))
 
 
 def _register_widths() -> None:
@@ -44,11 +45,11 @@ def _register_widths() -> None:
     registered = models._specs
     extra = {f"ours_{a}_{b}": dataclasses.replace(SPEC, name=f"ours_{a}_{b}",
                                                    build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch))
-             for a, b in ((16, 32), (32, 64))}
+             for a, b in WIDTHS[1:]}
     models._specs = lambda: {**registered(), **extra}
 
 
-def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) -> dict[str, float]:
+def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) -> dict[str, dict[str, float]]:
     """Seconds per cube of each width's network (without the MNF, which is the same for all), median
     of `runs`, on random features: the exported inference form in ONNX Runtime on 2 threads, and ours'
     compiled numba kernel (`models/ours_kernel.py`) on 2 threads (two halves of the pixels, as the
@@ -75,7 +76,7 @@ def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) ->
     x = np.random.default_rng(0).standard_normal((n_pixels, n_features)).astype(np.float32)
     out = {}
     pool = ThreadPoolExecutor(2)
-    for ch in ((8, 16), (16, 32), (32, 64)):
+    for ch in WIDTHS:
         net = OursNet(n_features, 4, channels=ch).eval()
         with tempfile.TemporaryDirectory() as d:
             export_onnx(inference_module(net, n_features), Path(d) / "m.onnx", (n_features,))
@@ -107,6 +108,9 @@ def main() -> None:
     if a.time_widths:
         time_widths()
         return
+    unknown = set(a.recipes.split(",")) - {n for n, _ in RECIPES}
+    if unknown:
+        ap.error(f"--recipes: unknown {sorted(unknown)}; known: {', '.join(n for n, _ in RECIPES)}")
     recipes = [(n, kw) for n, kw in RECIPES if n in a.recipes.split(",")]
 
     import torch
