@@ -35,6 +35,7 @@ from spectralgrasp.experiments.classifiers import _versus_best_other, read_run
 from spectralgrasp.util_io import atomic_path
 
 _SAME = ("data", "split", "labels", "quick")  # what every combined run must share
+_PER_MODEL = ("oa", "aa", "kappa", "train_s", "infer_s_per_image")  # what every model entry must hold
 
 
 def _check_same(runs: list[tuple[str, dict[str, Any]]]) -> None:
@@ -54,6 +55,11 @@ def _check_same(runs: list[tuple[str, dict[str, Any]]]) -> None:
         if set(r["models"]) != set(r0["models"]):
             raise FieldError(p, "models", f"{sorted(r['models'])} differ from {p0}'s {sorted(r0['models'])}",
                              "run every seed with the same --models")
+        for n, m in r["models"].items():
+            bad = [k for k in _PER_MODEL if not isinstance((m or {}).get(k), (int, float))]
+            if bad:
+                raise FieldError(p, f"models.{n}.{bad[0]}", "missing or not a number",
+                                 "pass the complete file written by `spectralgrasp experiment classifiers --json`")
         if r.get("seed") in seen:
             raise FieldError(p, "seed", f"seed {r.get('seed')} is also the seed of {seen[r.get('seed')]}",
                              "combine runs of distinct seeds (a run given twice would count twice)")

@@ -91,6 +91,11 @@ def test_other_models_and_a_single_run_are_refused():
     with pytest.raises(FieldError) as e:
         combine([("a.json", _run(0, 0))])
     assert e.value.field == "runs"
+    broken = _run(1, 1)
+    del broken["models"]["ours"]["oa"]
+    with pytest.raises(FieldError) as e:
+        combine([("a.json", _run(0, 0)), ("b.json", broken)])
+    assert e.value.field == "models.ours.oa" and "b.json" in str(e.value)
 
 
 def test_command_writes_json_and_figure_and_names_a_bad_file(tmp_path):
