@@ -1,5 +1,5 @@
-"""Is our model's seed-to-seed spread the constant learning rate's doing? Averaged weights against the
-last step's, over several seeds.
+"""Training recipes, widths and the input standardisation of our model, compared over several seeds
+on validation (the seed-to-seed spread of stop 17 prompted it).
 
     uv run --frozen python tools/ours_recipe_study.py [--data DATASET] [--seeds 0,1,2,3,4] [--json out.json]
 
@@ -10,9 +10,15 @@ keep jumping around a minimum; an exponential moving average of the weights (Pol
 "EMA" of Tarvainen & Valpola 2017, Izmailov et al. 2018 for SWA) sits nearer its centre at no
 inference cost. Recipes here: the default (`TrainConfig()`), and `ema_decay` 0.99 and 0.998
 (memories of ~100 and ~500 steps; an epoch is 200). Also, as a question of capacity rather than of the
-optimiser (Hu et al.'s 26 k-parameter network varies least over seeds): ours with 16 / 32 and 32 / 64
-channels instead of 8 / 16 (study-only model names, never saved; each costs more per pixel:
-`--time-widths` times the three networks in ONNX Runtime).
+optimiser (Hu et al.'s 26 k-parameter network varies least over seeds): ours with 12 / 24, 16 / 32 and
+32 / 64 channels instead of 8 / 16 (study-only model names, never saved; each costs more per pixel:
+`--time-widths` times the networks in ONNX Runtime and in ours' numba kernel). And "no input
+standardisation": ours as it was before stop 18, without `OursNet.standardise` (the MNF
+components' signal variances run from ~1 to a few hundred).
+
+Since stop 18 the default has the input standardisation (chosen by this study's rule), so the
+"default" and "ema" recipes include it; the widths are built without it, as they were measured
+(stop 17, and 12 / 24 in stop 18). Figures before stop 18 for "default" and "ema" are without it.
 
 Per seed, as `experiment classifiers --seed S` does for ours: the MNF fitted on the training pixels
 with that seed, then each recipe trained. Reported: best validation AA and its epoch, and the test OA
@@ -33,9 +39,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-WIDTHS = ((8, 16), (16, 32), (32, 64))  # channels of ours' two blocks; the first is the default
+WIDTHS = ((8, 16), (12, 24), (16, 32), (32, 64))  # channels of ours' two blocks; the first is the default
 RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}),
-           *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]))
+           *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]),
+           ("no input standardisation", {"model": "ours_unstandardised"}))
 
 
 def _register_widths() -> None:
@@ -44,8 +51,12 @@ def _register_widths() -> None:
 
     registered = models._specs
     extra = {f"ours_{a}_{b}": dataclasses.replace(SPEC, name=f"ours_{a}_{b}",
-                                                   build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch))
+                                                   build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch,
+                                                                                           standardise=False))
              for a, b in WIDTHS[1:]}
+
+    extra["ours_unstandardised"] = dataclasses.replace(
+        SPEC, name="ours_unstandardised", build=lambda nf, nc: OursNet(nf, nc, standardise=False))
     models._specs = lambda: {**registered(), **extra}
 
 

@@ -4,6 +4,14 @@ Conv1d -> MaxPool1d -> ReLU -> BatchNorm1d, repeated, then flatten and one Linea
 spectrum of one pixel. The paper gives the layer order, not the sizes; these are ours, chosen for
 CPU speed on ~30 MNF components: 2 blocks of 8 and 16 channels, kernel 3, pooling 2
 (30 -> 15 -> 7 samples), Linear(16 * 7 -> classes). 0.7 k (14 components) to 0.9 k (30) parameters.
+
+In front of the stack, the input is standardised per MNF component (BatchNorm1d without learned
+parameters: batch statistics in training, the running ones at evaluation). Why: MNF components
+have unit noise variance, not unit signal variance; their signal variances run from ~1 to a few
+hundred (the SNR eigenvalues), and one convolution kernel slides across all of them. Chosen on
+validation over five seeds (`tools/ours_recipe_study.py`, docs/perception-classifiers.md); at
+inference it is a fixed affine map folded into the first layer, so it costs nothing. Model dirs
+saved before it (their state_dict has no `standardise.*`) load without it, as they were trained.
 """
 
 from __future__ import annotations
@@ -18,8 +26,10 @@ KERNEL = 3
 
 
 class OursNet(nn.Module):
-    def __init__(self, n_features: int, n_classes: int, channels=CHANNELS, kernel: int = KERNEL):
+    def __init__(self, n_features: int, n_classes: int, channels=CHANNELS, kernel: int = KERNEL,
+                 standardise: bool = True):
         super().__init__()
+        self.standardise = nn.BatchNorm1d(n_features, affine=False) if standardise else None
         layers: list[nn.Module] = []
         c_in, length = 1, n_features
         for c in channels:
@@ -29,27 +39,40 @@ class OursNet(nn.Module):
         self.head = nn.Linear(c_in * length, n_classes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.standardise is not None:
+            x = self.standardise(x)
         return self.head(self.features(x.unsqueeze(1)).flatten(1))
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        if self.standardise is not None and "standardise.running_mean" not in state_dict:
+            self.standardise = None  # saved before the input standardisation: load it as it was trained
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
 
 class OursDense(nn.Module):
     """The trained OursNet rewritten for inference, exactly (eval mode): each Conv1d is the dense
     matrix it is on a fixed-length input (one GEMM instead of a per-pixel convolution, which CPU
     runtimes run slowly on short signals with few channels), MaxPool1d(2) a reshape + max, and
-    BatchNorm its per-channel affine map. Same outputs as OursNet.eval() to float rounding."""
+    BatchNorm its per-channel affine map; the input standardisation is inside the first dense
+    matrix (an affine map before a linear one). Same outputs as OursNet.eval() to float rounding."""
 
     def __init__(self, net: OursNet, n_features: int):
         super().__init__()
+        net.eval()  # the probing below must see the running statistics, not a batch's
         layers = list(net.features)
         self.dense = nn.ModuleList()
         self.scales, self.shifts, self.shapes = [], [], []
         c_in, length = 1, n_features
         for i in range(0, len(layers), 4):
             conv, bn = layers[i], layers[i + 3]
+            first = conv if i > 0 or net.standardise is None else (
+                lambda x, conv=conv, l=length: conv(net.standardise(x.reshape(-1, l)).reshape(-1, 1, l)))
             with torch.no_grad():
+                # the dense form of the affine map `first` (the convolution, after the standardisation
+                # for block 1): its value at 0 is the bias, its response to each unit vector a column
                 basis = torch.eye(c_in * length).reshape(-1, c_in, length)
-                zero = conv(torch.zeros(1, c_in, length))
-                w = conv(basis) - zero  # (c_in*L, c_out, L)
+                zero = first(torch.zeros(1, c_in, length))
+                w = first(basis) - zero  # (c_in*L, c_out, L)
                 keep = (length // 2) * 2  # MaxPool1d(2) drops an odd last sample
                 w, b = w[:, :, :keep], zero[0, :, :keep]
                 lin = nn.Linear(c_in * length, conv.out_channels * keep)
@@ -127,4 +150,4 @@ def inference_module(net: OursNet, n_features: int) -> nn.Module:
 
 
 SPEC = ModelSpec("ours", "spectrum", 1, "this paper (SpectralGrasp), Conv1d-MaxPool1d-ReLU-BatchNorm stack + Linear",
-                 OursNet, "1-D CNN, 2 blocks (8, 16 channels), < 1 k parameters", inference_module)
+                 OursNet, "1-D CNN on standardised input, 2 blocks (8, 16 channels), < 1 k parameters", inference_module)

@@ -9,6 +9,9 @@ the convolution (a kernel of 3 touches 3 of 20 inputs), plus separate passes for
 clip; written as convolutions the network runs about twice as fast on this CPU
 (`spectralgrasp bench --only classifier_throughput`).
 
+The input standardisation (`OursNet.standardise`, a per-feature affine map in eval mode) is
+applied as the input tile is filled; a state from before it (no `standardise.*`) gets the identity.
+
 Same arithmetic as `OursNet.eval()` (float32; the sums run in another order, so the probabilities
 agree to ~1e-6: `tests/test_perception_models.py`). Only the shape `OursNet` has by default is
 compiled: two blocks of kernel 3 (padding 1); `OursKernel.supports` says whether a state fits.
@@ -27,7 +30,7 @@ TILE = 256  # pixels per inner tile: the activations of one tile are ~100 kB
 
 
 @njit(nogil=True, cache=True, fastmath=False)
-def _forward(f, w1, b1, s1, t1, w2, b2, s2, t2, wh, bh, out):  # pragma: no cover - compiled
+def _forward(f, s0, t0, w1, b1, s1, t1, w2, b2, s2, t2, wh, bh, out):  # pragma: no cover - compiled
     n, k = f.shape
     c1n, c2n, ncls = w1.shape[0], w2.shape[0], bh.size
     l1 = k // 2  # MaxPool1d(2) drops an odd last sample
@@ -39,11 +42,11 @@ def _forward(f, w1, b1, s1, t1, w2, b2, s2, t2, wh, bh, out):  # pragma: no cove
     yo = np.empty(TILE, np.float32)
     lg = np.empty((ncls, TILE), np.float32)
     zero = np.float32(0.0)
-    for t0 in range(0, n, TILE):
-        m = min(TILE, n - t0)
+    for start in range(0, n, TILE):
+        m = min(TILE, n - start)
         for p in range(m):
             for i in range(k):
-                fp[i + 1, p] = f[t0 + p, i]
+                fp[i + 1, p] = s0[i] * f[start + p, i] + t0[i]
         # block 1: conv at positions 2j and 2j + 1, max, ReLU, BatchNorm (affine)
         for c in range(c1n):
             a0, a1, a2, bias = w1[c, 0], w1[c, 1], w1[c, 2], b1[c]
@@ -85,13 +88,16 @@ def _forward(f, w1, b1, s1, t1, w2, b2, s2, t2, wh, bh, out):  # pragma: no cove
             for kk in range(ncls):
                 tot += np.exp(lg[kk, p] - mx)
             for kk in range(ncls):
-                out[t0 + p, kk] = np.exp(lg[kk, p] - mx) / tot
+                out[start + p, kk] = np.exp(lg[kk, p] - mx) / tot
 
 
 def _affine(state: dict[str, np.ndarray], prefix: str, eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
-    """BatchNorm1d in eval mode as scale * x + shift (torch's default eps)."""
-    scale = state[f"{prefix}.weight"] / np.sqrt(state[f"{prefix}.running_var"] + eps)
-    return scale.astype(np.float32), (state[f"{prefix}.bias"] - state[f"{prefix}.running_mean"] * scale).astype(np.float32)
+    """BatchNorm1d in eval mode as scale * x + shift (torch's default eps; weight 1, bias 0 without
+    learned parameters, as the input standardisation)."""
+    var = state[f"{prefix}.running_var"]
+    weight, bias = state.get(f"{prefix}.weight", np.ones_like(var)), state.get(f"{prefix}.bias", np.zeros_like(var))
+    scale = weight / np.sqrt(var + eps)
+    return scale.astype(np.float32), (bias - state[f"{prefix}.running_mean"] * scale).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -99,7 +105,7 @@ class OursKernel:
     """The trained OursNet's weights, ready for the compiled forward pass."""
 
     n_features: int
-    arrays: tuple[np.ndarray, ...]  # w1, b1, s1, t1, w2, b2, s2, t2, w_head, b_head (float32, contiguous)
+    arrays: tuple[np.ndarray, ...]  # s0, t0, w1, b1, s1, t1, w2, b2, s2, t2, w_head, b_head (float32, contiguous)
 
     # OursNet's state_dict keys: features.{0,4} the convolutions, features.{3,7} the BatchNorms
     KEYS = ("features.0.weight", "features.0.bias", "features.3.running_var", "features.4.weight",
@@ -111,15 +117,20 @@ class OursKernel:
         if not all(k in state for k in cls.KEYS) or any(k.startswith("features.8") for k in state):
             return False
         w1, w2, wh = state["features.0.weight"], state["features.4.weight"], state["head.weight"]
-        return (w1.ndim == 3 and w1.shape[1:] == (1, 3) and w2.ndim == 3 and w2.shape[1:] == (w1.shape[0], 3)
+        std = state.get("standardise.running_mean")
+        return ((std is None or std.shape == (n_features,)) and w1.ndim == 3 and w1.shape[1:] == (1, 3) and w2.ndim == 3 and w2.shape[1:] == (w1.shape[0], 3)
                 and wh.shape[1] == w2.shape[0] * ((n_features // 2) // 2))
 
     @classmethod
     def from_state(cls, state: dict[str, np.ndarray], n_features: int) -> "OursKernel":
         s = {k: np.asarray(v, np.float64) for k, v in state.items()}
+        if "standardise.running_mean" in s:
+            s0, t0 = _affine(s, "standardise")
+        else:  # saved before the input standardisation
+            s0, t0 = np.ones(n_features, np.float32), np.zeros(n_features, np.float32)
         s1, t1 = _affine(s, "features.3")
         s2, t2 = _affine(s, "features.7")
-        arrays = (s["features.0.weight"][:, 0, :], s["features.0.bias"], s1, t1, s["features.4.weight"],
+        arrays = (s0, t0, s["features.0.weight"][:, 0, :], s["features.0.bias"], s1, t1, s["features.4.weight"],
                   s["features.4.bias"], s2, t2, s["head.weight"], s["head.bias"])
         return cls(n_features, tuple(np.ascontiguousarray(a, np.float32) for a in arrays))
 

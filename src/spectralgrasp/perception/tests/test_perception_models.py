@@ -63,20 +63,23 @@ def test_same_seed_same_initial_weights_and_training(name):
     assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
 
 
+@pytest.mark.parametrize("standardise", [True, False])
 @pytest.mark.parametrize("n_features,channels", [(14, (8, 16)), (13, (8, 16)), (30, (8, 16)), (9, (4,)), (12, (3, 5, 6))])
-def test_ours_inference_forms_equal_the_trained_net(n_features, channels):
-    """OursDense (convolutions as dense matrices) and OursFolded (max-pool as a max of two GEMMs,
-    BatchNorm folded into the next layer) give the trained net's logits, for odd and even lengths
-    and BatchNorm statistics of either sign."""
+def test_ours_inference_forms_equal_the_trained_net(n_features, channels, standardise):
+    """OursDense (convolutions as dense matrices, the input standardisation inside the first) and
+    OursFolded (max-pool as a max of two GEMMs, BatchNorm folded into the next layer) give the
+    trained net's logits, for odd and even lengths, BatchNorm statistics of either sign, with and
+    without the input standardisation."""
     from spectralgrasp.perception.models.ours import OursDense, OursFolded, OursNet
 
     torch.manual_seed(0)
-    net = OursNet(n_features, 4, channels=channels)
+    net = OursNet(n_features, 4, channels=channels, standardise=standardise)
     with torch.no_grad():
         for m in net.modules():
             if isinstance(m, torch.nn.BatchNorm1d):
-                m.weight.copy_(torch.randn_like(m.weight))  # negative scales too
-                m.bias.copy_(torch.randn_like(m.bias))
+                if m.affine:  # the input standardisation has no learned parameters
+                    m.weight.copy_(torch.randn_like(m.weight))  # negative scales too
+                    m.bias.copy_(torch.randn_like(m.bias))
                 m.running_mean.copy_(torch.randn_like(m.running_mean))
                 m.running_var.copy_(torch.rand_like(m.running_var) + 0.1)
     net.eval()
@@ -88,21 +91,24 @@ def test_ours_inference_forms_equal_the_trained_net(n_features, channels):
         np.testing.assert_allclose(OursFolded(dense).eval()(x).numpy(), want.numpy(), atol=1e-4, rtol=1e-4)
 
 
+@pytest.mark.parametrize("standardise", [True, False])
 @pytest.mark.parametrize("n_features", [14, 13, 20, 30])
-def test_ours_compiled_kernel_equals_the_trained_net(n_features):
+def test_ours_compiled_kernel_equals_the_trained_net(n_features, standardise):
     """The numba forward pass (models/ours_kernel.py), from the state_dict as numpy arrays, gives the
-    trained net's probabilities (odd and even lengths, BatchNorm of either sign, more pixels than
-    one tile and a ragged last tile); shapes it does not compile are reported, not run."""
+    trained net's probabilities (odd and even lengths, BatchNorm of either sign, with and without the
+    input standardisation, more pixels than one tile and a ragged last tile); shapes it does not
+    compile are reported, not run."""
     from spectralgrasp.perception.models.ours import OursNet
     from spectralgrasp.perception.models.ours_kernel import TILE, OursKernel
 
     torch.manual_seed(1)
-    net = OursNet(n_features, 4)
+    net = OursNet(n_features, 4, standardise=standardise)
     with torch.no_grad():
         for m in net.modules():
             if isinstance(m, torch.nn.BatchNorm1d):
-                m.weight.copy_(torch.randn_like(m.weight))
-                m.bias.copy_(torch.randn_like(m.bias))
+                if m.affine:
+                    m.weight.copy_(torch.randn_like(m.weight))
+                    m.bias.copy_(torch.randn_like(m.bias))
                 m.running_mean.copy_(torch.randn_like(m.running_mean))
                 m.running_var.copy_(torch.rand_like(m.running_var) + 0.1)
     net.eval()
@@ -116,3 +122,21 @@ def test_ours_compiled_kernel_equals_the_trained_net(n_features):
     assert not OursKernel.supports({k: v.numpy() for k, v in OursNet(n_features, 4, channels=(4, 8, 8)).state_dict().items()},
                                    n_features)
     assert not OursKernel.supports(state, n_features + 4)  # head sized for another input length
+
+
+def test_ours_loads_a_state_saved_before_the_input_standardisation():
+    """A state_dict without `standardise.*` (model dirs saved before it, as the shipped default
+    model) loads into a fresh OursNet, which then computes what the net without it computes."""
+    from spectralgrasp.perception.models.ours import OursNet
+
+    torch.manual_seed(2)
+    old = OursNet(14, 4, standardise=False).eval()
+    assert not any(k.startswith("standardise") for k in old.state_dict())
+    new = OursNet(14, 4)
+    new.load_state_dict(old.state_dict())
+    assert new.standardise is None
+    x = torch.randn(50, 14) * 3
+    with torch.inference_mode():
+        np.testing.assert_array_equal(new.eval()(x).numpy(), old(x).numpy())
+    with pytest.raises(RuntimeError):  # other missing keys are still refused
+        OursNet(14, 4).load_state_dict({k: v for k, v in old.state_dict().items() if k != "head.bias"})
