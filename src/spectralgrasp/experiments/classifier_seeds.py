@@ -122,6 +122,10 @@ def combine(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
         if "li2017" in models:
             summary["li2017_over_ours_inference_time"] = (models["li2017"]["infer_s_per_image_median"]
                                                           / models["ours"]["infer_s_per_image_median"])
+            for key, field in (("", "infer_s_per_image"), ("_default_runtimes", "infer_s_per_image_default_runtime")):
+                if all(field in r["models"][n] for r in results for n in ("ours", "li2017")):  # runs since stop 18
+                    summary[f"li2017_over_ours_inference_time{key}_by_seed"] = {
+                        str(s): r["models"]["li2017"][field] / r["models"]["ours"][field] for s, r in zip(seeds, results)}
     r0 = results[0]
     return {"experiment": "classifiers-seeds", "runs": [p for p, _ in ordered],
             "data": r0.get("data"), "split": r0.get("split"), "labels": r0.get("labels"), "quick": r0.get("quick"),

@@ -19,8 +19,14 @@ sample for our datasets; the --split spec for a benchmark file). Reported per mo
                       training data or with each other
   train_s             pixel gathering + training (early stopping included); the shared MNF fit is
                       `mnf_fit_s` at the top level
-  infer_s_per_image   classifying every valid pixel of one test image, MNF included, through the
-                      default runtime (ONNX Runtime), `threads` threads; median of 2 runs (1 with --quick)
+  infer_s_per_image   classifying every valid pixel of one test image, MNF included, through ONNX
+                      Runtime for every model (the same engine for all), `threads` threads; median of
+                      2 runs (1 with --quick)
+  default_runtime,    the runtime `classify` uses for this model by default ("numba" for ours, whose
+  infer_s_per_image_default_runtime   network runs as a compiled loop; "onnx" for the others) and
+                      its time, measured the same way. In the summary,
+                      `li2017_over_ours_inference_time` compares the ONNX Runtime times,
+                      `..._default_runtimes` each model's default
   pixels_per_s        valid pixels of that image / infer_s_per_image
   params              trainable parameters
 
@@ -255,18 +261,14 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         res = train_model(source, cfg_of(n), mnf=mnf)
         train_s = time.perf_counter() - t0
         path = save_result(models_dir / n, res, source, f"spectralgrasp experiment classifiers (model {n})")
-        clf = Classifier(ModelDir.load(path), "onnx", threads=threads)
         torch.set_num_threads(threads)
-        clf.predict_array(spectra[:64], mask[:64])  # warm-up (session start, first allocations)
-        times = []
-        for _ in range(1 if quick else 2):
-            t1 = time.perf_counter()
-            clf.predict_array(spectra, mask)
-            times.append(time.perf_counter() - t1)
-        infer = statistics.median(times)
+        infer = _infer_s(Classifier(ModelDir.load(path), "onnx", threads=threads), spectra, mask, quick)
+        shipped = Classifier(ModelDir.load(path), "auto", threads=threads)  # what `classify` runs by default
+        shipped_s = infer if shipped.runtime == "onnx" else _infer_s(shipped, spectra, mask, quick)
         t = res.test or {}
         out[n] = {"oa": t.get("oa"), "aa": t.get("aa"), "kappa": t.get("kappa"), "oa_ci95": t.get("oa_ci95"),
                   "train_s": train_s, "infer_s_per_image": infer, "pixels_per_s": float(mask.sum()) / infer,
+                  "default_runtime": shipped.runtime, "infer_s_per_image_default_runtime": shipped_s,
                   "params": int(sum(p.numel() for p in res.model.parameters())), "best_epoch": res.fit.best_epoch,
                   "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
                   "test_pixels": t.get("n"), "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
@@ -299,6 +301,8 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
         summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]
+        summary["li2017_over_ours_inference_time_default_runtimes"] = (
+            out["li2017"]["infer_s_per_image_default_runtime"] / out["ours"]["infer_s_per_image_default_runtime"])
     result = {
         "experiment": "classifiers", "quick": bool(quick),
         "data": source.description.get("data"), "split": source.description.get("split"),
@@ -317,6 +321,18 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     json_path.with_suffix(".partial.json").unlink(missing_ok=True)
     plot(result, json_path.with_suffix(".png"))
     return result
+
+
+def _infer_s(clf, spectra: np.ndarray, mask: np.ndarray, quick: bool) -> float:
+    """Seconds to classify every pixel of `mask`: median of 2 runs (1 when quick), after a warm-up
+    (session start, first allocations, numba's compilation)."""
+    clf.predict_array(spectra[:64], mask[:64])
+    times = []
+    for _ in range(1 if quick else 2):
+        t1 = time.perf_counter()
+        clf.predict_array(spectra, mask)
+        times.append(time.perf_counter() - t1)
+    return statistics.median(times)
 
 
 def plot(result: dict[str, Any], path: Path) -> None:

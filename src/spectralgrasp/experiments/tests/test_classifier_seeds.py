@@ -60,6 +60,23 @@ def test_figures_over_seeds_are_the_runs_combined():
     lo, hi = vs["oa_ci95_by_sample"]
     assert lo <= vs["mean_pp"] / 100 <= hi
     assert s["li2017_over_ours_inference_time"] == pytest.approx(3.3 / 0.22)  # the medians
+    assert s["li2017_over_ours_inference_time_by_seed"]["2"] == pytest.approx(3.6 / 0.24)
+    assert "li2017_over_ours_inference_time_default_runtimes_by_seed" not in s  # runs from before stop 18
+
+
+def test_inference_ratios_per_seed_in_each_models_default_runtime():
+    """Runs since stop 18 also time each model in its default runtime (ours: numba); the ratio to Li
+    is given per seed for both, from each run's own times."""
+    runs = []
+    for i, s in enumerate((0, 1)):
+        r = _run(s, i)
+        for n, m in r["models"].items():
+            m["infer_s_per_image_default_runtime"] = m["infer_s_per_image"] / (2 if n == "ours" else 1)
+        runs.append((f"s{s}.json", r))
+    s = combine(runs)["summary"]
+    assert s["li2017_over_ours_inference_time_default_runtimes_by_seed"] == pytest.approx(
+        {"0": 3.0 / 0.1, "1": 3.3 / 0.11})
+    assert s["li2017_over_ours_inference_time_by_seed"] == pytest.approx({"0": 3.0 / 0.2, "1": 3.3 / 0.22})
 
 
 def test_repeated_random_splits_have_no_interval_over_samples():
