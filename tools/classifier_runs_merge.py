@@ -3,7 +3,7 @@
     uv run --frozen python tools/classifier_runs_merge.py UPDATE.json BASE.json -o OUT.json \
         [--changed ours] [--new-base BASE_NEW.json --new-out OUT_NEW.json]
 
-Why: after a change to one model (stop 18: ours' input standardisation) the other models' training
+Why: after a change to one model (ours' input standardisation) the other models' training
 is untouched, and a full five-model run per seed costs ~10-20 min of the 2-core machine. UPDATE is a
 run of the changed model(s) (`--changed`, default ours) plus at least one unchanged one
 (`--models ours,li2017`); BASE a full run of the same seed from before. OUT has UPDATE's models and BASE's others, `merged_from` naming which

@@ -1,5 +1,5 @@
 """Training recipes, widths and the input standardisation of our model, compared over several seeds
-on validation (the seed-to-seed spread of stop 17 prompted it).
+on validation (prompted by ours' seed-to-seed spread in `experiment classifiers-seeds`).
 
     uv run --frozen python tools/ours_recipe_study.py [--data DATASET] [--seeds 0,1,2,3,4] [--json out.json]
 
@@ -13,12 +13,12 @@ inference cost. Recipes here: the default (`TrainConfig()`), and `ema_decay` 0.9
 optimiser (Hu et al.'s 26 k-parameter network varies least over seeds): ours with 12 / 24, 16 / 32 and
 32 / 64 channels instead of 8 / 16 (study-only model names, never saved; each costs more per pixel:
 `--time-widths` times the networks in ONNX Runtime and in ours' numba kernel). And "no input
-standardisation": ours as it was before stop 18, without `OursNet.standardise` (the MNF
-components' signal variances run from ~1 to a few hundred).
+standardisation": ours as it was before, without `OursNet.standardise` (the MNF components'
+signal variances run from ~1 to a few hundred).
 
-Since stop 18 the default has the input standardisation (chosen by this study's rule), so the
-"default" and "ema" recipes include it; the widths are built without it, as they were measured
-(stop 17, and 12 / 24 in stop 18). Figures before stop 18 for "default" and "ema" are without it.
+The default now has the input standardisation (chosen by this study's rule), so the "default" and
+"ema" recipes include it; the widths are built without it, as they were measured. The EMA figures in
+docs/perception-classifiers.md were measured on the default before it (without).
 
 Per seed, as `experiment classifiers --seed S` does for ours: the MNF fitted on the training pixels
 with that seed, then each recipe trained. Reported: best validation AA and its epoch, and the test OA

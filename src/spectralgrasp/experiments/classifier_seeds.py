@@ -123,7 +123,7 @@ def combine(runs: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
             summary["li2017_over_ours_inference_time"] = (models["li2017"]["infer_s_per_image_median"]
                                                           / models["ours"]["infer_s_per_image_median"])
             for key, field in (("", "infer_s_per_image"), ("_default_runtimes", "infer_s_per_image_default_runtime")):
-                if all(field in r["models"][n] for r in results for n in ("ours", "li2017")):  # runs since stop 18
+                if all(field in r["models"][n] for r in results for n in ("ours", "li2017")):  # runs that timed the default runtimes too
                     summary[f"li2017_over_ours_inference_time{key}_by_seed"] = {
                         str(s): r["models"]["li2017"][field] / r["models"]["ours"][field] for s, r in zip(seeds, results)}
     r0 = results[0]

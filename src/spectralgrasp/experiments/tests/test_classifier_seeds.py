@@ -61,11 +61,11 @@ def test_figures_over_seeds_are_the_runs_combined():
     assert lo <= vs["mean_pp"] / 100 <= hi
     assert s["li2017_over_ours_inference_time"] == pytest.approx(3.3 / 0.22)  # the medians
     assert s["li2017_over_ours_inference_time_by_seed"]["2"] == pytest.approx(3.6 / 0.24)
-    assert "li2017_over_ours_inference_time_default_runtimes_by_seed" not in s  # runs from before stop 18
+    assert "li2017_over_ours_inference_time_default_runtimes_by_seed" not in s  # runs from before that field
 
 
 def test_inference_ratios_per_seed_in_each_models_default_runtime():
-    """Runs since stop 18 also time each model in its default runtime (ours: numba); the ratio to Li
+    """Newer runs also time each model in its default runtime (ours: numba); the ratio to Li
     is given per seed for both, from each run's own times."""
     runs = []
     for i, s in enumerate((0, 1)):
