@@ -3,7 +3,7 @@
 Fresh: a new dataset plan (seed 2024, not the seed the models were trained on) draws new physical
 samples; a test-split scene of it is simulated and scored on its labelled pixels (fibre labels;
 background and invalid pixels not counted). The bounds are floors below what the model cards report
-on their own test splits (full 0.91 over its dataset's seven test scenes, quick 0.81 over two): one
+on their own test splits (full 0.93 over its dataset's seven test scenes, quick 0.80 over two): one
 scene holds few pieces per class, so its OA spreads widely.
 The full model's object-level discriminant is also scored there, on the scene's pieces.
 """
