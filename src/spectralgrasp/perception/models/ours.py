@@ -49,6 +49,11 @@ class OursNet(nn.Module):
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
 
+def _after(standardise: nn.Module, conv: nn.Module, length: int):
+    """x (n, 1, length) -> conv(standardise(x)): the first block's convolution on standardised input."""
+    return lambda x: conv(standardise(x.reshape(-1, length)).reshape(-1, 1, length))
+
+
 class OursDense(nn.Module):
     """The trained OursNet rewritten for inference, exactly (eval mode): each Conv1d is the dense
     matrix it is on a fixed-length input (one GEMM instead of a per-pixel convolution, which CPU
@@ -65,14 +70,14 @@ class OursDense(nn.Module):
         c_in, length = 1, n_features
         for i in range(0, len(layers), 4):
             conv, bn = layers[i], layers[i + 3]
-            first = conv if i > 0 or net.standardise is None else (
-                lambda x, conv=conv, l=length: conv(net.standardise(x.reshape(-1, l)).reshape(-1, 1, l)))
+            block_map = conv if i > 0 or net.standardise is None else _after(net.standardise, conv, length)
             with torch.no_grad():
-                # the dense form of the affine map `first` (the convolution, after the standardisation
-                # for block 1): its value at 0 is the bias, its response to each unit vector a column
+                # the dense form of the affine map `block_map` (the convolution, after the input
+                # standardisation in block 1): its value at 0 is the bias, its response to each unit
+                # vector a column
                 basis = torch.eye(c_in * length).reshape(-1, c_in, length)
-                zero = first(torch.zeros(1, c_in, length))
-                w = first(basis) - zero  # (c_in*L, c_out, L)
+                zero = block_map(torch.zeros(1, c_in, length))
+                w = block_map(basis) - zero  # (c_in*L, c_out, L)
                 keep = (length // 2) * 2  # MaxPool1d(2) drops an odd last sample
                 w, b = w[:, :, :keep], zero[0, :, :keep]
                 lin = nn.Linear(c_in * length, conv.out_channels * keep)
