@@ -14,7 +14,8 @@ optimiser (Hu et al.'s 26 k-parameter network varies least over seeds): ours wit
 32 / 64 channels instead of 8 / 16 (study-only model names, never saved; each costs more per pixel:
 `--time-widths` times the networks in ONNX Runtime and in ours' numba kernel). And "no input
 standardisation": ours as it was before, without `OursNet.standardise` (the MNF components'
-signal variances run from ~1 to a few hundred).
+signal variances run from ~1 to a few hundred). And, as a fairness check of that change, Hu et al.
+with and without the same standardisation in front ("hu2015", "hu2015 input standardisation").
 
 The default now has the input standardisation (chosen by this study's rule), so the "default" and
 "ema" recipes include it; the widths are built without it, as they were measured. The EMA figures in
@@ -42,7 +43,9 @@ sys.path.insert(0, str(ROOT / "src"))
 WIDTHS = ((8, 16), (12, 24), (16, 32), (32, 64))  # channels of ours' two blocks; the first is the default
 RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}),
            *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]),
-           ("no input standardisation", {"model": "ours_unstandardised"}))
+           ("no input standardisation", {"model": "ours_unstandardised"}),
+           # the fairness question the change raises: would a baseline gain from the same standardisation?
+           ("hu2015", {"model": "hu2015"}), ("hu2015 input standardisation", {"model": "hu2015_standardised"}))
 
 
 def _register_widths() -> None:
@@ -57,6 +60,14 @@ def _register_widths() -> None:
 
     extra["ours_unstandardised"] = dataclasses.replace(
         SPEC, name="ours_unstandardised", build=lambda nf, nc: OursNet(nf, nc, standardise=False))
+    import torch
+
+    from spectralgrasp.perception.models.hu2015 import SPEC as HU
+
+    def hu_standardised(nf: int, nc: int) -> torch.nn.Module:  # Hu et al.'s net after ours' input standardisation
+        return torch.nn.Sequential(torch.nn.BatchNorm1d(nf, affine=False), HU.build(nf, nc))
+
+    extra["hu2015_standardised"] = dataclasses.replace(HU, name="hu2015_standardised", build=hu_standardised)
     models._specs = lambda: {**registered(), **extra}
 
 
