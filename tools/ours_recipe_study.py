@@ -48,8 +48,12 @@ RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"e
            ("hu2015", {"model": "hu2015"}), ("hu2015 input standardisation", {"model": "hu2015_standardised"}))
 
 
-def _register_widths() -> None:
+def _register_study_models() -> None:
+    """The study-only model names of RECIPES (never saved) beside the registry's."""
+    import torch
+
     import spectralgrasp.perception.models as models
+    from spectralgrasp.perception.models.hu2015 import SPEC as HU
     from spectralgrasp.perception.models.ours import SPEC, OursNet
 
     registered = models._specs
@@ -57,12 +61,8 @@ def _register_widths() -> None:
                                                    build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch,
                                                                                            standardise=False))
              for a, b in WIDTHS[1:]}
-
     extra["ours_unstandardised"] = dataclasses.replace(
         SPEC, name="ours_unstandardised", build=lambda nf, nc: OursNet(nf, nc, standardise=False))
-    import torch
-
-    from spectralgrasp.perception.models.hu2015 import SPEC as HU
 
     def hu_standardised(nf: int, nc: int) -> torch.nn.Module:  # Hu et al.'s net after ours' input standardisation
         return torch.nn.Sequential(torch.nn.BatchNorm1d(nf, affine=False), HU.build(nf, nc))
@@ -82,18 +82,14 @@ def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) ->
     import numpy as np
     import onnxruntime as ort
 
+    from spectralgrasp.bench import timed
     from spectralgrasp.perception.modeldir import export_onnx
     from spectralgrasp.perception.models.ours import OursNet, inference_module
     from spectralgrasp.perception.models.ours_kernel import OursKernel
 
     def median_s(fn) -> float:
         fn(x[:1000])  # warm-up (session start, compilation)
-        ts = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            fn(x)
-            ts.append(time.perf_counter() - t0)
-        return statistics.median(ts)
+        return timed(lambda: fn(x), runs=runs, warmup=0)["median_s"]
 
     x = np.random.default_rng(0).standard_normal((n_pixels, n_features)).astype(np.float32)
     out = {}
@@ -125,7 +121,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--recipes", default=",".join(n for n, _ in RECIPES), help="comma-separated recipe names")
     ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--time-widths", action="store_true", help="only time the three widths' networks and stop")
+    ap.add_argument("--time-widths", action="store_true", help="only time the widths' networks and stop")
     a = ap.parse_args()
     if a.time_widths:
         time_widths()
@@ -141,7 +137,7 @@ def main() -> None:
     from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, train_model
 
     torch.set_num_threads(1)
-    _register_widths()
+    _register_study_models()
     src = open_source(a.data)
     rows = []
     for seed in (int(s) for s in a.seeds.split(",")):

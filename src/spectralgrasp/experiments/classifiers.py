@@ -43,7 +43,6 @@ they are context, not targets).
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -262,8 +261,9 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         train_s = time.perf_counter() - t0
         path = save_result(models_dir / n, res, source, f"spectralgrasp experiment classifiers (model {n})")
         torch.set_num_threads(threads)
-        infer = _infer_s(Classifier(ModelDir.load(path), "onnx", threads=threads), spectra, mask, quick)
-        shipped = Classifier(ModelDir.load(path), "auto", threads=threads)  # what `classify` runs by default
+        md = ModelDir.load(path)
+        infer = _infer_s(Classifier(md, "onnx", threads=threads), spectra, mask, quick)
+        shipped = Classifier(md, "auto", threads=threads)  # what `classify` runs by default
         shipped_s = infer if shipped.runtime == "onnx" else _infer_s(shipped, spectra, mask, quick)
         t = res.test or {}
         out[n] = {"oa": t.get("oa"), "aa": t.get("aa"), "kappa": t.get("kappa"), "oa_ci95": t.get("oa_ci95"),
@@ -324,15 +324,12 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
 
 
 def _infer_s(clf, spectra: np.ndarray, mask: np.ndarray, quick: bool) -> float:
-    """Seconds to classify every pixel of `mask`: median of 2 runs (1 when quick), after a warm-up
-    (session start, first allocations, numba's compilation)."""
+    """Seconds to classify every pixel of `mask`: median of 2 runs (1 when quick), after a warm-up on
+    64 rows (session start, first allocations, numba's compilation)."""
+    from spectralgrasp.bench import timed
+
     clf.predict_array(spectra[:64], mask[:64])
-    times = []
-    for _ in range(1 if quick else 2):
-        t1 = time.perf_counter()
-        clf.predict_array(spectra, mask)
-        times.append(time.perf_counter() - t1)
-    return statistics.median(times)
+    return timed(lambda: clf.predict_array(spectra, mask), runs=1 if quick else 2, warmup=0)["median_s"]
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
