@@ -5,15 +5,12 @@ the data, and only rank 0 writes."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
 from spectralgrasp.cluster import ddp
+from spectralgrasp.cluster.tests._torchrun import run_torchrun
 
 SCRIPT = textwrap.dedent('''
     import json, os, sys
@@ -82,20 +79,8 @@ def test_two_ranks_together_take_exactly_the_one_process_batch():
 def test_two_gloo_processes_keep_identical_replicas_and_split_the_data(tmp_path):
     script = tmp_path / "train_toy.py"
     script.write_text(SCRIPT)
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
-        env.pop(k, None)
-    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
-    r = subprocess.run(torchrun + [str(script), str(tmp_path)], env=env, capture_output=True, text=True, timeout=300)
-    if r.returncode != 0 and "terminate called without an active exception" in r.stderr:
-        # A rare abort of a rank in gloo's C++ threads (seen once in ~20 CI runs, 2026-12-15, while
-        # another job loaded the machine; not reproduced in 10 reruns, loaded or not): the worker
-        # threads' teardown race that pytorch/pytorch PR 179291 describes, not what this test checks.
-        # One fresh retry; any other failure, or a second abort, fails the test.
-        for f in tmp_path.glob("rank*.json"):
-            f.unlink()
-        r = subprocess.run(torchrun + [str(script), str(tmp_path)], env=env, capture_output=True, text=True,
-                           timeout=300)
+    outputs = [tmp_path / "rank0.json", tmp_path / "rank1.json", tmp_path / "written_by_rank0"]
+    r = run_torchrun([str(script), str(tmp_path)], outputs, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     ranks = [json.loads((tmp_path / f"rank{i}.json").read_text()) for i in (0, 1)]
     assert all(x["world"] == 2 and x["backend"] == "gloo" and x["replicas_equal"] for x in ranks)

@@ -12,12 +12,13 @@ OA: about 1.6x the half-width of the one-process run's 95 % interval on this tes
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from spectralgrasp.cluster.tests._torchrun import clean_env, run_torchrun
 
 pytestmark = pytest.mark.slow
 
@@ -39,25 +40,18 @@ def tiny_dataset(tmp_path_factory):
     return out
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
-        env.pop(k, None)
-    return env
-
-
-def _train(cmd: list[str], out: Path) -> dict:
-    r = subprocess.run(cmd + ["train", "--data", str(out.parent.parent / "ds"), "-o", str(out), "--quick"],
-                       env=_env(), capture_output=True, text=True, timeout=600)
+def _train(torchrun: bool, out: Path) -> dict:
+    args = [SPECTRALGRASP, "train", "--data", str(out.parent.parent / "ds"), "-o", str(out), "--quick"]
+    r = (run_torchrun(args, [out], timeout=600) if torchrun
+         else subprocess.run(args, env=clean_env(), capture_output=True, text=True, timeout=600))
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     return {"stdout": r.stdout, "config": json.loads((out / "config.json").read_text())}
 
 
 def test_train_under_torchrun_matches_one_process(tiny_dataset, tmp_path):
     (tmp_path / "ds").symlink_to(tiny_dataset)
-    one = _train([SPECTRALGRASP], tmp_path / "models" / "one")
-    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", SPECTRALGRASP]
-    two = _train(torchrun, tmp_path / "models" / "two")
+    one = _train(False, tmp_path / "models" / "one")
+    two = _train(True, tmp_path / "models" / "two")
     assert "on 2 processes" in two["stdout"] and two["stdout"].count("wrote ") == 1  # rank 0 alone reports
     assert sorted(p.name for p in (tmp_path / "models").iterdir()) == ["one", "two"]  # nothing else written
     assert two["config"]["command"].startswith("torchrun (world size 2, gloo) spectralgrasp train")
