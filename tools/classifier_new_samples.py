@@ -80,8 +80,14 @@ def main() -> None:
     from spectralgrasp.experiments.classifiers import new_sample_images, samples_of
     from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.pixels import open_source
-    from spectralgrasp.perception.train import (TrainConfig, _accuracy_stats, fit_source_mnf,
-                                                paired_sample_bootstrap_ci, torch_run, train_model)
+    from spectralgrasp.perception.train import (
+        TrainConfig,
+        _accuracy_stats,
+        fit_source_mnf,
+        paired_sample_bootstrap_ci,
+        torch_run,
+        train_model,
+    )
 
     torch.set_num_threads(1)
     src = open_source(a.data)

@@ -31,8 +31,8 @@ def _scene_pieces(ds: Path, scene: dict, clf, labels: tuple[str, ...]):
     """(mean features (n, k), mean pixel probabilities (n, C), class (n,), is_black (n,)) of the
     scene's pieces, over their interiors exactly as training takes them (object_model.piece_means)."""
     from spectralgrasp.cube.cubefile import read_cube
+    from spectralgrasp.datasets.interiors import piece_means
     from spectralgrasp.datasets.make import read_labels
-    from spectralgrasp.perception.object_model import piece_means
 
     cube = read_cube(ds / scene["files"]["cube"])
     lab = read_labels(ds / scene["files"]["labels"])

@@ -84,13 +84,17 @@ def main() -> None:
     a = ap.parse_args()
 
     import torch
+    from classifier_new_samples import by_sample, piece_counts  # tools/, beside this script
 
     import spectralgrasp.perception.models as models
     from spectralgrasp.perception.pixels import open_source
-    from spectralgrasp.perception.train import (TrainConfig, fit_source_mnf, paired_sample_bootstrap_ci, torch_run,
-                                                train_model)
-
-    from classifier_new_samples import by_sample, piece_counts  # tools/, beside this script
+    from spectralgrasp.perception.train import (
+        TrainConfig,
+        fit_source_mnf,
+        paired_sample_bootstrap_ci,
+        torch_run,
+        train_model,
+    )
 
     registered = models._specs
     extra = _variants()

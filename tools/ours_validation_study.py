@@ -13,7 +13,6 @@ and its epoch. A question for the 1.45 pp gap to Mei et al. in the comparison: i
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

@@ -30,8 +30,8 @@ sys.path.insert(0, str(ROOT / "src"))
 
 
 def _reexported(src: Path, tmp: Path) -> Path:
-    from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.modeldir import ModelDir, export_onnx
+    from spectralgrasp.perception.models import get_spec
 
     dst = tmp / src.name
     shutil.copytree(src, dst)

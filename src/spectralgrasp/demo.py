@@ -24,15 +24,6 @@ from rich.console import Console
 from spectralgrasp.util_io import write_json
 
 
-def _perception_available() -> bool:
-    try:
-        import spectralgrasp.perception.pipeline  # noqa: F401
-        import spectralgrasp.perception.baselines  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | None = None,
              rerun: Path | None = None, sort: bool = True) -> dict[str, Path]:
     from spectralgrasp.cube.cubefile import pseudo_rgb, save_png, write_cube
@@ -81,12 +72,12 @@ def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | N
 
 
 def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, timings) -> dict:
+    from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.layout import fibre_bins
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
-    from spectralgrasp.cell.oracle import OraclePerceiver
     from spectralgrasp.cell.report import CellRun, write_report, write_rerun
     from spectralgrasp.cell.sensors import HsiScanner, PerceptionPerceiver, binned_vnir
-    from spectralgrasp.cell.sim_robot import ArmExecutor, arm_cell
+    from spectralgrasp.cell.sim_robot import arm_cell
     from spectralgrasp.cube.cubefile import pseudo_rgb
 
     cell = step("build the MuJoCo cell (arm, cup, bins, pieces)", lambda: arm_cell(scene))
@@ -95,37 +86,30 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
     renders = {"before (overview)": cell.render("overview"), "before (top)": cell.render("top")}
     feed = ScanFeed()
     first: dict = {}
-    if _perception_available():
-        if quick:  # binned camera, the Gaussian baseline fitted on two scans of other pieces
-            from spectralgrasp.experiments.sorting import SortingSetup, fit_classifier
+    if quick:  # binned camera, the Gaussian baseline fitted on two scans of other pieces
+        from spectralgrasp.experiments.sorting import SortingSetup, fit_classifier
 
-            scanner = HsiScanner(seed=seed, camera=binned_vnir())
-            setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
-            from spectralgrasp.world.materials import DYES
+        scanner = HsiScanner(seed=seed, camera=binned_vnir())
+        setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
+        from spectralgrasp.world.materials import DYES
 
-            clf = step("fit the pixel classifier on 2 scans of other pieces",
-                       lambda: fit_classifier(setup, scanner, dyes=tuple(DYES)))
-            pname = "perception.pipeline (spectral segmenter; Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
-        else:  # the full VNIR camera and the shipped textile model (the paper's network)
-            from spectralgrasp.perception.classify import load_classifier
+        clf = step("fit the pixel classifier on 2 scans of other pieces",
+                   lambda: fit_classifier(setup, scanner, dyes=tuple(DYES)))
+        pname = "perception.pipeline (spectral segmenter; Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
+    else:  # the full VNIR camera and the shipped textile model (the paper's network)
+        from spectralgrasp.devices.sim_prism import scan_references
+        from spectralgrasp.perception.classify import load_classifier
 
-            from spectralgrasp.devices.sim_prism import scan_references
+        scanner = HsiScanner(seed=seed)
+        scanner._refs = scan_references(raw)  # same rig, camera and seed: this session's darks and white
+        clf = step("load the shipped textile model", lambda: load_classifier(None))
+        pname = "perception.pipeline (spectral segmenter; the shipped textile model 'ours', full VNIR sensor)"
+    perceiver = PerceptionPerceiver(clf, bins, cell.cup_params.radius_mm)
 
-            scanner = HsiScanner(seed=seed)
-            scanner._refs = scan_references(raw)  # same rig, camera and seed: this session's darks and white
-            clf = step("load the shipped textile model", lambda: load_classifier(None))
-            pname = "perception.pipeline (spectral segmenter; the shipped textile model 'ours', full VNIR sensor)"
-        perceiver = PerceptionPerceiver(clf, bins, cell.cup_params.radius_mm)
-
-        def scan(sc):
-            c, t = scanner(sc)
-            first.setdefault("cube", c)
-            return c, t
-    else:
-        scanner = None
-        perceiver = OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
-        pname = "ORACLE (ground truth): the perception package is not installed"
-        scan = None
+    def scan(sc):
+        c, t = scanner(sc)
+        first.setdefault("cube", c)
+        return c, t
 
     def on_cycle(info):
         if "objects" not in first:

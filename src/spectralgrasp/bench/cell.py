@@ -24,10 +24,11 @@ TARGET_PICKS_PER_HOUR = 600.0
 
 @benchmark("cell_throughput")
 def cell_throughput(pieces: int = 13, seed: int = 7) -> dict[str, Any]:
+    from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.layout import fibre_bins
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
     from spectralgrasp.cell.oracle import OraclePerceiver
-    from spectralgrasp.cell.sim_robot import ArmExecutor, arm_cell
+    from spectralgrasp.cell.sim_robot import arm_cell
     from spectralgrasp.world.scenes import make_scene
 
     scene = make_scene(seed=seed, layout="discrete", n_pieces=pieces, dyes=("black",))

@@ -15,8 +15,6 @@ import statistics
 import time
 from typing import Any
 
-import numpy as np
-
 from spectralgrasp.bench import benchmark, timed
 
 TARGET_S = 0.002

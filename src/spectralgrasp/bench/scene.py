@@ -18,7 +18,6 @@ import os
 import statistics
 from typing import Any
 
-
 from spectralgrasp.bench import benchmark, timed
 
 TARGET_FULL_S = 0.5

@@ -43,9 +43,8 @@ def _chain(seed: int, references: Any = None) -> tuple[dict[str, float], Any]:
 
 @benchmark("scene_generate")
 def scene_generate(runs: int = 3) -> dict[str, Any]:
-    from spectralgrasp.world.scenes import make_scene
-
     from spectralgrasp.devices.sim_prism import scan_references
+    from spectralgrasp.world.scenes import make_scene
 
     # Warm-up (numba compilation, caches) and the session's references: a cell records dark and
     # white once at start-up, so a scene's cost is the scene sweep alone. The first scan, with its

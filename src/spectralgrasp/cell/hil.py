@@ -42,8 +42,8 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from spectralgrasp.cell.robot import RobotAction
 from spectralgrasp.devices.fake_robot_controller import FakeArmConfig, FakeRobotController, Faults, _Arm, _Connection
+from spectralgrasp.devices.robot import RobotAction
 from spectralgrasp.errors import DeviceError
 
 

@@ -7,7 +7,7 @@ What can go wrong on a real cell, and where it is caught:
   raises `DeviceTimeout` naming the device and the call when it has not returned in time (the
   drivers have their own protocol timeouts; this is the backstop for a call that blocks anyway --
   the hung thread is abandoned, a new one serves the next call). A simulated device living in this
-  process (`in_process`: SimSuctionCup, SimRobot) cannot block on I/O and is called directly;
+  process (its class says `in_process = True`: SimSuctionCup, SimRobot) cannot block on I/O and is called directly;
 * a device that answers wrongly (a Modbus exception, a dropped link, a frame-drop or encoder
   check that fails): the drivers raise `DeviceError` / `StreamError`; the suction valve is read
   back after each switch (`GuardedSuction`);
@@ -42,7 +42,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from spectralgrasp.cell.robot import RobotAction, RobotObservation
+from spectralgrasp.cell.sim_cell import SimSuctionCup
+from spectralgrasp.cell.streaming import stream_positions, with_vias
+from spectralgrasp.devices.robot import RobotAction, RobotObservation
 from spectralgrasp.errors import DeviceError, DeviceTimeout, SpectralGraspError
 
 
@@ -113,10 +115,7 @@ def in_process(device_obj) -> bool:
     """A simulated device living in this process (no I/O, cannot hang): its calls run directly,
     without the worker thread's hand-off (~0.05 ms idle, milliseconds on a loaded machine, which at
     one part-present poll per 10 ms control period would dominate a simulated pick)."""
-    from spectralgrasp.cell.sim_cell import SimSuctionCup
-    from spectralgrasp.cell.sim_robot import SimRobot
-
-    return bool(getattr(device_obj, "in_process", False)) or isinstance(device_obj, (SimSuctionCup, SimRobot))
+    return bool(getattr(device_obj, "in_process", False))
 
 
 def call_with_timeout(device: str, what: str, fn: Callable, *args, timeout_s: float | None = 1.0) -> Any:
@@ -177,7 +176,7 @@ class GuardedSuction:
 class GuardedRobot:
     """The controller's checks in front of a Robot: workspace limits, software e-stop, faults, tracking.
 
-    Implements the Robot protocol (cell/robot.py); everything else (tool_base_mm, reset_fault, ...)
+    Implements the Robot protocol (devices/robot.py); everything else (tool_base_mm, reset_fault, ...)
     passes through to the robot it wraps.
     """
 
@@ -256,8 +255,6 @@ class GuardedCell:
     """
 
     def __init__(self, cell, suction=None, limits: SafetyLimits = SafetyLimits(), workspace=None):
-        from spectralgrasp.cell.sim_cell import SimSuctionCup
-
         self.__dict__["_cell"] = cell
         self.limits = limits
         inner = suction if suction is not None else SimSuctionCup(cell)
@@ -447,7 +444,6 @@ class Safety:
                     self.cell.move_cup_to(a + s * (b - a))
                     raw.control_step()
             return
-        from spectralgrasp.cell.arm_executor import stream_positions, with_vias
         from spectralgrasp.motion.trajectory import plan_trajectory
 
         robot = self.cell.robot

@@ -37,8 +37,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from spectralgrasp.cell.oracle import decide as fallback_decide
 from spectralgrasp.cell.oracle import EXCLUSION_RADIUS_MM, fibre_of
+from spectralgrasp.cell.oracle import decide as fallback_decide
 
 
 def binned_vnir():

@@ -407,6 +407,8 @@ class SimSuctionCup:
     cup's pressure switch (a piece rests on the net).
     """
 
+    in_process = True  # no I/O: cell.safety calls it directly, without a timeout thread
+
     def __init__(self, cell: SimCell):
         self._cell = cell
         self._connected = False

@@ -10,7 +10,7 @@
   100 Hz streaming, as industrial streaming interfaces take set-points); the observation reports
   joints, the tool centre in the ROBOT BASE frame, the simulated clock, and a fault when a set-point
   leaves the joint range or the tracking error exceeds `max_tracking_error_mm`.
-* `ArmExecutor` (cell.arm_executor, re-exported here): one pick with the arm through the Robot and
+* `ArmExecutor` (cell.arm_executor) runs one pick with the arm through the Robot and
   SuctionCup protocols only, so the same executor drives this arm and a real controller.
 """
 
@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from spectralgrasp.cell.cup import CupParams
 from spectralgrasp.cell.layout import CellLayout
-from spectralgrasp.cell.robot import RobotAction, RobotObservation
-from spectralgrasp.cell.arm_executor import ArmExecutor, via_points, with_vias  # noqa: F401 (re-exported)
 from spectralgrasp.cell.sim_cell import SimCell, cell_mjcf
+from spectralgrasp.devices.robot import RobotAction, RobotObservation
 from spectralgrasp.errors import DeviceError
 from spectralgrasp.world.scenes import TextileScene
 
@@ -72,8 +72,9 @@ def arm_cell(scene: TextileScene, layout: CellLayout | None = None, cup: CupPara
 
 @dataclass
 class SimRobot:
-    """The Robot interface (cell/robot.py) on the simulated arm."""
+    """The Robot interface (devices/robot.py) on the simulated arm."""
 
+    in_process: ClassVar[bool] = True  # no I/O: cell.safety calls it directly, without a timeout thread
     cell: SimCell
     max_tracking_error_mm: float = 25.0
     joint_names: tuple[str, ...] = ("J1", "J2", "J3", "J4", "J5", "J6")

@@ -53,8 +53,8 @@ def experiment_sorting_plot(
     out: Path = typer.Option(Path("out/sorting.png"), "--out", "-o", help="The figure (PNG)."),
 ) -> None:
     """Redraw the paper's sorting figure from saved runs, side by side (no simulation)."""
-    from spectralgrasp.experiments.sorting import plot
     from spectralgrasp.errors import FieldError
+    from spectralgrasp.experiments.sorting import plot
 
     results = []
     for p in runs:

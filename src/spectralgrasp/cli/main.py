@@ -1,13 +1,12 @@
 """The `spectralgrasp` command line. Heavy modules are imported inside the commands.
 
 The imager's commands live here; each later stage keeps its commands in a module of its own
-(`cli/perception.py`, `cli/cell.py`, `cli/hw.py`, ...) listed in `_COMMAND_MODULES`, which
+(`cli/perception.py`, `cli/cell.py`, `cli/hw.py`, ...), imported at the end of this one, which
 registers them on the apps of `cli/common.py`.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 from pathlib import Path
 from typing import Optional
@@ -17,17 +16,6 @@ import typer
 from spectralgrasp.cli.common import _fail, app, calibrate_app, console, dataset_app, experiment_app
 from spectralgrasp.errors import FieldError, SpectralGraspError
 
-# Command modules of the later stages; each registers its commands when imported.
-_COMMAND_MODULES = (
-    "spectralgrasp.cli.perception",
-    "spectralgrasp.cli.scene",
-    "spectralgrasp.cli.motion",
-    "spectralgrasp.cli.cell",
-    "spectralgrasp.cli.hw",
-    "spectralgrasp.cli.cluster",
-    "spectralgrasp.cli.records",
-)
-
 
 def _parse_bands(bands: Optional[str]) -> Optional[slice]:
     if bands is None or bands == "all":
@@ -36,7 +24,7 @@ def _parse_bands(bands: Optional[str]) -> Optional[slice]:
         a, b = bands.split(":")
         return slice(int(a) if a else None, int(b) if b else None)
     except ValueError:
-        raise typer.BadParameter(f"--bands must look like START:STOP (e.g. 49:399) or 'all', got {bands!r}")
+        raise typer.BadParameter(f"--bands must look like START:STOP (e.g. 49:399) or 'all', got {bands!r}") from None
 
 
 @app.command()
@@ -166,12 +154,9 @@ def calibrate_geometry_cmd(
     typer.echo(f"wrote {output}: RMS residual {cal.rms_residual_px:.3f} px over {cal.n_points} dots")
 
 
-def _experiment(name: str, json_path: Path, quick: bool) -> None:
-    import importlib
-
-    mod = importlib.import_module(f"spectralgrasp.experiments.{name}")
+def _experiment(run, json_path: Path, quick: bool) -> None:
     try:
-        result = mod.run(json_path, quick=quick)
+        result = run(json_path, quick=quick)
     except SpectralGraspError as e:
         _fail(e)
     typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))
@@ -184,7 +169,9 @@ def experiment_resolution(
     quick: bool = typer.Option(False, help="Reduced version for tests."),
 ) -> None:
     """USAF 1951 chart at working heights 330-600 mm: finest resolved element per height."""
-    _experiment("resolution", json_path, quick)
+    from spectralgrasp.experiments.resolution import run
+
+    _experiment(run, json_path, quick)
 
 
 @experiment_app.command("geometry")
@@ -193,7 +180,9 @@ def experiment_geometry(
     quick: bool = typer.Option(False, help="Reduced version for tests."),
 ) -> None:
     """Dot-grid target: position error of the nominal vs the calibrated model."""
-    _experiment("geometry", json_path, quick)
+    from spectralgrasp.experiments.geometry import run
+
+    _experiment(run, json_path, quick)
 
 
 @experiment_app.command("textile-separability")
@@ -202,7 +191,9 @@ def experiment_textile_separability(
     quick: bool = typer.Option(False, help="Reduced version for tests."),
 ) -> None:
     """Nearest class mean (spectral angle) on the four black textiles: noise-free, cube, RGB."""
-    _experiment("textile_separability", json_path, quick)
+    from spectralgrasp.experiments.textile_separability import run
+
+    _experiment(run, json_path, quick)
 
 
 @app.command()
@@ -316,16 +307,8 @@ def pictures(
         typer.echo(f"wrote {p}")
 
 
-def _load_command_modules() -> None:
-    for m in _COMMAND_MODULES:
-        try:
-            importlib.import_module(m)
-        except ModuleNotFoundError as e:
-            if e.name != m:  # a missing dependency inside the module is a real error
-                raise
-
-
-_load_command_modules()
+# The later stages' commands register themselves on the apps of cli/common.py when imported.
+from spectralgrasp.cli import cell, cluster, hw, motion, perception, records, scene  # noqa: E402, F401
 
 if __name__ == "__main__":  # pragma: no cover
     app()

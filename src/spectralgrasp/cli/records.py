@@ -17,7 +17,7 @@ def replay(
     out: Path = typer.Option(Path("out/replay"), "--out", "-o", help="Folder for index.html, its pictures and run.json."),
 ) -> None:
     """Rebuild a sorting run's report from its record."""
-    from spectralgrasp.records.replay import replay as do_replay
+    from spectralgrasp.cell.replay import replay as do_replay
 
     try:
         s = do_replay(record, out)

@@ -98,7 +98,8 @@ def perceive(
     """Corrected cube -> objects (material, confidence, pose, suction points) and the next pick."""
     from spectralgrasp.cube.cubefile import pseudo_rgb, read_cube, save_png
     from spectralgrasp.perception.model_io import load_model
-    from spectralgrasp.perception.pipeline import overlay, perceive as run_perceive, to_json
+    from spectralgrasp.perception.pipeline import overlay, to_json
+    from spectralgrasp.perception.pipeline import perceive as run_perceive
     from spectralgrasp.util_io import write_json
 
     try:

@@ -18,7 +18,7 @@ File (`write_pieces` / `read_pieces`, .npz, written atomically):
 
   format            "spectralgrasp.pieces"
   mean_reflectance  float64 (n, B)  over the piece's interior (visible mask minus a 2-pixel rim,
-                                    as the object stage aggregates: object_model.interior_means)
+                                    as the object stage aggregates: datasets.interiors)
   n_px              int64 (n,)      interior pixels used
   fibre, dye        str (n,)
   sample_id         str (n,)
@@ -39,6 +39,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from spectralgrasp.datasets.interiors import MIN_INTERIOR_PX, interior_means
 from spectralgrasp.errors import FieldError
 
 FORMAT_NAME = "spectralgrasp.pieces"
@@ -80,8 +81,6 @@ def measure_pieces(reflectance: np.ndarray, valid: np.ndarray, instance_id: np.n
                    min_px: int | None = None) -> dict:
     """The rows of one labelled image: `instance_id` (H, W) indexes `fibre`, `dye`, `sample_id`;
     pieces with fewer than `min_px` interior pixels (default: the object model's) are left out."""
-    from spectralgrasp.perception.object_model import MIN_INTERIOR_PX, interior_means
-
     inst = np.where(np.asarray(valid, bool), instance_id, -1)
     means, ids, n = interior_means(reflectance, inst, MIN_INTERIOR_PX if min_px is None else min_px)
     pick = lambda v: np.array([str(v[i]) for i in ids], dtype=str)  # noqa: E731

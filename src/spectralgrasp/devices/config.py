@@ -290,7 +290,7 @@ def parse_config(doc: Any, source: str = "hardware configuration") -> HardwareCo
     if (cfg.camera.kind == "sim") != (cfg.servo.kind == "sim"):
         sim, real = ("camera", "servo") if cfg.camera.kind == "sim" else ("servo", "camera")
         raise FieldError(source, f"{real}.kind", f"the simulated {sim} needs the simulated {real} "
-                         "(they share one simulated clock)", f'set both camera.kind and servo.kind to "sim", or '
+                         "(they share one simulated clock)", 'set both camera.kind and servo.kind to "sim", or '
                          "both to real drivers")
     return cfg
 

@@ -43,8 +43,8 @@ import time
 
 import numpy as np
 
-from spectralgrasp.cell.robot import RobotAction, RobotObservation
 from spectralgrasp.devices.line_client import LineClient
+from spectralgrasp.devices.robot import RobotAction, RobotObservation
 from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 
 PROTOCOL = "SGARM/1"

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from spectralgrasp.errors import FieldError
-from spectralgrasp.experiments.classifiers import _versus_best_other, read_run
+from spectralgrasp.experiments.classifiers import _versus_best_other
 from spectralgrasp.util_io import atomic_path
 
 _SAME = ("data", "split", "labels", "quick")  # what every combined run must share

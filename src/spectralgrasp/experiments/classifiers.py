@@ -228,9 +228,9 @@ def _classical(name: str, source, seed: int, quick: bool, spectra: np.ndarray, m
     bands, in the figures' format of the networks. Its time per image is measured on up to
     CLASSICAL_TIMING_PX of the timing image's valid pixels and scaled to all of them (an SVM's
     cost is linear in the pixels; `infer_timed_pixels` says how many were timed)."""
-    from spectralgrasp.bench import timed
     from spectralgrasp.perception.classical import SOURCES, ClassicalConfig, fit_classical
     from spectralgrasp.perception.train import TrainConfig, evaluate, fit_source_mnf, gather_pool
+    from spectralgrasp.provenance import timed
 
     cfg = ClassicalConfig.quick(model=name, seed=seed) if quick else ClassicalConfig(model=name, seed=seed)
     t0 = time.perf_counter()
@@ -281,13 +281,13 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         features: str = "mnf", train_overrides: dict[str, Any] | None = None, console=None) -> dict[str, Any]:
     import torch
 
-    from spectralgrasp.bench import machine_info
     from spectralgrasp.perception.classical import CLASSICAL_NAMES
     from spectralgrasp.perception.classify import Classifier
-    from spectralgrasp.perception.models import MODEL_NAMES, get_spec
     from spectralgrasp.perception.modeldir import ModelDir
+    from spectralgrasp.perception.models import MODEL_NAMES, get_spec
     from spectralgrasp.perception.pixels import labelled_image_source, open_source
     from spectralgrasp.perception.train import TrainConfig, fit_source_mnf, save_result, torch_run, train_model
+    from spectralgrasp.provenance import machine_info
 
     json_path = Path(json_path)
     names = [m.strip() for m in (models or MODEL_NAMES + CLASSICAL_NAMES) if m.strip()]
@@ -413,7 +413,7 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
 def _infer_s(clf, spectra: np.ndarray, mask: np.ndarray, quick: bool) -> float:
     """Seconds to classify every pixel of `mask`: median of 2 runs (1 when quick), after a warm-up on
     64 rows (session start, first allocations, numba's compilation)."""
-    from spectralgrasp.bench import timed
+    from spectralgrasp.provenance import timed
 
     clf.predict_array(spectra[:64], mask[:64])
     return timed(lambda: clf.predict_array(spectra, mask), runs=1 if quick else 2, warmup=0)["median_s"]

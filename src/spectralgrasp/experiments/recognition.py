@@ -333,9 +333,8 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     rgb = _fit_gaussian(np.concatenate(xs["rgb"])[keep], y[keep], names, RGB_WAVELENGTH_NM, rgb=True)
     train_s = time.perf_counter() - t0
     if save_models is not None:
-        from spectralgrasp.perception.model_io import save_baseline
-
         from spectralgrasp.perception.baselines import GaussianPixelClassifier
+        from spectralgrasp.perception.model_io import save_baseline
 
         if isinstance(hsi, GaussianPixelClassifier):
             save_baseline(Path(save_models) / "hsi", hsi, "cube")

@@ -119,7 +119,7 @@ def _libc():
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         libc.mallinfo2.restype = _MallInfo2
-        libc.malloc_trim
+        _ = libc.malloc_trim  # AttributeError where the C library has none
     except (OSError, AttributeError):
         return None
     return libc

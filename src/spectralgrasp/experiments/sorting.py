@@ -159,7 +159,7 @@ def make_executor(kind: str, cell):
         from spectralgrasp.cell.pick import KinematicToolExecutor
 
         return KinematicToolExecutor(cell.layout)
-    from spectralgrasp.cell.sim_robot import ArmExecutor
+    from spectralgrasp.cell.arm_executor import ArmExecutor
 
     return ArmExecutor(cell)
 

@@ -2,7 +2,7 @@
 
 A model folder holds either
 
-* the spectral model of the classifier package (MNF + 1-D CNN), loaded through its own
+* a trained network (MNF + one of perception.models), loaded by perception.classify's
   `load_classifier(dir)`, or
 * a Gaussian baseline (perception/baselines.py): `baseline.json` (kind, labels, input) +
   `baseline.npz` (the fitted arrays). The recognition experiment writes these for the RGB
@@ -11,7 +11,6 @@ A model folder holds either
 
 from __future__ import annotations
 
-import importlib
 import json
 from pathlib import Path
 from typing import Any
@@ -23,8 +22,6 @@ from spectralgrasp.perception.baselines import GaussianPixelClassifier
 from spectralgrasp.util_io import atomic_path, write_json
 
 BASELINE_KIND = "spectralgrasp.gaussian_baseline"
-# Where the spectral classifier's loader lives (classifier package); tried in this order.
-_SPECTRAL_LOADERS = ("spectralgrasp.perception.classify",)
 
 
 def save_baseline(folder: str | Path, clf: GaussianPixelClassifier, input_kind: str = "cube") -> Path:
@@ -57,17 +54,9 @@ def load_model(folder: str | Path) -> Any:
         with np.load(npz) as z:
             arrays = {k: z[k] for k in z.files}
         return GaussianPixelClassifier.from_arrays(arrays, m["labels"])
-    for name in _SPECTRAL_LOADERS:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name != name:
-                raise
-            continue
-        if hasattr(mod, "load_classifier"):
-            return mod.load_classifier(folder)
-    raise FieldError(str(folder), "(folder)", "holds no model this installation can load",
-                     "train one (`spectralgrasp experiment recognition --save-models DIR` writes baselines)")
+    from spectralgrasp.perception.classify import load_classifier  # ONNX Runtime: only when a network is loaded
+
+    return load_classifier(folder)
 
 
 __all__ = ["save_baseline", "load_model", "BASELINE_KIND"]

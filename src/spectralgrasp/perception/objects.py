@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from spectralgrasp.datasets.interiors import INTERIOR_EROSION_PX
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.types import DetectedObject, PixelProbabilities
 
@@ -37,7 +38,7 @@ class ObjectConfig:
 
     min_confidence: float = 0.6  # mean top-class probability below this -> abstain
     min_classified_px: int = 30  # fewer classified pixels -> abstain ("too few pixels")
-    interior_erosion_px: int = 2  # aggregate over the segment minus a rim this wide
+    interior_erosion_px: int = INTERIOR_EROSION_PX  # aggregate over the segment minus a rim this wide
     split_min_fraction: float = 0.2  # a second material must hold this share of the segment...
     split_min_mm2: float = 300.0  # ...and a coherent region this large (a 5 cm piece is ~2500 mm^2)
     split_smooth_px: float = 2.0  # class maps are smoothed this much before the split

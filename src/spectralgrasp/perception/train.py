@@ -32,10 +32,14 @@ import numpy as np
 
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.classify import mnf_features, patches_at, predict_features
-from spectralgrasp.perception.mnf import (CovarianceAccumulator, MNFTransform, fit_mnf, neighbour_differences,
-                                         standardised_bands)
+from spectralgrasp.perception.mnf import (
+    CovarianceAccumulator,
+    MNFTransform,
+    fit_mnf,
+    neighbour_differences,
+    standardised_bands,
+)
 from spectralgrasp.perception.pixels import UNLABELLED, UNUSED, LabelledImage, PixelSource
-
 
 LR_SCHEDULES = ("constant", "cosine")
 FEATURES = ("mnf", "bands")
@@ -194,7 +198,7 @@ def _image_features(im: LabelledImage, mnf: MNFTransform, rows: int) -> np.ndarr
 def _add_pieces(pieces: list | None, im: LabelledImage, feats: np.ndarray) -> None:
     """Append the image's piece means (perception/object_model.py) to `pieces`, if collecting."""
     if pieces is not None and im.instances is not None:
-        from spectralgrasp.perception.object_model import piece_means
+        from spectralgrasp.datasets.interiors import piece_means
 
         pieces.append(piece_means(feats, im.instances, im.targets))
 
@@ -214,8 +218,13 @@ def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, 
         feats = _image_features(im, mnf, rows)
         _add_pieces(pieces, im, feats)
         flat_t = im.targets.ravel()
-        take = lambda idx: (feats.reshape(-1, feats.shape[2])[idx] if input_kind == "spectrum"  # noqa: E731
-                            else patches_at(feats, idx // im.shape[1], idx % im.shape[1], patch_px))
+        width = im.shape[1]
+        flat_f = feats.reshape(-1, feats.shape[2])
+
+        def take(idx: np.ndarray, feats: np.ndarray = feats, flat_f: np.ndarray = flat_f, width: int = width) -> np.ndarray:
+            if input_kind == "spectrum":
+                return flat_f[idx]
+            return patches_at(feats, idx // width, idx % width, patch_px)
         for c in range(n_classes):
             idx = np.flatnonzero(flat_t == c)[draws[i][c]]
             if idx.size:
@@ -632,8 +641,8 @@ def save_result(out: str | Path, result: TrainResult, source: PixelSource, comma
     """Write the model dir (rank 0 only; other ranks return None)."""
     if rank != 0:
         return None
-    from spectralgrasp.perception.models import get_spec
     from spectralgrasp.perception.modeldir import write_model_dir
+    from spectralgrasp.perception.models import get_spec
 
     spec = get_spec(result.config.model)
     config = {"model": spec.name, "input": spec.input, "patch_px": spec.patch_px, "source": spec.source,

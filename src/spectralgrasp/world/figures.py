@@ -12,7 +12,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from spectralgrasp.util_io import atomic_path  # noqa: E402
-
 from spectralgrasp.world import materials as mat  # noqa: E402
 
 BLACKS = ("linen", "wool", "silk", "acetate")

@@ -8,7 +8,7 @@ import pytest
 
 from spectralgrasp.cell.arm_executor import ArmExecutor
 from spectralgrasp.cell.layout import CellLayout
-from spectralgrasp.cell.robot import RobotObservation
+from spectralgrasp.devices.robot import RobotObservation
 from spectralgrasp.devices.sim_suction import SimulatedSuctionCup
 from spectralgrasp.errors import DeviceError, DeviceTimeout
 from spectralgrasp.motion.arm import DEFAULT_TOOL_LENGTH_MM

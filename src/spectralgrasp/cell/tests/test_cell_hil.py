@@ -13,8 +13,8 @@ from spectralgrasp.cell.hil import loopback_rig
 from spectralgrasp.cell.layout import CellLayout, fibre_bins
 from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
 from spectralgrasp.cell.oracle import OraclePerceiver
-from spectralgrasp.cell.robot import RobotAction
 from spectralgrasp.cell.safety import Safety, SafetyLimits
+from spectralgrasp.devices.robot import RobotAction
 from spectralgrasp.world.scenes import make_scene
 
 BINS = fibre_bins(CellLayout())

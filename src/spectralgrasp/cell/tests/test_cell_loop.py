@@ -3,7 +3,6 @@
 import dataclasses
 
 import numpy as np
-import pytest
 
 from spectralgrasp.cell.layout import CellLayout, fibre_bins
 from spectralgrasp.cell.loop import FAILURE_CAUSES, LoopConfig, ScanFeed, run_sorting

@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from spectralgrasp.cell.robot import Robot, RobotAction
-from spectralgrasp.cell.sim_robot import ArmExecutor, SimRobot, arm_cell, via_points
+from spectralgrasp.cell.arm_executor import ArmExecutor
+from spectralgrasp.cell.sim_robot import SimRobot, arm_cell
+from spectralgrasp.cell.streaming import via_points
+from spectralgrasp.devices.robot import Robot, RobotAction
 from spectralgrasp.errors import DeviceError
 from spectralgrasp.world.scenes import make_scene
 

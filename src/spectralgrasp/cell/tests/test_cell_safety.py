@@ -13,10 +13,17 @@ import numpy as np
 import pytest
 
 from spectralgrasp.cell.layout import CellLayout
-from spectralgrasp.cell.robot import RobotAction
-from spectralgrasp.cell.safety import (EStopError, GuardedCell, GuardedRobot, Safety, SafetyLimits, WorkspaceError,
-                                       call_with_timeout)
+from spectralgrasp.cell.safety import (
+    EStopError,
+    GuardedCell,
+    GuardedRobot,
+    Safety,
+    SafetyLimits,
+    WorkspaceError,
+    call_with_timeout,
+)
 from spectralgrasp.cell.sim_cell import SimSuctionCup
+from spectralgrasp.devices.robot import RobotAction
 from spectralgrasp.errors import DeviceError, DeviceTimeout, StreamError
 from spectralgrasp.records.tests._cellrun import BINS, GridScanner, tiny_run
 
@@ -243,9 +250,10 @@ def test_estop_holds_the_arm_then_an_operator_resumes():
 
 # -- the arm ------------------------------------------------------------------------------------------
 def _arm_run(n=2, seed=11, inject=None, max_resumes=0):
+    from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
     from spectralgrasp.cell.oracle import OraclePerceiver
-    from spectralgrasp.cell.sim_robot import ArmExecutor, arm_cell
+    from spectralgrasp.cell.sim_robot import arm_cell
     from spectralgrasp.world.scenes import make_scene
 
     raw = arm_cell(make_scene(seed=seed, layout="discrete", n_pieces=n, dyes=("black",)))

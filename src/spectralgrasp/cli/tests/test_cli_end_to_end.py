@@ -186,25 +186,3 @@ def test_experiment_prints_the_summary_and_what_it_wrote(tmp_path, monkeypatch):
                         types.SimpleNamespace(run=lambda path, quick: {"figure": 2.5, "file": tmp_path}))
     out = _ok(["experiment", "resolution", "--json", tmp_path / "r.json"])
     assert json.loads(out[:out.index("}") + 1]) == {"figure": 2.5, "file": str(tmp_path)}
-
-
-def test_command_modules_that_are_not_there_yet_are_skipped_but_broken_ones_fail(monkeypatch):
-    import importlib
-
-    from spectralgrasp.cli import main
-
-    seen = []
-
-    def fake_import(name):
-        seen.append(name)
-        if name.endswith("absent"):
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-        raise ModuleNotFoundError("No module named 'somedep'", name="somedep")
-
-    monkeypatch.setattr(importlib, "import_module", fake_import)
-    monkeypatch.setattr(main, "_COMMAND_MODULES", ("spectralgrasp.cli.absent",))
-    main._load_command_modules()
-    assert seen == ["spectralgrasp.cli.absent"]
-    monkeypatch.setattr(main, "_COMMAND_MODULES", ("spectralgrasp.cli.absent", "spectralgrasp.cli.broken"))
-    with pytest.raises(ModuleNotFoundError, match="somedep"):
-        main._load_command_modules()

@@ -6,8 +6,8 @@ import pytest
 from spectralgrasp.cube.cubefile import read_cube
 from spectralgrasp.cube.radiometry import calibrate_radiometry
 from spectralgrasp.cube.scanfile import write_scan
-from spectralgrasp.errors import CalibrationError, CubeFormatError
 from spectralgrasp.cube.tests.test_files_io import _scan
+from spectralgrasp.errors import CalibrationError, CubeFormatError
 
 
 def test_saturated_white_is_refused():

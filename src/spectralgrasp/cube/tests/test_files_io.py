@@ -192,8 +192,9 @@ def test_cube_without_masks_or_provenance_reads_with_none(tmp_path):
 
 
 def test_cube_writer_marks_the_format_chunks_by_row_and_compresses_on_request(tmp_path):
-    import h5py
     from pathlib import Path
+
+    import h5py
 
     c = _cube()
     c.attrs = {"source_scan": Path("/data/s.h5"), "n": np.int64(3)}  # written as text, as JSON can

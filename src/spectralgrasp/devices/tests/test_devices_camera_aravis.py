@@ -153,7 +153,7 @@ def test_configuration_refusals_need_no_camera():
     with pytest.raises(FieldError, match="timestamp"):
         AravisLineCamera(None, wavelength_nm=WL, timestamp="ptp")
     with pytest.raises(DeviceError, match="not connected"):
-        AravisLineCamera(None, wavelength_nm=WL).width_px
+        _ = AravisLineCamera(None, wavelength_nm=WL).width_px
 
 
 class _NoStage:

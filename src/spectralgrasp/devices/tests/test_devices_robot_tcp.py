@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from spectralgrasp.cell.robot import Robot, RobotAction
 from spectralgrasp.devices.fake_robot_controller import FakeArmConfig, FakeRobotController, forward_kinematics_mm
+from spectralgrasp.devices.robot import Robot, RobotAction
 from spectralgrasp.devices.robot_tcp import TcpRobot
 from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 
 def test_quick_run_writes_json_and_png(tmp_path):
     from spectralgrasp.experiments.textile_separability import run

@@ -10,8 +10,8 @@ import pytest
 from spectralgrasp.motion.arm import (
     JOINT_LIMITS_RAD,
     JOINT_NAMES,
-    arm_model,
     arm_mjcf,
+    arm_model,
     attach_arm,
     dh_forward,
 )

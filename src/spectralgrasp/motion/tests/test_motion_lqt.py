@@ -57,7 +57,6 @@ def _brute_force(W, steps, stops, weights, dt):
         Phi[k + 1] = A @ Phi[k]
         Gam[k + 1] = A @ Gam[k]
         Gam[k + 1, :, k] += B
-    rows, rhs_rows = [], []
     U = np.zeros((n, W.shape[1]))
     for axis in range(W.shape[1]):
         x0 = np.array([W[0, axis], 0.0, 0.0])

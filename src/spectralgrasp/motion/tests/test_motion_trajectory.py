@@ -8,9 +8,9 @@ from spectralgrasp.motion.arm import JOINT_LIMITS_RAD, JOINT_NAMES, dh_forward
 from spectralgrasp.motion.timing import CartesianLimits, JointLimits, check_joints
 from spectralgrasp.motion.trajectory import (
     TRAJECTORY_FIELDS,
-    around_base,
     JointTrajectory,
     PickMotion,
+    around_base,
     pick_waypoints,
     plan_pick,
     plan_trajectory,

@@ -38,7 +38,7 @@ def _fresh_scene_oa(quick: bool, objects: list | None = None) -> float:
     pred = probs.label_image()[lab]
     assert (truth >= 0).all()
     if objects is not None and probs.object_model is not None:
-        from spectralgrasp.perception.object_model import piece_means
+        from spectralgrasp.datasets.interiors import piece_means
 
         targets = np.where(lab, fibre[np.clip(cls, 0, None)], -1).astype(np.int16)
         x, y = piece_means(probs.object_input(), rec.ground_truth.instance_id, targets)

@@ -36,7 +36,7 @@ def test_mnf_survives_singular_noise_where_spectral_python_fails():
     cube = _cube(seed=1)
     cube[..., 3] = 0.5  # a clipped band: no signal, no noise
     cube[..., 7] = cube[..., 6]  # a duplicated band: zero noise along b6 - b7
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017 (whatever Spectral Python raises: the point is that it fails)
         stats = spectral.calc_stats(cube)
         m = spectral.mnf(stats, spectral.noise_from_diffs(cube, direction="right"))
         a = m.get_reduction_transform(num=5)._A

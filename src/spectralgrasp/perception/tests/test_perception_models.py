@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from spectralgrasp.perception.models import MODEL_NAMES, build_model, get_spec
 from spectralgrasp.perception.modeldir import export_onnx
+from spectralgrasp.perception.models import MODEL_NAMES, build_model, get_spec
 from spectralgrasp.perception.train import PixelPool, TrainConfig, fit
 
 K, C = 12, 3

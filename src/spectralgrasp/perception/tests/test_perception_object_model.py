@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from spectralgrasp.datasets.interiors import piece_means
 from spectralgrasp.errors import FieldError
-from spectralgrasp.perception.object_model import ObjectSpectrumModel, fit_object_model, piece_means
+from spectralgrasp.perception.object_model import ObjectSpectrumModel, fit_object_model
 from spectralgrasp.perception.objects import Grid, ObjectConfig, detect_objects
 from spectralgrasp.perception.types import PixelProbabilities
 

@@ -14,8 +14,13 @@ from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.classify import Classifier, load_classifier
 from spectralgrasp.perception.modeldir import FILES, ModelDir
 from spectralgrasp.perception.pixels import UNLABELLED, UNUSED, open_source
-from spectralgrasp.perception.train import (BalancedSampler, TrainConfig, gather_pool, paired_sample_bootstrap_ci,
-                                            sample_bootstrap_ci)
+from spectralgrasp.perception.train import (
+    BalancedSampler,
+    TrainConfig,
+    gather_pool,
+    paired_sample_bootstrap_ci,
+    sample_bootstrap_ci,
+)
 
 
 def test_dataset_source_labels_fibres_by_sample_split(tiny_dataset):

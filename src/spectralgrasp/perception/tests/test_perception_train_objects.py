@@ -15,7 +15,7 @@ from spectralgrasp.perception.tests.conftest import WL
 def _pieces(labels, dyes=("black", "white"), n=6, seed=0, wl=WL) -> PieceSet:
     rng = np.random.default_rng(seed)
     rows, fib, dye = [], [], []
-    for di, d in enumerate(dyes):
+    for d in dyes:
         for fi, f in enumerate(labels):
             band = np.exp(-0.5 * ((wl - (600.0 + 80.0 * fi)) / 50.0) ** 2)
             for _ in range(n):

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from spectralgrasp.cell.replay import replay
 from spectralgrasp.records.reader import RecordFormatError, read_record
-from spectralgrasp.records.replay import replay
 from spectralgrasp.records.tests._cellrun import GridScanner, tiny_run
 
 
@@ -71,8 +71,9 @@ def test_a_file_cut_anywhere_keeps_every_whole_pick(finished, tmp_path):
 
 
 def test_nan_fields_are_written_as_null(tmp_path):
-    import numpy as np
     from types import SimpleNamespace
+
+    import numpy as np
 
     from spectralgrasp.records.writer import RunRecorder
 

@@ -48,9 +48,9 @@ def test_srf_weights_preserve_a_flat_spectrum_and_blue_is_weak():
 
 
 def test_normal_deviates_have_unit_variance_and_real_tails():
-    from spectralgrasp.sim.sensor import QUANTILE_TABLE, normal_from_bits, splitmix64
-
     import numba
+
+    from spectralgrasp.sim.sensor import QUANTILE_TABLE, normal_from_bits, splitmix64
 
     @numba.njit
     def draw(n, seed):

@@ -10,7 +10,13 @@ from hypothesis import strategies as st
 from spectralgrasp.errors import FieldError
 from spectralgrasp.sim.scene import Scene
 from spectralgrasp.sim.targets import (
-    USAF1951, Checkerboard, DotGrid, FlatPanel, make_target, spectralon_r90, usaf_line_width_mm,
+    USAF1951,
+    Checkerboard,
+    DotGrid,
+    FlatPanel,
+    make_target,
+    spectralon_r90,
+    usaf_line_width_mm,
 )
 
 WL = np.array([450.0, 550.0, 700.0, 900.0])

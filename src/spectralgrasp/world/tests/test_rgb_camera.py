@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from spectralgrasp.world import materials as mat
-from spectralgrasp.world.rgb_camera import (RgbCameraConfig, cie_xyz_cmf, halogen_spectrum, render_rgb,
-                                            spectra_to_srgb)
+from spectralgrasp.world.rgb_camera import RgbCameraConfig, cie_xyz_cmf, halogen_spectrum, render_rgb, spectra_to_srgb
 
 WL = np.arange(400.0, 1000.0 + 1e-9, 2.0)
 LAMP = halogen_spectrum(WL, 3000.0)

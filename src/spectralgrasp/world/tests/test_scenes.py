@@ -485,7 +485,7 @@ def test_polygon_distance_and_inside_tests():
 
 
 def test_a_fold_reflects_the_corner_over_the_fold_line():
-    from spectralgrasp.world.scenes import _fold_polygons, _Fold, polygon_area
+    from spectralgrasp.world.scenes import _Fold, _fold_polygons, polygon_area
 
     sq = np.array(_square(-10, -10, 20), dtype=float)
     n = np.array([1.0, 1.0]) / np.sqrt(2)  # towards the corner (10, 10); the line x + y = 10

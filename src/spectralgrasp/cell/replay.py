@@ -1,6 +1,6 @@
 """Rebuild a run's report from its record: `spectralgrasp replay RECORD -o report/`.
 
-The record (records.writer) holds every pick, fault and, when the run finished, every piece's
+The record (records.writer; read by records.reader) holds every pick, fault and, when the run finished, every piece's
 outcome. `replay` turns it back into the loop's own types (cell.loop.PickRecord, PieceOutcome,
 SortingResult) and hands them to the cell's report builder (cell.report.write_report: the same page
 a live run writes, from the record alone -- no MuJoCo renders, which need the live cell), plus
