@@ -99,20 +99,36 @@ def main() -> None:
         res = train_model(src, TrainConfig(model=name), mnf=mnf, evaluate_test=False)
         spec = get_spec(name)
         t1 = time.perf_counter()
-        counts[name], conf = piece_counts(new_images, mnf, torch_run(res.model), len(src.labels), spec.input,
-                                          spec.patch_px)
+        counts[name], conf = piece_counts(
+            new_images, mnf, torch_run(res.model), len(src.labels), spec.input, spec.patch_px
+        )
         st = _accuracy_stats(conf)
         samples = by_sample(counts[name], new_images)
-        rows[name] = {"oa": round(st["oa"], 4), "aa": round(st["aa"], 4), "best_val_aa": round(res.fit.best_val_aa, 4),
-                      "pieces": len(counts[name]), "samples": len(samples), "pixels": int(conf.sum()),
-                      "train_s": round(t1 - t0, 1), "score_s": round(time.perf_counter() - t1, 1)}
+        rows[name] = {
+            "oa": round(st["oa"], 4),
+            "aa": round(st["aa"], 4),
+            "best_val_aa": round(res.fit.best_val_aa, 4),
+            "pieces": len(counts[name]),
+            "samples": len(samples),
+            "pixels": int(conf.sum()),
+            "train_s": round(t1 - t0, 1),
+            "score_s": round(time.perf_counter() - t1, 1),
+        }
         if name != "ours" and "ours" in counts:
             rows[name]["oa_minus_ours_ci95_by_piece"] = paired_sample_bootstrap_ci(counts["ours"], counts[name])
-            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_sample_bootstrap_ci(by_sample(counts["ours"], new_images), samples)
+            rows[name]["oa_minus_ours_ci95_by_sample"] = paired_sample_bootstrap_ci(
+                by_sample(counts["ours"], new_images), samples
+            )
         print(name, rows[name], flush=True)
         rows[name]["piece_counts"] = counts[name]
-    out = {"train_data": str(a.data), "new_data": str(a.new), "mnf_components": mnf.n_components,
-           "new_samples": len(samples_of(a.new)), "samples_shared_with_training_data": 0, "models": rows}
+    out = {
+        "train_data": str(a.data),
+        "new_data": str(a.new),
+        "mnf_components": mnf.n_components,
+        "new_samples": len(samples_of(a.new)),
+        "samples_shared_with_training_data": 0,
+        "models": rows,
+    }
     if a.json:
         from spectralgrasp.util_io import write_json
 

@@ -51,12 +51,19 @@ def main() -> None:
         md = ModelDir.load(a.run.parent / (a.run.stem + "_models") / name)
         spec = get_spec(name)
         e = score_new_samples(sets, md.mnf, torch_run(md.torch_model()), len(md.labels), spec.input, spec.patch_px)
-        models[name] = {**{k: m[k] for k in ("train_s", "infer_s_per_image", "pixels_per_s", "params", "best_epoch")},
-                        **{k: e[k] for k in ("oa", "aa", "kappa", "oa_ci95", "oa_ci95_by_sample", "n_samples",
-                                             "sample_counts")}}
-        print(f"{name}: OA {e['oa']:.4f} on {e['n_samples']} new samples ({time.perf_counter() - t0:.0f} s)", flush=True)
-    out = {**run, "models": models, "scored_from": str(a.run),
-           "split": {"kind": "new physical samples (every labelled pixel)", "datasets": [str(p) for p in a.new]}}
+        models[name] = {
+            **{k: m[k] for k in ("train_s", "infer_s_per_image", "pixels_per_s", "params", "best_epoch")},
+            **{k: e[k] for k in ("oa", "aa", "kappa", "oa_ci95", "oa_ci95_by_sample", "n_samples", "sample_counts")},
+        }
+        print(
+            f"{name}: OA {e['oa']:.4f} on {e['n_samples']} new samples ({time.perf_counter() - t0:.0f} s)", flush=True
+        )
+    out = {
+        **run,
+        "models": models,
+        "scored_from": str(a.run),
+        "split": {"kind": "new physical samples (every labelled pixel)", "datasets": [str(p) for p in a.new]},
+    }
     out.pop("summary", None)
     write_json(a.out, out)
     print(f"wrote {a.out}")

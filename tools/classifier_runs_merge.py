@@ -53,8 +53,10 @@ def _check_shared(update_models: dict, base_models: dict, changed, fields, where
         _refuse(f"the update has no {missing}, named as changed")
     shared = sorted((set(update_models) & set(base_models)) - set(changed))
     if not shared:
-        _refuse(f"no unchanged model in both runs{where}: nothing shows their conditions agree (run UPDATE with an unchanged "
-                "model too, e.g. --models ours,li2017)")
+        _refuse(
+            f"no unchanged model in both runs{where}: nothing shows their conditions agree (run UPDATE with an unchanged "
+            "model too, e.g. --models ours,li2017)"
+        )
     for n in shared:
         for f in fields:
             if update_models[n].get(f) != base_models[n].get(f):
@@ -67,8 +69,11 @@ def merge(update: dict, base: dict, update_name: str, base_name: str, changed=("
     _check_shared(update["models"], base["models"], changed, FIGURES, "")
     models = {**{n: m for n, m in base["models"].items() if n not in update["models"]}, **update["models"]}
     order = [n for n in base["models"]] + [n for n in update["models"] if n not in base["models"]]
-    out = {**update, "models": {n: models[n] for n in order},
-           "merged_from": {n: update_name if n in update["models"] else base_name for n in order}}
+    out = {
+        **update,
+        "models": {n: models[n] for n in order},
+        "merged_from": {n: update_name if n in update["models"] else base_name for n in order},
+    }
     out.pop("summary", None)  # the run's summary was over its own models only
     return out
 
@@ -82,13 +87,20 @@ def merge_new(update: dict, base_new: dict, update_name: str, base_new_name: str
     if paths != list(base_new["split"].get("datasets", [])):
         _refuse(f"{update_name} scored new samples {paths}, {base_new_name} {base_new['split'].get('datasets')}")
     _check_same(update, base_new, update_name, base_new_name, fields=("data", "labels", "seed", "quick"))
-    upd = {n: {**{k: m[k] for k in RUN_FIELDS}, **{k: m["new_samples"][k] for k in NEW_FIELDS}}
-           for n, m in update["models"].items()}
+    upd = {
+        n: {**{k: m[k] for k in RUN_FIELDS}, **{k: m["new_samples"][k] for k in NEW_FIELDS}}
+        for n, m in update["models"].items()
+    }
     _check_shared(upd, base_new["models"], changed, NEW_FIELDS, " on the new samples")
     order = list(base_new["models"]) + [n for n in upd if n not in base_new["models"]]
     models = {n: upd[n] if n in upd else base_new["models"][n] for n in order}
-    out = {**base_new, "models": models, "machine": update.get("machine"), "scored_from": update_name,
-           "merged_from": {n: update_name if n in upd else base_new_name for n in order}}
+    out = {
+        **base_new,
+        "models": models,
+        "machine": update.get("machine"),
+        "scored_from": update_name,
+        "merged_from": {n: update_name if n in upd else base_new_name for n in order},
+    }
     return out
 
 

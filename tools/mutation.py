@@ -33,9 +33,23 @@ OUT = ROOT / "out" / "mutation"
 MUTANTS = ROOT / "mutants"
 
 # mutmut's exit-code convention (mutmut.stats.status_by_exit_code), folded into the report's words
-_STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
-           -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", 37: "killed", None: "not checked",
-           -11: "segfault", -9: "segfault"}  # a crash (e.g. bad indices reaching the numba kernel)
+_STATUS = {
+    1: "killed",
+    3: "killed",
+    0: "survived",
+    5: "no tests",
+    33: "no tests",
+    34: "skipped",
+    36: "timeout",
+    -24: "timeout",
+    24: "timeout",
+    152: "timeout",
+    255: "timeout",
+    37: "killed",
+    None: "not checked",
+    -11: "segfault",
+    -9: "segfault",
+}  # a crash (e.g. bad indices reaching the numba kernel)
 
 
 def _modules() -> list[str]:
@@ -59,8 +73,10 @@ def _resolve(names: list[str]) -> list[str]:
         if not rel.endswith(".py"):
             rel = rel.replace(".", "/") + ".py"
         if rel not in known:
-            sys.exit(f"module {n!r} is not configured for mutation; pyproject [tool.mutmut] only_mutate has: "
-                     + ", ".join(known))
+            sys.exit(
+                f"module {n!r} is not configured for mutation; pyproject [tool.mutmut] only_mutate has: "
+                + ", ".join(known)
+            )
         out.append(rel)
     return out
 
@@ -79,8 +95,10 @@ def _all_mutants(modules: list[str]) -> list[str]:
     for m in modules:
         meta = MUTANTS / "src" / "spectralgrasp" / (m + ".meta")
         if not meta.exists():
-            sys.exit(f"no mutants of {m} generated yet: run `make mutants MODULE={m}` once (or any module: "
-                     "mutmut generates every module's mutants at the start of a run)")
+            sys.exit(
+                f"no mutants of {m} generated yet: run `make mutants MODULE={m}` once (or any module: "
+                "mutmut generates every module's mutants at the start of a run)"
+            )
         names += sorted(json.loads(meta.read_text())["exit_code_by_key"])
     return names
 
@@ -116,8 +134,9 @@ def _fresh_stats_if_sources_changed() -> None:
         STATS_SOURCES.write_text(json.dumps(now, indent=1) + "\n")
 
 
-def run(modules: list[str], max_children: int, survivors_only: bool = False, sample: int | None = None,
-        seed: int = 0) -> int:
+def run(
+    modules: list[str], max_children: int, survivors_only: bool = False, sample: int | None = None, seed: int = 0
+) -> int:
     modules = _resolve(modules) if modules else _modules()
     _fresh_stats_if_sources_changed()
     # Named mutants are always re-tested; --survivors re-tests only the last run's survivors (after
@@ -143,9 +162,15 @@ def run(modules: list[str], max_children: int, survivors_only: bool = False, sam
     t0 = datetime.now(timezone.utc)
     rc = subprocess.call(cmd, cwd=ROOT, env=env)
     elapsed = (datetime.now(timezone.utc) - t0).total_seconds()
-    info = {"modules": modules, "survivors_only": survivors_only, "started_utc": t0.isoformat(timespec="seconds"),
-            "elapsed_s": round(elapsed, 1), "max_children": max_children, "mutmut_exit_code": rc,
-            "load_avg_1_5_15": [round(x, 2) for x in os.getloadavg()]}
+    info = {
+        "modules": modules,
+        "survivors_only": survivors_only,
+        "started_utc": t0.isoformat(timespec="seconds"),
+        "elapsed_s": round(elapsed, 1),
+        "max_children": max_children,
+        "mutmut_exit_code": rc,
+        "load_avg_1_5_15": [round(x, 2) for x in os.getloadavg()],
+    }
     if sample is not None:
         info |= {"sample": sample, "sample_seed": seed, "mutants_tested": len(names)}
     report(run_info=info, sample=sample_names(modules, sample, seed) if sample is not None else None)
@@ -194,16 +219,26 @@ def report(run_info: dict | None = None, sample: list[str] | None = None) -> dic
                     if verdict:
                         used_triage.add(key)
                         status = verdict["verdict"]
-                    survivors.append({"module": module, "mutant": name, "key": key, "status": status,
-                                      "reason": verdict["reason"] if verdict else None, "diff": diff})
+                    survivors.append(
+                        {
+                            "module": module,
+                            "mutant": name,
+                            "key": key,
+                            "status": status,
+                            "reason": verdict["reason"] if verdict else None,
+                            "diff": diff,
+                        }
+                    )
                 counts[status] += 1
         per_module[module] = counts
     columns = ["killed", "survived", "equivalent", "out of scope", "timeout", "segfault", "no tests", "not checked"]
     doc = {
         "generated_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "run": run_info,
-        "counts": {m: {c: per_module[m].get(c, 0) for c in columns} | {"total": sum(per_module[m].values())}
-                   for m in per_module},
+        "counts": {
+            m: {c: per_module[m].get(c, 0) for c in columns} | {"total": sum(per_module[m].values())}
+            for m in per_module
+        },
         "survivors": survivors,
         "stale_triage_entries": sorted(set(triage) - used_triage),
     }
@@ -211,15 +246,25 @@ def report(run_info: dict | None = None, sample: list[str] | None = None) -> dic
         doc["sample_counts"] = _sample_counts(sample, survivors, columns)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "report.json").write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
-    lines = ["# Mutation report", "", f"Generated {doc['generated_utc']}"
-             + (f"; run: {json.dumps(run_info)}" if run_info else ""), "",
-             "| module | " + " | ".join(columns) + " | total |", "|---" * (len(columns) + 2) + "|"]
+    lines = [
+        "# Mutation report",
+        "",
+        f"Generated {doc['generated_utc']}" + (f"; run: {json.dumps(run_info)}" if run_info else ""),
+        "",
+        "| module | " + " | ".join(columns) + " | total |",
+        "|---" * (len(columns) + 2) + "|",
+    ]
     for m, c in doc["counts"].items():
         lines.append(f"| {m} | " + " | ".join(str(c[k]) for k in columns) + f" | {c['total']} |")
     if sample is not None:
-        lines += ["", f"Sample of {len(sample)} mutants (seed {run_info.get('sample_seed') if run_info else '?'}), "
-                  "counted alone:", "", "| module | " + " | ".join(columns) + " | total |",
-                  "|---" * (len(columns) + 2) + "|"]
+        lines += [
+            "",
+            f"Sample of {len(sample)} mutants (seed {run_info.get('sample_seed') if run_info else '?'}), "
+            "counted alone:",
+            "",
+            "| module | " + " | ".join(columns) + " | total |",
+            "|---" * (len(columns) + 2) + "|",
+        ]
         for m, c in doc["sample_counts"].items():
             lines.append(f"| {m} | " + " | ".join(str(c[k]) for k in columns) + f" | {c['total']} |")
     open_ = [s for s in survivors if s["status"] == "survived"]
@@ -268,8 +313,10 @@ def main() -> int:
     if a.cmd == "run":
         return run(a.modules, a.max_children, a.survivors, a.sample, a.seed)
     mods = _resolve(a.modules) if a.modules else _modules()
-    report(run_info={"sample_seed": a.seed} if a.sample is not None else None,
-           sample=sample_names(mods, a.sample, a.seed) if a.sample is not None else None)
+    report(
+        run_info={"sample_seed": a.seed} if a.sample is not None else None,
+        sample=sample_names(mods, a.sample, a.seed) if a.sample is not None else None,
+    )
     return 0
 
 

@@ -74,8 +74,12 @@ def study(data: Path, models: list[str | None], components: list[int]) -> dict:
 
         def score(pred: np.ndarray, y: np.ndarray, black: np.ndarray) -> dict:
             right = pred == y
-            return {"black": float(right[black].mean()) if black.any() else None, "n_black": int(black.sum()),
-                    "other": float(right[~black].mean()) if (~black).any() else None, "n_other": int((~black).sum())}
+            return {
+                "black": float(right[black].mean()) if black.any() else None,
+                "n_black": int(black.sum()),
+                "other": float(right[~black].mean()) if (~black).any() else None,
+                "n_other": int((~black).sum()),
+            }
 
         for split in ("validation", "test"):
             if split not in arr:

@@ -41,11 +41,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 WIDTHS = ((8, 16), (12, 24), (16, 32), (32, 64))  # channels of ours' two blocks; the first is the default
-RECIPES = (("default", {}), ("ema 0.99", {"ema_decay": 0.99}), ("ema 0.998", {"ema_decay": 0.998}),
-           *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]),
-           ("no input standardisation", {"model": "ours_unstandardised"}),
-           # the fairness question the change raises: would a baseline gain from the same standardisation?
-           ("hu2015", {"model": "hu2015"}), ("hu2015 input standardisation", {"model": "hu2015_standardised"}))
+RECIPES = (
+    ("default", {}),
+    ("ema 0.99", {"ema_decay": 0.99}),
+    ("ema 0.998", {"ema_decay": 0.998}),
+    *((f"channels {a}/{b}", {"model": f"ours_{a}_{b}"}) for a, b in WIDTHS[1:]),
+    ("no input standardisation", {"model": "ours_unstandardised"}),
+    # the fairness question the change raises: would a baseline gain from the same standardisation?
+    ("hu2015", {"model": "hu2015"}),
+    ("hu2015 input standardisation", {"model": "hu2015_standardised"}),
+)
 
 
 def _register_study_models() -> None:
@@ -57,12 +62,15 @@ def _register_study_models() -> None:
     from spectralgrasp.perception.models.ours import SPEC, OursNet
 
     registered = models._specs
-    extra = {f"ours_{a}_{b}": dataclasses.replace(SPEC, name=f"ours_{a}_{b}",
-                                                   build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch,
-                                                                                           standardise=False))
-             for a, b in WIDTHS[1:]}
+    extra = {
+        f"ours_{a}_{b}": dataclasses.replace(
+            SPEC, name=f"ours_{a}_{b}", build=lambda nf, nc, ch=(a, b): OursNet(nf, nc, channels=ch, standardise=False)
+        )
+        for a, b in WIDTHS[1:]
+    }
     extra["ours_unstandardised"] = dataclasses.replace(
-        SPEC, name="ours_unstandardised", build=lambda nf, nc: OursNet(nf, nc, standardise=False))
+        SPEC, name="ours_unstandardised", build=lambda nf, nc: OursNet(nf, nc, standardise=False)
+    )
 
     def hu_standardised(nf: int, nc: int) -> torch.nn.Module:  # Hu et al.'s net after ours' input standardisation
         return torch.nn.Sequential(torch.nn.BatchNorm1d(nf, affine=False), HU.build(nf, nc))
@@ -110,8 +118,11 @@ def time_widths(n_features: int = 14, n_pixels: int = 445_952, runs: int = 5) ->
 
         key = f"{ch[0]}/{ch[1]}"
         out[key] = {"onnx_s": median_s(lambda a: sess.run(None, {name: a})), "numba_s": median_s(both_halves)}
-        print(f"channels {key}: {out[key]['onnx_s']:.3f} s per cube in ONNX Runtime, {out[key]['numba_s']:.3f} s "
-              "in the numba kernel (network only)", flush=True)
+        print(
+            f"channels {key}: {out[key]['onnx_s']:.3f} s per cube in ONNX Runtime, {out[key]['numba_s']:.3f} s "
+            "in the numba kernel (network only)",
+            flush=True,
+        )
     return out
 
 
@@ -145,26 +156,39 @@ def main() -> None:
         for name, kw in recipes:
             t0 = time.perf_counter()
             res = train_model(src, TrainConfig(**{"model": "ours", "seed": seed, **kw}), mnf=mnf)
-            rows.append({"recipe": name, "seed": seed, "params": sum(p.numel() for p in res.model.parameters()),
-                         "best_val_aa": res.fit.best_val_aa,
-                         "best_epoch": res.fit.best_epoch, "test_oa": res.test["oa"],
-                         "train_s": round(time.perf_counter() - t0, 1), "sample_counts": res.test["sample_counts"]})
+            rows.append(
+                {
+                    "recipe": name,
+                    "seed": seed,
+                    "params": sum(p.numel() for p in res.model.parameters()),
+                    "best_val_aa": res.fit.best_val_aa,
+                    "best_epoch": res.fit.best_epoch,
+                    "test_oa": res.test["oa"],
+                    "train_s": round(time.perf_counter() - t0, 1),
+                    "sample_counts": res.test["sample_counts"],
+                }
+            )
             print({k: v for k, v in rows[-1].items() if k != "sample_counts"}, flush=True)
     summary = {}
     for name, _ in recipes:
         val = [r["best_val_aa"] for r in rows if r["recipe"] == name]
         test = [r["test_oa"] for r in rows if r["recipe"] == name]
-        summary[name] = {"val_aa_mean": statistics.fmean(val), "val_aa_sd": statistics.stdev(val) if len(val) > 1 else 0,
-                         "test_oa_mean": statistics.fmean(test),
-                         "test_oa_sd": statistics.stdev(test) if len(test) > 1 else 0}
+        summary[name] = {
+            "val_aa_mean": statistics.fmean(val),
+            "val_aa_sd": statistics.stdev(val) if len(val) > 1 else 0,
+            "test_oa_mean": statistics.fmean(test),
+            "test_oa_sd": statistics.stdev(test) if len(test) > 1 else 0,
+        }
         print(name, {k: round(v, 4) for k, v in summary[name].items()}, flush=True)
     chosen = max(summary, key=lambda n: summary[n]["val_aa_mean"])
     print(f"chosen on validation: {chosen}")
     if a.json:
         from spectralgrasp.util_io import write_json
 
-        write_json(a.json, {"data": str(a.data), "seeds": a.seeds, "runs": rows, "summary": summary,
-                            "chosen_on_validation": chosen})
+        write_json(
+            a.json,
+            {"data": str(a.data), "seeds": a.seeds, "runs": rows, "summary": summary, "chosen_on_validation": chosen},
+        )
 
 
 if __name__ == "__main__":

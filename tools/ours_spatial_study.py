@@ -48,8 +48,12 @@ def _variants():
             self.two_channel = two_channel
             layers, c_in, length = [], 2 if two_channel else 1, n_features
             for c in CHANNELS:
-                layers += [nn.Conv1d(c_in, c, KERNEL, padding=KERNEL // 2), nn.MaxPool1d(2), nn.ReLU(),
-                           nn.BatchNorm1d(c)]
+                layers += [
+                    nn.Conv1d(c_in, c, KERNEL, padding=KERNEL // 2),
+                    nn.MaxPool1d(2),
+                    nn.ReLU(),
+                    nn.BatchNorm1d(c),
+                ]
                 c_in, length = c, length // 2
             self.features = nn.Sequential(*layers)
             self.head = nn.Linear(c_in * length, n_classes)
@@ -66,12 +70,20 @@ def _variants():
     def spec(name, p, two):
         return ModelSpec(name, "patch", p, "study", lambda k, c: OursOnPatch(k, c, two), name)
 
-    return {"ours_mean3": spec("ours_mean3", 3, False), "ours_mean5": spec("ours_mean5", 5, False),
-            "ours_centre_mean5": spec("ours_centre_mean5", 5, True)}
+    return {
+        "ours_mean3": spec("ours_mean3", 3, False),
+        "ours_mean5": spec("ours_mean5", 5, False),
+        "ours_centre_mean5": spec("ours_centre_mean5", 5, True),
+    }
 
 
-RUNS = (("ours, as it is", "ours"), ("ours, 3 x 3 mean", "ours_mean3"), ("ours, 5 x 5 mean", "ours_mean5"),
-        ("ours, centre + 5 x 5 mean", "ours_centre_mean5"), ("mei2019, as it is", "mei2019"))
+RUNS = (
+    ("ours, as it is", "ours"),
+    ("ours, 3 x 3 mean", "ours_mean3"),
+    ("ours, 5 x 5 mean", "ours_mean5"),
+    ("ours, centre + 5 x 5 mean", "ours_centre_mean5"),
+    ("mei2019, as it is", "mei2019"),
+)
 
 
 def main() -> None:
@@ -79,8 +91,11 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path.home() / ".cache/spectralgrasp/standard-10-seed0")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--only", action="append", default=None, help="run only these model names")
-    ap.add_argument("--test", action="store_true",
-                    help="also score the runs on the test split (once a variant has been chosen on validation)")
+    ap.add_argument(
+        "--test",
+        action="store_true",
+        help="also score the runs on the test split (once a variant has been chosen on validation)",
+    )
     a = ap.parse_args()
 
     import torch
@@ -109,17 +124,26 @@ def main() -> None:
             continue
         t0 = time.perf_counter()
         res = train_model(src, TrainConfig(model=name), mnf=mnf, evaluate_test=a.test)
-        rows.append({"run": label, "model": name, "best_val_aa": round(res.fit.best_val_aa, 4),
-                     "best_epoch": res.fit.best_epoch, "train_s": round(time.perf_counter() - t0, 1)})
+        rows.append(
+            {
+                "run": label,
+                "model": name,
+                "best_val_aa": round(res.fit.best_val_aa, 4),
+                "best_epoch": res.fit.best_epoch,
+                "train_s": round(time.perf_counter() - t0, 1),
+            }
+        )
         if a.test:
             spec = models.get_spec(name)
-            counts, _ = piece_counts(src.images["test"], mnf, torch_run(res.model), len(src.labels), spec.input,
-                                     spec.patch_px)
+            counts, _ = piece_counts(
+                src.images["test"], mnf, torch_run(res.model), len(src.labels), spec.input, spec.patch_px
+            )
             rows[-1]["test"] = {k: res.test[k] for k in ("oa", "aa", "kappa", "oa_ci95")}
             if rows[0].get("pieces"):
                 rows[-1]["test"]["oa_minus_first_ci95_by_piece"] = paired_sample_bootstrap_ci(rows[0]["pieces"], counts)
                 rows[-1]["test"]["oa_minus_first_ci95_by_sample"] = paired_sample_bootstrap_ci(
-                    by_sample(rows[0]["pieces"], src.images["test"]), by_sample(counts, src.images["test"]))
+                    by_sample(rows[0]["pieces"], src.images["test"]), by_sample(counts, src.images["test"])
+                )
             rows[-1]["pieces"] = counts
         print({k: v for k, v in rows[-1].items() if k != "pieces"}, flush=True)
     if a.json:

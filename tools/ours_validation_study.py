@@ -20,9 +20,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-RUNS = (("ours, defaults", {}), ("ours, weight decay 1e-3", {"weight_decay": 1e-3}),
-        ("ours, weight decay 1e-2", {"weight_decay": 1e-2}), ("ours, lr 5e-4", {"lr": 5e-4}),
-        ("hu2015, defaults", {"model": "hu2015"}))
+RUNS = (
+    ("ours, defaults", {}),
+    ("ours, weight decay 1e-3", {"weight_decay": 1e-3}),
+    ("ours, weight decay 1e-2", {"weight_decay": 1e-2}),
+    ("ours, lr 5e-4", {"lr": 5e-4}),
+    ("hu2015, defaults", {"model": "hu2015"}),
+)
 
 
 def main() -> None:
@@ -43,8 +47,14 @@ def main() -> None:
     for name, kw in RUNS:
         t0 = time.perf_counter()
         res = train_model(src, TrainConfig(**{"model": "ours", **kw}), mnf=mnf, evaluate_test=False)
-        rows.append({"run": name, "best_val_aa": res.fit.best_val_aa, "best_epoch": res.fit.best_epoch,
-                     "train_s": round(time.perf_counter() - t0, 1)})
+        rows.append(
+            {
+                "run": name,
+                "best_val_aa": res.fit.best_val_aa,
+                "best_epoch": res.fit.best_epoch,
+                "train_s": round(time.perf_counter() - t0, 1),
+            }
+        )
         print(rows[-1], flush=True)
     if a.json:
         from spectralgrasp.util_io import write_json

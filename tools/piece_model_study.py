@@ -35,8 +35,12 @@ def _score(prob: np.ndarray, y: np.ndarray, dye: np.ndarray, min_conf: float) ->
     out = {}
     for d in sorted(set(dye.tolist())):
         m = dye == d
-        out[d] = {"pieces": int(m.sum()), "right": float(right[m].mean()),
-                  "confident_wrong": int(np.sum(~right[m] & sure[m])), "abstained": int(np.sum(~sure[m]))}
+        out[d] = {
+            "pieces": int(m.sum()),
+            "right": float(right[m].mean()),
+            "confident_wrong": int(np.sum(~right[m] & sure[m])),
+            "abstained": int(np.sum(~sure[m])),
+        }
     return out
 
 
@@ -71,8 +75,10 @@ def study(train_path: Path, test_paths: list[Path], sizes: list[int]) -> dict:
         keep = np.isin(test.fibre, labels)
         test = test.select(keep)
         yt = np.array([labels.index(f) for f in test.fibre])
-        res = {name: _score(m.predict_proba(f(test.mean_reflectance)), yt, test.dye, min_conf)
-               for name, (f, m) in models.items()}
+        res = {
+            name: _score(m.predict_proba(f(test.mean_reflectance)), yt, test.dye, min_conf)
+            for name, (f, m) in models.items()
+        }
         out["tests"][str(tp)] = {"source": test.source, "pieces": len(test), "models": res}
         print(json.dumps({str(tp): res}, indent=1), flush=True)
     return out

@@ -36,8 +36,11 @@ def _reexported(src: Path, tmp: Path) -> Path:
     dst = tmp / src.name
     shutil.copytree(src, dst)
     md = ModelDir.load(dst)
-    export_onnx(get_spec(md.config["model"]).for_inference(md.torch_model(), md.mnf.n_components),
-                dst / "model.onnx", md.input_shape())
+    export_onnx(
+        get_spec(md.config["model"]).for_inference(md.torch_model(), md.mnf.n_components),
+        dst / "model.onnx",
+        md.input_shape(),
+    )
     return dst
 
 
@@ -77,10 +80,17 @@ def main() -> None:
                 times[n].append(time.perf_counter() - t0)
             print(f"round {r + 1}: " + ", ".join(f"{n} {times[n][-1]:.2f} s" for n in names), flush=True)
     med = {n: statistics.median(v) for n, v in times.items()}
-    out = {"models_dir": str(a.models_dir), "image": image, "pixels": int(mask.sum()), "bands": int(spectra.shape[2]),
-           "machine": {"cpu": platform.processor() or platform.machine(), "threads": 2, "runtime": "onnx"},
-           "infer_s_per_image": med, "runs": times, "max_abs_probability_change_vs_saved_onnx": check,
-           "pixels_per_s": {n: mask.sum() / v for n, v in med.items()}}
+    out = {
+        "models_dir": str(a.models_dir),
+        "image": image,
+        "pixels": int(mask.sum()),
+        "bands": int(spectra.shape[2]),
+        "machine": {"cpu": platform.processor() or platform.machine(), "threads": 2, "runtime": "onnx"},
+        "infer_s_per_image": med,
+        "runs": times,
+        "max_abs_probability_change_vs_saved_onnx": check,
+        "pixels_per_s": {n: mask.sum() / v for n, v in med.items()},
+    }
     if "ours" in med and "li2017" in med:
         out["li2017_over_ours_inference_time"] = med["li2017"] / med["ours"]
     print(json.dumps({k: v for k, v in out.items() if k != "runs"}, indent=1, default=float))

@@ -46,15 +46,26 @@ def main() -> None:
             labels = seg.segment(cube).labels
             dt = time.process_time() - t
             pairs = match(labels, gt, counted)
-            row = {"scene": s["id"] if "id" in s else s["files"]["cube"].split("/")[0], "layout": s["layout"],
-                   "cpu_s": dt, "precision": len(pairs) / max(int(labels.max()), 1),
-                   "recall": len(pairs) / max(int(counted.sum()), 1),
-                   "mean_iou": float(np.mean([p[2] for p in pairs])) if pairs else 0.0}
+            row = {
+                "scene": s["id"] if "id" in s else s["files"]["cube"].split("/")[0],
+                "layout": s["layout"],
+                "cpu_s": dt,
+                "precision": len(pairs) / max(int(labels.max()), 1),
+                "recall": len(pairs) / max(int(counted.sum()), 1),
+                "mean_iou": float(np.mean([p[2] for p in pairs])) if pairs else 0.0,
+            }
             res[k].append(row)
             print(json.dumps({"downsample": k, **row}), flush=True)
     for k, rows in res.items():
-        print(json.dumps({"downsample": k, "median_cpu_s": float(np.median([r["cpu_s"] for r in rows])),
-                          **{f: float(np.mean([r[f] for r in rows])) for f in ("precision", "recall", "mean_iou")}}))
+        print(
+            json.dumps(
+                {
+                    "downsample": k,
+                    "median_cpu_s": float(np.median([r["cpu_s"] for r in rows])),
+                    **{f: float(np.mean([r[f] for r in rows])) for f in ("precision", "recall", "mean_iou")},
+                }
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -35,21 +35,29 @@ def main() -> None:
     a = ap.parse_args()
     setup = SortingSetup(scenario=a.scenario, seed=a.seed)
     samples = trial_samples(setup, a.trial)
-    starts = [b for b in range(0, len(samples), setup.batch_size)
-              if any(s.sample_id == a.sample for s in samples[b:b + setup.batch_size])]
+    starts = [
+        b
+        for b in range(0, len(samples), setup.batch_size)
+        if any(s.sample_id == a.sample for s in samples[b : b + setup.batch_size])
+    ]
     if not starts:
         sys.exit(f"sample {a.sample} is not in trial {a.trial}")
     b = starts[0]
-    scene = make_scene(seed=setup.seed * 1000 + a.trial * 50 + b // setup.batch_size, layout=a.scenario,
-                       samples=samples[b:b + setup.batch_size])
+    scene = make_scene(
+        seed=setup.seed * 1000 + a.trial * 50 + b // setup.batch_size,
+        layout=a.scenario,
+        samples=samples[b : b + setup.batch_size],
+    )
     cube, _ = _scanner(setup)(scene)
     gt = scene.ground_truth(cube.x_mm, cube.y_mm)
     i = next(k for k, p in enumerate(scene.pieces) if p.sample_id == a.sample)
     p = perceive(cube, load_classifier(None))
     m = gt.instance_id == i
     ids, counts = np.unique(p.labels[m], return_counts=True)
-    print(f"{a.sample} ({scene.pieces[i].fibre}, folded {scene.pieces[i].folded}): batch {b // setup.batch_size + 1}, "
-          f"{int(m.sum())} px visible; segments over it (0 = table): {dict(zip(ids.tolist(), counts.tolist()))}")
+    print(
+        f"{a.sample} ({scene.pieces[i].fibre}, folded {scene.pieces[i].folded}): batch {b // setup.batch_size + 1}, "
+        f"{int(m.sum())} px visible; segments over it (0 = table): {dict(zip(ids.tolist(), counts.tolist()))}"
+    )
     for o in p.objects:
         if o.object_id in ids:
             where = f"suction at {o.suction[0].xy_mm}" if o.suction else o.reason

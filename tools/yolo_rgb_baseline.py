@@ -90,15 +90,30 @@ def _export(out: Path, n_train: int, n_test: int, seed: int) -> None:
         sub = "train" if split == "train" else "val"
         if split != "train":
             counted = gt.visible_area_mm2 >= MIN_VISIBLE_MM2
-            np.savez_compressed(out / "truth" / f"{name}.npz", instance=gt.instance_id, classes=lut[gt.instance_class],
-                                counted=counted, layout=lay)
+            np.savez_compressed(
+                out / "truth" / f"{name}.npz",
+                instance=gt.instance_id,
+                classes=lut[gt.instance_class],
+                counted=counted,
+                layout=lay,
+            )
         cv2.imwrite(str(out / "images" / sub / f"{name}.png"), rgb[..., ::-1])  # OpenCV writes BGR
         (out / "labels" / sub / f"{name}.txt").write_text("\n".join(lines) + "\n")
         print(f"{name}: {len(lines)} outlines, {time.perf_counter() - t0:.0f} s", flush=True)
-    (out / "data.yaml").write_text(f"path: {out.resolve()}\ntrain: images/train\nval: images/val\n"
-                                   f"names:\n" + "".join(f"  {k}: {n}\n" for k, n in enumerate(names)))
-    write_json(out / "export.json", {"seed": seed, "train_scenes": n_train, "test_scenes": n_test,
-                                     "export_s": time.perf_counter() - t0, "grid": [int(y_mm.size), int(x_mm.size)]})
+    (out / "data.yaml").write_text(
+        f"path: {out.resolve()}\ntrain: images/train\nval: images/val\n"
+        f"names:\n" + "".join(f"  {k}: {n}\n" for k, n in enumerate(names))
+    )
+    write_json(
+        out / "export.json",
+        {
+            "seed": seed,
+            "train_scenes": n_train,
+            "test_scenes": n_test,
+            "export_s": time.perf_counter() - t0,
+            "grid": [int(y_mm.size), int(x_mm.size)],
+        },
+    )
 
 
 def _train(out: Path, epochs: int, imgsz: int, threads: int, batch: int) -> None:
@@ -110,14 +125,37 @@ def _train(out: Path, epochs: int, imgsz: int, threads: int, batch: int) -> None
     stamps: list[float] = []
     model.add_callback("on_train_epoch_end", lambda trainer: stamps.append(time.perf_counter()))
     t0 = time.perf_counter()
-    model.train(data=str(out / "data.yaml"), epochs=epochs, imgsz=imgsz, batch=batch, device="cpu", workers=0,
-                plots=False, amp=False, pretrained=False, project=str(out / "runs"), name="train", exist_ok=True,
-                seed=0, deterministic=True, verbose=False)
+    model.train(
+        data=str(out / "data.yaml"),
+        epochs=epochs,
+        imgsz=imgsz,
+        batch=batch,
+        device="cpu",
+        workers=0,
+        plots=False,
+        amp=False,
+        pretrained=False,
+        project=str(out / "runs"),
+        name="train",
+        exist_ok=True,
+        seed=0,
+        deterministic=True,
+        verbose=False,
+    )
     wall = time.perf_counter() - t0
     per_epoch = np.diff([t0] + stamps).tolist()
-    write_json(out / "train.json", {"epochs": epochs, "imgsz": imgsz, "batch": batch, "threads": threads,
-                                    "train_s": wall, "epoch_s": per_epoch,
-                                    "weights": str(out / "runs/train/weights/last.pt")})
+    write_json(
+        out / "train.json",
+        {
+            "epochs": epochs,
+            "imgsz": imgsz,
+            "batch": batch,
+            "threads": threads,
+            "train_s": wall,
+            "epoch_s": per_epoch,
+            "weights": str(out / "runs/train/weights/last.pt"),
+        },
+    )
     print(f"trained {epochs} epochs in {wall:.0f} s ({np.median(per_epoch):.1f} s per epoch)")
 
 
@@ -141,10 +179,12 @@ def _predict(out: Path, imgsz: int) -> None:
                 labels[masks[j]] = k
                 cls.append(int(r.boxes.cls[j]))
                 conf.append(float(r.boxes.conf[j]))
-        np.savez_compressed(out / "pred" / f"{img.stem}.npz", labels=labels, classes=np.array(cls, np.int64),
-                            confidence=np.array(conf))
-    write_json(out / "predict.json", {"images": len(times),
-                                      "predict_s_median": float(np.median(times)) if times else None})
+        np.savez_compressed(
+            out / "pred" / f"{img.stem}.npz", labels=labels, classes=np.array(cls, np.int64), confidence=np.array(conf)
+        )
+    write_json(
+        out / "predict.json", {"images": len(times), "predict_s_median": float(np.median(times)) if times else None}
+    )
 
 
 def _score(out: Path, json_out: Path | None) -> None:
@@ -165,11 +205,15 @@ def _score(out: Path, json_out: Path | None) -> None:
         r["iou"] += [iou for _, _, iou in pairs]
     summary = {}
     for lay, r in res.items():
-        summary[lay] = {"instance_precision": r["matched"] / max(r["objects"], 1),
-                        "instance_recall": r["matched"] / max(r["pieces"], 1),
-                        "mean_iou": float(np.mean(r["iou"])) if r["iou"] else None,
-                        "object_accuracy": r["correct"] / max(r["matched"], 1), "n_matched": r["matched"],
-                        "n_pieces": r["pieces"], "images": r["images"]}
+        summary[lay] = {
+            "instance_precision": r["matched"] / max(r["objects"], 1),
+            "instance_recall": r["matched"] / max(r["pieces"], 1),
+            "mean_iou": float(np.mean(r["iou"])) if r["iou"] else None,
+            "object_accuracy": r["correct"] / max(r["matched"], 1),
+            "n_matched": r["matched"],
+            "n_pieces": r["pieces"],
+            "images": r["images"],
+        }
     for name in ("export.json", "train.json", "predict.json"):
         if (out / name).exists():
             summary[name[:-5]] = json.loads((out / name).read_text())

@@ -24,8 +24,14 @@ from rich.console import Console
 from spectralgrasp.util_io import write_json
 
 
-def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | None = None,
-             rerun: Path | None = None, sort: bool = True) -> dict[str, Path]:
+def run_demo(
+    out: Path,
+    seed: int = 0,
+    quick: bool = False,
+    console: Console | None = None,
+    rerun: Path | None = None,
+    sort: bool = True,
+) -> dict[str, Path]:
     from spectralgrasp.cube.cubefile import pseudo_rgb, save_png, write_cube
     from spectralgrasp.cube.reconstruct import reconstruct
     from spectralgrasp.cube.scanfile import write_scan
@@ -47,9 +53,15 @@ def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | N
 
     n_pieces = 4 if quick else 8
     scene = step("build the simulated scene", lambda: make_scene(seed=seed, layout="discrete", n_pieces=n_pieces))
-    raw = step("simulated PRISM scan (dark, white sweep, scene sweep)", lambda: simulate_scan(scene, seed=seed, quick=quick))
-    written = {"raw scan": out / "scan.h5", "corrected cube": out / "cube.h5",
-               "pseudo-RGB": out / "pseudo_rgb.png", "summary": out / "summary.json"}
+    raw = step(
+        "simulated PRISM scan (dark, white sweep, scene sweep)", lambda: simulate_scan(scene, seed=seed, quick=quick)
+    )
+    written = {
+        "raw scan": out / "scan.h5",
+        "corrected cube": out / "cube.h5",
+        "pseudo-RGB": out / "pseudo_rgb.png",
+        "summary": out / "summary.json",
+    }
     step("write raw scan", lambda: write_scan(written["raw scan"], raw))
     cube = step("reconstruct + calibrate + correct", lambda: reconstruct(raw))
     step("write corrected cube", lambda: write_cube(written["corrected cube"], cube))
@@ -57,9 +69,13 @@ def run_demo(out: Path, seed: int = 0, quick: bool = False, console: Console | N
     step("pseudo-RGB picture", lambda: save_png(written["pseudo-RGB"], prgb))
     h, w, b = cube.shape
     summary = {
-        "scene": type(scene).__name__, "pieces": len(scene.pieces),
-        "frames": raw.n_frames, "sensor_bands": raw.n_bands, "width_px": raw.width,
-        "cube_shape": [h, w, b], "grid_mm": {"dx": cube.pixel_mm[1], "dy": cube.pixel_mm[0]},
+        "scene": type(scene).__name__,
+        "pieces": len(scene.pieces),
+        "frames": raw.n_frames,
+        "sensor_bands": raw.n_bands,
+        "width_px": raw.width,
+        "cube_shape": [h, w, b],
+        "grid_mm": {"dx": cube.pixel_mm[1], "dy": cube.pixel_mm[0]},
         "x_range_mm": [float(cube.x_mm[0]), float(cube.x_mm[-1])],
         "y_range_mm": [float(cube.y_mm[0]), float(cube.y_mm[-1])],
         "valid_fraction": float(cube.valid.mean()),
@@ -93,8 +109,10 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         setup = SortingSetup(scenario="discrete", sensor="hsi", seed=seed, quick=True, executor="arm")
         from spectralgrasp.world.materials import DYES
 
-        clf = step("fit the pixel classifier on 2 scans of other pieces",
-                   lambda: fit_classifier(setup, scanner, dyes=tuple(DYES)))
+        clf = step(
+            "fit the pixel classifier on 2 scans of other pieces",
+            lambda: fit_classifier(setup, scanner, dyes=tuple(DYES)),
+        )
         pname = "perception.pipeline (spectral segmenter; Gaussian PCA+QDA pixel classifier fitted on 2 scans of other pieces)"
     else:  # the full VNIR camera and the shipped textile model (the paper's network)
         from spectralgrasp.devices.sim_prism import scan_references
@@ -120,8 +138,10 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         console.print(f"  pick {r.cycle + 1}: {r.label or '-'} -> {r.bin_name or '-'} {r.reason}")
 
     ex = ArmExecutor(cell)
-    res = step("sort: scan, perceive, pick, place, verify by the next scan",
-               lambda: run_sorting(cell, perceiver, ex, bins, scanner=scan, feed=feed, config=LoopConfig(), on_cycle=on_cycle))
+    res = step(
+        "sort: scan, perceive, pick, place, verify by the next scan",
+        lambda: run_sorting(cell, perceiver, ex, bins, scanner=scan, feed=feed, config=LoopConfig(), on_cycle=on_cycle),
+    )
     renders["after (overview)"] = cell.render("overview")
     renders["after (top)"] = cell.render("top")
     view = first.get("cube") if first.get("cube") is not None else cube
@@ -131,10 +151,23 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
 
         objects = ground_truth_objects(scene, view.x_mm, view.y_mm, cell.cup_params.radius_mm)
         decision = decide(objects, bins, cell.cup_params.radius_mm)
-    run = CellRun(title="SpectralGrasp demo: the simulated sorting cell", result=res, layout=cell.layout, bins=bins,
-                  perception_name=pname, executor_name=ex.name, pseudo_rgb=pseudo_rgb(view), grid_mm=(view.x_mm, view.y_mm), objects=objects,
-                  decision=decision, renders=renders, timings_s=dict(timings),
-                  notes=[f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM." if scan is not None else ""])
+    run = CellRun(
+        title="SpectralGrasp demo: the simulated sorting cell",
+        result=res,
+        layout=cell.layout,
+        bins=bins,
+        perception_name=pname,
+        executor_name=ex.name,
+        pseudo_rgb=pseudo_rgb(view),
+        grid_mm=(view.x_mm, view.y_mm),
+        objects=objects,
+        decision=decision,
+        renders=renders,
+        timings_s=dict(timings),
+        notes=[
+            f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM." if scan is not None else ""
+        ],
+    )
     if "perception" in first:  # what `spectralgrasp perceive` writes, for the first scan of the table
         from spectralgrasp.cube.cubefile import save_png
         from spectralgrasp.perception.pipeline import overlay, to_json
@@ -147,10 +180,23 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         written["rerun recording"] = step("write the rerun recording", lambda: write_rerun(Path(rerun), run))
     fails = res.failures()
     why = ", ".join(f"{k} {v}" for k, v in fails.items() if v) or "none"
-    console.print(f"[bold]{res.n_success} of {len(res.pieces)} pieces in their bins[/]; {len(res.picks)} picks, "
-                  f"{res.picks_per_hour:.0f} picks/h simulated; failures: {why}")
-    return {"pieces": len(res.pieces), "in_their_bins": res.n_success, "picks": len(res.picks), "scans": res.scans,
-            "stop_reason": res.stop_reason, "failures": fails, "accounted_for": res.accounted_for,
-            "picks_per_hour_sim": round(res.picks_per_hour, 1), "sim_time_s": round(res.sim_time_s, 2),
-            "perception": pname, "outcomes": [{"piece": p.sample_id, "fibre": p.fibre, "where": p.where,
-                                               "success": p.success, "cause": p.cause} for p in res.pieces]}
+    console.print(
+        f"[bold]{res.n_success} of {len(res.pieces)} pieces in their bins[/]; {len(res.picks)} picks, "
+        f"{res.picks_per_hour:.0f} picks/h simulated; failures: {why}"
+    )
+    return {
+        "pieces": len(res.pieces),
+        "in_their_bins": res.n_success,
+        "picks": len(res.picks),
+        "scans": res.scans,
+        "stop_reason": res.stop_reason,
+        "failures": fails,
+        "accounted_for": res.accounted_for,
+        "picks_per_hour_sim": round(res.picks_per_hour, 1),
+        "sim_time_s": round(res.sim_time_s, 2),
+        "perception": pname,
+        "outcomes": [
+            {"piece": p.sample_id, "fibre": p.fibre, "where": p.where, "success": p.success, "cause": p.cause}
+            for p in res.pieces
+        ],
+    }

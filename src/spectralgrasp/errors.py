@@ -69,8 +69,9 @@ class UnreachableError(MotionError):
         self.xyz_mm = tuple(float(v) for v in xyz_mm)
         self.reason = reason
         xyz = ", ".join(f"{v:.1f}" for v in self.xyz_mm)
-        super().__init__(f"{what} [{xyz}] mm is unreachable: {reason} "
-                         "(fix: move it into the arm's workspace, see docs/motion.md)")
+        super().__init__(
+            f"{what} [{xyz}] mm is unreachable: {reason} (fix: move it into the arm's workspace, see docs/motion.md)"
+        )
 
 
 class ClusterError(SpectralGraspError):

@@ -80,10 +80,15 @@ def read_dataset(h5, name: str, error: type, source: str):
             raise
         # h5py reports a failed Fletcher-32 check as "filter returned failure during read"
         if "checksum" in str(e).lower() or ("filter" in str(e).lower() and getattr(h5[name], "fletcher32", False)):
-            raise error(source, name, "checksum mismatch: the stored data is corrupt (flipped bits on disk "
-                        "or in a copy)", "copy the file again from its source, or re-record it") from None
-        raise error(source, name, f"unreadable ({type(e).__name__}: {e})", "the file is damaged: copy it again") \
-            from None
+            raise error(
+                source,
+                name,
+                "checksum mismatch: the stored data is corrupt (flipped bits on disk or in a copy)",
+                "copy the file again from its source, or re-record it",
+            ) from None
+        raise error(
+            source, name, f"unreadable ({type(e).__name__}: {e})", "the file is damaged: copy it again"
+        ) from None
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

@@ -39,19 +39,33 @@ def cell_throughput(pieces: int = 13, seed: int = 7) -> dict[str, Any]:
     bins = fibre_bins(cell.layout)
     feed = ScanFeed()
     t0 = time.perf_counter()
-    res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0), ArmExecutor(cell), bins, feed=feed,
-                      config=LoopConfig(perceive_time_s=0.0))
+    res = run_sorting(
+        cell,
+        OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0),
+        ArmExecutor(cell),
+        bins,
+        feed=feed,
+        config=LoopConfig(perceive_time_s=0.0),
+    )
     wall = time.perf_counter() - t0
     picks = [r for r in res.picks if r.ok]
     arm_sim_s = sum(r.duration_s for r in picks)
     pick_wall_s = res.timings_s.get("pick_s", 0.0)
     return {
-        "median_s": wall, "min_s": wall, "max_s": wall, "runs": 1,
-        "pieces": pieces, "picks": len(picks), "in_their_bins": res.n_success,
-        "picks_per_hour": round(res.picks_per_hour, 1), "target_picks_per_hour": TARGET_PICKS_PER_HOUR,
+        "median_s": wall,
+        "min_s": wall,
+        "max_s": wall,
+        "runs": 1,
+        "pieces": pieces,
+        "picks": len(picks),
+        "in_their_bins": res.n_success,
+        "picks_per_hour": round(res.picks_per_hour, 1),
+        "target_picks_per_hour": TARGET_PICKS_PER_HOUR,
         "meets_target": res.picks_per_hour >= TARGET_PICKS_PER_HOUR,
-        "sim_time_s": round(res.sim_time_s, 2), "arm_time_per_pick_s": round(arm_sim_s / max(1, len(picks)), 3),
+        "sim_time_s": round(res.sim_time_s, 2),
+        "arm_time_per_pick_s": round(arm_sim_s / max(1, len(picks)), 3),
         "real_time_factor": round(arm_sim_s / pick_wall_s, 3) if pick_wall_s > 0 else None,
         "max_tracking_error_mm": round(max((r.tracking_error_mm for r in picks), default=0.0), 2),
-        "model_build_s": round(build_s, 3), "wall_s": round(wall, 2),
+        "model_build_s": round(build_s, 3),
+        "wall_s": round(wall, 2),
     }

@@ -40,8 +40,12 @@ def _in_process(root: Path, n_scenes: int, quick: bool, seed: int) -> dict[str, 
     t0, c0 = time.perf_counter(), time.process_time()
     make_dataset(root / "single", n_scenes=n_scenes, seed=seed, quick=quick)
     total_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
-    return {"total_s": total_s, "scenes_per_min": n_scenes / total_s * 60.0, "cpu_s_per_scene": cpu_s / n_scenes,
-            "load_avg_1min": [load0, _load()]}
+    return {
+        "total_s": total_s,
+        "scenes_per_min": n_scenes / total_s * 60.0,
+        "cpu_s_per_scene": cpu_s / n_scenes,
+        "load_avg_1min": [load0, _load()],
+    }
 
 
 def _on_ray(root: Path, workers: int, n_scenes: int, quick: bool, seed: int) -> dict[str, Any]:
@@ -59,25 +63,41 @@ def _on_ray(root: Path, workers: int, n_scenes: int, quick: bool, seed: int) -> 
             info: dict[int, dict[str, Any]] = {}
             load0 = _load()
             wall0, t0 = time.time(), time.perf_counter()
-            make_dataset_ray(root / f"ray{workers}", n_scenes, seed, quick=quick, address=head.address,
-                             progress=lambda done, total, sid: stamps.append(time.perf_counter()), task_info=info)
+            make_dataset_ray(
+                root / f"ray{workers}",
+                n_scenes,
+                seed,
+                quick=quick,
+                address=head.address,
+                progress=lambda done, total, sid: stamps.append(time.perf_counter()),
+                task_info=info,
+            )
             total_s = time.perf_counter() - t0
             load1 = _load()
         finally:
             ray.shutdown()
     first_s = stamps[0] - t0
     fan_out_s = stamps[-1] - stamps[0]
-    return {"workers": workers, "total_s": total_s, "scenes_per_min": n_scenes / total_s * 60.0,
-            "first_scene_s": first_s, "fan_out_s": fan_out_s,
-            "fan_out_s_per_scene": fan_out_s / max(n_scenes - 1, 1),
-            "task_wall_s_median": statistics.median(v["wall_s"] for v in info.values()),
-            "task_cpu_s_median": statistics.median(v["cpu_s"] for v in info.values()),
-            "task_cpu_s_sum": sum(v["cpu_s"] for v in info.values()),
-            "task_wall_s_max": max(v["wall_s"] for v in info.values()),
-            "head_startup_s": head.startup_s, "connect_s": connect_s, "load_avg_1min": [load0, load1],
-            # per scene: worker pid, start and end (s after the call began), task CPU s
-            "timeline": [[v["pid"], round(v["started_at"] - wall0, 3), round(v["ended_at"] - wall0, 3),
-                          round(v["cpu_s"], 3)] for _, v in sorted(info.items())]}
+    return {
+        "workers": workers,
+        "total_s": total_s,
+        "scenes_per_min": n_scenes / total_s * 60.0,
+        "first_scene_s": first_s,
+        "fan_out_s": fan_out_s,
+        "fan_out_s_per_scene": fan_out_s / max(n_scenes - 1, 1),
+        "task_wall_s_median": statistics.median(v["wall_s"] for v in info.values()),
+        "task_cpu_s_median": statistics.median(v["cpu_s"] for v in info.values()),
+        "task_cpu_s_sum": sum(v["cpu_s"] for v in info.values()),
+        "task_wall_s_max": max(v["wall_s"] for v in info.values()),
+        "head_startup_s": head.startup_s,
+        "connect_s": connect_s,
+        "load_avg_1min": [load0, load1],
+        # per scene: worker pid, start and end (s after the call began), task CPU s
+        "timeline": [
+            [v["pid"], round(v["started_at"] - wall0, 3), round(v["ended_at"] - wall0, 3), round(v["cpu_s"], 3)]
+            for _, v in sorted(info.items())
+        ],
+    }
 
 
 def _same_bytes(a: Path, b: Path) -> bool:
@@ -87,8 +107,9 @@ def _same_bytes(a: Path, b: Path) -> bool:
 
 
 @benchmark("dataset_generate_parallel")
-def dataset_generate_parallel(n_scenes: int = 8, quick: bool = True, workers: tuple[int, ...] = (1, 2),
-                              seed: int = 0) -> dict[str, Any]:
+def dataset_generate_parallel(
+    n_scenes: int = 8, quick: bool = True, workers: tuple[int, ...] = (1, 2), seed: int = 0
+) -> dict[str, Any]:
     root = Path(tempfile.mkdtemp(prefix="sg-bench-cluster-"))
     try:
         single = _in_process(root, n_scenes, quick, seed)
@@ -98,10 +119,16 @@ def dataset_generate_parallel(n_scenes: int = 8, quick: bool = True, workers: tu
         shutil.rmtree(root, ignore_errors=True)
     by_w = {r["workers"]: r for r in ray_runs}
     out: dict[str, Any] = {
-        "n_scenes": n_scenes, "quick": quick,
-        "cores": os.cpu_count(), "in_process": single, "ray": ray_runs, "identical_to_in_process": identical,
+        "n_scenes": n_scenes,
+        "quick": quick,
+        "cores": os.cpu_count(),
+        "in_process": single,
+        "ray": ray_runs,
+        "identical_to_in_process": identical,
         # timed() keys, for the bench table: the Ray run with the most workers
-        "median_s": ray_runs[-1]["total_s"], "min_s": ray_runs[-1]["total_s"], "max_s": ray_runs[-1]["total_s"],
+        "median_s": ray_runs[-1]["total_s"],
+        "min_s": ray_runs[-1]["total_s"],
+        "max_s": ray_runs[-1]["total_s"],
         "runs": 1,
     }
     for w, r in by_w.items():
@@ -122,7 +149,9 @@ def _train_cmd(processes: int) -> list[str]:
 
 
 @benchmark("train_ddp")
-def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int = 0, model: str = "ours") -> dict[str, Any]:
+def train_ddp(
+    processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int = 0, model: str = "ours"
+) -> dict[str, Any]:
     """`spectralgrasp train --quick --model MODEL` on a quick-sensor dataset of `n_scenes` simulated scenes,
     as one process and under `torchrun --standalone --nproc_per_node N` (gloo, 1 torch thread per
     process). Timed: the whole command (wall_s: start-up, MNF, pixel pools, training, rank 0's test
@@ -143,26 +172,60 @@ def train_ddp(processes: tuple[int, ...] = (1, 2), n_scenes: int = 5, seed: int 
             out = root / f"model{n}"
             load0 = _load()
             t0 = time.perf_counter()
-            r = subprocess.run(_train_cmd(n) + ["train", "--model", model, "--data", str(root / "ds"), "-o", str(out), "--quick",
-                                                "--seed", str(seed), "--threads", "1"],
-                               env=env, capture_output=True, text=True)
+            r = subprocess.run(
+                _train_cmd(n)
+                + [
+                    "train",
+                    "--model",
+                    model,
+                    "--data",
+                    str(root / "ds"),
+                    "-o",
+                    str(out),
+                    "--quick",
+                    "--seed",
+                    str(seed),
+                    "--threads",
+                    "1",
+                ],
+                env=env,
+                capture_output=True,
+                text=True,
+            )
             wall = time.perf_counter() - t0
             if r.returncode != 0:
                 raise RuntimeError(f"train with {n} processes failed:\n{r.stderr[-3000:]}")
             cfg = json.loads((out / "config.json").read_text())
-            runs.append({"processes": n, "wall_s": wall, "fit_s": cfg["train_s"], "test_oa": cfg["test"]["oa"],
-                         "best_epoch": cfg["best_epoch"], "epochs_run": sum(h["phase"] == "train" for h in cfg["history"]),
-                         "load_avg_1min": [load0, _load()]})
+            runs.append(
+                {
+                    "processes": n,
+                    "wall_s": wall,
+                    "fit_s": cfg["train_s"],
+                    "test_oa": cfg["test"]["oa"],
+                    "best_epoch": cfg["best_epoch"],
+                    "epochs_run": sum(h["phase"] == "train" for h in cfg["history"]),
+                    "load_avg_1min": [load0, _load()],
+                }
+            )
     finally:
         shutil.rmtree(root, ignore_errors=True)
     base = runs[0]
-    out_d: dict[str, Any] = {"n_scenes": n_scenes, "model": model, "quick": True, "cores": os.cpu_count(),
-                             "configs": runs, "median_s": runs[-1]["wall_s"], "min_s": runs[-1]["wall_s"],
-                             "max_s": runs[-1]["wall_s"], "runs": 1}
+    out_d: dict[str, Any] = {
+        "n_scenes": n_scenes,
+        "model": model,
+        "quick": True,
+        "cores": os.cpu_count(),
+        "configs": runs,
+        "median_s": runs[-1]["wall_s"],
+        "min_s": runs[-1]["wall_s"],
+        "max_s": runs[-1]["wall_s"],
+        "runs": 1,
+    }
     for r in runs[1:]:
         out_d[f"wall_speedup_{r['processes']}_vs_1"] = base["wall_s"] / r["wall_s"]
         out_d[f"fit_speedup_{r['processes']}_vs_1"] = base["fit_s"] / r["fit_s"]
         # per epoch: early stopping may end the runs after different epoch counts
-        out_d[f"fit_per_epoch_speedup_{r['processes']}_vs_1"] = (base["fit_s"] / base["epochs_run"]) / \
-            (r["fit_s"] / r["epochs_run"])
+        out_d[f"fit_per_epoch_speedup_{r['processes']}_vs_1"] = (base["fit_s"] / base["epochs_run"]) / (
+            r["fit_s"] / r["epochs_run"]
+        )
     return out_d

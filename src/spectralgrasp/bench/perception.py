@@ -55,12 +55,21 @@ def classifier_throughput(runs: int = 3) -> dict[str, Any]:
     best = out[default]
     per_runtime = {f"{r}_{k}": out[r][k] for r in out for k in ("pixels_per_s", "median_s", "cpu_s")}
     return {
-        "median_s": best["median_s"], "min_s": best["min_s"], "max_s": best["max_s"], "runs": runs,
-        "pixels": n, "cube_shape": list(cube.shape), "pixels_per_s": best["pixels_per_s"],
-        "runtime": default, "threads": 2, **per_runtime,
+        "median_s": best["median_s"],
+        "min_s": best["min_s"],
+        "max_s": best["max_s"],
+        "runs": runs,
+        "pixels": n,
+        "cube_shape": list(cube.shape),
+        "pixels_per_s": best["pixels_per_s"],
+        "runtime": default,
+        "threads": 2,
+        **per_runtime,
         "pixels_per_cpu_s": n / best["cpu_s"],
-        "mnf_median_s": t_mnf["median_s"], "mnf_components": mnf.n_components,
-        "target_pixels_per_s": TARGET_PIXELS_PER_S, "meets_target": best["pixels_per_s"] >= TARGET_PIXELS_PER_S,
+        "mnf_median_s": t_mnf["median_s"],
+        "mnf_components": mnf.n_components,
+        "target_pixels_per_s": TARGET_PIXELS_PER_S,
+        "meets_target": best["pixels_per_s"] >= TARGET_PIXELS_PER_S,
         "paper_pixels_per_s": 871 * 512 / 21.0,
     }
 
@@ -79,8 +88,20 @@ def train_textile_model() -> dict[str, Any]:
     source = open_source(folder)
     res = train_model(source, TrainConfig(model="ours", seed=0), evaluate_test=False)
     dt = time.perf_counter() - t0
-    return {"median_s": dt, "min_s": dt, "max_s": dt, "runs": 1, "dataset": str(folder),
-            "pixels": res.pools["train"], "mnf_s": res.mnf_s, "pool_s": res.pool_s, "fit_s": res.fit.train_s,
-            "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
-            "best_val_aa": res.fit.best_val_aa, "torch_threads": 1,
-            "target_s": TARGET_TRAIN_S, "meets_target": dt <= TARGET_TRAIN_S, "paper_s": 1.41 * 3600}
+    return {
+        "median_s": dt,
+        "min_s": dt,
+        "max_s": dt,
+        "runs": 1,
+        "dataset": str(folder),
+        "pixels": res.pools["train"],
+        "mnf_s": res.mnf_s,
+        "pool_s": res.pool_s,
+        "fit_s": res.fit.train_s,
+        "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
+        "best_val_aa": res.fit.best_val_aa,
+        "torch_threads": 1,
+        "target_s": TARGET_TRAIN_S,
+        "meets_target": dt <= TARGET_TRAIN_S,
+        "paper_s": 1.41 * 3600,
+    }

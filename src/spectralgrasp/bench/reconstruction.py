@@ -43,9 +43,16 @@ def synthetic_scan(seed: int = 0):
     frames = rng.integers(64, 4000, (n, N_BANDS, WIDTH), dtype=np.uint16)
     dark = rng.integers(60, 70, (16, N_BANDS, WIDTH), dtype=np.uint16)
     white = rng.integers(3000, 3600, (32, N_BANDS, WIDTH), dtype=np.uint16)
-    return RawScan(frames=frames, motor_angle_rad=theta, timestamp_s=np.arange(n) / 435.0,
-                   wavelength_nm=np.linspace(400.0, 1000.0, N_BANDS), dark=dark, white=white, geometry=g,
-                   white_motor_angle_rad=np.linspace(hi, lo, 32)).validate("benchmark")
+    return RawScan(
+        frames=frames,
+        motor_angle_rad=theta,
+        timestamp_s=np.arange(n) / 435.0,
+        wavelength_nm=np.linspace(400.0, 1000.0, N_BANDS),
+        dark=dark,
+        white=white,
+        geometry=g,
+        white_motor_angle_rad=np.linspace(hi, lo, 32),
+    ).validate("benchmark")
 
 
 def _copy_baselines(shape: tuple[int, ...]) -> dict:
@@ -91,8 +98,15 @@ def reconstruct_streaming() -> dict:
 
     scan = synthetic_scan()
     g = scan.geometry
-    rec = StreamingReconstructor(g, scan.wavelength_nm, scan.dark, scan.white, scan.saturation_dn,
-                                 white_motor_angle_rad=scan.white_motor_angle_rad, capacity=scan.n_frames)
+    rec = StreamingReconstructor(
+        g,
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        scan.saturation_dn,
+        white_motor_angle_rad=scan.white_motor_angle_rad,
+        capacity=scan.n_frames,
+    )
     per_frame: list[float] = []
     sweep_times: list[float] = []
     for run in range(RUNS + 1):  # the first sweep warms up

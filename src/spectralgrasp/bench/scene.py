@@ -71,13 +71,19 @@ def perception_full_scene(runs: int = 5) -> dict[str, Any]:
     stages = stages[1:]
     h, w, b = cube.shape
     last = perceive(cube, clf)
-    out.update({
-        "pixels": h * w, "bands": b, "cube_bytes": int(cube.reflectance.nbytes),
-        "classified_pixels": int(sum(o.mask.sum() for o in last.objects)),
-        "objects": len(last.objects), "classifier": s["kind"],
-        "stages_median_s": {k: statistics.median(t[k] for t in stages) for k in stages[0]},
-        "target_s": TARGET_FULL_S, "meets_target": out["median_s"] <= TARGET_FULL_S,
-    })
+    out.update(
+        {
+            "pixels": h * w,
+            "bands": b,
+            "cube_bytes": int(cube.reflectance.nbytes),
+            "classified_pixels": int(sum(o.mask.sum() for o in last.objects)),
+            "objects": len(last.objects),
+            "classifier": s["kind"],
+            "stages_median_s": {k: statistics.median(t[k] for t in stages) for k in stages[0]},
+            "target_s": TARGET_FULL_S,
+            "meets_target": out["median_s"] <= TARGET_FULL_S,
+        }
+    )
     sparse = PerceptionConfig(classify_stride=2)
     out["classify_stride_2"] = timed(lambda: perceive(cube, clf, config=sparse), runs=runs, warmup=1)
     return out
@@ -91,8 +97,9 @@ def decision_per_pick(runs: int = 50) -> dict[str, Any]:
     s = _setup()
     objects = perceive(s["cube"], s["classifier"]).objects
     out = timed(lambda: decide(objects), runs=runs, warmup=3)
-    out.update({"objects": len(objects), "target_s": TARGET_DECISION_S,
-                "meets_target": out["median_s"] <= TARGET_DECISION_S})
+    out.update(
+        {"objects": len(objects), "target_s": TARGET_DECISION_S, "meets_target": out["median_s"] <= TARGET_DECISION_S}
+    )
     return out
 
 

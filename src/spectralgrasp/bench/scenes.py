@@ -70,10 +70,16 @@ def scene_generate(runs: int = 3) -> dict[str, Any]:
         lookups.append(time.perf_counter() - t0)
     h, w, b = cube.shape
     return {
-        "median_s": statistics.median(totals), "min_s": min(totals), "max_s": max(totals), "runs": runs,
-        "pixels": h * w, "bands": b, "frames": raw.n_frames,
+        "median_s": statistics.median(totals),
+        "min_s": min(totals),
+        "max_s": max(totals),
+        "runs": runs,
+        "pixels": h * w,
+        "bands": b,
+        "frames": raw.n_frames,
         "breakdown_median_s": breakdown,
         "first_scan_with_references_s": t_first["total_s"],
         "reflectance_at_1M_points_111_wl_s": statistics.median(lookups),
-        "target_s": TARGET_S, "meets_target": statistics.median(totals) <= TARGET_S,
+        "target_s": TARGET_S,
+        "meets_target": statistics.median(totals) <= TARGET_S,
     }

@@ -89,7 +89,9 @@ class ArmExecutor:
             self.cup = SimSuctionCup(self.cell)
             self.cup.connect()
         if not isinstance(self.cup, GuardedSuction):
-            self.cup = GuardedSuction(self.cup, name=robot_name(self.cup) if hasattr(self.cup, "device") else "suction cup")
+            self.cup = GuardedSuction(
+                self.cup, name=robot_name(self.cup) if hasattr(self.cup, "device") else "suction cup"
+            )
         if self.calibration is None:
             self.calibration = getattr(self.cell, "calibration", None)
         self.ik = DownwardIK(self.tool_length_mm)
@@ -121,14 +123,20 @@ class ArmExecutor:
         obs = fresh_observation(self.robot, self._last.timestamp_s, self.state_timeout_s)
         self._last = obs
         if obs.in_fault:
-            raise DeviceError(robot_name(self.robot), f"controller fault: {obs.fault_reason}",
-                              "see the fault; Safety resets it on resume")
+            raise DeviceError(
+                robot_name(self.robot),
+                f"controller fault: {obs.fault_reason}",
+                "see the fault; Safety resets it on resume",
+            )
         if target_base_mm is not None:
             err = float(np.linalg.norm(obs.tool_xyz_mm - target_base_mm))
             if err > self.max_tracking_error_mm:
-                raise DeviceError(robot_name(self.robot), f"the arm does not reach its set-point: tool {err:.1f} mm "
-                                  f"from the planned point (limit {self.max_tracking_error_mm:g} mm)",
-                                  "check for a stalled joint or a collision")
+                raise DeviceError(
+                    robot_name(self.robot),
+                    f"the arm does not reach its set-point: tool {err:.1f} mm "
+                    f"from the planned point (limit {self.max_tracking_error_mm:g} mm)",
+                    "check for a stalled joint or a collision",
+                )
             if errors is not None:
                 errors.append(err)
         if path is not None:
@@ -143,9 +151,13 @@ class ArmExecutor:
             if err <= self.goal_tol_mm:
                 return
             if self._last.timestamp_s - t0 > self.goal_timeout_s:
-                raise DeviceTimeout(robot_name(self.robot), f"goal not reached: tool {err:.1f} mm from "
-                                    f"{np.round(goal_base_mm, 1).tolist()} mm after {self.goal_timeout_s:g} s "
-                                    f"(tolerance {self.goal_tol_mm:g} mm)", "check for a collision or a blocked joint")
+                raise DeviceTimeout(
+                    robot_name(self.robot),
+                    f"goal not reached: tool {err:.1f} mm from "
+                    f"{np.round(goal_base_mm, 1).tolist()} mm after {self.goal_timeout_s:g} s "
+                    f"(tolerance {self.goal_tol_mm:g} mm)",
+                    "check for a collision or a blocked joint",
+                )
             self._step(q_goal, None, goal_base_mm, errors, path)
 
     def _cup(self, on: bool) -> None:
@@ -191,8 +203,9 @@ class ArmExecutor:
         rate = self.rate_hz
         try:
             W1 = with_vias([here, above]) + [approach]
-            to_pick = plan_trajectory(np.array(W1), q_start=q0, events=((len(W1) - 1, "cup_on"),), ik=self.ik,
-                                      tool_length_mm=L, rate_hz=rate)
+            to_pick = plan_trajectory(
+                np.array(W1), q_start=q0, events=((len(W1) - 1, "cup_on"),), ik=self.ik, tool_length_mm=L, rate_hz=rate
+            )
             # the descent's end must be reachable too, and the place motion from there
             low = self.to_base((x, y, s.standoff_mm))
             r_low = self.ik.solve(low, 0.0, to_pick.positions_rad[-1])
@@ -230,12 +243,26 @@ class ArmExecutor:
         dwell = np.zeros(len(W))
         dwell[i_rel] = s.release_dwell_s
         try:
-            place = plan_trajectory(np.array(W), q_start=self._last.joint_positions_rad, dwell_s=dwell,
-                                    events=((i_rel, "cup_off"),), ik=self.ik, tool_length_mm=L, rate_hz=rate)
+            place = plan_trajectory(
+                np.array(W),
+                q_start=self._last.joint_positions_rad,
+                dwell_s=dwell,
+                events=((i_rel, "cup_off"),),
+                ik=self.ik,
+                tool_length_mm=L,
+                rate_hz=rate,
+            )
         except MotionError as e:  # the piece is on the cup already: let it go where it is
             self._cup(False)
-            return PickExecution(False, f"unreachable (place): {e}", self._last.timestamp_s - t_start, None,
-                                 self._held(), max(errors, default=0.0), np.asarray(path))
+            return PickExecution(
+                False,
+                f"unreachable (place): {e}",
+                self._last.timestamp_s - t_start,
+                None,
+                self._held(),
+                max(errors, default=0.0),
+                np.asarray(path),
+            )
         t_lift = float(place.waypoint_times_s[1])
         t_off = next(e.time_s for e in place.events if e.name == "cup_off")
         state: dict[str, Any] = {"carried": None, "fov_exit": None}
@@ -250,5 +277,12 @@ class ArmExecutor:
                     on_fov_exit()
 
         self._stream(place, place.events, path, errors, tick)
-        return PickExecution(True, "", self._last.timestamp_s - t_start, state["fov_exit"], state["carried"] or (),
-                             max(errors, default=0.0), np.asarray(path))
+        return PickExecution(
+            True,
+            "",
+            self._last.timestamp_s - t_start,
+            state["fov_exit"],
+            state["carried"] or (),
+            max(errors, default=0.0),
+            np.asarray(path),
+        )

@@ -99,8 +99,9 @@ class CupForces:
     top_area_fraction: dict[int, float]  # piece index -> fraction of the disc where it is the top ply
 
 
-def near_plates(params: CupParams, face_mm: np.ndarray, centres_mm: np.ndarray, radii_mm: np.ndarray,
-                held: set[int]) -> np.ndarray:
+def near_plates(
+    params: CupParams, face_mm: np.ndarray, centres_mm: np.ndarray, radii_mm: np.ndarray, held: set[int]
+) -> np.ndarray:
     """Indices of the plates that can be under the disc (vectorised pre-filter for cup_forces)."""
     d = np.hypot(centres_mm[:, 0] - face_mm[0], centres_mm[:, 1] - face_mm[1])
     ok = (d <= radii_mm + params.radius_mm + 1.0) & (centres_mm[:, 2] <= face_mm[2] + 5.0)
@@ -143,7 +144,7 @@ def cup_forces(params: CupParams, face_mm: np.ndarray, plates: list[PlateState],
     above = (hz[None, :, :] > hz[:, None, :] + 1e-6) & covered[None, :, :]
     n_above = above.sum(axis=1)  # (k, n)
     gap = face_mm[2] - np.where(covered, h, np.nan)
-    p = np.where(covered, params.pressure(np.nan_to_num(gap, nan=1e9)) * params.ply_transmission ** n_above, 0.0)
+    p = np.where(covered, params.pressure(np.nan_to_num(gap, nan=1e9)) * params.ply_transmission**n_above, 0.0)
     for row, i in enumerate(idx):
         m = covered[row]
         f_pts = p[row] * da_m2

@@ -49,13 +49,20 @@ def robot_calibration(cfg: HardwareConfig):
 
     if cfg.robot.kind == "sim":
         return None
-    fix = ('fit it from touched marks: spectralgrasp calibrate robot points.json -o robot.json, then add '
-           'calibration = "robot.json" under [robot] '
-           '(see docs/hardware.md, "Running the sorting loop on real hardware")')
+    fix = (
+        "fit it from touched marks: spectralgrasp calibrate robot points.json -o robot.json, then add "
+        'calibration = "robot.json" under [robot] '
+        '(see docs/hardware.md, "Running the sorting loop on real hardware")'
+    )
     name = cfg.robot.get("calibration")
     if not name:
-        raise FieldError(cfg.source, "robot.calibration", "missing: a real arm needs the camera-robot calibration "
-                         "(imager table frame -> robot base) to reach the points perception reports", fix)
+        raise FieldError(
+            cfg.source,
+            "robot.calibration",
+            "missing: a real arm needs the camera-robot calibration "
+            "(imager table frame -> robot base) to reach the points perception reports",
+            fix,
+        )
     path = Path(name)
     if not path.is_absolute() and cfg.source != "(defaults)":
         path = Path(cfg.source).parent / path
@@ -67,34 +74,56 @@ def robot_calibration(cfg: HardwareConfig):
 
 def _check_kinds(cfg: HardwareConfig) -> None:
     if cfg.camera.kind != "sim" or cfg.servo.kind != "sim":
-        raise FieldError(cfg.source, "camera.kind", "hw sort scans the simulated world (the oracle's kinematic "
-                         "scans); a real camera's cubes are not wired into the loop yet",
-                         'set camera.kind and servo.kind to "sim" (scan with spectralgrasp hw scan meanwhile)')
+        raise FieldError(
+            cfg.source,
+            "camera.kind",
+            "hw sort scans the simulated world (the oracle's kinematic "
+            "scans); a real camera's cubes are not wired into the loop yet",
+            'set camera.kind and servo.kind to "sim" (scan with spectralgrasp hw scan meanwhile)',
+        )
     if (cfg.robot.kind == "sim") != (cfg.suction.kind == "sim"):
         real, sim = ("robot", "suction") if cfg.robot.kind != "sim" else ("suction", "robot")
-        raise FieldError(cfg.source, f"{sim}.kind", f"a real {real} with the simulated {sim}: one cell drives both "
-                         "(the loopback rig simulates both ends together)", 'make both "sim", or both real drivers')
+        raise FieldError(
+            cfg.source,
+            f"{sim}.kind",
+            f"a real {real} with the simulated {sim}: one cell drives both "
+            "(the loopback rig simulates both ends together)",
+            'make both "sim", or both real drivers',
+        )
 
 
 def _check_loopback(cfg: HardwareConfig, loopback: bool) -> None:
     if cfg.robot.kind == "sim":
         return
     if not loopback:
-        raise FieldError(cfg.source, "robot.kind", "the sorting loop's scans, perception and account of the pieces "
-                         "come from the simulated world, so a real arm cannot sort real pieces with it yet",
-                         "run with --loopback to drive these drivers against the simulated cell (docs/hardware.md)")
+        raise FieldError(
+            cfg.source,
+            "robot.kind",
+            "the sorting loop's scans, perception and account of the pieces "
+            "come from the simulated world, so a real arm cannot sort real pieces with it yet",
+            "run with --loopback to drive these drivers against the simulated cell (docs/hardware.md)",
+        )
     if cfg.robot.get("host") not in _LOOPBACK:
-        raise FieldError(cfg.source, "robot.host", f"{cfg.robot.get('host')!r}: --loopback serves the rig's "
-                         "controller on this machine only", 'host = "127.0.0.1"')
+        raise FieldError(
+            cfg.source,
+            "robot.host",
+            f"{cfg.robot.get('host')!r}: --loopback serves the rig's controller on this machine only",
+            'host = "127.0.0.1"',
+        )
     u = urllib.parse.urlsplit(cfg.suction.get("url"))
     if u.scheme != "rtu+tcp" or u.hostname not in _LOOPBACK or not u.port:
-        raise FieldError(cfg.source, "suction.url", f"{cfg.suction.get('url')!r}: --loopback serves the rig's relay "
-                         "as RTU over TCP on this machine", 'url = "rtu+tcp://127.0.0.1:5021"')
+        raise FieldError(
+            cfg.source,
+            "suction.url",
+            f"{cfg.suction.get('url')!r}: --loopback serves the rig's relay as RTU over TCP on this machine",
+            'url = "rtu+tcp://127.0.0.1:5021"',
+        )
 
 
 @contextmanager
-def hardware_cell(cfg: HardwareConfig, scene, *, loopback: bool = False,
-                  time_scale: float = 1.0) -> Iterator[HardwareCell]:
+def hardware_cell(
+    cfg: HardwareConfig, scene, *, loopback: bool = False, time_scale: float = 1.0
+) -> Iterator[HardwareCell]:
     """The cell (guarded) and the executor the configuration asks for, around `scene` (module docstring)."""
     from spectralgrasp.cell.arm_executor import ArmExecutor
     from spectralgrasp.cell.safety import GuardedCell, SafetyLimits
@@ -115,10 +144,24 @@ def hardware_cell(cfg: HardwareConfig, scene, *, loopback: bool = False,
 
     r, s = cfg.robot, cfg.suction
     # the guard's timeouts are backstops behind the drivers' own: a little longer than theirs
-    limits = SafetyLimits(robot_timeout_s=2 * float(r.get("state_timeout_s")) + 0.1,
-                          suction_timeout_s=(1 + int(s.get("retries"))) * float(s.get("timeout_s")) + 0.5)
-    with loopback_rig(scene, time_scale=time_scale, limits=limits, calibration=calibration,
-                      robot_port=int(r.get("port")), relay_port=urllib.parse.urlsplit(s.get("url")).port,
-                      open_robot=lambda port: open_device(r), open_cup=lambda url: open_device(s)) as rig:
-        yield HardwareCell(rig.cell, rig.executor, f"TcpRobot (SGARM/1, {r.get('host')}:{r.get('port')}) + "
-                           f"ModbusSuctionCup ({s.get('url')}), against the loopback rig (MuJoCo arm and cup)", rig)
+    limits = SafetyLimits(
+        robot_timeout_s=2 * float(r.get("state_timeout_s")) + 0.1,
+        suction_timeout_s=(1 + int(s.get("retries"))) * float(s.get("timeout_s")) + 0.5,
+    )
+    with loopback_rig(
+        scene,
+        time_scale=time_scale,
+        limits=limits,
+        calibration=calibration,
+        robot_port=int(r.get("port")),
+        relay_port=urllib.parse.urlsplit(s.get("url")).port,
+        open_robot=lambda port: open_device(r),
+        open_cup=lambda url: open_device(s),
+    ) as rig:
+        yield HardwareCell(
+            rig.cell,
+            rig.executor,
+            f"TcpRobot (SGARM/1, {r.get('host')}:{r.get('port')}) + "
+            f"ModbusSuctionCup ({s.get('url')}), against the loopback rig (MuJoCo arm and cup)",
+            rig,
+        )

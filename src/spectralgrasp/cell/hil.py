@@ -97,13 +97,19 @@ class LoopbackCell:
         deadline = time.monotonic() + (wall_timeout_s if wall_timeout_s is not None else 10.0 + 10.0 * seconds)
         while self.time_s < t_end - 1e-9:
             if time.monotonic() > deadline:
-                raise DeviceError("loopback rig", f"the simulated world did not advance {seconds:g} s",
-                                  "the SimArmController steps it: is it running?")
+                raise DeviceError(
+                    "loopback rig",
+                    f"the simulated world did not advance {seconds:g} s",
+                    "the SimArmController steps it: is it running?",
+                )
             time.sleep(0.002)
 
     def control_step(self) -> None:
-        raise DeviceError("loopback rig", "control_step: the controller steps this world",
-                          "drive the arm through the executor (ArmExecutor), not the kinematic cup")
+        raise DeviceError(
+            "loopback rig",
+            "control_step: the controller steps this world",
+            "drive the arm through the executor (ArmExecutor), not the kinematic cup",
+        )
 
     def move_cup_to(self, xyz_mm) -> None:
         raise DeviceError("loopback rig", "move_cup_to: the cup is on the arm", "drive the arm through ArmExecutor")
@@ -213,9 +219,16 @@ def mz04_arm_config(q_start_rad, rate_hz: float) -> FakeArmConfig:
     """The controller's limits: the MZ04-class arm's (motion.arm), as the planner knows them."""
     from spectralgrasp.motion.arm import JOINT_LIMITS_RAD, JOINT_SPEED_LIMITS_RAD_S
 
-    return FakeArmConfig(q_min_rad=tuple(JOINT_LIMITS_RAD[:, 0]), q_max_rad=tuple(JOINT_LIMITS_RAD[:, 1]),
-                         v_max_rad_s=tuple(JOINT_SPEED_LIMITS_RAD_S), q_start_rad=tuple(float(v) for v in q_start_rad),
-                         loop_hz=rate_hz, state_hz=rate_hz, model="MZ04-class-MuJoCo", firmware="sim-1")
+    return FakeArmConfig(
+        q_min_rad=tuple(JOINT_LIMITS_RAD[:, 0]),
+        q_max_rad=tuple(JOINT_LIMITS_RAD[:, 1]),
+        v_max_rad_s=tuple(JOINT_SPEED_LIMITS_RAD_S),
+        q_start_rad=tuple(float(v) for v in q_start_rad),
+        loop_hz=rate_hz,
+        state_hz=rate_hz,
+        model="MZ04-class-MuJoCo",
+        firmware="sim-1",
+    )
 
 
 class SimArmController(FakeRobotController):
@@ -223,8 +236,15 @@ class SimArmController(FakeRobotController):
 
     _connection_class = _SimConnection
 
-    def __init__(self, world: LoopbackCell, port: int = 0, faults: Faults = Faults(), lockstep: bool = True,
-                 time_scale: float = 1.0, lifetime_s: float = 300.0):
+    def __init__(
+        self,
+        world: LoopbackCell,
+        port: int = 0,
+        faults: Faults = Faults(),
+        lockstep: bool = True,
+        time_scale: float = 1.0,
+        lifetime_s: float = 300.0,
+    ):
         if not time_scale > 0:
             raise ValueError("SimArmController: time_scale must be > 0")
         rate = 1.0 / world.control_dt_s
@@ -271,11 +291,22 @@ class LoopbackRig:
 
 
 @contextmanager
-def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limits=None, calibration=None,
-                 state_timeout_s: float = 0.5, cup_timeout_s: float = 0.3, cup_retries: int = 1,
-                 faults: Faults = Faults(), robot_port: int = 0, relay_port: int = 0,
-                 open_robot: Callable[[int], Any] | None = None,
-                 open_cup: Callable[[str], Any] | None = None) -> Iterator[LoopbackRig]:
+def loopback_rig(
+    scene,
+    *,
+    lockstep: bool = True,
+    time_scale: float = 4.0,
+    limits=None,
+    calibration=None,
+    state_timeout_s: float = 0.5,
+    cup_timeout_s: float = 0.3,
+    cup_retries: int = 1,
+    faults: Faults = Faults(),
+    robot_port: int = 0,
+    relay_port: int = 0,
+    open_robot: Callable[[int], Any] | None = None,
+    open_cup: Callable[[str], Any] | None = None,
+) -> Iterator[LoopbackRig]:
     """The rig of the module docstring around `scene`; yields a LoopbackRig, stops everything after.
 
     The controller listens on `robot_port`, the relay on `relay_port` (0: free ports). The drivers
@@ -291,18 +322,23 @@ def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limit
     from spectralgrasp.devices.robot_tcp import TcpRobot
     from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
 
-    limits = limits or SafetyLimits(robot_timeout_s=2 * state_timeout_s,
-                                    suction_timeout_s=(1 + cup_retries) * cup_timeout_s + 0.5)
-    open_robot = open_robot or (lambda port: TcpRobot("127.0.0.1", port, timeout_s=1.0,
-                                                      state_timeout_s=state_timeout_s))
-    open_cup = open_cup or (lambda url: ModbusSuctionCup(url, part_present_input=0, timeout_s=cup_timeout_s,
-                                                         retries=cup_retries))
+    limits = limits or SafetyLimits(
+        robot_timeout_s=2 * state_timeout_s, suction_timeout_s=(1 + cup_retries) * cup_timeout_s + 0.5
+    )
+    open_robot = open_robot or (
+        lambda port: TcpRobot("127.0.0.1", port, timeout_s=1.0, state_timeout_s=state_timeout_s)
+    )
+    open_cup = open_cup or (
+        lambda url: ModbusSuctionCup(url, part_present_input=0, timeout_s=cup_timeout_s, retries=cup_retries)
+    )
     raw = arm_cell(scene)
     raw.settle(0.2)
     world = LoopbackCell(raw, calibration=calibration)
     state = RelayState(read_inputs=lambda: [world.part_present()])
-    with SimArmController(world, port=robot_port, faults=faults, lockstep=lockstep, time_scale=time_scale) as ctl, \
-            FakeRelay(state, port=relay_port) as relay:
+    with (
+        SimArmController(world, port=robot_port, faults=faults, lockstep=lockstep, time_scale=time_scale) as ctl,
+        FakeRelay(state, port=relay_port) as relay,
+    ):
         robot = open_robot(ctl.port)
         cup = open_cup(relay.url)
         coil = int(getattr(cup, "coil", 0))
@@ -311,9 +347,13 @@ def loopback_rig(scene, *, lockstep: bool = True, time_scale: float = 4.0, limit
         world.robot = robot
         try:
             cell = GuardedCell(world, suction=cup, limits=limits)  # connects the cup
-            ex = ArmExecutor(cell, cup=cell.suction, calibration=calibration,
-                             state_timeout_s=2 * float(getattr(robot, "state_timeout_s", state_timeout_s)),
-                             name="SGARM/1 arm (TcpRobot) + Modbus cup (loopback rig), LQT + IK")
+            ex = ArmExecutor(
+                cell,
+                cup=cell.suction,
+                calibration=calibration,
+                state_timeout_s=2 * float(getattr(robot, "state_timeout_s", state_timeout_s)),
+                name="SGARM/1 arm (TcpRobot) + Modbus cup (loopback rig), LQT + IK",
+            )
             yield LoopbackRig(raw, world, ctl, relay, robot, cup, cell, ex)
         finally:
             robot.disconnect()

@@ -47,8 +47,12 @@ class Bin:
 
 
 def _default_bins() -> tuple[Bin, ...]:
-    return (Bin("linen", (-72.0, -340.0)), Bin("wool", (-72.0, 350.0)),
-            Bin("silk", (68.0, -340.0)), Bin("acetate", (68.0, 350.0)))
+    return (
+        Bin("linen", (-72.0, -340.0)),
+        Bin("wool", (-72.0, 350.0)),
+        Bin("silk", (68.0, -340.0)),
+        Bin("acetate", (68.0, 350.0)),
+    )
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,9 @@ class CellLayout:
     prism_height_mm: float = 348.0  # sim.rig.as_built working height
     prism_housing_size_mm: tuple[float, float, float] = (140.0, 100.0, 110.0)  # visual only: the arm may pass over it
     bins: tuple[Bin, ...] = field(default_factory=_default_bins)
-    transit_height_mm: float = 150.0  # tool height for moves between table and bins (clears 80 mm walls + a hanging piece)
+    transit_height_mm: float = (
+        150.0  # tool height for moves between table and bins (clears 80 mm walls + a hanging piece)
+    )
     ready_xy_mm: tuple[float, float] = (-250.0, -300.0)  # parked, out of the field of view
 
     def __post_init__(self) -> None:

@@ -120,7 +120,8 @@ class SortingResult:
     @property
     def accounted_for(self) -> bool:
         return self.n_success + sum(self.failures().values()) == len(self.pieces) and all(
-            p.success or p.cause in FAILURE_CAUSES for p in self.pieces)
+            p.success or p.cause in FAILURE_CAUSES for p in self.pieces
+        )
 
     @property
     def picks_per_hour(self) -> float:
@@ -143,10 +144,18 @@ def _near(objects: Sequence[DetectedObject], xy: tuple[float, float], r: float, 
     return False
 
 
-def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[str, str],
-                scanner: Scanner | None = None, feed: ScanFeed | None = None,
-                config: LoopConfig = LoopConfig(), on_cycle: Callable[[dict], None] | None = None,
-                recorder=None, safety=None) -> SortingResult:
+def run_sorting(
+    cell,
+    perceiver: Perceiver,
+    executor: PickExecutor,
+    bins: dict[str, str],
+    scanner: Scanner | None = None,
+    feed: ScanFeed | None = None,
+    config: LoopConfig = LoopConfig(),
+    on_cycle: Callable[[dict], None] | None = None,
+    recorder=None,
+    safety=None,
+) -> SortingResult:
     """Sort the pieces on the cell's table (see the module docstring); `bins`: fibre -> bin name.
 
     `recorder` (records.writer.RunRecorder): gets every scan, decision, pick, fault and the end.
@@ -219,7 +228,15 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
             if recorder is not None:
                 recorder.on_verified(prev)
             if still:
-                spot = next((s for s in failed_spots if math.hypot(s[0][0] - prev.suction_xy_mm[0], s[0][1] - prev.suction_xy_mm[1]) < config.retry_radius_mm), None)
+                spot = next(
+                    (
+                        s
+                        for s in failed_spots
+                        if math.hypot(s[0][0] - prev.suction_xy_mm[0], s[0][1] - prev.suction_xy_mm[1])
+                        < config.retry_radius_mm
+                    ),
+                    None,
+                )
                 if spot is None:
                     spot = [prev.suction_xy_mm, 0]
                     failed_spots.append(spot)
@@ -227,17 +244,27 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
                 if spot[1] >= config.max_attempts:
                     excluded.append(tuple(spot[0]))
         if decision.suction_xy_mm is not None and any(
-                math.hypot(decision.suction_xy_mm[0] - x, decision.suction_xy_mm[1] - y) < config.retry_radius_mm
-                for x, y in excluded + unreachable_spots):
+            math.hypot(decision.suction_xy_mm[0] - x, decision.suction_xy_mm[1] - y) < config.retry_radius_mm
+            for x, y in excluded + unreachable_spots
+        ):
             # this scan just used up the retries at the chosen spot: the loop's own rule picks again
-            decision = decide(objects, bins, cell.cup_params.radius_mm, excluded_xy_mm=tuple(excluded + unreachable_spots))
+            decision = decide(
+                objects, bins, cell.cup_params.radius_mm, excluded_xy_mm=tuple(excluded + unreachable_spots)
+            )
         if recorder is not None:
             recorder.on_decision(cycle, clock, objects, decision)
         if decision.object_id is None or decision.suction_xy_mm is None:
             stop = decision.reason or "nothing to pick"
             break
-        rec = PickRecord(cycle, decision.object_id, decision.label, decision.bin_name, tuple(decision.suction_xy_mm),
-                         _top_piece_at(feed.scene, decision.suction_xy_mm), start_s=clock)
+        rec = PickRecord(
+            cycle,
+            decision.object_id,
+            decision.label,
+            decision.bin_name,
+            tuple(decision.suction_xy_mm),
+            _top_piece_at(feed.scene, decision.suction_xy_mm),
+            start_s=clock,
+        )
         snapshot: dict[str, Any] = {}
 
         def on_exit() -> None:
@@ -282,16 +309,23 @@ def run_sorting(cell, perceiver: Perceiver, executor: PickExecutor, bins: dict[s
             on_cycle({"cycle": cycle, "pick": rec, "clock_s": clock})
     cell.settle(config.settle_s)
     pieces = _account(cell, picks, bins, last_objects, feed, unreachable_spots, last_decision)
-    result = SortingResult(pieces, picks, stop, clock, time.perf_counter() - wall0, scans,
-                           {k: round(v, 3) for k, v in timings.items()})
+    result = SortingResult(
+        pieces, picks, stop, clock, time.perf_counter() - wall0, scans, {k: round(v, 3) for k, v in timings.items()}
+    )
     if recorder is not None:
         recorder.on_end(result)
     return result
 
 
-def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: Sequence[DetectedObject],
-             feed: ScanFeed, unreachable_spots: Sequence[tuple[float, float]],
-             last_decision: PickDecision | None = None) -> list[PieceOutcome]:
+def _account(
+    cell,
+    picks: list[PickRecord],
+    bins: dict[str, str],
+    last_objects: Sequence[DetectedObject],
+    feed: ScanFeed,
+    unreachable_spots: Sequence[tuple[float, float]],
+    last_decision: PickDecision | None = None,
+) -> list[PieceOutcome]:
     fibre = {p.sample_id: p.fibre for p in cell.scene0.pieces}
     attempts = {s: 0 for s in cell.sample_ids}
     last_carrier: dict[str, PickRecord] = {}
@@ -328,7 +362,9 @@ def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: 
             if carrier is not None and carrier.target_sample == sid and fibre_of(carrier.label) != f:
                 out.append(PieceOutcome(sid, f, where, False, "misclassified", f"taken as {carrier.label}", n))
             elif carrier is not None and carrier.target_sample != sid:
-                out.append(PieceOutcome(sid, f, where, False, "double_pick", f"carried with {carrier.target_sample}", n))
+                out.append(
+                    PieceOutcome(sid, f, where, False, "double_pick", f"carried with {carrier.target_sample}", n)
+                )
             else:
                 out.append(PieceOutcome(sid, f, where, False, "dropped", "fell into a wrong bin", n))
         elif where == "table":
@@ -336,7 +372,11 @@ def _account(cell, picks: list[PickRecord], bins: dict[str, str], last_objects: 
             if any(math.hypot(st.xyz_mm[0] - x, st.xyz_mm[1] - y) < 40.0 for x, y in unreachable_spots):
                 out.append(PieceOutcome(sid, f, where, False, "unreachable", "the arm could not reach it", n))
             elif sid in abstained:
-                out.append(PieceOutcome(sid, f, where, False, "abstained", "perception gave no label: " + why_left.get(sid, "-"), n))
+                out.append(
+                    PieceOutcome(
+                        sid, f, where, False, "abstained", "perception gave no label: " + why_left.get(sid, "-"), n
+                    )
+                )
             else:
                 why = f"still on the table after {n} pick(s)" if n else "never picked (not pickable as perceived)"
                 if sid in why_left:

@@ -34,8 +34,9 @@ def fibre_of(label: str | None) -> str | None:
     return label.split("/")[0]
 
 
-def suction_candidates(visible: np.ndarray, x_mm: np.ndarray, y_mm: np.ndarray, cup_radius_mm: float,
-                       n: int = 3) -> tuple[SuctionCandidate, ...]:
+def suction_candidates(
+    visible: np.ndarray, x_mm: np.ndarray, y_mm: np.ndarray, cup_radius_mm: float, n: int = 3
+) -> tuple[SuctionCandidate, ...]:
     """Ranked cup centres on a visible mask (clearance maxima at least a cup radius apart)."""
     from scipy.ndimage import distance_transform_edt
 
@@ -56,14 +57,18 @@ def suction_candidates(visible: np.ndarray, x_mm: np.ndarray, y_mm: np.ndarray, 
         if c[r, col] <= 0:
             break
         cl = float(clear[r, col])
-        out.append(SuctionCandidate((float(x_mm[col]), float(y_mm[r])), score=cl, clearance_mm=cl,
-                                    footprint_fits=cl >= cup_radius_mm))
-        c[(xx - x_mm[col]) ** 2 + (yy - y_mm[r]) ** 2 < cup_radius_mm ** 2] = 0.0
+        out.append(
+            SuctionCandidate(
+                (float(x_mm[col]), float(y_mm[r])), score=cl, clearance_mm=cl, footprint_fits=cl >= cup_radius_mm
+            )
+        )
+        c[(xx - x_mm[col]) ** 2 + (yy - y_mm[r]) ** 2 < cup_radius_mm**2] = 0.0
     return tuple(out)
 
 
-def ground_truth_objects(scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray, cup_radius_mm: float,
-                         min_area_mm2: float = 100.0) -> list[DetectedObject]:
+def ground_truth_objects(
+    scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray, cup_radius_mm: float, min_area_mm2: float = 100.0
+) -> list[DetectedObject]:
     gt = scene.ground_truth(x_mm, y_mm)
     dy, dx = float(y_mm[1] - y_mm[0]), float(x_mm[1] - x_mm[0])
     below = gt.instance_stack[..., 1:] if gt.instance_stack.shape[-1] > 1 else np.full(gt.instance_id.shape + (1,), -1)
@@ -79,21 +84,37 @@ def ground_truth_objects(scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray
         w, v = np.linalg.eigh(cov)
         label = materials.CLASS_NAMES[int(gt.instance_class[i])]
         covered = bool((below == i).any())
-        objects.append(DetectedObject(
-            object_id=int(i), label=label, confidence=1.0, class_scores={label: 1.0}, mask=vis, area_mm2=area,
-            centroid_mm=(float(xs.mean()), float(ys.mean())), axes_rad=float(math.atan2(v[1, 1], v[0, 1])),
-            axis_lengths_mm=(float(4 * math.sqrt(max(w[1], 0))), float(4 * math.sqrt(max(w[0], 0)))),
-            bbox_mm=(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())), covered=covered,
-            suction=suction_candidates(vis, x_mm, y_mm, cup_radius_mm), reason="oracle"))
+        objects.append(
+            DetectedObject(
+                object_id=int(i),
+                label=label,
+                confidence=1.0,
+                class_scores={label: 1.0},
+                mask=vis,
+                area_mm2=area,
+                centroid_mm=(float(xs.mean()), float(ys.mean())),
+                axes_rad=float(math.atan2(v[1, 1], v[0, 1])),
+                axis_lengths_mm=(float(4 * math.sqrt(max(w[1], 0))), float(4 * math.sqrt(max(w[0], 0)))),
+                bbox_mm=(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())),
+                covered=covered,
+                suction=suction_candidates(vis, x_mm, y_mm, cup_radius_mm),
+                reason="oracle",
+            )
+        )
     return objects
 
 
 EXCLUSION_RADIUS_MM = 15.0  # a pick point this close to a spot whose retries are used up is that spot
 
 
-def decide(objects: Sequence[DetectedObject], bins: dict[str, str], cup_radius_mm: float,
-           min_clearance_frac: float = 0.6, excluded_xy_mm: Sequence[tuple[float, float]] = (),
-           exclusion_radius_mm: float = EXCLUSION_RADIUS_MM) -> PickDecision:
+def decide(
+    objects: Sequence[DetectedObject],
+    bins: dict[str, str],
+    cup_radius_mm: float,
+    min_clearance_frac: float = 0.6,
+    excluded_xy_mm: Sequence[tuple[float, float]] = (),
+    exclusion_radius_mm: float = EXCLUSION_RADIUS_MM,
+) -> PickDecision:
     """Next pick: uncovered, labelled, footprint fits, largest clearance first (see the module)."""
     skipped: list[tuple[int, str]] = []
     ok: list[tuple[float, DetectedObject]] = []
@@ -120,7 +141,9 @@ def decide(objects: Sequence[DetectedObject], bins: dict[str, str], cup_radius_m
         elif s.clearance_mm >= min_clearance_frac * cup_radius_mm:
             fallback.append((s.clearance_mm, o))
         else:
-            skipped.append((o.object_id, f"clearance {s.clearance_mm:.1f} mm < {min_clearance_frac * cup_radius_mm:.1f}"))
+            skipped.append(
+                (o.object_id, f"clearance {s.clearance_mm:.1f} mm < {min_clearance_frac * cup_radius_mm:.1f}")
+            )
     pool = ok or fallback
     if not pool:
         why = "table empty" if not objects else "nothing pickable (" + "; ".join(sorted({r for _, r in skipped})) + ")"
@@ -130,8 +153,14 @@ def decide(objects: Sequence[DetectedObject], bins: dict[str, str], cup_radius_m
     for _, other in pool[1:]:
         skipped.append((other.object_id, "later"))
     fit = "footprint fits" if pool is ok else "best partial footprint"
-    return PickDecision(o.object_id, o.label, bins[fibre_of(o.label)], o.suction[0].xy_mm,
-                        f"uncovered, {fit}, clearance {pool[0][0]:.1f} mm", tuple(skipped))
+    return PickDecision(
+        o.object_id,
+        o.label,
+        bins[fibre_of(o.label)],
+        o.suction[0].xy_mm,
+        f"uncovered, {fit}, clearance {pool[0][0]:.1f} mm",
+        tuple(skipped),
+    )
 
 
 @dataclass

@@ -41,8 +41,9 @@ class Waypoint:
     dwell_s: float = 0.0
 
 
-def pick_waypoints(layout: CellLayout, pick_xy_mm: tuple[float, float], bin_name: str,
-                   settings: PickSettings = PickSettings()) -> list[Waypoint]:
+def pick_waypoints(
+    layout: CellLayout, pick_xy_mm: tuple[float, float], bin_name: str, settings: PickSettings = PickSettings()
+) -> list[Waypoint]:
     x, y = pick_xy_mm
     zt = layout.transit_height_mm
     bx, by = layout.bin(bin_name).centre_mm
@@ -74,8 +75,9 @@ class PickExecution:
 class PickExecutor(Protocol):
     name: str
 
-    def execute(self, cell, pick_xy_mm: tuple[float, float], bin_name: str,
-                on_fov_exit: Callable[[], None] | None = None) -> PickExecution: ...
+    def execute(
+        self, cell, pick_xy_mm: tuple[float, float], bin_name: str, on_fov_exit: Callable[[], None] | None = None
+    ) -> PickExecution: ...
 
 
 def trapezoid(distance: float, v_max: float, a_max: float, dt: float) -> np.ndarray:
@@ -83,16 +85,20 @@ def trapezoid(distance: float, v_max: float, a_max: float, dt: float) -> np.ndar
     if distance <= 1e-9:
         return np.ones(1)
     t_acc = v_max / a_max
-    if a_max * t_acc ** 2 >= distance:  # triangular
+    if a_max * t_acc**2 >= distance:  # triangular
         t_acc = math.sqrt(distance / a_max)
         v_max = a_max * t_acc
-    t_flat = max(distance - a_max * t_acc ** 2, 0.0) / v_max
+    t_flat = max(distance - a_max * t_acc**2, 0.0) / v_max
     total = 2 * t_acc + t_flat
     t = np.arange(1, int(math.ceil(total / dt)) + 1) * dt
     t = np.minimum(t, total)
-    s = np.where(t < t_acc, 0.5 * a_max * t ** 2,
-                 np.where(t < t_acc + t_flat, 0.5 * a_max * t_acc ** 2 + v_max * (t - t_acc),
-                          distance - 0.5 * a_max * (total - t) ** 2))
+    s = np.where(
+        t < t_acc,
+        0.5 * a_max * t**2,
+        np.where(
+            t < t_acc + t_flat, 0.5 * a_max * t_acc**2 + v_max * (t - t_acc), distance - 0.5 * a_max * (total - t) ** 2
+        ),
+    )
     return s / distance
 
 

@@ -41,20 +41,54 @@ def _result(log: RunLog):
     picks = []
     for m in log.picks:
         path = np.asarray(m.get("path_mm") or np.zeros((0, 3)), float).reshape(-1, 3)
-        picks.append(PickRecord(m["cycle"], m.get("object_id"), m.get("label"), m.get("bin_name"),
-                                tuple(m["suction_xy_mm"]) if m.get("suction_xy_mm") is not None else None,
-                                m.get("target_sample"), tuple(m.get("carried", ())), bool(m.get("ok", False)),
-                                m.get("reason", ""), m.get("verified", ""), float(m.get("start_s") or 0.0),
-                                float(m.get("duration_s") or 0.0), float(m.get("tracking_error_mm") or 0.0), path))
+        picks.append(
+            PickRecord(
+                m["cycle"],
+                m.get("object_id"),
+                m.get("label"),
+                m.get("bin_name"),
+                tuple(m["suction_xy_mm"]) if m.get("suction_xy_mm") is not None else None,
+                m.get("target_sample"),
+                tuple(m.get("carried", ())),
+                bool(m.get("ok", False)),
+                m.get("reason", ""),
+                m.get("verified", ""),
+                float(m.get("start_s") or 0.0),
+                float(m.get("duration_s") or 0.0),
+                float(m.get("tracking_error_mm") or 0.0),
+                path,
+            )
+        )
     end = log.end
     if end is not None:
-        pieces = [PieceOutcome(p["sample_id"], p["fibre"], p["where"], bool(p["success"]), p.get("cause"),
-                               p.get("detail", ""), int(p.get("attempts", 0))) for p in end["pieces"]]
-        res = ReplayedResult(pieces, picks, end["stop_reason"], float(end["sim_time_s"]), float(end["wall_time_s"]),
-                             int(end["scans"]))
+        pieces = [
+            PieceOutcome(
+                p["sample_id"],
+                p["fibre"],
+                p["where"],
+                bool(p["success"]),
+                p.get("cause"),
+                p.get("detail", ""),
+                int(p.get("attempts", 0)),
+            )
+            for p in end["pieces"]
+        ]
+        res = ReplayedResult(
+            pieces, picks, end["stop_reason"], float(end["sim_time_s"]), float(end["wall_time_s"]), int(end["scans"])
+        )
     else:
-        pieces = [PieceOutcome(p["sample_id"], p["fibre"], "unknown", False, None,
-                               "the record ends before the run's final accounting", 0) for p in log.meta.get("pieces", [])]
+        pieces = [
+            PieceOutcome(
+                p["sample_id"],
+                p["fibre"],
+                "unknown",
+                False,
+                None,
+                "the record ends before the run's final accounting",
+                0,
+            )
+            for p in log.meta.get("pieces", [])
+        ]
         t = max((p.start_s + p.duration_s for p in picks), default=0.0)
         res = ReplayedResult(pieces, picks, "record cut short (the run did not finish)", t, 0.0, len(log.scans))
         res.complete = False
@@ -76,10 +110,18 @@ def _first_image(log: RunLog):
 
 def summary(log: RunLog, res) -> dict[str, Any]:
     return {
-        "record": log.path, "complete": log.complete, "cut_short": log.cut_short, "finished": log.end is not None,
-        "settings": log.meta.get("settings", {}), "started_utc": log.meta.get("started_utc"),
-        "picks": len(res.picks), "picks_ok": sum(r.ok for r in res.picks), "scans": len(log.scans),
-        "faults": log.faults, "stop_reason": res.stop_reason, "sim_time_s": res.sim_time_s,
+        "record": log.path,
+        "complete": log.complete,
+        "cut_short": log.cut_short,
+        "finished": log.end is not None,
+        "settings": log.meta.get("settings", {}),
+        "started_utc": log.meta.get("started_utc"),
+        "picks": len(res.picks),
+        "picks_ok": sum(r.ok for r in res.picks),
+        "scans": len(log.scans),
+        "faults": log.faults,
+        "stop_reason": res.stop_reason,
+        "sim_time_s": res.sim_time_s,
         "n_success": res.n_success if log.end is not None else None,
         "failures": res.failures() if log.end is not None else None,
         "accounted_for": bool(res.accounted_for),
@@ -101,15 +143,28 @@ def replay(record: str | Path, out_dir: str | Path) -> dict[str, Any]:
     d0 = log.decisions[0] if log.decisions else None
     decision = SimpleNamespace(suction_xy_mm=tuple(d0["suction_xy_mm"])) if d0 and d0.get("suction_xy_mm") else None
     settings = log.meta.get("settings", {})
-    notes = [f"Replayed from {Path(record).name} ({log.messages} messages; "
-             f"{'complete file' if log.complete else 'no footer: the run was cut short, read up to its last whole record'})."]
+    notes = [
+        f"Replayed from {Path(record).name} ({log.messages} messages; "
+        f"{'complete file' if log.complete else 'no footer: the run was cut short, read up to its last whole record'})."
+    ]
     for f in log.faults:
-        notes.append(f"Fault at {f['clock_s']:.1f} s during {f['during']} ({f['cause']}): {f['error']} -> "
-                     f"{'; '.join(f['steps'])}; {'resumed' if f['resumed'] else 'stopped'}.")
-    run = CellRun(title=f"Sorting run (replayed): {settings.get('title', Path(record).stem)}", result=res,
-                  layout=CellLayout(), bins=log.meta.get("bins", {}),
-                  perception_name=str(settings.get("perception", "?")), executor_name=str(settings.get("executor", "?")),
-                  pseudo_rgb=rgb, grid_mm=grid, objects=(), decision=decision, notes=notes)
+        notes.append(
+            f"Fault at {f['clock_s']:.1f} s during {f['during']} ({f['cause']}): {f['error']} -> "
+            f"{'; '.join(f['steps'])}; {'resumed' if f['resumed'] else 'stopped'}."
+        )
+    run = CellRun(
+        title=f"Sorting run (replayed): {settings.get('title', Path(record).stem)}",
+        result=res,
+        layout=CellLayout(),
+        bins=log.meta.get("bins", {}),
+        perception_name=str(settings.get("perception", "?")),
+        executor_name=str(settings.get("executor", "?")),
+        pseudo_rgb=rgb,
+        grid_mm=grid,
+        objects=(),
+        decision=decision,
+        notes=notes,
+    )
     page = write_report(out, run)
     s = summary(log, res)
     s["report"] = str(page)

@@ -96,8 +96,11 @@ class DeviceWorker:
         self._q.put((fn, args, box, done))
         if not done.wait(timeout_s):
             self._q = None  # abandon the hung thread; the next call gets a fresh one
-            raise DeviceTimeout(self.device, f"{what} did not return within {timeout_s:g} s",
-                                "check the device's power and link; the cell went to its safe state")
+            raise DeviceTimeout(
+                self.device,
+                f"{what} did not return within {timeout_s:g} s",
+                "check the device's power and link; the cell went to its safe state",
+            )
         if "error" in box:
             raise box["error"]
         return box.get("value")
@@ -158,8 +161,11 @@ class GuardedSuction:
         self._call("activate" if on else "release")
         state = bool(self._call("is_active"))
         if state != on:
-            raise DeviceError(self.name, f"valve reads {'on' if state else 'off'} after it was switched {'on' if on else 'off'}",
-                              "check the relay's wiring and coil address")
+            raise DeviceError(
+                self.name,
+                f"valve reads {'on' if state else 'off'} after it was switched {'on' if on else 'off'}",
+                "check the relay's wiring and coil address",
+            )
 
     def is_active(self) -> bool:
         return bool(self._call("is_active"))
@@ -167,7 +173,9 @@ class GuardedSuction:
     @property
     def has_part_present(self) -> bool:
         """Whether the cup has a part-present switch to read (a ModbusSuctionCup needs its input wired)."""
-        return callable(getattr(self.inner, "part_present", None)) and bool(getattr(self.inner, "has_part_present", True))
+        return callable(getattr(self.inner, "part_present", None)) and bool(
+            getattr(self.inner, "has_part_present", True)
+        )
 
     def part_present(self) -> bool:
         return bool(self._call("part_present"))
@@ -180,8 +188,15 @@ class GuardedRobot:
     passes through to the robot it wraps.
     """
 
-    def __init__(self, inner, workspace=None, tool_length_mm: float | None = None, limits: SafetyLimits = SafetyLimits(),
-                 name: str = "robot", watch: Callable[[], None] | None = None):
+    def __init__(
+        self,
+        inner,
+        workspace=None,
+        tool_length_mm: float | None = None,
+        limits: SafetyLimits = SafetyLimits(),
+        name: str = "robot",
+        watch: Callable[[], None] | None = None,
+    ):
         from spectralgrasp.motion.arm import DEFAULT_TOOL_LENGTH_MM
         from spectralgrasp.motion.kinematics import DEFAULT_WORKSPACE
 
@@ -211,7 +226,9 @@ class GuardedRobot:
         call_with_timeout(self.name, "connect", self.inner.connect, timeout_s=self._timeout_s and self._timeout_s * 10)
 
     def disconnect(self) -> None:
-        call_with_timeout(self.name, "disconnect", self.inner.disconnect, timeout_s=self._timeout_s and self._timeout_s * 10)
+        call_with_timeout(
+            self.name, "disconnect", self.inner.disconnect, timeout_s=self._timeout_s and self._timeout_s * 10
+        )
 
     def get_observation(self) -> RobotObservation:
         return call_with_timeout(self.name, "get_observation", self.inner.get_observation, timeout_s=self._timeout_s)
@@ -221,13 +238,19 @@ class GuardedRobot:
         from spectralgrasp.motion.kinematics import forward_tool_mm
 
         if self.estop_reason:
-            raise EStopError(self.name, f"e-stop engaged ({self.estop_reason}): set-point refused",
-                             "find the cause, then Safety.clear_estop() and resume")
+            raise EStopError(
+                self.name,
+                f"e-stop engaged ({self.estop_reason}): set-point refused",
+                "find the cause, then Safety.clear_estop() and resume",
+            )
         p = forward_tool_mm(np.asarray(q_rad, float), tool_length_mm=self.tool_length_mm)
         why = self.workspace.violation(p)
         if why:
-            raise WorkspaceError(self.name, f"set-point refused: tool at {np.round(p, 1).tolist()} mm, {why}",
-                                 "plan inside the workspace limits (motion.kinematics.Workspace)")
+            raise WorkspaceError(
+                self.name,
+                f"set-point refused: tool at {np.round(p, 1).tolist()} mm, {why}",
+                "plan inside the workspace limits (motion.kinematics.Workspace)",
+            )
         return p
 
     def send_action(self, action: RobotAction) -> None:
@@ -235,12 +258,17 @@ class GuardedRobot:
         call_with_timeout(self.name, "send_action", self.inner.send_action, action, timeout_s=self._timeout_s)
         obs = self.get_observation()
         if obs.in_fault:
-            raise DeviceError(self.name, f"controller fault: {obs.fault_reason}", "see the fault; Safety resets it on resume")
+            raise DeviceError(
+                self.name, f"controller fault: {obs.fault_reason}", "see the fault; Safety resets it on resume"
+            )
         err = float(np.linalg.norm(np.asarray(obs.tool_xyz_mm) - p))
         if err > self.limits.max_tracking_error_mm:
-            raise DeviceError(self.name, f"the arm does not reach its set-point: tool {err:.1f} mm from it "
-                                         f"(limit {self.limits.max_tracking_error_mm:g} mm)",
-                              "check for a stalled joint or a collision")
+            raise DeviceError(
+                self.name,
+                f"the arm does not reach its set-point: tool {err:.1f} mm from it "
+                f"(limit {self.limits.max_tracking_error_mm:g} mm)",
+                "check for a stalled joint or a collision",
+            )
         if self.watch is not None:
             self.watch()
 
@@ -263,7 +291,9 @@ class GuardedCell:
         self._holding = False
         self.robot = None
         if getattr(cell, "robot", None) is not None:
-            self.robot = GuardedRobot(cell.robot, workspace, getattr(cell, "tool_length_mm", None), limits, watch=self.check_hold)
+            self.robot = GuardedRobot(
+                cell.robot, workspace, getattr(cell, "tool_length_mm", None), limits, watch=self.check_hold
+            )
         self._workspace = workspace
         self._estop = ""
 
@@ -296,9 +326,11 @@ class GuardedCell:
             self._holding = True
         elif self._holding:
             self._holding = False
-            raise DroppedPieceError("suction cup", "the piece fell off the cup before the release "
-                                                   "(part-present switch off with the valve on)",
-                                    "check the air supply and the cup's seal; the piece is accounted for where it fell")
+            raise DroppedPieceError(
+                "suction cup",
+                "the piece fell off the cup before the release (part-present switch off with the valve on)",
+                "check the air supply and the cup's seal; the piece is accounted for where it fell",
+            )
 
     def move_cup_to(self, xyz_mm) -> None:
         from spectralgrasp.motion.kinematics import DEFAULT_WORKSPACE
@@ -346,8 +378,13 @@ def _cause(e: BaseException) -> str:
 class Safety:
     """The safe-state procedure and the resume policy (module docstring)."""
 
-    def __init__(self, cell: GuardedCell, scanner=None, limits: SafetyLimits | None = None,
-                 log: Callable[[dict], None] | None = None):
+    def __init__(
+        self,
+        cell: GuardedCell,
+        scanner=None,
+        limits: SafetyLimits | None = None,
+        log: Callable[[dict], None] | None = None,
+    ):
         self.cell = cell
         self.scanner = scanner
         self.limits = limits or cell.limits
@@ -370,7 +407,9 @@ class Safety:
 
     @property
     def estopped(self) -> bool:
-        return bool(getattr(self.cell, "_estop", "")) or bool(self.cell.robot is not None and self.cell.robot.estop_reason)
+        return bool(getattr(self.cell, "_estop", "")) or bool(
+            self.cell.robot is not None and self.cell.robot.estop_reason
+        )
 
     # -- the procedure ----------------------------------------------------------------------------
     def on_fault(self, error: BaseException, during: str, clock_s: float) -> dict[str, Any]:
@@ -416,11 +455,24 @@ class Safety:
         self._holding_reset()
         safe = cup_off and arm_ok
         self.state = "safe" if safe else "unsafe"
-        fault = {"clock_s": float(clock_s), "during": during, "device": getattr(error, "device", ""),
-                 "error": str(error), "cause": _cause(error), "steps": steps, "safe": safe,
-                 "resumed": False, "tool_mm": [round(float(v), 1) for v in raw.cup_face_mm()]}
+        fault = {
+            "clock_s": float(clock_s),
+            "during": during,
+            "device": getattr(error, "device", ""),
+            "error": str(error),
+            "cause": _cause(error),
+            "steps": steps,
+            "safe": safe,
+            "resumed": False,
+            "tool_mm": [round(float(v), 1) for v in raw.cup_face_mm()],
+        }
         # a plan that broke the workspace limits breaks them again: like the e-stop, not resumed here
-        if safe and not self.estopped and not isinstance(error, WorkspaceError) and self.resumes < self.limits.max_resumes:
+        if (
+            safe
+            and not self.estopped
+            and not isinstance(error, WorkspaceError)
+            and self.resumes < self.limits.max_resumes
+        ):
             fault["resumed"] = self.resume()
         self.faults.append(fault)
         if self.log is not None:
@@ -458,8 +510,9 @@ class Safety:
         if math.dist(W[0], W[-1]) < 1.0:
             return
         rate = float(getattr(robot, "stream_rate_hz", None) or 1.0 / raw.control_dt_s)
-        traj = plan_trajectory(np.array(W), q_start=obs.joint_positions_rad, tool_length_mm=raw.tool_length_mm,
-                               rate_hz=rate)
+        traj = plan_trajectory(
+            np.array(W), q_start=obs.joint_positions_rad, tool_length_mm=raw.tool_length_mm, rate_hz=rate
+        )
         # one set-point per controller state, as the executor streams (a real controller would take a
         # burst of set-points as jumps and stop on its speed limit)
         stream_positions(robot, traj.positions_rad, traj.velocities_rad_s)

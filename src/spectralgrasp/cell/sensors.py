@@ -51,9 +51,15 @@ def binned_vnir():
     from spectralgrasp.sim.rig import VNIR
 
     n = 8
-    return dataclasses.replace(VNIR, name=f"VNIR binned x{n} ({VNIR.n_bands // n} bands)", n_bands=VNIR.n_bands // n,
-                               fwhm_nm=11.0, full_well_e=VNIR.full_well_e * n, read_noise_e=VNIR.read_noise_e * math.sqrt(n),
-                               dark_current_e_s=VNIR.dark_current_e_s * n)
+    return dataclasses.replace(
+        VNIR,
+        name=f"VNIR binned x{n} ({VNIR.n_bands // n} bands)",
+        n_bands=VNIR.n_bands // n,
+        fwhm_nm=11.0,
+        full_well_e=VNIR.full_well_e * n,
+        read_noise_e=VNIR.read_noise_e * math.sqrt(n),
+        dark_current_e_s=VNIR.dark_current_e_s * n,
+    )
 
 
 @dataclass
@@ -151,8 +157,9 @@ class PerceptionPerceiver:
         objects = list(p.objects)
         d = p.decision
         clash = d.suction_xy_mm is not None and any(
-            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < EXCLUSION_RADIUS_MM ** 2
-            for x, y in excluded_xy_mm)
+            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < EXCLUSION_RADIUS_MM**2
+            for x, y in excluded_xy_mm
+        )
         if not clash:
             if d.object_id is None:
                 if self.last_resort and objects:
@@ -183,11 +190,17 @@ class PerceptionPerceiver:
                 if point is None or point[1] < need:
                     continue
                 (xy, cl), kind, rank = point, "partial footprint", 1
-            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < EXCLUSION_RADIUS_MM ** 2 for x, y in excluded_xy_mm):
+            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < EXCLUSION_RADIUS_MM**2 for x, y in excluded_xy_mm):
                 continue
             tries.append((rank, -cl, o, xy, kind))
         if not tries:
             return None
         rank, neg_cl, o, xy, kind = min(tries, key=lambda t: (t[0], t[1], t[2].object_id))
-        return PickDecision(o.object_id, o.label, self.bins[fibre_of(o.label)], xy,
-                            f"last resort ({kind}), clearance {-neg_cl:.1f} mm", p.decision.skipped)
+        return PickDecision(
+            o.object_id,
+            o.label,
+            self.bins[fibre_of(o.label)],
+            xy,
+            f"last resort ({kind}), clearance {-neg_cl:.1f} mm",
+            p.decision.skipped,
+        )

@@ -41,7 +41,10 @@ from spectralgrasp.world.scenes import TextilePiece, TextileScene
 
 AREAL_DENSITY_KG_M2 = 0.150  # assumed, see the module docstring
 FIBRE_RGBA = {  # render colours: black pieces of the sorting experiment get a tint per fibre so renders read
-    "linen": (0.45, 0.38, 0.25), "wool": (0.42, 0.20, 0.20), "silk": (0.25, 0.30, 0.48), "acetate": (0.22, 0.40, 0.28),
+    "linen": (0.45, 0.38, 0.25),
+    "wool": (0.42, 0.20, 0.20),
+    "silk": (0.25, 0.30, 0.48),
+    "acetate": (0.22, 0.40, 0.28),
 }
 DYE_RGB = {"black": 0.35, "white": 1.0, "blue": 0.8, "yellow": 0.9}
 
@@ -84,20 +87,43 @@ def _box(name, pos, size, rgba, contype=1, extra=""):
     return f'<geom name="{name}" type="box" pos="{p}" size="{s}" rgba="{c}" contype="{contype}" conaffinity="{contype}" {extra}/>'
 
 
-def cell_mjcf(scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str = "mocap",
-              timestep_s: float = 0.002) -> str:
+def cell_mjcf(
+    scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str = "mocap", timestep_s: float = 0.002
+) -> str:
     """The cell's MJCF without the arm. `tool="mocap"` adds a free-moving mocap cup and the cup's
     welds; `tool="arm"` leaves both to cell.sim_robot, which mounts the cup on the arm's tool."""
     mm = 1e-3
     x0, x1, y0, y1 = layout.table_mm
     t = layout.table_thickness_mm
-    geoms = [_box("table", ((x0 + x1) / 2 * mm, (y0 + y1) / 2 * mm, -t / 2 * mm), ((x1 - x0) / 2 * mm, (y1 - y0) / 2 * mm, t / 2 * mm),
-                  (0.55, 0.55, 0.55, 1), extra='friction="0.6 0.005 0.0001"')]
+    geoms = [
+        _box(
+            "table",
+            ((x0 + x1) / 2 * mm, (y0 + y1) / 2 * mm, -t / 2 * mm),
+            ((x1 - x0) / 2 * mm, (y1 - y0) / 2 * mm, t / 2 * mm),
+            (0.55, 0.55, 0.55, 1),
+            extra='friction="0.6 0.005 0.0001"',
+        )
+    ]
     # pick-area outline (visual only)
     ax0, ax1, ay0, ay1 = layout.pick_area_mm
-    for k, (cx, cy, hx, hy) in enumerate((((ax0 + ax1) / 2, ay0, (ax1 - ax0) / 2, 1.5), ((ax0 + ax1) / 2, ay1, (ax1 - ax0) / 2, 1.5),
-                                          (ax0, (ay0 + ay1) / 2, 1.5, (ay1 - ay0) / 2), (ax1, (ay0 + ay1) / 2, 1.5, (ay1 - ay0) / 2))):
-        geoms.append(_box(f"area{k}", (cx * mm, cy * mm, 0.0001), (hx * mm, hy * mm, 0.0001), (0.2, 0.3, 0.9, 1), contype=0, extra='group="1"'))
+    for k, (cx, cy, hx, hy) in enumerate(
+        (
+            ((ax0 + ax1) / 2, ay0, (ax1 - ax0) / 2, 1.5),
+            ((ax0 + ax1) / 2, ay1, (ax1 - ax0) / 2, 1.5),
+            (ax0, (ay0 + ay1) / 2, 1.5, (ay1 - ay0) / 2),
+            (ax1, (ay0 + ay1) / 2, 1.5, (ay1 - ay0) / 2),
+        )
+    ):
+        geoms.append(
+            _box(
+                f"area{k}",
+                (cx * mm, cy * mm, 0.0001),
+                (hx * mm, hy * mm, 0.0001),
+                (0.2, 0.3, 0.9, 1),
+                contype=0,
+                extra='group="1"',
+            )
+        )
     for b in layout.bins:
         bx, by = b.centre_mm
         hx, hy = b.size_mm[0] / 2, b.size_mm[1] / 2
@@ -111,53 +137,74 @@ def cell_mjcf(scene: TextileScene, layout: CellLayout, cup: CupParams, tool: str
             _box(f"bin_{b.name}_w3", (bx * mm, (by + hy - w) * mm, hh * mm), (hx * mm, w * mm, hh * mm), col),
         ]
     hx, hy, hz = (v / 2 for v in layout.prism_housing_size_mm)
-    geoms.append(_box("prism_housing", (0.0, 0.0, (layout.prism_height_mm + hz) * mm), (hx * mm, hy * mm, hz * mm),
-                      (0.2, 0.2, 0.22, 0.6), contype=0))
+    geoms.append(
+        _box(
+            "prism_housing",
+            (0.0, 0.0, (layout.prism_height_mm + hz) * mm),
+            (hx * mm, hy * mm, hz * mm),
+            (0.2, 0.2, 0.22, 0.6),
+            contype=0,
+        )
+    )
     half = scene.config.fabric_thickness_mm / 2
     assets, bodies, welds = [], [], []
     density = AREAL_DENSITY_KG_M2 / (2 * half * mm)
     for p in scene.pieces:
         poly = _flat_outline_local(p)
-        verts = np.concatenate([np.column_stack([poly, np.full(len(poly), -half)]), np.column_stack([poly, np.full(len(poly), half)])]) * mm
+        verts = (
+            np.concatenate(
+                [np.column_stack([poly, np.full(len(poly), -half)]), np.column_stack([poly, np.full(len(poly), half)])]
+            )
+            * mm
+        )
         assets.append(f'<mesh name="m_{p.sample_id}" vertex="{" ".join(f"{v:.6f}" for v in verts.ravel())}"/>')
         base = FIBRE_RGBA.get(p.fibre, (0.5, 0.5, 0.5))
         k = DYE_RGB.get(p.dye, 0.7)
         rgba = " ".join(f"{min(v * k * 1.6, 1.0):.3f}" for v in base) + " 1"
         pos = f"{p.x_mm * mm:.6f} {p.y_mm * mm:.6f} {(p.z_mm + half) * mm:.6f}"
         q = " ".join(f"{v:.6f}" for v in _quat_yaw(p.yaw_rad))
-        bodies.append(f'<body name="p_{p.sample_id}" pos="{pos}" quat="{q}"><freejoint/>'
-                      f'<geom name="g_{p.sample_id}" type="mesh" mesh="m_{p.sample_id}" density="{density:.1f}" rgba="{rgba}" '
-                      f'friction="0.8 0.005 0.0001" condim="4" solref="0.004 1" fluidshape="ellipsoid"/></body>')
-        welds.append(f'<weld name="w_{p.sample_id}" body1="cup" body2="p_{p.sample_id}" active="false" solref="0.004 1"/>')
+        bodies.append(
+            f'<body name="p_{p.sample_id}" pos="{pos}" quat="{q}"><freejoint/>'
+            f'<geom name="g_{p.sample_id}" type="mesh" mesh="m_{p.sample_id}" density="{density:.1f}" rgba="{rgba}" '
+            f'friction="0.8 0.005 0.0001" condim="4" solref="0.004 1" fluidshape="ellipsoid"/></body>'
+        )
+        welds.append(
+            f'<weld name="w_{p.sample_id}" body1="cup" body2="p_{p.sample_id}" active="false" solref="0.004 1"/>'
+        )
     cup_body = ""
     if tool == "mocap":
         rx, ry = layout.ready_xy_mm
-        cup_body = (f'<body name="cup" mocap="true" pos="{rx * mm} {ry * mm} {layout.transit_height_mm * mm}">'
-                    + cup_geoms(cup) + "</body>")
+        cup_body = (
+            f'<body name="cup" mocap="true" pos="{rx * mm} {ry * mm} {layout.transit_height_mm * mm}">'
+            + cup_geoms(cup)
+            + "</body>"
+        )
     return f"""<mujoco model="spectralgrasp_cell">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep_s}" integrator="implicitfast" gravity="0 0 -9.81" density="1.204" viscosity="1.8e-5"/>
   <visual><global offwidth="1280" offheight="960"/><quality shadowsize="2048"/></visual>
-  <asset>{''.join(assets)}</asset>
+  <asset>{"".join(assets)}</asset>
   <worldbody>
     <light pos="0.2 0.6 1.4" dir="-0.1 -0.4 -1" diffuse="0.7 0.7 0.7"/>
     <light pos="-0.4 -0.6 1.4" dir="0.2 0.4 -1" diffuse="0.4 0.4 0.4"/>
     <camera name="overview" pos="0.75 -0.95 0.95" xyaxes="0.78 0.62 0 -0.33 0.42 0.85"/>
     <camera name="top" pos="-0.11 0.0 2.6" xyaxes="0 -1 0 1 0 0" fovy="24"/>
-    {''.join(geoms)}
-    {''.join(bodies)}
+    {"".join(geoms)}
+    {"".join(bodies)}
     {cup_body}
   </worldbody>
-  {'<equality>' + ''.join(welds) + '</equality>' if tool == 'mocap' else ''}
+  {"<equality>" + "".join(welds) + "</equality>" if tool == "mocap" else ""}
 </mujoco>"""
 
 
 def cup_geoms(cup: CupParams) -> str:
     """The cup's geoms in its body frame: origin at the face centre, body going up (+z)."""
     r, h = cup.radius_mm * 1e-3, cup.body_height_mm * 1e-3
-    return (f'<geom name="cup_body" type="cylinder" size="{r:.4f} {h / 2:.4f}" pos="0 0 {h / 2:.4f}" rgba="0.8 0.8 0.85 1" '
-            f'contype="2" conaffinity="2" mass="0.05"/>'
-            f'<site name="cup_face" pos="0 0 0" size="0.002"/>')
+    return (
+        f'<geom name="cup_body" type="cylinder" size="{r:.4f} {h / 2:.4f}" pos="0 0 {h / 2:.4f}" rgba="0.8 0.8 0.85 1" '
+        f'contype="2" conaffinity="2" mass="0.05"/>'
+        f'<site name="cup_face" pos="0 0 0" size="0.002"/>'
+    )
 
 
 class SimCell:
@@ -167,8 +214,15 @@ class SimCell:
     from the arm model (cell.sim_robot builds that spec and passes it as `model`).
     """
 
-    def __init__(self, scene: TextileScene, layout: CellLayout | None = None, cup: CupParams | None = None,
-                 tool: str = "mocap", control_dt_s: float = 0.01, model: Any = None):
+    def __init__(
+        self,
+        scene: TextileScene,
+        layout: CellLayout | None = None,
+        cup: CupParams | None = None,
+        tool: str = "mocap",
+        control_dt_s: float = 0.01,
+        model: Any = None,
+    ):
         import mujoco
 
         self.layout = layout or CellLayout()
@@ -187,11 +241,17 @@ class SimCell:
         self.sample_ids = tuple(p.sample_id for p in scene.pieces)
         self._pieces = {p.sample_id: p for p in scene.pieces}
         self._body = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"p_{s}") for s in self.sample_ids])
-        self._weld = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"w_{s}") for s in self.sample_ids])
+        self._weld = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"w_{s}") for s in self.sample_ids]
+        )
         self._cup_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "cup")
         self._cup_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "cup_face")
         if self._cup_body < 0 or self._cup_site < 0:
-            raise DeviceError("sim cell", "the model has no 'cup' body with a 'cup_face' site", "build it with cell_mjcf or attach cup_geoms")
+            raise DeviceError(
+                "sim cell",
+                "the model has no 'cup' body with a 'cup_face' site",
+                "build it with cell_mjcf or attach cup_geoms",
+            )
         self._polys = [_flat_outline_local(p) for p in scene.pieces]
         self._radii = [float(np.hypot(*pl.T).max()) for pl in self._polys]
         self._radii_arr = np.array(self._radii)
@@ -215,7 +275,9 @@ class SimCell:
     def move_cup_to(self, xyz_mm) -> None:
         """Mocap tool only: put the cup face at a point (applied at the next step)."""
         if self.tool != "mocap":
-            raise DeviceError("sim cell", "move_cup_to drives the mocap cup only", "drive the arm through cell.sim_robot")
+            raise DeviceError(
+                "sim cell", "move_cup_to drives the mocap cup only", "drive the arm through cell.sim_robot"
+            )
         mid = self.model.body_mocapid[self._cup_body]
         self.data.mocap_pos[mid] = np.asarray(xyz_mm, float) * 1e-3
 
@@ -250,7 +312,16 @@ class SimCell:
         out = []
         for i in which:
             b = self._body[i]
-            out.append(PlateState(i, self.data.xpos[b] * 1e3, self.data.xmat[b].reshape(3, 3), self._polys[i], self._half, self._radii[i]))
+            out.append(
+                PlateState(
+                    i,
+                    self.data.xpos[b] * 1e3,
+                    self.data.xmat[b].reshape(3, 3),
+                    self._polys[i],
+                    self._half,
+                    self._radii[i],
+                )
+            )
         return out
 
     def _apply_cup(self) -> None:
@@ -373,12 +444,25 @@ class SimCell:
             def move(poly: np.ndarray) -> np.ndarray:
                 return poly if poly.shape[0] == 0 else _rot2(poly - c0, d_yaw) + c1
 
-            pieces.append(dataclasses.replace(
-                p, instance_id=new_id, x_mm=float(c1[0]), y_mm=float(c1[1]), z_mm=0.0, yaw_rad=float(s.yaw_rad), layer=new_id,
-                footprint_mm=move(p.footprint_mm), front_mm=move(p.front_mm), back_mm=move(p.back_mm),
-                fold_line_mm=None if p.fold_line_mm is None else move(p.fold_line_mm)))
+            pieces.append(
+                dataclasses.replace(
+                    p,
+                    instance_id=new_id,
+                    x_mm=float(c1[0]),
+                    y_mm=float(c1[1]),
+                    z_mm=0.0,
+                    yaw_rad=float(s.yaw_rad),
+                    layer=new_id,
+                    footprint_mm=move(p.footprint_mm),
+                    front_mm=move(p.front_mm),
+                    back_mm=move(p.back_mm),
+                    fold_line_mm=None if p.fold_line_mm is None else move(p.fold_line_mm),
+                )
+            )
         wr = self.scene0._wrinkles[[order[s.sample_id] for s in keep]] if keep else self.scene0._wrinkles[:0]
-        return TextileScene(pieces, self.scene0.samples, self.scene0.config, wr, seed=self.scene0.seed, layout=self.scene0.layout)
+        return TextileScene(
+            pieces, self.scene0.samples, self.scene0.config, wr, seed=self.scene0.seed, layout=self.scene0.layout
+        )
 
     # -- pictures ---------------------------------------------------------------------------------
     def render(self, camera: str = "overview", width: int = 640, height: int = 480) -> np.ndarray:
@@ -453,7 +537,17 @@ def scene_with_poses(scene: TextileScene, poses: dict[str, tuple[float, float, f
         def move(poly: np.ndarray) -> np.ndarray:
             return poly if poly.shape[0] == 0 else _rot2(poly - c0, d) + (x, y)
 
-        pieces.append(dataclasses.replace(p, x_mm=x, y_mm=y, z_mm=0.0, yaw_rad=yaw, footprint_mm=move(p.footprint_mm),
-                                          front_mm=move(p.front_mm), back_mm=move(p.back_mm),
-                                          fold_line_mm=None if p.fold_line_mm is None else move(p.fold_line_mm)))
+        pieces.append(
+            dataclasses.replace(
+                p,
+                x_mm=x,
+                y_mm=y,
+                z_mm=0.0,
+                yaw_rad=yaw,
+                footprint_mm=move(p.footprint_mm),
+                front_mm=move(p.front_mm),
+                back_mm=move(p.back_mm),
+                fold_line_mm=None if p.fold_line_mm is None else move(p.fold_line_mm),
+            )
+        )
     return TextileScene(pieces, scene.samples, scene.config, scene._wrinkles, seed=scene.seed, layout=scene.layout)

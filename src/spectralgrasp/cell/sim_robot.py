@@ -32,8 +32,12 @@ from spectralgrasp.world.scenes import TextileScene
 ARM_PREFIX = "arm/"
 
 
-def arm_cell(scene: TextileScene, layout: CellLayout | None = None, cup: CupParams | None = None,
-             tool_length_mm: float | None = None) -> SimCell:
+def arm_cell(
+    scene: TextileScene,
+    layout: CellLayout | None = None,
+    cup: CupParams | None = None,
+    tool_length_mm: float | None = None,
+) -> SimCell:
     """A SimCell with the arm attached and the cup on its tool (see the module docstring)."""
     import mujoco
 
@@ -44,19 +48,39 @@ def arm_cell(scene: TextileScene, layout: CellLayout | None = None, cup: CupPara
     L = DEFAULT_TOOL_LENGTH_MM if tool_length_mm is None else float(tool_length_mm)
     spec = mujoco.MjSpec.from_string(cell_mjcf(scene, layout, cup, tool="arm"))
     yaw = layout.robot_base_yaw_rad
-    attach_arm(spec, layout.robot_base_mm, (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), prefix=ARM_PREFIX,
-               tool_length_mm=L)
+    attach_arm(
+        spec,
+        layout.robot_base_mm,
+        (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)),
+        prefix=ARM_PREFIX,
+        tool_length_mm=L,
+    )
     tool_body = spec.body(ARM_PREFIX + "tool")
     site = spec.site(ARM_PREFIX + "tool")
     # The cup frame: origin at the tool site, +z back up the tool (the site's z points out of the flange).
     body = tool_body.add_body(name="cup", pos=list(site.pos), quat=[0.0, 1.0, 0.0, 0.0])
     r, h = cup.radius_mm * 1e-3, cup.body_height_mm * 1e-3
-    body.add_geom(name="cup_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, h / 2, 0.0], pos=[0.0, 0.0, h / 2],
-                  rgba=[0.8, 0.8, 0.85, 1.0], contype=2, conaffinity=2, mass=0.05)
+    body.add_geom(
+        name="cup_body",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, h / 2, 0.0],
+        pos=[0.0, 0.0, h / 2],
+        rgba=[0.8, 0.8, 0.85, 1.0],
+        contype=2,
+        conaffinity=2,
+        mass=0.05,
+    )
     body.add_site(name="cup_face", pos=[0.0, 0.0, 0.0], size=[0.002, 0.002, 0.002])
     for p in scene.pieces:
-        spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name=f"w_{p.sample_id}", name1="cup", name2=f"p_{p.sample_id}",
-                          objtype=mujoco.mjtObj.mjOBJ_BODY, active=False, solref=[0.004, 1.0])
+        spec.add_equality(
+            type=mujoco.mjtEq.mjEQ_WELD,
+            name=f"w_{p.sample_id}",
+            name1="cup",
+            name2=f"p_{p.sample_id}",
+            objtype=mujoco.mjtObj.mjOBJ_BODY,
+            active=False,
+            solref=[0.004, 1.0],
+        )
     for b in spec.bodies:
         if b.name.startswith(ARM_PREFIX) or b.name == "cup":
             b.gravcomp = 1.0
@@ -111,8 +135,14 @@ class SimRobot:
     def get_observation(self) -> RobotObservation:
         self._check()
         d = self.cell.data
-        return RobotObservation(d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), self.tool_base_mm(),
-                                float(d.time), bool(self._fault), self._fault)
+        return RobotObservation(
+            d.qpos[self._qadr].copy(),
+            d.qvel[self._dadr].copy(),
+            self.tool_base_mm(),
+            float(d.time),
+            bool(self._fault),
+            self._fault,
+        )
 
     def send_action(self, action: RobotAction) -> None:
         self._check()
@@ -150,4 +180,3 @@ class SimRobot:
         d.ctrl[self._act] = r.q
         self.last_command = r.q
         mujoco.mj_forward(self.cell.model, d)
-

@@ -36,8 +36,10 @@ def via_points(a_mm: np.ndarray, b_mm: np.ndarray, min_radius_mm: float = 220.0)
     r = max(np.hypot(*a[:2]), np.hypot(*b[:2]), min_radius_mm + 10.0)
     z = max(a[2], b[2])
     n = max(1, int(abs(turn) // math.radians(35.0)))
-    return [np.array([r * math.cos(ang_a + turn * k / (n + 1)), r * math.sin(ang_a + turn * k / (n + 1)), z])
-            for k in range(1, n + 1)]
+    return [
+        np.array([r * math.cos(ang_a + turn * k / (n + 1)), r * math.sin(ang_a + turn * k / (n + 1)), z])
+        for k in range(1, n + 1)
+    ]
 
 
 def with_vias(points: list[np.ndarray]) -> list[np.ndarray]:
@@ -61,14 +63,18 @@ def fresh_observation(robot, after_s: float, timeout_s: float) -> RobotObservati
         if obs.timestamp_s > after_s:
             return obs
         if time.monotonic() > deadline:
-            raise DeviceTimeout(robot_name(robot), f"no new state within {timeout_s:g} s after a set-point "
-                                f"(last state at {obs.timestamp_s:.3f} s on the controller's clock)",
-                                "check the controller and the link; the arm holds without set-points")
+            raise DeviceTimeout(
+                robot_name(robot),
+                f"no new state within {timeout_s:g} s after a set-point "
+                f"(last state at {obs.timestamp_s:.3f} s on the controller's clock)",
+                "check the controller and the link; the arm holds without set-points",
+            )
         time.sleep(0.0005)
 
 
-def stream_positions(robot, positions_rad: np.ndarray, velocities_rad_s: np.ndarray | None = None,
-                     state_timeout_s: float = 0.5) -> RobotObservation | None:
+def stream_positions(
+    robot, positions_rad: np.ndarray, velocities_rad_s: np.ndarray | None = None, state_timeout_s: float = 0.5
+) -> RobotObservation | None:
     """Send set-points one per controller state (see the module docstring); raise on a fault.
     The safe-state move (cell.safety) streams this way too."""
     obs = robot.get_observation()
@@ -76,6 +82,7 @@ def stream_positions(robot, positions_rad: np.ndarray, velocities_rad_s: np.ndar
         robot.send_action(RobotAction(positions_rad[k], None if velocities_rad_s is None else velocities_rad_s[k]))
         obs = fresh_observation(robot, obs.timestamp_s, state_timeout_s)
         if obs.in_fault:
-            raise DeviceError(robot_name(robot), f"controller fault: {obs.fault_reason}",
-                              "see the fault; Safety resets it on resume")
+            raise DeviceError(
+                robot_name(robot), f"controller fault: {obs.fault_reason}", "see the fault; Safety resets it on resume"
+            )
     return obs

@@ -20,28 +20,59 @@ def experiment_sorting(
     trials: int = typer.Option(5, help="Independent trials (new physical samples each)."),
     json_path: Path = typer.Option(Path("out/sorting.json"), "--json", help="Figures go here; the PNG beside it."),
     quick: bool = typer.Option(False, help="1 trial of 13 pieces (a check, not the experiment)."),
-    perception: str = typer.Option("model", help="model (segment + classify + decide) or oracle (ground truth: upper bound)."),
-    model: Optional[str] = typer.Option(None, "--model", help="Model folder, or 'gaussian' (fit the baseline here); default: the shipped textile model."),
+    perception: str = typer.Option(
+        "model", help="model (segment + classify + decide) or oracle (ground truth: upper bound)."
+    ),
+    model: Optional[str] = typer.Option(
+        None, "--model", help="Model folder, or 'gaussian' (fit the baseline here); default: the shipped textile model."
+    ),
     executor: str = typer.Option("arm", help="arm (simulated 6-axis arm) or kinematic (the cup alone, no arm)."),
     batch_size: int = typer.Option(13, help="Pieces that enter the field of view at once."),
     seed: int = typer.Option(0),
     compare: Optional[list[Path]] = typer.Option(None, "--compare", help="Other runs' JSON to draw beside this one."),
-    last_resort: bool = typer.Option(True, "--last-resort/--no-last-resort", help="When nothing is pickable, try the "
-                                     "best piece left (under another but clear of it, or a partial cup footprint) "
-                                     "instead of stopping."),
+    last_resort: bool = typer.Option(
+        True,
+        "--last-resort/--no-last-resort",
+        help="When nothing is pickable, try the "
+        "best piece left (under another but clear of it, or a partial cup footprint) "
+        "instead of stopping.",
+    ),
 ) -> None:
     """The paper's sorting experiment in the simulated cell: success per material, failures by cause."""
     from spectralgrasp.experiments.sorting import SortingSetup, run_and_write
 
     try:
-        setup = SortingSetup(scenario=scenario, sensor=sensor, pieces=pieces, trials=trials, seed=seed,
-                             batch_size=batch_size, perception=perception, model_dir=str(model) if model else None,
-                             executor=executor, quick=quick, last_resort=last_resort)
+        setup = SortingSetup(
+            scenario=scenario,
+            sensor=sensor,
+            pieces=pieces,
+            trials=trials,
+            seed=seed,
+            batch_size=batch_size,
+            perception=perception,
+            model_dir=str(model) if model else None,
+            executor=executor,
+            quick=quick,
+            last_resort=last_resort,
+        )
         result = run_and_write(setup, json_path, compare or [], progress=lambda s: console.print(s))
     except (SpectralGraspError, OSError) as e:
         _fail(e)
-    summary = {k: result[k] for k in ("scenario", "sensor", "pieces", "trials", "overall", "picks_per_hour",
-                                      "failures", "accounted_for", "perception", "executor")}
+    summary = {
+        k: result[k]
+        for k in (
+            "scenario",
+            "sensor",
+            "pieces",
+            "trials",
+            "overall",
+            "picks_per_hour",
+            "failures",
+            "accounted_for",
+            "perception",
+            "executor",
+        )
+    }
     summary["per_material"] = {f: round(v["success_rate_mean"], 4) for f, v in result["per_material"].items()}
     typer.echo(json.dumps(summary, indent=2))
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
@@ -61,11 +92,23 @@ def experiment_sorting_plot(
         try:
             r = json.loads(Path(p).read_text())
         except (OSError, json.JSONDecodeError) as e:
-            _fail(FieldError(str(p), "(file)", f"not a readable JSON file ({e})", "pass files written by "
-                             "`spectralgrasp experiment sorting --json`"))
+            _fail(
+                FieldError(
+                    str(p),
+                    "(file)",
+                    f"not a readable JSON file ({e})",
+                    "pass files written by `spectralgrasp experiment sorting --json`",
+                )
+            )
         if not isinstance(r, dict) or "per_material" not in r or "scenario" not in r:
-            _fail(FieldError(str(p), "per_material", "missing: not a sorting run", "pass files written by "
-                             "`spectralgrasp experiment sorting --json`"))
+            _fail(
+                FieldError(
+                    str(p),
+                    "per_material",
+                    "missing: not a sorting run",
+                    "pass files written by `spectralgrasp experiment sorting --json`",
+                )
+            )
         results.append(r)
     plot(results, out)
     typer.echo(f"wrote {out}")
@@ -74,13 +117,18 @@ def experiment_sorting_plot(
 @hw_app.command("sort")
 def hw_sort(
     config: Path = typer.Argument(..., help="Hardware configuration (TOML; see docs/hardware.md)."),
-    loopback: bool = typer.Option(False, "--loopback", help="Serve the loopback rig (the SGARM/1 controller on the "
-                                                            "MuJoCo arm, the Modbus relay on the MuJoCo cup) on the "
-                                                            "configured loopback ports, and drive it with the real drivers."),
+    loopback: bool = typer.Option(
+        False,
+        "--loopback",
+        help="Serve the loopback rig (the SGARM/1 controller on the "
+        "MuJoCo arm, the Modbus relay on the MuJoCo cup) on the "
+        "configured loopback ports, and drive it with the real drivers.",
+    ),
     pieces: int = typer.Option(3, help="Pieces on the simulated table (discrete layout)."),
     seed: int = typer.Option(0),
-    time_scale: float = typer.Option(1.0, "--time-scale", help="Loopback rig: simulated seconds per wall second "
-                                                             "when the arm is not streaming."),
+    time_scale: float = typer.Option(
+        1.0, "--time-scale", help="Loopback rig: simulated seconds per wall second when the arm is not streaming."
+    ),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the outcome here."),
 ) -> None:
     """Run the sorting loop on the arm and valve CONFIG names (oracle perception, simulated world).
@@ -107,22 +155,56 @@ def hw_sort(
             console.print(f"sorting {pieces} pieces: {hw.description}")
             feed = ScanFeed()
             safety = Safety(hw.cell)
-            res = run_sorting(hw.cell, OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0), hw.executor, bins,
-                              feed=feed, config=LoopConfig(), safety=safety)
+            res = run_sorting(
+                hw.cell,
+                OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0),
+                hw.executor,
+                bins,
+                feed=feed,
+                config=LoopConfig(),
+                safety=safety,
+            )
     except (SpectralGraspError, OSError) as e:
         _fail(e)
-    out = {"config": str(config), "executor": hw.executor.name, "devices": hw.description, "pieces": pieces,
-           "seed": seed, "success": res.n_success, "accounted_for": res.accounted_for, "stop_reason": res.stop_reason,
-           "failures": res.failures(), "picks": len(res.picks), "sim_time_s": round(res.sim_time_s, 2),
-           "picks_per_hour": round(res.picks_per_hour, 1),
-           "outcomes": [{"sample_id": p.sample_id, "fibre": p.fibre, "where": p.where, "success": p.success,
-                         "cause": p.cause, "detail": p.detail} for p in res.pieces],
-           "faults": [{k: f[k] for k in ("during", "device", "cause", "error", "steps", "safe", "resumed")}
-                      for f in safety.faults]}
+    out = {
+        "config": str(config),
+        "executor": hw.executor.name,
+        "devices": hw.description,
+        "pieces": pieces,
+        "seed": seed,
+        "success": res.n_success,
+        "accounted_for": res.accounted_for,
+        "stop_reason": res.stop_reason,
+        "failures": res.failures(),
+        "picks": len(res.picks),
+        "sim_time_s": round(res.sim_time_s, 2),
+        "picks_per_hour": round(res.picks_per_hour, 1),
+        "outcomes": [
+            {
+                "sample_id": p.sample_id,
+                "fibre": p.fibre,
+                "where": p.where,
+                "success": p.success,
+                "cause": p.cause,
+                "detail": p.detail,
+            }
+            for p in res.pieces
+        ],
+        "faults": [
+            {k: f[k] for k in ("during", "device", "cause", "error", "steps", "safe", "resumed")} for f in safety.faults
+        ],
+    }
     if json_path:
         write_json(json_path, out)
-    typer.echo(json.dumps({k: out[k] for k in ("devices", "success", "pieces", "stop_reason", "failures",
-                                               "accounted_for", "picks_per_hour")}, indent=2))
+    typer.echo(
+        json.dumps(
+            {
+                k: out[k]
+                for k in ("devices", "success", "pieces", "stop_reason", "failures", "accounted_for", "picks_per_hour")
+            },
+            indent=2,
+        )
+    )
     for f in out["faults"]:
         typer.echo(f"fault during {f['during']} ({f['cause']}): {f['error']}; " + "; ".join(f["steps"]))
     if res.n_success != pieces:

@@ -6,14 +6,19 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-app = typer.Typer(help="SpectralGrasp: hyperspectral-imaging-guided robotic sorting (PRISM imager + pipeline).",
-                  no_args_is_help=True, pretty_exceptions_enable=False)
+app = typer.Typer(
+    help="SpectralGrasp: hyperspectral-imaging-guided robotic sorting (PRISM imager + pipeline).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
 calibrate_app = typer.Typer(help="Calibrate the imager and the cell.", no_args_is_help=True)
-experiment_app = typer.Typer(help="Run an experiment; each writes a JSON of figures and a PNG beside it.",
-                             no_args_is_help=True)
+experiment_app = typer.Typer(
+    help="Run an experiment; each writes a JSON of figures and a PNG beside it.", no_args_is_help=True
+)
 dataset_app = typer.Typer(help="Make or inspect datasets.", no_args_is_help=True)
-hw_app = typer.Typer(help="Talk to real hardware: check a configuration, switch the suction relay.",
-                     no_args_is_help=True)
+hw_app = typer.Typer(
+    help="Talk to real hardware: check a configuration, switch the suction relay.", no_args_is_help=True
+)
 app.add_typer(calibrate_app, name="calibrate")
 app.add_typer(experiment_app, name="experiment")
 app.add_typer(dataset_app, name="dataset")

@@ -21,8 +21,9 @@ def _quiet_pymodbus() -> None:
 @hw_app.command("suction")
 def suction(
     state: str = typer.Argument(..., help="on or off."),
-    modbus: str = typer.Option(..., "--modbus", help="serial:///dev/ttyUSB0?baudrate=38400&parity=E, "
-                                                     "rtu+tcp://HOST:PORT or tcp://HOST:PORT."),
+    modbus: str = typer.Option(
+        ..., "--modbus", help="serial:///dev/ttyUSB0?baudrate=38400&parity=E, rtu+tcp://HOST:PORT or tcp://HOST:PORT."
+    ),
     device_id: int = typer.Option(1, "--device-id", help="The relay board's Modbus address (1..247)."),
     coil: int = typer.Option(0, "--coil", help="The valve's coil (0-based; the release used 0)."),
     timeout_s: float = typer.Option(0.5, "--timeout-s", help="Seconds to wait for each answer."),
@@ -69,8 +70,16 @@ def check(
     for r in reports:
         ok = {True: "[green]yes[/]", False: "[bold red]NO[/]", None: "-"}[r.reachable]
         lat = f"{r.latency_ms:.3f} ms" if r.latency_ms is not None else ""
-        table.add_row(r.section, r.kind, escape(r.target), ok, escape(r.model), escape(r.firmware), lat,
-                      escape(r.error or r.detail))
+        table.add_row(
+            r.section,
+            r.kind,
+            escape(r.target),
+            ok,
+            escape(r.model),
+            escape(r.firmware),
+            lat,
+            escape(r.error or r.detail),
+        )
     Console(width=200).print(table)
     if json_path:
         write_json(json_path, {"config": str(config), "devices": [r.to_dict() for r in reports]})
@@ -82,8 +91,9 @@ def check(
 def scan(
     config: Path = typer.Argument(..., help="Hardware configuration (TOML) naming the camera and the servo."),
     output: Path = typer.Option(..., "--output", "-o", help="Raw scan file to write (HDF5)."),
-    prompt: bool = typer.Option(True, "--prompt/--no-prompt",
-                                help="Ask the operator to cover the lens / lay the white panel / place the scene."),
+    prompt: bool = typer.Option(
+        True, "--prompt/--no-prompt", help="Ask the operator to cover the lens / lay the white panel / place the scene."
+    ),
 ) -> None:
     """Record dark and white references and one facet sweep on the configured rig; write the raw scan."""
     from spectralgrasp.cube.scanfile import write_scan

@@ -32,7 +32,9 @@ def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", "-o", help="Folder for everything the demo writes."),
     seed: int = typer.Option(0, help="Seed of the simulated world."),
     quick: bool = typer.Option(False, help="Smaller sensor (fewer bands, narrower) for a fast run."),
-    rerun: Optional[Path] = typer.Option(None, "--rerun", help="Also save a rerun-sdk recording (.rrd) of the run here."),
+    rerun: Optional[Path] = typer.Option(
+        None, "--rerun", help="Also save a rerun-sdk recording (.rrd) of the run here."
+    ),
 ) -> None:
     """Run the simulated cell end to end and say what was written."""
     from spectralgrasp.demo import run_demo
@@ -57,8 +59,12 @@ def scan(
 ) -> None:
     """Acquire one facet sweep with dark and white references."""
     if not sim:
-        _fail(SpectralGraspError("real hardware: use spectralgrasp.devices with your camera and servo drivers "
-                                 "(see README, 'Plugging in real hardware')"))
+        _fail(
+            SpectralGraspError(
+                "real hardware: use spectralgrasp.devices with your camera and servo drivers "
+                "(see README, 'Plugging in real hardware')"
+            )
+        )
     from spectralgrasp.cube.scanfile import write_scan
     from spectralgrasp.devices.sim_prism import simulate_scan
     from spectralgrasp.sim.targets import make_target
@@ -105,8 +111,10 @@ def reconstruct(
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
     h, w, b = cube.shape
-    typer.echo(f"wrote {output}: {h} x {w} x {b}, {cube.valid.mean() * 100:.1f} % valid, "
-               f"grid {cube.pixel_mm[1]:.3f} x {cube.pixel_mm[0]:.3f} mm (x by y)")
+    typer.echo(
+        f"wrote {output}: {h} x {w} x {b}, {cube.valid.mean() * 100:.1f} % valid, "
+        f"grid {cube.pixel_mm[1]:.3f} x {cube.pixel_mm[0]:.3f} mm (x by y)"
+    )
 
 
 def _projection_model(raw, calibration: Optional[Path], model: str):
@@ -129,9 +137,11 @@ def _read_target(path: Path) -> dict:
     except OSError as e:
         raise CalibrationError(f"{path}: cannot read the target file ({e.strerror})") from e
     except json.JSONDecodeError as e:
-        raise CalibrationError(f"{path}: field 'target': not valid JSON ({e}); expected "
-                               '{"kind": "dot_grid", "rows": R, "cols": C, "pitch_mm": P, '
-                               '"dot_diameter_mm": D, "center_mm": [x, y]}') from e
+        raise CalibrationError(
+            f"{path}: field 'target': not valid JSON ({e}); expected "
+            '{"kind": "dot_grid", "rows": R, "cols": C, "pitch_mm": P, '
+            '"dot_diameter_mm": D, "center_mm": [x, y]}'
+        ) from e
 
 
 @calibrate_app.command("geometry")
@@ -223,8 +233,14 @@ def _samples_per_class(text: str) -> tuple[int, int, int]:
     except ValueError:
         counts = ()
     if len(counts) != 3 or min(counts) < 0 or counts[0] < 1:
-        _fail(FieldError("dataset make", "--samples-per-class", f"expected TRAIN,VALIDATION,TEST counts, got {text!r}",
-                         "three integers, at least one training sample, e.g. 6,2,3"))
+        _fail(
+            FieldError(
+                "dataset make",
+                "--samples-per-class",
+                f"expected TRAIN,VALIDATION,TEST counts, got {text!r}",
+                "three integers, at least one training sample, e.g. 6,2,3",
+            )
+        )
     return counts  # type: ignore[return-value]
 
 
@@ -238,12 +254,16 @@ def dataset_make(
     quick: bool = typer.Option(False, help="Smaller sensor for a fast run."),
     compression: Optional[str] = typer.Option(None, help="HDF5 compression of the cubes (e.g. gzip, lzf)."),
     samples_per_class: str = typer.Option(
-        "6,2,3", "--samples-per-class", metavar="TRAIN,VALIDATION,TEST",
+        "6,2,3",
+        "--samples-per-class",
+        metavar="TRAIN,VALIDATION,TEST",
         help="Physical samples of every (fibre, dye) class in each split (more training samples: a model "
-             "that generalises better to new cloth)."),
+        "that generalises better to new cloth).",
+    ),
     rgb: bool = typer.Option(True, help="Also render the RGB camera's picture of every scene."),
-    ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS|auto",
-                                      help="One Ray task per scene on this cluster (docs/cluster.md)."),
+    ray: Optional[str] = typer.Option(
+        None, "--ray", metavar="ADDRESS|auto", help="One Ray task per scene on this cluster (docs/cluster.md)."
+    ),
 ) -> None:
     """Simulated scenes -> corrected cubes + labels, split by physical sample, with a manifest."""
     from spectralgrasp.datasets.make import make_dataset
@@ -252,12 +272,22 @@ def dataset_make(
     if ray is not None:
         from spectralgrasp.cli.cluster import dataset_make_ray
 
-        return dataset_make_ray(out, scenes, seed, layout, difficulty, quick, compression, ray,
-                                samples_per_class=spc, rgb=rgb)
+        return dataset_make_ray(
+            out, scenes, seed, layout, difficulty, quick, compression, ray, samples_per_class=spc, rgb=rgb
+        )
 
     try:
-        manifest = make_dataset(out, n_scenes=scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,
-                                compression=compression, samples_per_class=spc, rgb=rgb)
+        manifest = make_dataset(
+            out,
+            n_scenes=scenes,
+            seed=seed,
+            layout=layout,
+            difficulty=difficulty,
+            quick=quick,
+            compression=compression,
+            samples_per_class=spc,
+            rgb=rgb,
+        )
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
     typer.echo(f"wrote {out}: {manifest['n_scenes']} scenes; manifest {out / 'manifest.json'}")
@@ -266,8 +296,9 @@ def dataset_make(
 @dataset_app.command("pieces")
 def dataset_pieces_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Piece set to write (.npz, datasets/pieces.py)."),
-    simulate: Optional[int] = typer.Option(None, "--simulate", metavar="SCENES",
-                                           help="Simulate this many discrete scenes of new physical samples."),
+    simulate: Optional[int] = typer.Option(
+        None, "--simulate", metavar="SCENES", help="Simulate this many discrete scenes of new physical samples."
+    ),
     data: Optional[Path] = typer.Option(None, "--data", help="Or: take the labelled pieces of a dataset folder."),
     split: str = typer.Option("train", help="With --data: the split whose scenes are read."),
     seed: int = typer.Option(0, help="With --simulate: seed of the samples and scenes."),
@@ -281,8 +312,13 @@ def dataset_pieces_cmd(
         _fail(SpectralGraspError("dataset pieces: give exactly one of --simulate SCENES and --data DATASET"))
     try:
         if simulate is not None:
-            pieces = simulate_pieces(simulate, seed, dyes=tuple(d.strip() for d in dyes.split(",") if d.strip()),
-                                     progress=typer.echo, layout=layout)
+            pieces = simulate_pieces(
+                simulate,
+                seed,
+                dyes=tuple(d.strip() for d in dyes.split(",") if d.strip()),
+                progress=typer.echo,
+                layout=layout,
+            )
         else:
             pieces = dataset_pieces(data, split, progress=typer.echo)  # type: ignore[arg-type]
         write_pieces(out, pieces)

@@ -1,13 +1,13 @@
 """Motion commands: `spectralgrasp trajectory` and `spectralgrasp calibrate robot`.
 
-    spectralgrasp trajectory waypoints.json -o traj.json
-        waypoints.json: {"waypoints_mm": [[x, y, z], ...]}, robot base frame, tool pointing down;
-        the first waypoint is where the tool starts. traj.json: rate_hz, time_from_start_s (N),
-        xyz_mm (N x 3), joint_names, positions_rad (N x 6), velocities_rad_s (N x 6).
-    spectralgrasp calibrate robot points.json -o robot.json
-        points.json: {"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...], "weights": [...]}
-        (the same marks in the imager's table frame and touched by the robot's tool centre in its
-        base frame, row by row; weights optional). robot.json: see motion/calibration.py.
+spectralgrasp trajectory waypoints.json -o traj.json
+    waypoints.json: {"waypoints_mm": [[x, y, z], ...]}, robot base frame, tool pointing down;
+    the first waypoint is where the tool starts. traj.json: rate_hz, time_from_start_s (N),
+    xyz_mm (N x 3), joint_names, positions_rad (N x 6), velocities_rad_s (N x 6).
+spectralgrasp calibrate robot points.json -o robot.json
+    points.json: {"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...], "weights": [...]}
+    (the same marks in the imager's table frame and touched by the robot's tool centre in its
+    base frame, row by row; weights optional). robot.json: see motion/calibration.py.
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ def _read_json(path: Path, what: str) -> dict:
 
 @app.command()
 def trajectory(
-    waypoints_file: Path = typer.Argument(..., help='JSON with "waypoints_mm": a list of x, y, z points (mm, robot base frame, tool down).'),
+    waypoints_file: Path = typer.Argument(
+        ..., help='JSON with "waypoints_mm": a list of x, y, z points (mm, robot base frame, tool down).'
+    ),
     output: Path = typer.Option(..., "--output", "-o", help="Trajectory JSON to write."),
     yaw_deg: float = typer.Option(0.0, help="Tool yaw about the base z (the tool points down)."),
     tool_length_mm: float = typer.Option(100.0, help="Flange face to the cup's face."),
@@ -52,32 +54,43 @@ def trajectory(
     try:
         doc = _read_json(waypoints_file, "waypoints")
         if not isinstance(doc, dict) or "waypoints_mm" not in doc:
-            raise FieldError(str(waypoints_file), "waypoints_mm", "missing",
-                             '{"waypoints_mm": [[x, y, z], ...]} in mm, robot base frame')
+            raise FieldError(
+                str(waypoints_file),
+                "waypoints_mm",
+                "missing",
+                '{"waypoints_mm": [[x, y, z], ...]} in mm, robot base frame',
+            )
         try:
             W = np.asarray(doc["waypoints_mm"], dtype=float)
         except (TypeError, ValueError) as e:
             raise FieldError(str(waypoints_file), "waypoints_mm", f"not a list of [x, y, z] numbers ({e})") from e
         if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] < 2:
-            raise FieldError(str(waypoints_file), "waypoints_mm", f"expected at least two [x, y, z] points, "
-                             f"got shape {W.shape}")
+            raise FieldError(
+                str(waypoints_file), "waypoints_mm", f"expected at least two [x, y, z] points, got shape {W.shape}"
+            )
         limits = CartesianLimits(max_speed_mm_s, max_accel_mm_s2, max_jerk_mm_s3)
-        traj = plan_trajectory(W, yaw_rad=math.radians(yaw_deg), tool_length_mm=tool_length_mm,
-                               cartesian_limits=limits)
+        traj = plan_trajectory(W, yaw_rad=math.radians(yaw_deg), tool_length_mm=tool_length_mm, cartesian_limits=limits)
         write_json(output, traj.to_dict())
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
     cr, jr = traj.cartesian_report, traj.joint_report
-    typer.echo(f"wrote {output}: {traj.time_from_start_s.size} samples at {traj.rate_hz:.0f} Hz, "
-               f"{traj.duration_s:.2f} s; peak tool speed {cr.peak['velocity']:.0f} mm/s; "
-               f"joints at {max(jr.ratio.values()) * 100:.0f} % of their limits"
-               + (f"; slowed down for a limit between waypoints {list(traj.retimed_segments)}"
-                  if traj.retimed_segments else ""))
+    typer.echo(
+        f"wrote {output}: {traj.time_from_start_s.size} samples at {traj.rate_hz:.0f} Hz, "
+        f"{traj.duration_s:.2f} s; peak tool speed {cr.peak['velocity']:.0f} mm/s; "
+        f"joints at {max(jr.ratio.values()) * 100:.0f} % of their limits"
+        + (
+            f"; slowed down for a limit between waypoints {list(traj.retimed_segments)}"
+            if traj.retimed_segments
+            else ""
+        )
+    )
 
 
 @calibrate_app.command("robot")
 def calibrate_robot(
-    points_file: Path = typer.Argument(..., help='JSON with "table_mm" and "robot_mm": the same marks as lists of x, y, z (mm).'),
+    points_file: Path = typer.Argument(
+        ..., help='JSON with "table_mm" and "robot_mm": the same marks as lists of x, y, z (mm).'
+    ),
     output: Path = typer.Option(..., "--output", "-o", help="Robot calibration JSON to write."),
 ) -> None:
     """Fit the table-frame -> robot-base transform (Kabsch) from point pairs; report the residual."""
@@ -89,5 +102,7 @@ def calibrate_robot(
         cal.save(output)
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
-    typer.echo(f"wrote {output}: {cal.n_points} pairs, RMS residual {cal.rms_residual_mm:.3f} mm, "
-               f"worst {cal.max_residual_mm:.3f} mm")
+    typer.echo(
+        f"wrote {output}: {cal.n_points} pairs, RMS residual {cal.rms_residual_mm:.3f} mm, "
+        f"worst {cal.max_residual_mm:.3f} mm"
+    )

@@ -64,15 +64,20 @@ def make_segmenter(kind: str, sam_checkpoint: Optional[Path], sam_model: str, ta
         return SpectralSegmenter(table=table)
     if kind == "sam":
         if sam_checkpoint is None:
-            raise FieldError("perceive", "--sam-checkpoint", "the SAM segmenter needs a checkpoint file",
-                             "download sam_vit_b_01ec64.pth (Apache-2.0) elsewhere and pass its path")
+            raise FieldError(
+                "perceive",
+                "--sam-checkpoint",
+                "the SAM segmenter needs a checkpoint file",
+                "download sam_vit_b_01ec64.pth (Apache-2.0) elsewhere and pass its path",
+            )
         if not sam_checkpoint.exists():
             raise FieldError(str(sam_checkpoint), "(file)", "does not exist")
         from segment_anything import sam_model_registry
 
         if sam_model not in sam_model_registry:
-            raise FieldError("perceive", "--sam-model", f"unknown model {sam_model!r}",
-                             f"choose one of {sorted(sam_model_registry)}")
+            raise FieldError(
+                "perceive", "--sam-model", f"unknown model {sam_model!r}", f"choose one of {sorted(sam_model_registry)}"
+            )
         model = sam_model_registry[sam_model](checkpoint=str(sam_checkpoint)).eval()
         return SamSegmenter(model, table=table)
     raise FieldError("perceive", "--segmenter", f"unknown segmenter {kind!r}", "use default or sam")
@@ -82,13 +87,19 @@ def make_segmenter(kind: str, sam_checkpoint: Optional[Path], sam_model: str, ta
 def perceive(
     cube_file: Path = typer.Argument(..., help="Corrected cube (HDF5)."),
     output: Path = typer.Option(..., "--output", "-o", help="Objects JSON to write."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Pixel-classifier folder (spectral model or saved "
-                                         "baseline); default: the shipped model for the cube's band count."),
+    model: Optional[Path] = typer.Option(
+        None,
+        "--model",
+        help="Pixel-classifier folder (spectral model or saved "
+        "baseline); default: the shipped model for the cube's band count.",
+    ),
     segmenter: str = typer.Option("default", help="default (table model + spectral watershed) or sam."),
     sam_checkpoint: Optional[Path] = typer.Option(None, help="Segment Anything checkpoint (.pth) for --segmenter sam."),
     sam_model: str = typer.Option("vit_b", help="SAM architecture of the checkpoint: vit_b, vit_l or vit_h."),
     table_scan: Optional[Path] = typer.Option(None, help="Corrected cube of the empty table (else estimated)."),
-    config: Optional[Path] = typer.Option(None, help="JSON: decision (bins, reject_bin, reachable_mm), suction, objects."),
+    config: Optional[Path] = typer.Option(
+        None, help="JSON: decision (bins, reject_bin, reachable_mm), suction, objects."
+    ),
     cup_diameter_mm: Optional[float] = typer.Option(None, help="Suction cup diameter (default 30 mm)."),
     suction: Optional[str] = typer.Option(None, help="Suction point method: clearance (default) or centroid (paper)."),
     min_confidence: Optional[float] = typer.Option(None, help="Abstain below this object confidence (default 0.6)."),
@@ -121,18 +132,26 @@ def perceive(
         _fail(e)
     d = result.decision
     n_lab = sum(o.label is not None for o in result.objects)
-    typer.echo(f"wrote {output}: {len(result.objects)} objects ({n_lab} labelled) in "
-               f"{result.timings_s['total_s']:.2f} s; next: "
-               + (f"object {d.object_id} ({d.label}) -> {d.bin_name} at {d.suction_xy_mm[0]:.1f}, "
-                  f"{d.suction_xy_mm[1]:.1f} mm" if d.object_id is not None else d.reason))
+    typer.echo(
+        f"wrote {output}: {len(result.objects)} objects ({n_lab} labelled) in "
+        f"{result.timings_s['total_s']:.2f} s; next: "
+        + (
+            f"object {d.object_id} ({d.label}) -> {d.bin_name} at {d.suction_xy_mm[0]:.1f}, {d.suction_xy_mm[1]:.1f} mm"
+            if d.object_id is not None
+            else d.reason
+        )
+    )
 
 
 @experiment_app.command("recognition")
 def experiment_recognition(
     json_path: Path = typer.Option(Path("out/recognition.json"), "--json"),
     quick: bool = typer.Option(False, help="Reduced version for tests."),
-    model: Optional[str] = typer.Option(None, help="HSI classifier: a model folder, 'default' (the shipped model for "
-                                        "the cube's bands; the default) or 'gaussian' (baseline trained here)."),
+    model: Optional[str] = typer.Option(
+        None,
+        help="HSI classifier: a model folder, 'default' (the shipped model for "
+        "the cube's bands; the default) or 'gaussian' (baseline trained here).",
+    ),
     save_models: Optional[Path] = typer.Option(None, help="Save the trained baselines here (hsi/, rgb/)."),
 ) -> None:
     """Textile recognition on the by-sample test split: pixel, object, segmentation, suction; HSI and RGB."""

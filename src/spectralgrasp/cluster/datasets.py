@@ -37,7 +37,9 @@ from spectralgrasp.datasets import make as dmake
 from spectralgrasp.errors import ClusterError
 from spectralgrasp.world.scenes import SceneConfig
 
-SHARED_FS_FIX = "put --out on a filesystem every Ray node mounts at the same path (NFS, Lustre, ...); see docs/cluster.md"
+SHARED_FS_FIX = (
+    "put --out on a filesystem every Ray node mounts at the same path (NFS, Lustre, ...); see docs/cluster.md"
+)
 
 # progress(done, total, scene_id)
 Progress = Callable[[int, int, str], None]
@@ -55,9 +57,18 @@ def _limit_threads() -> None:
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
 
 
-def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool, rgb: bool,
-                config: SceneConfig, compression: str | None, dataset_seed: int, references: Any,
-                generate: Callable[..., Any] | None) -> tuple[dict[str, Any], Any, dict[str, Any]]:
+def _scene_task(
+    plan: dmake.DatasetPlan,
+    index: int,
+    build_dir: str,
+    quick: bool,
+    rgb: bool,
+    config: SceneConfig,
+    compression: str | None,
+    dataset_seed: int,
+    references: Any,
+    generate: Callable[..., Any] | None,
+) -> tuple[dict[str, Any], Any, dict[str, Any]]:
     """Make scene `index` and write its folder into `build_dir` -> (manifest entry, the references
     its scan recorded (None when they were given), {node, pid, wall_s, cpu_s, started_at, ended_at} of this task)."""
     t0, c0, started = time.perf_counter(), time.process_time(), time.time()
@@ -78,27 +89,46 @@ def _scene_task(plan: dmake.DatasetPlan, index: int, build_dir: str, quick: bool
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    info = {"node": os.uname().nodename, "pid": os.getpid(), "wall_s": time.perf_counter() - t0,
-            "cpu_s": time.process_time() - c0, "started_at": started, "ended_at": time.time()}
+    info = {
+        "node": os.uname().nodename,
+        "pid": os.getpid(),
+        "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
+        "started_at": started,
+        "ended_at": time.time(),
+    }
     return entry, (used if references is None else None), info
 
 
 def _failure(plan: dmake.DatasetPlan, index: int, err: BaseException) -> ClusterError:
     cause = getattr(err, "cause", None) or err
-    return ClusterError(f"dataset make --ray: scene_{index:04d} (seed {plan.scene_seeds[index]})",
-                        f"the task failed after its retries: {type(cause).__name__}: {str(cause).strip()[:2000]}",
-                        "nothing was written; rerun, or run `spectralgrasp dataset make` without --ray "
-                        "to see the error in-process")
+    return ClusterError(
+        f"dataset make --ray: scene_{index:04d} (seed {plan.scene_seeds[index]})",
+        f"the task failed after its retries: {type(cause).__name__}: {str(cause).strip()[:2000]}",
+        "nothing was written; rerun, or run `spectralgrasp dataset make` without --ray to see the error in-process",
+    )
 
 
-def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed", difficulty: str = "realistic",
-                     quick: bool = False, *, address: str = "auto", fibres: Sequence[str] | None = None,
-                     dyes: Sequence[str] | None = None,
-                     samples_per_class: Sequence[int] = dmake.SAMPLES_PER_CLASS, rgb: bool = True,
-                     compression: str | None = None, config: SceneConfig | None = None,
-                     max_retries: int = 2, progress: Progress | None = None,
-                     generate: Callable[..., Any] | None = None,
-                     task_info: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:
+def make_dataset_ray(
+    out: Path,
+    n_scenes: int,
+    seed: int,
+    layout: str = "mixed",
+    difficulty: str = "realistic",
+    quick: bool = False,
+    *,
+    address: str = "auto",
+    fibres: Sequence[str] | None = None,
+    dyes: Sequence[str] | None = None,
+    samples_per_class: Sequence[int] = dmake.SAMPLES_PER_CLASS,
+    rgb: bool = True,
+    compression: str | None = None,
+    config: SceneConfig | None = None,
+    max_retries: int = 2,
+    progress: Progress | None = None,
+    generate: Callable[..., Any] | None = None,
+    task_info: dict[int, dict[str, Any]] | None = None,
+) -> dict[str, Any]:
     """`datasets.make.make_dataset` with one Ray task per scene on the cluster at `address`;
     returns the manifest (equal to the in-process one). `generate` replaces
     `datasets.make.generate_scene` in the tasks (same signature; for tests and custom imagers).
@@ -111,8 +141,7 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
     with ray_session(address) as ray:
         tmp, previous = dmake._fresh_folder(out)
         try:
-            task = ray.remote(_scene_task).options(num_cpus=1, max_retries=int(max_retries),
-                                                    retry_exceptions=[OSError])
+            task = ray.remote(_scene_task).options(num_cpus=1, max_retries=int(max_retries), retry_exceptions=[OSError])
             plan_ref = ray.put(plan)
             args = (str(tmp), quick, rgb, config, compression, seed)
             entries: dict[int, dict[str, Any]] = {}
@@ -149,9 +178,18 @@ def make_dataset_ray(out: Path, n_scenes: int, seed: int, layout: str = "mixed",
             _check_visible(tmp, scenes, {i: v["node"] for i, v in infos.items()})
             for leftover in tmp.glob(".scene_*.partial"):  # staging folders of workers that died
                 shutil.rmtree(leftover, ignore_errors=True)
-            manifest = dmake.dataset_manifest(plan, scenes, seed=seed, layout=layout, difficulty=difficulty,
-                                              quick=quick, samples_per_class=samples_per_class, rgb=rgb,
-                                              compression=compression, config=config)
+            manifest = dmake.dataset_manifest(
+                plan,
+                scenes,
+                seed=seed,
+                layout=layout,
+                difficulty=difficulty,
+                quick=quick,
+                samples_per_class=samples_per_class,
+                rgb=rgb,
+                compression=compression,
+                config=config,
+            )
             dmake.publish_dataset(tmp, out, previous, plan, manifest)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -164,9 +202,12 @@ def _check_visible(tmp: Path, scenes: list[dict[str, Any]], nodes: dict[int, str
     for i, s in enumerate(scenes):
         missing = [f for f in s["files"].values() if not (tmp / f).is_file()]
         if missing:
-            raise ClusterError(f"dataset make --ray: {s['id']}",
-                               f"written on node {nodes.get(i, '?')!r} but {missing} is not visible on the driver "
-                               f"({here!r}) under {tmp}", SHARED_FS_FIX)
+            raise ClusterError(
+                f"dataset make --ray: {s['id']}",
+                f"written on node {nodes.get(i, '?')!r} but {missing} is not visible on the driver "
+                f"({here!r}) under {tmp}",
+                SHARED_FS_FIX,
+            )
 
 
 __all__ = ["make_dataset_ray"]

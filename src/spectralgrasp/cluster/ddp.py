@@ -93,8 +93,9 @@ def shard_sampler(dataset: Any, ctx: DistContext, shuffle: bool = True, seed: in
         return None
     from torch.utils.data.distributed import DistributedSampler
 
-    return DistributedSampler(dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=shuffle, seed=seed,
-                              drop_last=False)
+    return DistributedSampler(
+        dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=shuffle, seed=seed, drop_last=False
+    )
 
 
 def set_epoch(sampler: Any, epoch: int) -> None:
@@ -109,8 +110,11 @@ def all_reduce_mean(value: float, ctx: DistContext, weight: float = 1.0) -> floa
     import torch
     import torch.distributed as dist
 
-    t = torch.tensor([float(value) * weight, float(weight)], dtype=torch.float64,
-                     device=ctx.device if ctx.backend == "nccl" else "cpu")
+    t = torch.tensor(
+        [float(value) * weight, float(weight)],
+        dtype=torch.float64,
+        device=ctx.device if ctx.backend == "nccl" else "cpu",
+    )
     dist.all_reduce(t)
     return float(t[0] / t[1]) if float(t[1]) else float("nan")
 
@@ -130,5 +134,15 @@ def shutdown(ctx: DistContext) -> None:
             dist.destroy_process_group()
 
 
-__all__ = ["DistContext", "init_distributed", "launched_by_torchrun", "wrap_model", "unwrap", "shard_sampler",
-           "set_epoch", "all_reduce_mean", "barrier", "shutdown"]
+__all__ = [
+    "DistContext",
+    "init_distributed",
+    "launched_by_torchrun",
+    "wrap_model",
+    "unwrap",
+    "shard_sampler",
+    "set_epoch",
+    "all_reduce_mean",
+    "barrier",
+    "shutdown",
+]

@@ -51,7 +51,9 @@ def find_cubes(folder: str | os.PathLike) -> list[Path]:
         except OSError:
             continue
     if not found:
-        raise FieldError(str(root), "(cubes)", "holds no corrected cube (*.h5 written by `reconstruct` or `dataset make`)")
+        raise FieldError(
+            str(root), "(cubes)", "holds no corrected cube (*.h5 written by `reconstruct` or `dataset make`)"
+        )
     return found
 
 
@@ -65,13 +67,13 @@ def _classifier(model: str | None, runtime: str, threads: int, n_bands: int) -> 
 
     key = (str(model) if model else f"default:{n_bands}", runtime, threads)
     if key not in _CLASSIFIERS:
-        _CLASSIFIERS[key] = load_classifier(model, runtime=runtime, threads=threads,
-                                            n_bands=None if model else n_bands)
+        _CLASSIFIERS[key] = load_classifier(model, runtime=runtime, threads=threads, n_bands=None if model else n_bands)
     return _CLASSIFIERS[key]
 
 
-def classify_file(cube_path: str, out_path: str, model: str | None, runtime: str, threads: int,
-                  rel: str) -> dict[str, Any]:
+def classify_file(
+    cube_path: str, out_path: str, model: str | None, runtime: str, threads: int, rel: str
+) -> dict[str, Any]:
     """Classify one cube and write its probabilities file -> its summary row."""
     import numpy as np
 
@@ -84,14 +86,20 @@ def classify_file(cube_path: str, out_path: str, model: str | None, runtime: str
     t1 = time.perf_counter()
     probs = clf.predict_proba(cube)
     t2 = time.perf_counter()
-    write_probabilities(out_path, probs, cube, {"model": str(clf.model_dir.path), "runtime": clf.runtime,
-                                                "cube": rel})
+    write_probabilities(out_path, probs, cube, {"model": str(clf.model_dir.path), "runtime": clf.runtime, "cube": rel})
     n = int(probs.mask.sum())
     counts = np.bincount(probs.label_image()[probs.mask].astype(np.int64), minlength=len(probs.labels))
-    return {"cube": rel, "out": str(out_path), "pixels": n, "shape": list(cube.shape),
-            "class_fraction": {lab: float(c / max(n, 1)) for lab, c in zip(probs.labels, counts)},
-            "read_s": t1 - t0, "classify_s": t2 - t1, "total_s": time.perf_counter() - t0,
-            "node": os.uname().nodename}
+    return {
+        "cube": rel,
+        "out": str(out_path),
+        "pixels": n,
+        "shape": list(cube.shape),
+        "class_fraction": {lab: float(c / max(n, 1)) for lab, c in zip(probs.labels, counts)},
+        "read_s": t1 - t0,
+        "classify_s": t2 - t1,
+        "total_s": time.perf_counter() - t0,
+        "node": os.uname().nodename,
+    }
 
 
 def _ray_file(*args: Any) -> dict[str, Any]:
@@ -101,17 +109,34 @@ def _ray_file(*args: Any) -> dict[str, Any]:
     return classify_file(*args[:4], max(1, n), *args[5:])
 
 
-def classify_batch(folder: str | os.PathLike, out: str | os.PathLike, model: str | None = None, *,
-                   runtime: str = "auto", threads: int = 1, address: str | None = None,
-                   progress: Progress | None = None, max_retries: int = 2) -> dict[str, Any]:
+def classify_batch(
+    folder: str | os.PathLike,
+    out: str | os.PathLike,
+    model: str | None = None,
+    *,
+    runtime: str = "auto",
+    threads: int = 1,
+    address: str | None = None,
+    progress: Progress | None = None,
+    max_retries: int = 2,
+) -> dict[str, Any]:
     """Classify every cube under `folder` into `out` (layout: module docstring) -> the summary.
     `address` None: in-process with `threads`; else Ray tasks of one CPU each."""
     from spectralgrasp.util_io import write_json
 
     folder, out = Path(folder), Path(out)
     cubes = find_cubes(folder)
-    jobs = [(str(c), str(output_path(c, folder, out)), str(model) if model else None, runtime, threads,
-             str(c.relative_to(folder))) for c in cubes]
+    jobs = [
+        (
+            str(c),
+            str(output_path(c, folder, out)),
+            str(model) if model else None,
+            runtime,
+            threads,
+            str(c.relative_to(folder)),
+        )
+        for c in cubes
+    ]
     rows: dict[str, dict[str, Any]] = {}
     t0 = time.perf_counter()
 
@@ -138,21 +163,33 @@ def classify_batch(folder: str | os.PathLike, out: str | os.PathLike, model: str
                         done(ray.get(ready[0]))
                     except Exception as e:
                         cause = getattr(e, "cause", None) or e
-                        raise ClusterError(f"classify-batch --ray: {job[5]}",
-                                           f"the task failed after its retries: {type(cause).__name__}: {cause}",
-                                           "rerun without --ray to see the error in-process") from e
+                        raise ClusterError(
+                            f"classify-batch --ray: {job[5]}",
+                            f"the task failed after its retries: {type(cause).__name__}: {cause}",
+                            "rerun without --ray to see the error in-process",
+                        ) from e
             finally:
                 for ref in pending:
                     ray.cancel(ref, force=True)
         mode = f"ray {address}, 1 thread per task"
         missing = [r["out"] for r in rows.values() if not Path(r["out"]).is_file()]
         if missing:
-            raise ClusterError("classify-batch --ray", f"{len(missing)} results are not visible here, e.g. {missing[0]}",
-                               "put -o on a filesystem every Ray node mounts at the same path; see docs/cluster.md")
+            raise ClusterError(
+                "classify-batch --ray",
+                f"{len(missing)} results are not visible here, e.g. {missing[0]}",
+                "put -o on a filesystem every Ray node mounts at the same path; see docs/cluster.md",
+            )
     ordered = [rows[j[5]] for j in jobs]
-    summary = {"folder": str(folder), "model": str(model) if model else "default", "runtime": runtime, "mode": mode,
-               "n_cubes": len(ordered), "pixels": sum(r["pixels"] for r in ordered),
-               "wall_s": time.perf_counter() - t0, "cubes": ordered}
+    summary = {
+        "folder": str(folder),
+        "model": str(model) if model else "default",
+        "runtime": runtime,
+        "mode": mode,
+        "n_cubes": len(ordered),
+        "pixels": sum(r["pixels"] for r in ordered),
+        "wall_s": time.perf_counter() - t0,
+        "cubes": ordered,
+    }
     write_json(out / "summary.json", summary)
     return summary
 

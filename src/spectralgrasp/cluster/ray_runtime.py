@@ -126,18 +126,38 @@ class LocalRayHead:
         token = self._dir / "auth_token"
         token.write_text(_PROCESS_TOKEN)
         token.chmod(0o600)
-        env = {"RAY_AUTH_TOKEN_PATH": str(token), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
-               "RAY_USAGE_STATS_ENABLED": "0"}
+        env = {
+            "RAY_AUTH_TOKEN_PATH": str(token),
+            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+            "RAY_USAGE_STATS_ENABLED": "0",
+        }
         self._saved = {k: os.environ.get(k) for k in self.ENV}
         os.environ.update(env)
         port = _free_port()
-        cmd = [_ray_cli(), "start", "--head", "--block", "--node-ip-address", "127.0.0.1", "--port", str(port),
-               "--num-cpus", str(self.num_cpus), "--num-gpus", "0",
-               "--object-store-memory", str(self.object_store_bytes), "--include-dashboard=false",
-               "--disable-usage-stats", "--temp-dir", str(self._dir / "t")]
+        cmd = [
+            _ray_cli(),
+            "start",
+            "--head",
+            "--block",
+            "--node-ip-address",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--num-cpus",
+            str(self.num_cpus),
+            "--num-gpus",
+            "0",
+            "--object-store-memory",
+            str(self.object_store_bytes),
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            "--temp-dir",
+            str(self._dir / "t"),
+        ]
         t0 = time.perf_counter()
-        self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                      start_new_session=True)
+        self._proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         started = threading.Event()
 
         def reader() -> None:

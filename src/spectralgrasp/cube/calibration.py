@@ -53,8 +53,15 @@ _TOP_KEYS = ("format", "format_version", "model_name", "geometry", "nominal_geom
 # Parameters fitted by default, and the 1-sigma priors of the weakly identifiable ones (assumed:
 # what a tape measure / the CAD drawing gives for the mount, and a generous bound on the barrel
 # distortion of a C-mount lens at the field edge, |k1| t^2 ~ a few %).
-DEFAULT_PARAMETERS = ("working_height_mm", "theta_offset_rad", "optical_center_px", "nadir_pixel_mm",
-                      "camera_axis_height_mm", "camera_distance_mm", "radial_k1")
+DEFAULT_PARAMETERS = (
+    "working_height_mm",
+    "theta_offset_rad",
+    "optical_center_px",
+    "nadir_pixel_mm",
+    "camera_axis_height_mm",
+    "camera_distance_mm",
+    "radial_k1",
+)
 DEFAULT_PRIOR_SIGMA = {"camera_axis_height_mm": 2.0, "camera_distance_mm": 5.0, "radial_k1": 0.5}
 # Expected centroid noise (assumed, ~0.1 px of a 0.6 mm pixel): weights the data against the priors.
 _POINT_SIGMA_MM = 0.06
@@ -155,11 +162,15 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
         raise CalibrationError(f"{source}: unknown key(s) {unknown}; a calibration has keys {', '.join(_TOP_KEYS)}")
     for k in ("format", "format_version", "model_name", "geometry", "fit"):
         if k not in d:
-            raise CalibrationError(f"{source}: key '{k}' missing (write the file with `spectralgrasp calibrate geometry`)")
+            raise CalibrationError(
+                f"{source}: key '{k}' missing (write the file with `spectralgrasp calibrate geometry`)"
+            )
     if d["format"] != FORMAT_NAME:
         raise CalibrationError(f"{source}: key 'format' is {d['format']!r}, expected {FORMAT_NAME!r}")
     if d["format_version"] != FORMAT_VERSION:
-        raise CalibrationError(f"{source}: format_version {d['format_version']!r} is not supported (this reads {FORMAT_VERSION})")
+        raise CalibrationError(
+            f"{source}: format_version {d['format_version']!r} is not supported (this reads {FORMAT_VERSION})"
+        )
     if d["model_name"] != "exact":
         raise CalibrationError(f"{source}: key 'model_name' is {d['model_name']!r}; only 'exact' is supported")
 
@@ -177,8 +188,10 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
             raise CalibrationError(f"{source}: key '{key}': {e}") from e
         bad = implausible_field(geo)
         if bad is not None:
-            raise CalibrationError(f"{source}: key '{key}.{bad[0]}': {bad[1]} (a damaged file or a typo: "
-                                   "recalibrate with `spectralgrasp calibrate geometry`)")
+            raise CalibrationError(
+                f"{source}: key '{key}.{bad[0]}': {bad[1]} (a damaged file or a typo: "
+                "recalibrate with `spectralgrasp calibrate geometry`)"
+            )
         return geo
 
     fit = d["fit"]
@@ -208,8 +221,9 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
     def of_type(key: str, kind: type, default):
         v = fit.get(key, default)
         if not isinstance(v, kind):
-            raise CalibrationError(f"{source}: key 'fit.{key}' must be a JSON {'object' if kind is dict else 'list'}, "
-                                   f"got {v!r}")
+            raise CalibrationError(
+                f"{source}: key 'fit.{key}' must be a JSON {'object' if kind is dict else 'list'}, got {v!r}"
+            )
         return v
 
     params = of_type("parameters", list, [])
@@ -241,6 +255,7 @@ def calibration_from_dict(d: object, source: str = "calibration") -> GeometryCal
 
 # --- detection in the raw image -----------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class RawDots:
     """Dots found in the raw motor-angle image: encoder angle and sensor column of each centroid."""
@@ -260,7 +275,9 @@ def detection_bands(wavelength_nm: np.ndarray, max_bands: int) -> slice:
     return slice(lo, hi, step)
 
 
-def detect_raw_dots(scan: RawScan, target: DotGridTarget, options: CalibrationOptions = CalibrationOptions()) -> RawDots:
+def detect_raw_dots(
+    scan: RawScan, target: DotGridTarget, options: CalibrationOptions = CalibrationOptions()
+) -> RawDots:
     """Dot centroids in the raw image, as (theta, u)."""
     g = scan.geometry
     raw = assemble_raw(scan, bands=detection_bands(scan.wavelength_nm, options.detection_bands))
@@ -276,8 +293,14 @@ def detect_raw_dots(scan: RawScan, target: DotGridTarget, options: CalibrationOp
 
 # --- matching and fitting ---------------------------------------------------------------------
 
-def _match(model: ProjectionModel, dots: RawDots, target: DotGridTarget, radius_mm: float,
-           offset_mm: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+
+def _match(
+    model: ProjectionModel,
+    dots: RawDots,
+    target: DotGridTarget,
+    radius_mm: float,
+    offset_mm: tuple[float, float] = (0.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray]:
     """(dot index, grid node index) pairs: nearest node within radius, one-to-one."""
     x = model.x_mm(dots.u_px, dots.theta_rad) - offset_mm[0]
     y = model.y_mm(dots.theta_rad) - offset_mm[1]
@@ -313,8 +336,14 @@ def _bounds(base: PrismGeometry, names: tuple[str, ...]) -> tuple[np.ndarray, np
     return np.array(lo), np.array(hi)
 
 
-def _fit(nominal: PrismGeometry, start: PrismGeometry, theta: np.ndarray, u: np.ndarray, xy_mm: np.ndarray,
-         options: CalibrationOptions):
+def _fit(
+    nominal: PrismGeometry,
+    start: PrismGeometry,
+    theta: np.ndarray,
+    u: np.ndarray,
+    xy_mm: np.ndarray,
+    options: CalibrationOptions,
+):
     from scipy.optimize import least_squares
 
     names = tuple(options.parameters)
@@ -324,8 +353,12 @@ def _fit(nominal: PrismGeometry, start: PrismGeometry, theta: np.ndarray, u: np.
     lo, hi = _bounds(nominal, names)
     p0 = np.clip([getattr(start, n) for n in names], lo + 1e-12 * np.abs(lo), hi - 1e-12 * np.abs(hi))
     # Parameters differ by orders of magnitude (rad vs mm): scale by a typical error size.
-    scale = np.array([{"theta_offset_rad": 1e-3, "nadir_pixel_mm": 1e-3 * nominal.nadir_pixel_mm,
-                       "radial_k1": 0.01}.get(n, 1.0) for n in names])
+    scale = np.array(
+        [
+            {"theta_offset_rad": 1e-3, "nadir_pixel_mm": 1e-3 * nominal.nadir_pixel_mm, "radial_k1": 0.01}.get(n, 1.0)
+            for n in names
+        ]
+    )
 
     def residuals(p):
         m = ExactModel(_geometry_with(nominal, names, p))
@@ -352,14 +385,16 @@ def _table_residuals(g: PrismGeometry, theta: np.ndarray, u: np.ndarray, xy_mm: 
     return np.column_stack([m.x_mm(u, theta) - xy_mm[:, 0], m.y_mm(theta) - xy_mm[:, 1]])
 
 
-def calibrate_geometry(scan: RawScan, target: dict | None = None,
-                       options: CalibrationOptions | None = None) -> GeometryCalibration:
+def calibrate_geometry(
+    scan: RawScan, target: dict | None = None, options: CalibrationOptions | None = None
+) -> GeometryCalibration:
     """Fit the ExactModel from a raw scan of a dot grid (`target`: default the scan's own)."""
     options = options or CalibrationOptions()
     if target is None:
         if scan.target is None:
-            raise CalibrationError("no calibration target: the scan has no `target` attribute; "
-                                   "pass the target JSON (--target FILE)")
+            raise CalibrationError(
+                "no calibration target: the scan has no `target` attribute; pass the target JSON (--target FILE)"
+            )
         target = scan.target
     tgt = parse_target(target)
     nominal = scan.geometry
@@ -369,17 +404,23 @@ def calibrate_geometry(scan: RawScan, target: dict | None = None,
         raise CalibrationError(
             f"only {len(dots.theta_rad)} usable dots detected ({dots.n_components} bright components before "
             f"the size/border filters); need at least {need}. Check that the target is in view, lit, "
-            f"bright dots on a dark ground, and that dot_diameter_mm ({tgt.dot_diameter_mm}) is right")
+            f"bright dots on a dark ground, and that dot_diameter_mm ({tgt.dot_diameter_mm}) is right"
+        )
     # 1) nominal model, after removing the median offset (the encoder zero shifts everything).
     nom_model = ExactModel(nominal)
     idx, node = _match(nom_model, dots, tgt, 0.45 * tgt.pitch_mm)
     if idx.size == 0:
-        raise CalibrationError(f"none of the {len(dots.theta_rad)} detected dots lies near a node of the target "
-                               f"grid ({tgt.rows} x {tgt.cols}, pitch {tgt.pitch_mm} mm, centre {tgt.center_mm}); "
-                               "check the target JSON")
+        raise CalibrationError(
+            f"none of the {len(dots.theta_rad)} detected dots lies near a node of the target "
+            f"grid ({tgt.rows} x {tgt.cols}, pitch {tgt.pitch_mm} mm, centre {tgt.center_mm}); "
+            "check the target JSON"
+        )
     pos = tgt.positions_mm()
-    off = np.median(np.column_stack([nom_model.x_mm(dots.u_px[idx], dots.theta_rad[idx]),
-                                     nom_model.y_mm(dots.theta_rad[idx])]) - pos[node], axis=0)
+    off = np.median(
+        np.column_stack([nom_model.x_mm(dots.u_px[idx], dots.theta_rad[idx]), nom_model.y_mm(dots.theta_rad[idx])])
+        - pos[node],
+        axis=0,
+    )
     radius = options.match_radius_pitch * tgt.pitch_mm
     idx, node = _match(nom_model, dots, tgt, radius, (float(off[0]), float(off[1])))
     geometry, unc = nominal, {}
@@ -390,7 +431,8 @@ def calibrate_geometry(scan: RawScan, target: dict | None = None,
             raise CalibrationError(
                 f"only {int(keep.sum())} of {len(dots.theta_rad)} detected dots matched the target grid "
                 f"unambiguously (within {radius:.1f} mm of a node, one dot per node); need at least {need}. "
-                "Check the target JSON's center_mm and pitch_mm")
+                "Check the target JSON's center_mm and pitch_mm"
+            )
         i_k, n_k = idx[keep], node[keep]
         geometry, unc = _fit(nominal, geometry, dots.theta_rad[i_k], dots.u_px[i_k], pos[n_k], options)
         # re-match with the fitted model; then reject outliers of this fit
@@ -410,13 +452,20 @@ def calibrate_geometry(scan: RawScan, target: dict | None = None,
     e_px = np.hypot(res[:, 0] / dx, res[:, 1] / dy)
     pts = np.column_stack([dots.theta_rad[i_k], dots.u_px[i_k], pos[n_k], res])
     return GeometryCalibration(
-        geometry=geometry, model_name="exact",
+        geometry=geometry,
+        model_name="exact",
         rms_residual_px=float(np.sqrt(np.mean(e_px**2))),
         rms_residual_mm=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))),
         max_residual_px=float(e_px.max()),
-        n_points=int(i_k.size), n_detected=len(dots.theta_rad), n_rejected=n_rejected,
-        parameters=tuple(options.parameters), uncertainty=unc, prior_sigma=dict(options.prior_sigma),
+        n_points=int(i_k.size),
+        n_detected=len(dots.theta_rad),
+        n_rejected=n_rejected,
+        parameters=tuple(options.parameters),
+        uncertainty=unc,
+        prior_sigma=dict(options.prior_sigma),
         grid_pixel_mm=(dy, dx),
         residual_px_percentiles={str(q): float(np.percentile(e_px, q)) for q in (50, 90, 95, 99)},
-        nominal_geometry=nominal, target=tgt.to_dict(), points=pts,
+        nominal_geometry=nominal,
+        target=tgt.to_dict(),
+        points=pts,
     )

@@ -87,8 +87,9 @@ def write_cube(path: str | os.PathLike, cube: Cube, compression: str | None = No
             h5.attrs["format"] = FORMAT_NAME
             h5.attrs["format_version"] = FORMAT_VERSION
             kw = {"compression": compression} if compression else {}
-            h5.create_dataset("reflectance", data=cube.reflectance, chunks=(1,) + cube.reflectance.shape[1:],
-                              fletcher32=True, **kw)
+            h5.create_dataset(
+                "reflectance", data=cube.reflectance, chunks=(1,) + cube.reflectance.shape[1:], fletcher32=True, **kw
+            )
             for name in ("x_mm", "y_mm", "wavelength_nm", "valid"):
                 h5.create_dataset(name, data=getattr(cube, name), fletcher32=True)
             for k, m in cube.masks.items():
@@ -104,8 +105,12 @@ def read_cube(path: str | os.PathLike) -> Cube:
     except CubeFormatError:
         raise
     except HDF5_DAMAGE_ERRORS as e:  # damaged HDF5 structure: h5py's error depends on where
-        raise CubeFormatError(src, "(file)", f"damaged HDF5 structure ({type(e).__name__}: {e})",
-                              "copy the file again from its source, or reconstruct it again") from None
+        raise CubeFormatError(
+            src,
+            "(file)",
+            f"damaged HDF5 structure ({type(e).__name__}: {e})",
+            "copy the file again from its source, or reconstruct it again",
+        ) from None
 
 
 def _read_cube(src: str) -> Cube:
@@ -113,8 +118,12 @@ def _read_cube(src: str) -> Cube:
 
     with open_hdf5(src, CubeFormatError) as h5:
         if "reflectance" not in h5 and "frames" in h5:
-            raise CubeFormatError(src, "reflectance", "this is a raw scan (frames + angles), not a corrected cube",
-                                  f"run `spectralgrasp reconstruct {src} -o cube.h5` first")
+            raise CubeFormatError(
+                src,
+                "reflectance",
+                "this is a raw scan (frames + angles), not a corrected cube",
+                f"run `spectralgrasp reconstruct {src} -o cube.h5` first",
+            )
         for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid"):
             if n not in h5:
                 raise CubeFormatError(src, n, "dataset missing")
@@ -128,12 +137,15 @@ def _read_cube(src: str) -> Cube:
         try:
             attrs = json.loads(h5.attrs.get("provenance", "{}"))
         except (TypeError, json.JSONDecodeError) as e:
-            raise CubeFormatError(src, "provenance", f"not valid JSON ({e})", "rewrite the attribute as a JSON object") \
-                from None
+            raise CubeFormatError(
+                src, "provenance", f"not valid JSON ({e})", "rewrite the attribute as a JSON object"
+            ) from None
         if not isinstance(attrs, dict):
             raise CubeFormatError(src, "provenance", f"is a JSON {type(attrs).__name__}, expected an object")
-        arrays = {n: read_dataset(h5, n, CubeFormatError, src)
-                  for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid")}
+        arrays = {
+            n: read_dataset(h5, n, CubeFormatError, src)
+            for n in ("reflectance", "x_mm", "y_mm", "wavelength_nm", "valid")
+        }
         for n, a in arrays.items():
             if not isinstance(a, np.ndarray):
                 raise CubeFormatError(src, n, "is a scalar, expected an array")
@@ -142,6 +154,7 @@ def _read_cube(src: str) -> Cube:
 
 
 # --- ENVI through Spectral Python -------------------------------------------------------------
+
 
 def export_envi(cube: Cube, hdr_path: str | os.PathLike) -> tuple[Path, Path]:
     """Write `cube` as an ENVI image (BIP, float32) with wavelengths and map info; atomically.
@@ -162,13 +175,24 @@ def export_envi(cube: Cube, hdr_path: str | os.PathLike) -> tuple[Path, Path]:
         "wavelength units": "nm",
         "description": "SpectralGrasp corrected reflectance cube",
         # Table frame; rows go with increasing y, so the y pixel size is given as is.
-        "map info": ["Arbitrary", "1", "1", f"{cube.x_mm[0]}", f"{cube.y_mm[0]}", f"{dx}", f"{dy}", "0", "units=Millimeters"],
+        "map info": [
+            "Arbitrary",
+            "1",
+            "1",
+            f"{cube.x_mm[0]}",
+            f"{cube.y_mm[0]}",
+            f"{dx}",
+            f"{dy}",
+            "0",
+            "units=Millimeters",
+        ],
     }
     tmp_hdr = hdr.with_name(f".{hdr.stem}.part.hdr")
     tmp_img = tmp_hdr.with_suffix(".img")
     try:
-        envi.save_image(str(tmp_hdr), cube.reflectance, dtype=np.float32, interleave="bip",
-                        metadata=meta, force=True, ext=".img")
+        envi.save_image(
+            str(tmp_hdr), cube.reflectance, dtype=np.float32, interleave="bip", metadata=meta, force=True, ext=".img"
+        )
         # The header names no data file, so the pair can be renamed.
         os.replace(tmp_img, data_path)
         os.replace(tmp_hdr, hdr)
@@ -187,8 +211,12 @@ def require_image_axes(meta: dict, src: str) -> None:
         except (TypeError, ValueError):
             continue
         if n < 1:
-            raise CubeFormatError(src, key, f"must be >= 1, got {meta[key]}",
-                                  "an image has at least one sample, line and band: fix the header")
+            raise CubeFormatError(
+                src,
+                key,
+                f"must be >= 1, got {meta[key]}",
+                "an image has at least one sample, line and band: fix the header",
+            )
 
 
 def import_envi(hdr_path: str | os.PathLike, valid: np.ndarray | None = None) -> Cube:
@@ -222,6 +250,7 @@ def import_envi(hdr_path: str | os.PathLike, valid: np.ndarray | None = None) ->
 
 
 # --- pictures ---------------------------------------------------------------------------------
+
 
 def pseudo_rgb(
     cube: Cube,

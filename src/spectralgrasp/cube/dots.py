@@ -51,20 +51,29 @@ class DotGridTarget:
         return idx, np.where(inside, dist, np.inf)
 
     def to_dict(self) -> dict:
-        return {"kind": "dot_grid", "rows": self.rows, "cols": self.cols, "pitch_mm": self.pitch_mm,
-                "dot_diameter_mm": self.dot_diameter_mm, "center_mm": [float(v) for v in self.center_mm]}
+        return {
+            "kind": "dot_grid",
+            "rows": self.rows,
+            "cols": self.cols,
+            "pitch_mm": self.pitch_mm,
+            "dot_diameter_mm": self.dot_diameter_mm,
+            "center_mm": [float(v) for v in self.center_mm],
+        }
 
 
 def parse_target(d: object, source: str = "target") -> DotGridTarget:
     """Validate a target JSON object; CalibrationError names the bad key and the fix."""
     if not isinstance(d, dict):
-        raise CalibrationError(f"{source}: expected a JSON object like "
-                               '{"kind": "dot_grid", "rows": 7, ...}, got ' + type(d).__name__)
+        raise CalibrationError(
+            f'{source}: expected a JSON object like {{"kind": "dot_grid", "rows": 7, ...}}, got ' + type(d).__name__
+        )
     if "kind" in d and d["kind"] != "dot_grid":
         raise CalibrationError(f"{source}: key 'kind' is {d['kind']!r}; only 'dot_grid' targets are supported")
     missing = [k for k in _KEYS if k not in d]
     if missing:
-        raise CalibrationError(f"{source}: key '{missing[0]}' missing (a dot-grid target needs keys {', '.join(_KEYS)})")
+        raise CalibrationError(
+            f"{source}: key '{missing[0]}' missing (a dot-grid target needs keys {', '.join(_KEYS)})"
+        )
     unknown = sorted(set(d) - set(_KEYS))
     if unknown:
         raise CalibrationError(f"{source}: unknown key(s) {unknown}; a dot-grid target has keys {', '.join(_KEYS)}")
@@ -80,11 +89,16 @@ def parse_target(d: object, source: str = "target") -> DotGridTarget:
             raise CalibrationError(f"{source}: key '{k}' must be a positive number (mm), got {v!r}")
         out[k] = float(v)
     if out["dot_diameter_mm"] >= out["pitch_mm"]:
-        raise CalibrationError(f"{source}: key 'dot_diameter_mm' ({out['dot_diameter_mm']}) must be smaller "
-                               f"than 'pitch_mm' ({out['pitch_mm']}): the dots would touch")
+        raise CalibrationError(
+            f"{source}: key 'dot_diameter_mm' ({out['dot_diameter_mm']}) must be smaller "
+            f"than 'pitch_mm' ({out['pitch_mm']}): the dots would touch"
+        )
     c = d["center_mm"]
-    if (not isinstance(c, (list, tuple)) or len(c) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in c)):
+    if (
+        not isinstance(c, (list, tuple))
+        or len(c) != 2
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in c)
+    ):
         raise CalibrationError(f"{source}: key 'center_mm' must be [x, y] in mm, got {c!r}")
     return DotGridTarget(out["rows"], out["cols"], out["pitch_mm"], out["dot_diameter_mm"], (float(c[0]), float(c[1])))
 
@@ -108,8 +122,9 @@ def band_mean(reflectance: np.ndarray) -> np.ndarray:
     return reflectance.mean(axis=2, dtype=np.float64)
 
 
-def detect_dots(image: np.ndarray, min_area_px: float = 4.0, max_area_px: float | None = None,
-                margin_px: int = 2) -> Dots:
+def detect_dots(
+    image: np.ndarray, min_area_px: float = 4.0, max_area_px: float | None = None, margin_px: int = 2
+) -> Dots:
     """Bright dots on a dark ground in a 2-D image (NaN = invalid); see the module docstring."""
     from scipy import ndimage
     from skimage.filters import threshold_otsu

@@ -264,7 +264,11 @@ class ExactModel(_TabulatedInverse):
     def y_mm(self, theta_rad: np.ndarray) -> np.ndarray:
         g = self.geometry
         gamma = g.gamma_rad(theta_rad)
-        return _reflection_y(g, self._psi(theta_rad)) - _reflection_y(g, -math.pi / 4) + g.working_height_mm * np.tan(gamma)
+        return (
+            _reflection_y(g, self._psi(theta_rad))
+            - _reflection_y(g, -math.pi / 4)
+            + g.working_height_mm * np.tan(gamma)
+        )
 
     def facet_offset_mm(self, theta_rad: np.ndarray) -> np.ndarray:
         """Signed distance along the facet from its centre to the reflection point of the ray

@@ -35,8 +35,14 @@ FLAG_DEAD = np.uint8(4)  # a contributing sensor element is dead (see radiometry
 FLAG_OUTSIDE = np.uint8(8)  # the grid point is not seen by the sensor / facet
 FLAG_REPAIRED = np.uint8(16)  # a contributing element was dead and replaced: the pixel stays VALID
 FLAG_OFF_FACET = np.uint8(32)  # the row's ray meets the prism beyond the facet in use (its vertex)
-FLAG_NAMES = {"gap": FLAG_GAP, "saturated": FLAG_SATURATED, "dead": FLAG_DEAD, "outside": FLAG_OUTSIDE,
-              "repaired": FLAG_REPAIRED, "off_facet": FLAG_OFF_FACET}
+FLAG_NAMES = {
+    "gap": FLAG_GAP,
+    "saturated": FLAG_SATURATED,
+    "dead": FLAG_DEAD,
+    "outside": FLAG_OUTSIDE,
+    "repaired": FLAG_REPAIRED,
+    "off_facet": FLAG_OFF_FACET,
+}
 # The flags that make a pixel invalid (all but FLAG_REPAIRED).
 FLAG_INVALID = np.uint8(FLAG_GAP | FLAG_SATURATED | FLAG_DEAD | FLAG_OUTSIDE | FLAG_OFF_FACET)
 # radiometry.COLUMN_REPAIRED / COLUMN_DEAD (repeated: numba needs them as module constants).
@@ -49,10 +55,31 @@ _U_EDGE_EPS = 1e-3
 
 
 @njit(parallel=True, cache=True, fastmath=False)
-def reconstruct_kernel(frames, band_idx, dark, gain, per_angle,
-                       f_lo, f_hi, w_f, k_lo, k_hi, w_k, row_flag, u,
-                       rep_lo, rep_hi, rep_w, rep_start, rep_cols, col_state, saturation_dn,
-                       n_threads, out, flags):
+def reconstruct_kernel(
+    frames,
+    band_idx,
+    dark,
+    gain,
+    per_angle,
+    f_lo,
+    f_hi,
+    w_f,
+    k_lo,
+    k_hi,
+    w_k,
+    row_flag,
+    u,
+    rep_lo,
+    rep_hi,
+    rep_w,
+    rep_start,
+    rep_cols,
+    col_state,
+    saturation_dn,
+    n_threads,
+    out,
+    flags,
+):
     """Fill `out` (H, W, B) float32 and `flags` (H, W) uint8 in place.
 
     frames            uint16  (n_frames, n_bands_all, width)  sensor layout
@@ -107,9 +134,31 @@ def reconstruct_kernel(frames, band_idx, dark, gain, per_angle,
                 else:
                     ul[j] = -1
             if c1 >= c0:
-                _calibrated_line(frames, band_idx, dark, gain, per_angle,
-                                 f_lo[i], f_hi[i], w_f[i], k_lo[i], k_hi[i], w_k[i], c0, c1, line, bstride,
-                                 group, max_a, max_b, rep_lo, rep_hi, rep_w, rep_start, rep_cols)
+                _calibrated_line(
+                    frames,
+                    band_idx,
+                    dark,
+                    gain,
+                    per_angle,
+                    f_lo[i],
+                    f_hi[i],
+                    w_f[i],
+                    k_lo[i],
+                    k_hi[i],
+                    w_k[i],
+                    c0,
+                    c1,
+                    line,
+                    bstride,
+                    group,
+                    max_a,
+                    max_b,
+                    rep_lo,
+                    rep_hi,
+                    rep_w,
+                    rep_start,
+                    rep_cols,
+                )
             _resample_row(line, bstride, c0, ul, wu, col_state, max_a, max_b, w_f[i], saturation_dn, i, out, flags)
 
 
@@ -135,9 +184,31 @@ def _calibrated_at(frames, bb, b, x, fa, fb, wa, wb, dark, gain, per_angle, ka, 
 
 
 @njit(cache=True, fastmath=False)
-def _calibrated_line(frames, band_idx, dark, gain, per_angle,
-                     fa, fb, wb, ka, kb, vb, c0, c1, line, bstride, group, max_a, max_b,
-                     rep_lo, rep_hi, rep_w, rep_start, rep_cols):
+def _calibrated_line(
+    frames,
+    band_idx,
+    dark,
+    gain,
+    per_angle,
+    fa,
+    fb,
+    wb,
+    ka,
+    kb,
+    vb,
+    c0,
+    c1,
+    line,
+    bstride,
+    group,
+    max_a,
+    max_b,
+    rep_lo,
+    rep_hi,
+    rep_w,
+    rep_start,
+    rep_cols,
+):
     """line[(c - c0) * bstride + b] = ((1 - wb) frame[fa] + wb frame[fb] - dark) * gain(theta),
     for c in [c0, c1], dead elements replaced by their neighbours' interpolation;
     max_a/max_b[c - c0]: the largest raw value over the bands in each frame, of the elements
@@ -161,17 +232,17 @@ def _calibrated_line(frames, band_idx, dark, gain, per_angle,
         for gi in range(ng):
             b = b0 + gi
             bb = band_idx[b]
-            ra = frames[fa, bb, c0:c1 + 1]
-            rb = frames[fb, bb, c0:c1 + 1]
-            d = dark[b, c0:c1 + 1]
+            ra = frames[fa, bb, c0 : c1 + 1]
+            rb = frames[fb, bb, c0 : c1 + 1]
+            d = dark[b, c0 : c1 + 1]
             t = group[gi, :nc]
             if per_angle:
-                gl = gain[ka, b, c0:c1 + 1]
-                gh = gain[kb, b, c0:c1 + 1]
+                gl = gain[ka, b, c0 : c1 + 1]
+                gh = gain[kb, b, c0 : c1 + 1]
                 for c in range(nc):
                     t[c] = (np.float32(ra[c]) * wa + np.float32(rb[c]) * wb - d[c]) * (gl[c] * va + gh[c] * vb)
             else:
-                g = gain[0, b, c0:c1 + 1]
+                g = gain[0, b, c0 : c1 + 1]
                 for c in range(nc):
                     t[c] = (np.float32(ra[c]) * wa + np.float32(rb[c]) * wb - d[c]) * g[c]
             q0 = rep_start[b]
@@ -181,17 +252,71 @@ def _calibrated_line(frames, band_idx, dark, gain, per_angle,
                     ma[c] = max(ma[c], ra[c])
                     mb[c] = max(mb[c], rb[c])
             else:
-                _replace_dead(frames, bb, b, fa, fb, wa, wb, dark, gain, per_angle, ka, kb, va, vb, c0, nc,
-                              ra, rb, t, ma, mb, rep_lo, rep_hi, rep_w, rep_cols, q0, q1)
+                _replace_dead(
+                    frames,
+                    bb,
+                    b,
+                    fa,
+                    fb,
+                    wa,
+                    wb,
+                    dark,
+                    gain,
+                    per_angle,
+                    ka,
+                    kb,
+                    va,
+                    vb,
+                    c0,
+                    nc,
+                    ra,
+                    rb,
+                    t,
+                    ma,
+                    mb,
+                    rep_lo,
+                    rep_hi,
+                    rep_w,
+                    rep_cols,
+                    q0,
+                    q1,
+                )
         for c in range(nc):
-            dst = line[c * bstride + b0:c * bstride + b0 + ng]
+            dst = line[c * bstride + b0 : c * bstride + b0 + ng]
             for gi in range(ng):
                 dst[gi] = group[gi, c]
 
 
 @njit(cache=True, fastmath=False)
-def _replace_dead(frames, bb, b, fa, fb, wa, wb, dark, gain, per_angle, ka, kb, va, vb, c0, nc,
-                  ra, rb, t, ma, mb, rep_lo, rep_hi, rep_w, rep_cols, q0, q1):
+def _replace_dead(
+    frames,
+    bb,
+    b,
+    fa,
+    fb,
+    wa,
+    wb,
+    dark,
+    gain,
+    per_angle,
+    ka,
+    kb,
+    va,
+    vb,
+    c0,
+    nc,
+    ra,
+    rb,
+    t,
+    ma,
+    mb,
+    rep_lo,
+    rep_hi,
+    rep_w,
+    rep_cols,
+    q0,
+    q1,
+):
     """One band with dead elements rep_cols[q0:q1] (increasing): the saturation maxima over the
     good columns between them, and for each dead one in [c0, c0 + nc) its value t and maxima from
     the neighbours it is replaced by. Their columns may lie outside [c0, c1], so their values are
@@ -251,7 +376,8 @@ def _resample_row(line, bstride, c0, ul, wu, col_state, max_a, max_b, wb, satura
         if st & _COL_DEAD:
             fl |= FLAG_DEAD
         if (w0 > 0 and (max_a[k] >= sat_a or max_b[k] >= sat_b)) or (
-                w1 > 0 and (max_a[k + 1] >= sat_a or max_b[k + 1] >= sat_b)):
+            w1 > 0 and (max_a[k + 1] >= sat_a or max_b[k + 1] >= sat_b)
+        ):
             fl |= FLAG_SATURATED
         if st & _COL_REPAIRED:
             fl |= FLAG_REPAIRED
@@ -259,8 +385,8 @@ def _resample_row(line, bstride, c0, ul, wu, col_state, max_a, max_b, wb, satura
             _fill_invalid(out, flags, i, j, j + 1, fl)
             continue
         flags[i, j] = fl
-        la = line[k * bstride:k * bstride + B]
-        lb = line[(k + 1) * bstride:(k + 1) * bstride + B]
+        la = line[k * bstride : k * bstride + B]
+        lb = line[(k + 1) * bstride : (k + 1) * bstride + B]
         o = out[i, j]
         for b in range(B):
             o[b] = min(max(la[b] * w0 + lb[b] * w1, lo_clip), hi_clip)

@@ -213,10 +213,17 @@ def bad_pixel_replacement(dead: np.ndarray) -> BadPixelReplacement:
     w[both] = (col[both] - lo[both]) / (hi[both] - lo[both])
     bands, cols = np.nonzero(dead)  # row-major: sorted by band, then column
     band_start = np.searchsorted(bands, np.arange(n_b + 1)).astype(np.int64)
-    state = (np.where((dead & ~none).any(axis=0), COLUMN_REPAIRED, 0)
-             | np.where(none.any(axis=0), COLUMN_DEAD, 0)).astype(np.uint8)
-    return BadPixelReplacement(np.ascontiguousarray(lo, dtype=np.int64), np.ascontiguousarray(hi, dtype=np.int64),
-                               w.astype(np.float32), band_start, cols.astype(np.int64), state)
+    state = (
+        np.where((dead & ~none).any(axis=0), COLUMN_REPAIRED, 0) | np.where(none.any(axis=0), COLUMN_DEAD, 0)
+    ).astype(np.uint8)
+    return BadPixelReplacement(
+        np.ascontiguousarray(lo, dtype=np.int64),
+        np.ascontiguousarray(hi, dtype=np.int64),
+        w.astype(np.float32),
+        band_start,
+        cols.astype(np.int64),
+        state,
+    )
 
 
 def saturated(raw_dn: np.ndarray, saturation_dn: int) -> np.ndarray:
@@ -224,8 +231,9 @@ def saturated(raw_dn: np.ndarray, saturation_dn: int) -> np.ndarray:
     return np.asarray(raw_dn) >= saturation_dn
 
 
-def dead_elements(dark_dn: np.ndarray, white_dn: np.ndarray, saturation_dn: int,
-                  options: RadiometryOptions = RadiometryOptions()) -> np.ndarray:
+def dead_elements(
+    dark_dn: np.ndarray, white_dn: np.ndarray, saturation_dn: int, options: RadiometryOptions = RadiometryOptions()
+) -> np.ndarray:
     """bool (bands, width): elements that cannot be calibrated (see RadiometryOptions).
 
     `white_dn` is (n_white, bands, width); an element is dead if it fails in any white bin.
@@ -293,11 +301,13 @@ def calibrate_radiometry(
         raise CalibrationError(
             f"fields 'white' and 'dark': {dead.mean() * 100:.0f} % of the sensor elements are unusable "
             "(white saturated, or white not brighter than dark); re-record the references with the panel "
-            "in view, the lamps on and an exposure that keeps the white below saturation")
+            "in view, the lamps on and an exposure that keeps the white below saturation"
+        )
     return RadiometricCalibration(dark_dn, white_dn, angle, rho, dead, int(saturation_dn))
 
 
 def calibration_from_scan(scan: RawScan, options: RadiometryOptions = RadiometryOptions()) -> RadiometricCalibration:
     """The radiometric calibration carried by a raw scan's own references."""
-    return calibrate_radiometry(scan.dark, scan.white, scan.saturation_dn, scan.white_motor_angle_rad,
-                                scan.white_reflectance, options)
+    return calibrate_radiometry(
+        scan.dark, scan.white, scan.saturation_dn, scan.white_motor_angle_rad, scan.white_reflectance, options
+    )

@@ -104,16 +104,18 @@ class FrameOrder:
     n_duplicates: int
 
 
-def order_frames(motor_angle_rad: np.ndarray, geometry: PrismGeometry,
-                 options: ReconstructOptions = ReconstructOptions()) -> FrameOrder:
+def order_frames(
+    motor_angle_rad: np.ndarray, geometry: PrismGeometry, options: ReconstructOptions = ReconstructOptions()
+) -> FrameOrder:
     """Sort frames by angle and drop repeats (see ReconstructOptions)."""
     angle = np.asarray(motor_angle_rad, dtype=np.float64)
     if angle.ndim != 1 or angle.size < 2:
         raise StreamError(f"a sweep needs at least 2 frames with angles, got {angle.size}")
     bad = np.flatnonzero(~np.isfinite(angle))
     if bad.size:
-        raise StreamError(f"{bad.size} frames have non-finite motor angles (first: frame {bad[0]}); "
-                          "drop them or re-read the encoder")
+        raise StreamError(
+            f"{bad.size} frames have non-finite motor angles (first: frame {bad[0]}); drop them or re-read the encoder"
+        )
     order = np.argsort(angle, kind="stable")
     a = angle[order]
     dup_tol = options.duplicate_tolerance_steps * geometry.theta_step_rad
@@ -137,8 +139,9 @@ def order_frames(motor_angle_rad: np.ndarray, geometry: PrismGeometry,
 _SNAP_STEPS = 1e-6
 
 
-def bracket_rows(theta_rad: np.ndarray, frames: FrameOrder, options: ReconstructOptions = ReconstructOptions()
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def bracket_rows(
+    theta_rad: np.ndarray, frames: FrameOrder, options: ReconstructOptions = ReconstructOptions()
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """For each row angle: (f_lo, f_hi, w, flag), frame indices into the scan, weight of f_hi.
 
     flag is FLAG_OUTSIDE for rows with no angle (NaN: off the facet) and FLAG_GAP for rows whose
@@ -181,9 +184,17 @@ def _band_index(n_bands: int, bands: slice | None) -> np.ndarray:
     return idx.astype(np.int64)
 
 
-def _run(frames: np.ndarray, motor_angle_rad: np.ndarray, geometry: PrismGeometry, cal: RadiometricCalibration,
-         theta_rows: np.ndarray, u: np.ndarray, band_idx: np.ndarray, options: ReconstructOptions,
-         on_facet: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+def _run(
+    frames: np.ndarray,
+    motor_angle_rad: np.ndarray,
+    geometry: PrismGeometry,
+    cal: RadiometricCalibration,
+    theta_rows: np.ndarray,
+    u: np.ndarray,
+    band_idx: np.ndarray,
+    options: ReconstructOptions,
+    on_facet: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Shared by every path: frames + per-row angles + per-pixel columns -> (out, flags, info).
 
     on_facet: bool per row (None: all); rows with a finite angle that is off the facet are
@@ -194,7 +205,9 @@ def _run(frames: np.ndarray, motor_angle_rad: np.ndarray, geometry: PrismGeometr
     if motor_angle_rad.shape != (n,):
         raise StreamError(f"{motor_angle_rad.shape[0]} angles for {n} frames")
     if cal.dark_dn.shape != frames.shape[1:]:
-        raise StreamError(f"radiometric calibration is for frames {cal.dark_dn.shape}, the scan's are {frames.shape[1:]}")
+        raise StreamError(
+            f"radiometric calibration is for frames {cal.dark_dn.shape}, the scan's are {frames.shape[1:]}"
+        )
     order = order_frames(motor_angle_rad, geometry, options)
     f_lo, f_hi, w_f, row_flag = bracket_rows(theta_rows, order, options)
     if on_facet is not None:
@@ -207,15 +220,40 @@ def _run(frames: np.ndarray, motor_angle_rad: np.ndarray, geometry: PrismGeometr
     h, w = u.shape
     out = np.empty((h, w, band_idx.size), dtype=np.float32)
     flags = np.empty((h, w), dtype=np.uint8)
-    _k.reconstruct_kernel(np.ascontiguousarray(frames), band_idx, dark, gain, cal.per_angle,
-                          f_lo, f_hi, w_f, k_lo, k_hi, w_k, row_flag, np.ascontiguousarray(u, dtype=np.float64),
-                          rep.lo_px, rep.hi_px, rep.w, rep.band_start, rep.cols, rep.column_state,
-                          int(cal.saturation_dn), numba.get_num_threads(), out, flags)
-    info = {"frames_used": int(order.index.size), "duplicates_dropped": order.n_duplicates,
-            "gap_rows": int(((row_flag & _k.FLAG_GAP) != 0).sum()),
-            "off_facet_rows": int(((row_flag & _k.FLAG_OFF_FACET) != 0).sum()),
-            "replaced_elements": rep.n_replaced, "white": "sweep" if cal.per_angle else "static",
-            "angle_step_rad": order.step_rad}
+    _k.reconstruct_kernel(
+        np.ascontiguousarray(frames),
+        band_idx,
+        dark,
+        gain,
+        cal.per_angle,
+        f_lo,
+        f_hi,
+        w_f,
+        k_lo,
+        k_hi,
+        w_k,
+        row_flag,
+        np.ascontiguousarray(u, dtype=np.float64),
+        rep.lo_px,
+        rep.hi_px,
+        rep.w,
+        rep.band_start,
+        rep.cols,
+        rep.column_state,
+        int(cal.saturation_dn),
+        numba.get_num_threads(),
+        out,
+        flags,
+    )
+    info = {
+        "frames_used": int(order.index.size),
+        "duplicates_dropped": order.n_duplicates,
+        "gap_rows": int(((row_flag & _k.FLAG_GAP) != 0).sum()),
+        "off_facet_rows": int(((row_flag & _k.FLAG_OFF_FACET) != 0).sum()),
+        "replaced_elements": rep.n_replaced,
+        "white": "sweep" if cal.per_angle else "static",
+        "angle_step_rad": order.step_rad,
+    }
     return out, flags, info
 
 
@@ -250,16 +288,40 @@ def reconstruct(
     theta = model.theta_for_y(grid.y_mm)
     # NaN rows give NaN columns; the kernel marks them outside via the row flag.
     u = model.u_for_x(grid.x_mm[None, :], theta[:, None])
-    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options,
-                            on_facet=model.on_facet(theta, options.facet_margin_mm))
-    attrs = {"projection_model": model.name, "geometry": model.geometry.to_dict(),
-             "bands": [int(band_idx[0]), int(band_idx[-1]) + 1], **info}
-    return Cube(out, grid.x_mm.copy(), grid.y_mm.copy(), scan.wavelength_nm[band_idx].astype(np.float64),
-                _valid(flags), masks=_masks(flags), attrs=attrs)
+    out, flags, info = _run(
+        scan.frames,
+        scan.motor_angle_rad,
+        scan.geometry,
+        cal,
+        theta,
+        u,
+        band_idx,
+        options,
+        on_facet=model.on_facet(theta, options.facet_margin_mm),
+    )
+    attrs = {
+        "projection_model": model.name,
+        "geometry": model.geometry.to_dict(),
+        "bands": [int(band_idx[0]), int(band_idx[-1]) + 1],
+        **info,
+    }
+    return Cube(
+        out,
+        grid.x_mm.copy(),
+        grid.y_mm.copy(),
+        scan.wavelength_nm[band_idx].astype(np.float64),
+        _valid(flags),
+        masks=_masks(flags),
+        attrs=attrs,
+    )
 
 
-def assemble_raw(scan: RawScan, bands: slice | None = None, options: ReconstructOptions | None = None,
-                 calibration: RadiometricCalibration | None = None) -> RawImage:
+def assemble_raw(
+    scan: RawScan,
+    bands: slice | None = None,
+    options: ReconstructOptions | None = None,
+    calibration: RadiometricCalibration | None = None,
+) -> RawImage:
     """Raw scan -> reflectance on the motor-angle grid: rows = geometry.row_theta_rad(), columns =
     sensor pixels (the paper's reconstructed image, before distortion correction).
 
@@ -272,10 +334,26 @@ def assemble_raw(scan: RawScan, bands: slice | None = None, options: Reconstruct
     theta = scan.geometry.row_theta_rad()
     u_px = np.arange(scan.width, dtype=np.float64)
     u = np.broadcast_to(u_px, (theta.size, scan.width))
-    out, flags, info = _run(scan.frames, scan.motor_angle_rad, scan.geometry, cal, theta, u, band_idx, options,
-                            on_facet=ExactModel(scan.geometry).on_facet(theta, options.facet_margin_mm))
-    return RawImage(out, theta, u_px, scan.wavelength_nm[band_idx].astype(np.float64), _valid(flags),
-                    masks=_masks(flags), attrs={"bands": [int(band_idx[0]), int(band_idx[-1]) + 1], **info})
+    out, flags, info = _run(
+        scan.frames,
+        scan.motor_angle_rad,
+        scan.geometry,
+        cal,
+        theta,
+        u,
+        band_idx,
+        options,
+        on_facet=ExactModel(scan.geometry).on_facet(theta, options.facet_margin_mm),
+    )
+    return RawImage(
+        out,
+        theta,
+        u_px,
+        scan.wavelength_nm[band_idx].astype(np.float64),
+        _valid(flags),
+        masks=_masks(flags),
+        attrs={"bands": [int(band_idx[0]), int(band_idx[-1]) + 1], **info},
+    )
 
 
 class StreamingReconstructor:
@@ -285,15 +363,24 @@ class StreamingReconstructor:
     with the camera; all the work happens in `finalize`, in the same kernel as the batch path.
     """
 
-    def __init__(self, geometry: PrismGeometry, wavelength_nm: np.ndarray, dark: np.ndarray, white: np.ndarray,
-                 saturation_dn: int = 4095, white_motor_angle_rad: np.ndarray | None = None,
-                 white_reflectance: np.ndarray | None = None, capacity: int | None = None,
-                 options: ReconstructOptions | None = None):
+    def __init__(
+        self,
+        geometry: PrismGeometry,
+        wavelength_nm: np.ndarray,
+        dark: np.ndarray,
+        white: np.ndarray,
+        saturation_dn: int = 4095,
+        white_motor_angle_rad: np.ndarray | None = None,
+        white_reflectance: np.ndarray | None = None,
+        capacity: int | None = None,
+        options: ReconstructOptions | None = None,
+    ):
         self.geometry = geometry
         self.wavelength_nm = np.asarray(wavelength_nm, dtype=np.float64)
         self.options = options or ReconstructOptions()
-        self.calibration = calibrate_radiometry(dark, white, saturation_dn, white_motor_angle_rad,
-                                                white_reflectance, self.options.radiometry)
+        self.calibration = calibrate_radiometry(
+            dark, white, saturation_dn, white_motor_angle_rad, white_reflectance, self.options.radiometry
+        )
         bands, width = self.calibration.dark_dn.shape
         if self.wavelength_nm.shape != (bands,):
             raise StreamError(f"{self.wavelength_nm.size} wavelengths for {bands} spectral rows")
@@ -311,7 +398,9 @@ class StreamingReconstructor:
     def push(self, frame_data: np.ndarray, motor_angle_rad: float, timestamp_s: float) -> None:
         """Store one frame (n_spectral_rows, width) uint16 with its encoder angle."""
         if self.n_frames >= self.capacity:
-            raise StreamError(f"stream buffer full ({self.capacity} frames)",)
+            raise StreamError(
+                f"stream buffer full ({self.capacity} frames)",
+            )
         if frame_data.shape != self._frames.shape[1:]:
             raise StreamError(f"frame shape {frame_data.shape}, expected {self._frames.shape[1:]}")
         if not math.isfinite(motor_angle_rad):
@@ -328,13 +417,24 @@ class StreamingReconstructor:
     def to_scan(self) -> RawScan:
         """The frames so far as a RawScan (views into the buffer, not copies)."""
         n = self.n_frames
-        return RawScan(self._frames[:n], self._angle[:n], self._time[:n], self.wavelength_nm, self._dark,
-                       self._white, geometry=self.geometry, saturation_dn=self._sat,
-                       white_motor_angle_rad=self._white_angle, white_reflectance=self._white_refl)
+        return RawScan(
+            self._frames[:n],
+            self._angle[:n],
+            self._time[:n],
+            self.wavelength_nm,
+            self._dark,
+            self._white,
+            geometry=self.geometry,
+            saturation_dn=self._sat,
+            white_motor_angle_rad=self._white_angle,
+            white_reflectance=self._white_refl,
+        )
 
-    def finalize(self, model: ProjectionModel | None = None, grid: MetricGrid | None = None,
-                 bands: slice | None = None) -> Cube:
+    def finalize(
+        self, model: ProjectionModel | None = None, grid: MetricGrid | None = None, bands: slice | None = None
+    ) -> Cube:
         if self.n_frames < 2:
             raise StreamError(f"only {self.n_frames} frames pushed; a sweep needs at least 2")
-        return reconstruct(self.to_scan(), model=model, grid=grid, bands=bands, options=self.options,
-                           calibration=self.calibration)
+        return reconstruct(
+            self.to_scan(), model=model, grid=grid, bands=bands, options=self.options, calibration=self.calibration
+        )

@@ -81,11 +81,18 @@ class RawScan:
         err = lambda f, p, fix="": ScanFormatError(source, f, p, fix)  # noqa: E731
         bad_geometry = implausible_field(self.geometry)  # first: the angle checks below depend on it
         if bad_geometry is not None:
-            raise err(bad_geometry[0], bad_geometry[1], "check the attribute's units (mm, rad) against the rig; "
-                      "a value this far off is a damaged file or a typo")
+            raise err(
+                bad_geometry[0],
+                bad_geometry[1],
+                "check the attribute's units (mm, rad) against the rig; "
+                "a value this far off is a damaged file or a typo",
+            )
         f = self.frames
         if not isinstance(f, np.ndarray) or f.ndim != 3:
-            raise err("frames", f"expected a 3-D array (n_frames, n_spectral_rows, width), got shape {getattr(f, 'shape', None)}")
+            raise err(
+                "frames",
+                f"expected a 3-D array (n_frames, n_spectral_rows, width), got shape {getattr(f, 'shape', None)}",
+            )
         if f.dtype != np.uint16:
             raise err("frames", f"expected dtype uint16, got {f.dtype}", "store raw sensor DN as uint16")
         n, b, w = f.shape
@@ -100,22 +107,29 @@ class RawScan:
                 raise err(name, f"expected float64, got {arr.dtype}")
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
-                raise err(name, f"{bad.size} non-finite values (first at frame {bad[0]})",
-                          "drop those frames or re-read the encoder")
+                raise err(
+                    name,
+                    f"{bad.size} non-finite values (first at frame {bad[0]})",
+                    "drop those frames or re-read the encoder",
+                )
         lo, hi = self.geometry.theta_range_rad
         lo_ok = lo - ANGLE_RANGE_MARGIN_RAD - self.geometry.theta_offset_rad
         hi_ok = hi + ANGLE_RANGE_MARGIN_RAD - self.geometry.theta_offset_rad
         out = np.flatnonzero((self.motor_angle_rad < lo_ok) | (self.motor_angle_rad > hi_ok))
         if out.size:
             a = self.motor_angle_rad[out[0]]
-            raise err("motor_angle_rad",
-                      f"{out.size} angles outside one facet sweep [{lo:.4f}, {hi:.4f}] rad "
-                      f"(first: frame {out[0]}, {a:.4f} rad = {math.degrees(a):.2f} deg)",
-                      "angles must be radians in the paper's convention (gamma = 3pi/10 - 2 theta); "
-                      "convert from degrees, or from the release's -45..-9 deg convention with theta = -angle")
+            raise err(
+                "motor_angle_rad",
+                f"{out.size} angles outside one facet sweep [{lo:.4f}, {hi:.4f}] rad "
+                f"(first: frame {out[0]}, {a:.4f} rad = {math.degrees(a):.2f} deg)",
+                "angles must be radians in the paper's convention (gamma = 3pi/10 - 2 theta); "
+                "convert from degrees, or from the release's -45..-9 deg convention with theta = -angle",
+            )
         wl = self.wavelength_nm
         if wl.ndim != 1 or wl.shape[0] != b or not np.issubdtype(wl.dtype, np.number):
-            raise err("wavelength_nm", f"expected shape ({b},) (one number per spectral row), got {wl.dtype} {wl.shape}")
+            raise err(
+                "wavelength_nm", f"expected shape ({b},) (one number per spectral row), got {wl.dtype} {wl.shape}"
+            )
         if not np.all(np.isfinite(wl)) or np.any(np.diff(wl) <= 0):
             raise err("wavelength_nm", "must be finite and strictly increasing")
         for name, ref in (("dark", self.dark), ("white", self.white)):
@@ -128,7 +142,9 @@ class RawScan:
         if self.white_motor_angle_rad is not None:
             wa = self.white_motor_angle_rad
             if wa.shape != (self.white.shape[0],) or not np.all(np.isfinite(wa)):
-                raise err("white_motor_angle_rad", f"expected {self.white.shape[0]} finite angles, got shape {wa.shape}")
+                raise err(
+                    "white_motor_angle_rad", f"expected {self.white.shape[0]} finite angles, got shape {wa.shape}"
+                )
         if self.white_reflectance is not None:
             wr = self.white_reflectance
             if wr.shape != (b,) or not np.all(np.isfinite(wr)) or np.any(wr <= 0):
@@ -138,8 +154,11 @@ class RawScan:
             if fid.shape != (n,) or not np.issubdtype(fid.dtype, np.integer):
                 raise err("frame_id", f"expected {n} integers (one per frame), got {fid.dtype} {fid.shape}")
         if self.geometry.width_px != w:
-            raise err("width_px", f"geometry says {self.geometry.width_px} pixels but frames have {w}",
-                      "set the width_px attribute to the frame width")
+            raise err(
+                "width_px",
+                f"geometry says {self.geometry.width_px} pixels but frames have {w}",
+                "set the width_px attribute to the frame width",
+            )
         if not (0 < self.saturation_dn <= 65535):
             raise err("saturation_dn", f"must be in 1..65535, got {self.saturation_dn}")
         return self
@@ -185,8 +204,12 @@ def read_scan(path: str | os.PathLike) -> RawScan:
     except ScanFormatError:
         raise
     except HDF5_DAMAGE_ERRORS as e:  # damaged HDF5 structure: h5py's error depends on where
-        raise ScanFormatError(src, "(file)", f"damaged HDF5 structure ({type(e).__name__}: {e})",
-                              "copy the file again from its source, or re-record the scan") from None
+        raise ScanFormatError(
+            src,
+            "(file)",
+            f"damaged HDF5 structure ({type(e).__name__}: {e})",
+            "copy the file again from its source, or re-record the scan",
+        ) from None
 
 
 def _read_scan(src: str) -> RawScan:
@@ -195,8 +218,9 @@ def _read_scan(src: str) -> RawScan:
     with open_hdf5(src, ScanFormatError, "re-record the scan") as h5:
         missing = [n for n in _REQUIRED if n not in h5]
         if missing:
-            raise ScanFormatError(src, missing[0], "dataset missing",
-                                  f"a raw scan needs datasets {', '.join(_REQUIRED)}")
+            raise ScanFormatError(
+                src, missing[0], "dataset missing", f"a raw scan needs datasets {', '.join(_REQUIRED)}"
+            )
         data: dict[str, Any] = {}
         for n in _REQUIRED + _OPTIONAL:
             if n in h5:
@@ -205,13 +229,22 @@ def _read_scan(src: str) -> RawScan:
                     raise ScanFormatError(src, n, "is a group, expected a dataset")
                 data[n] = read_dataset(h5, n, ScanFormatError, src)
         if data["frames"].ndim != 3:
-            raise ScanFormatError(src, "frames", f"expected 3-D (n_frames, n_spectral_rows, width), got shape {data['frames'].shape}")
+            raise ScanFormatError(
+                src, "frames", f"expected 3-D (n_frames, n_spectral_rows, width), got shape {data['frames'].shape}"
+            )
         missing_attrs = [a for a in _REQUIRED_ATTRS if a not in h5.attrs]
         if missing_attrs:
-            raise ScanFormatError(src, missing_attrs[0], "geometry attribute missing",
-                                  f"a raw scan needs attributes {', '.join(_REQUIRED_ATTRS)}")
-        geo_kw = {k: h5.attrs[k].item() if hasattr(h5.attrs[k], "item") else h5.attrs[k]
-                  for k in _GEOMETRY_FIELDS if k in h5.attrs}
+            raise ScanFormatError(
+                src,
+                missing_attrs[0],
+                "geometry attribute missing",
+                f"a raw scan needs attributes {', '.join(_REQUIRED_ATTRS)}",
+            )
+        geo_kw = {
+            k: h5.attrs[k].item() if hasattr(h5.attrs[k], "item") else h5.attrs[k]
+            for k in _GEOMETRY_FIELDS
+            if k in h5.attrs
+        }
         geo_kw.setdefault("width_px", int(data["frames"].shape[2]))
         try:
             geometry = PrismGeometry.from_dict(geo_kw)
@@ -226,12 +259,18 @@ def _read_scan(src: str) -> RawScan:
         try:
             metadata = json.loads(h5.attrs["metadata"]) if "metadata" in h5.attrs else {}
         except (TypeError, json.JSONDecodeError) as e:
-            raise ScanFormatError(src, "metadata", f"not valid JSON ({e})", "rewrite the attribute as a JSON object") from e
+            raise ScanFormatError(
+                src, "metadata", f"not valid JSON ({e})", "rewrite the attribute as a JSON object"
+            ) from e
         try:
             sat = int(h5.attrs.get("saturation_dn", 4095))
         except (TypeError, ValueError) as e:
-            raise ScanFormatError(src, "saturation_dn", f"not an integer ({h5.attrs['saturation_dn']!r})",
-                                  "set it to the camera's DN ceiling, e.g. 4095 for 12 bit") from e
+            raise ScanFormatError(
+                src,
+                "saturation_dn",
+                f"not an integer ({h5.attrs['saturation_dn']!r})",
+                "set it to the camera's DN ceiling, e.g. 4095 for 12 bit",
+            ) from e
     scan = RawScan(
         frames=data["frames"],
         motor_angle_rad=np.asarray(data["motor_angle_rad"]),

@@ -12,7 +12,9 @@ import numpy as np
 from scipy.ndimage import binary_erosion, find_objects
 
 MIN_INTERIOR_PX = 200  # a training piece with fewer interior pixels is a sliver: its mean is noise
-INTERIOR_EROSION_PX = 2  # the rim the object stage drops (the default of perception.objects.ObjectConfig.interior_erosion_px)
+INTERIOR_EROSION_PX = (
+    2  # the rim the object stage drops (the default of perception.objects.ObjectConfig.interior_erosion_px)
+)
 
 
 def _interiors(instances: np.ndarray, min_px: int):
@@ -40,8 +42,9 @@ def _interior_values(values: np.ndarray, instances: np.ndarray, min_px: int):
             yield i, sl, inner, v
 
 
-def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray,
-                min_px: int = MIN_INTERIOR_PX) -> tuple[np.ndarray, np.ndarray]:
+def piece_means(
+    features: np.ndarray, instances: np.ndarray, targets: np.ndarray, min_px: int = MIN_INTERIOR_PX
+) -> tuple[np.ndarray, np.ndarray]:
     """(mean features (n, k), class (n,)) of every labelled piece of one image: the mean over its
     visible pixels minus a rim of INTERIOR_EROSION_PX (as the object stage aggregates), pieces with
     fewer than `min_px` such pixels left out. `targets` >= 0 marks the labelled pixels (their class)."""
@@ -53,8 +56,9 @@ def piece_means(features: np.ndarray, instances: np.ndarray, targets: np.ndarray
     return (np.array(rows).reshape(-1, k), np.array(ys, np.int64))
 
 
-def interior_means(values: np.ndarray, instances: np.ndarray, min_px: int = MIN_INTERIOR_PX
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def interior_means(
+    values: np.ndarray, instances: np.ndarray, min_px: int = MIN_INTERIOR_PX
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean values (n, k), instance id (n,), pixels used (n,)) of every instance >= 0 of
     `instances` (H, W): the mean of `values` (H, W, k) over its interior (as piece_means), over
     the finite pixels; instances with fewer than `min_px` of them left out. E.g. the mean

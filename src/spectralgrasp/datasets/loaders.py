@@ -29,17 +29,68 @@ from spectralgrasp.errors import CubeFormatError, FieldError
 # Class names of the public benchmark scenes, index = label value (0 = unlabelled). Source: the
 # scenes' distribution page, Grupo de Inteligencia Computacional (UPV/EHU), "Hyperspectral Remote
 # Sensing Scenes" (names recalled from that page's tables).
-INDIAN_PINES = ("Unlabelled", "Alfalfa", "Corn-notill", "Corn-mintill", "Corn", "Grass-pasture", "Grass-trees",
-                "Grass-pasture-mowed", "Hay-windrowed", "Oats", "Soybean-notill", "Soybean-mintill",
-                "Soybean-clean", "Wheat", "Woods", "Buildings-Grass-Trees-Drives", "Stone-Steel-Towers")
-SALINAS = ("Unlabelled", "Brocoli_green_weeds_1", "Brocoli_green_weeds_2", "Fallow", "Fallow_rough_plow",
-           "Fallow_smooth", "Stubble", "Celery", "Grapes_untrained", "Soil_vinyard_develop",
-           "Corn_senesced_green_weeds", "Lettuce_romaine_4wk", "Lettuce_romaine_5wk", "Lettuce_romaine_6wk",
-           "Lettuce_romaine_7wk", "Vinyard_untrained", "Vinyard_vertical_trellis")
-PAVIA_UNIVERSITY = ("Unlabelled", "Asphalt", "Meadows", "Gravel", "Trees", "Painted metal sheets", "Bare Soil",
-                    "Bitumen", "Self-Blocking Bricks", "Shadows")
-PAVIA_CENTRE = ("Unlabelled", "Water", "Trees", "Asphalt", "Self-Blocking Bricks", "Bitumen", "Tiles", "Shadows",
-                "Meadows", "Bare Soil")
+INDIAN_PINES = (
+    "Unlabelled",
+    "Alfalfa",
+    "Corn-notill",
+    "Corn-mintill",
+    "Corn",
+    "Grass-pasture",
+    "Grass-trees",
+    "Grass-pasture-mowed",
+    "Hay-windrowed",
+    "Oats",
+    "Soybean-notill",
+    "Soybean-mintill",
+    "Soybean-clean",
+    "Wheat",
+    "Woods",
+    "Buildings-Grass-Trees-Drives",
+    "Stone-Steel-Towers",
+)
+SALINAS = (
+    "Unlabelled",
+    "Brocoli_green_weeds_1",
+    "Brocoli_green_weeds_2",
+    "Fallow",
+    "Fallow_rough_plow",
+    "Fallow_smooth",
+    "Stubble",
+    "Celery",
+    "Grapes_untrained",
+    "Soil_vinyard_develop",
+    "Corn_senesced_green_weeds",
+    "Lettuce_romaine_4wk",
+    "Lettuce_romaine_5wk",
+    "Lettuce_romaine_6wk",
+    "Lettuce_romaine_7wk",
+    "Vinyard_untrained",
+    "Vinyard_vertical_trellis",
+)
+PAVIA_UNIVERSITY = (
+    "Unlabelled",
+    "Asphalt",
+    "Meadows",
+    "Gravel",
+    "Trees",
+    "Painted metal sheets",
+    "Bare Soil",
+    "Bitumen",
+    "Self-Blocking Bricks",
+    "Shadows",
+)
+PAVIA_CENTRE = (
+    "Unlabelled",
+    "Water",
+    "Trees",
+    "Asphalt",
+    "Self-Blocking Bricks",
+    "Bitumen",
+    "Tiles",
+    "Shadows",
+    "Meadows",
+    "Bare Soil",
+)
 
 # cube key (lower case) -> (ground-truth key, class names)
 KNOWN_MAT_KEYS: dict[str, tuple[str, tuple[str, ...] | None]] = {
@@ -84,14 +135,23 @@ class LabeledCube:
 
 # --- checks shared by the readers ----------------------------------------------------------------
 
+
 def _as_cube(arr: Any, source: str, key: str) -> np.ndarray:
     a = np.asarray(arr)
     if a.ndim != 3:
-        raise CubeFormatError(source, key, f"expected a 3-D cube (H, W, bands), got shape {a.shape}",
-                              "name the cube variable with cube_key=")
+        raise CubeFormatError(
+            source,
+            key,
+            f"expected a 3-D cube (H, W, bands), got shape {a.shape}",
+            "name the cube variable with cube_key=",
+        )
     if a.dtype.kind not in "iuf":
-        raise CubeFormatError(source, key, f"wrong dtype {a.dtype}: a cube must hold real numbers",
-                              "store the cube as an integer or floating-point array")
+        raise CubeFormatError(
+            source,
+            key,
+            f"wrong dtype {a.dtype}: a cube must hold real numbers",
+            "store the cube as an integer or floating-point array",
+        )
     out = a.astype(np.float32, copy=False)
     if np.isinf(out).any():
         raise CubeFormatError(source, key, "contains infinite values", "mark bad pixels as NaN")
@@ -103,11 +163,19 @@ def _as_labels(arr: Any, source: str, key: str, hw: tuple[int, int]) -> np.ndarr
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[:, :, 0]
     if a.ndim != 2:
-        raise FieldError(source, key, f"expected a 2-D label map (H, W), got shape {a.shape}",
-                         "name the ground-truth variable with labels_key=")
+        raise FieldError(
+            source,
+            key,
+            f"expected a 2-D label map (H, W), got shape {a.shape}",
+            "name the ground-truth variable with labels_key=",
+        )
     if a.shape != hw:
-        raise FieldError(source, key, f"label map is {a.shape[0]} x {a.shape[1]} but the cube is {hw[0]} x {hw[1]}",
-                         "use the ground truth that belongs to this cube (or crop both alike)")
+        raise FieldError(
+            source,
+            key,
+            f"label map is {a.shape[0]} x {a.shape[1]} but the cube is {hw[0]} x {hw[1]}",
+            "use the ground truth that belongs to this cube (or crop both alike)",
+        )
     if a.dtype.kind in "iu":
         return a.astype(np.int32)
     if a.dtype.kind == "b":
@@ -116,8 +184,12 @@ def _as_labels(arr: Any, source: str, key: str, hw: tuple[int, int]) -> np.ndarr
         if not np.isfinite(a).all():
             raise FieldError(source, key, "label map contains NaN or infinite values", "store class numbers only")
         if np.any(a != np.round(a)):
-            raise FieldError(source, key, f"wrong dtype {a.dtype}: label values are not whole numbers",
-                             "a ground truth holds integer class numbers; is this the cube?")
+            raise FieldError(
+                source,
+                key,
+                f"wrong dtype {a.dtype}: label values are not whole numbers",
+                "a ground truth holds integer class numbers; is this the cube?",
+            )
         return a.astype(np.int32)
     raise FieldError(source, key, f"wrong dtype {a.dtype} for a label map", "store integer class numbers")
 
@@ -136,6 +208,7 @@ def _wavelengths(values: Any, n_bands: int, source: str, key: str, units: str | 
 
 
 # --- MATLAB ------------------------------------------------------------------------------------
+
 
 def _read_mat(path: Path) -> dict[str, np.ndarray]:
     """Variables of a .mat file (v5/v7 via scipy, v7.3 via h5py), in MATLAB's (row, col, ...) order."""
@@ -163,8 +236,15 @@ def _read_mat(path: Path) -> dict[str, np.ndarray]:
     return {k: v for k, v in mat.items() if not k.startswith("__")}
 
 
-def _pick(variables: dict[str, np.ndarray], wanted: str | None, fallback_names: tuple[str, ...], test, what: str,
-          source: str, key_arg: str) -> str:
+def _pick(
+    variables: dict[str, np.ndarray],
+    wanted: str | None,
+    fallback_names: tuple[str, ...],
+    test,
+    what: str,
+    source: str,
+    key_arg: str,
+) -> str:
     """Key of the variable to use: given, else a known name, else the only one passing `test`."""
     lower = {k.lower(): k for k in variables}
     if wanted is not None:
@@ -172,8 +252,12 @@ def _pick(variables: dict[str, np.ndarray], wanted: str | None, fallback_names: 
             return wanted
         if wanted.lower() in lower:
             return lower[wanted.lower()]
-        raise FieldError(source, wanted, f"no variable named {wanted!r}; the file has {sorted(variables)}",
-                         f"pass one of those as {key_arg}=")
+        raise FieldError(
+            source,
+            wanted,
+            f"no variable named {wanted!r}; the file has {sorted(variables)}",
+            f"pass one of those as {key_arg}=",
+        )
     for name in fallback_names:
         if name in lower:
             return lower[name]
@@ -181,10 +265,13 @@ def _pick(variables: dict[str, np.ndarray], wanted: str | None, fallback_names: 
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:
-        raise FieldError(source, key_arg, f"no {what} found among {sorted(variables)}",
-                         f"name it with {key_arg}=")
-    raise FieldError(source, key_arg, f"ambiguous: several variables could be the {what}: {sorted(candidates)}",
-                     f"name one with {key_arg}=")
+        raise FieldError(source, key_arg, f"no {what} found among {sorted(variables)}", f"name it with {key_arg}=")
+    raise FieldError(
+        source,
+        key_arg,
+        f"ambiguous: several variables could be the {what}: {sorted(candidates)}",
+        f"name one with {key_arg}=",
+    )
 
 
 def _is_cube(v: np.ndarray) -> bool:
@@ -213,8 +300,12 @@ def _sibling_gt(path: Path) -> list[Path]:
     return out
 
 
-def load_mat(path: str | os.PathLike, labels_path: str | os.PathLike | None = None,
-             cube_key: str | None = None, labels_key: str | None = None) -> LabeledCube:
+def load_mat(
+    path: str | os.PathLike,
+    labels_path: str | os.PathLike | None = None,
+    cube_key: str | None = None,
+    labels_key: str | None = None,
+) -> LabeledCube:
     """Cube + ground truth from MATLAB file(s) in the public benchmark layout.
 
     The ground truth is looked for in `labels_path`, else in the cube's own file, else in a sibling
@@ -242,8 +333,15 @@ def load_mat(path: str | os.PathLike, labels_path: str | os.PathLike | None = No
         if not lvars:
             continue
         try:
-            lk = _pick(lvars, labels_key, (known_gt, f"{ck.lower()}_gt"), lambda v: _is_label_map(v, hw),
-                       f"ground truth (2-D integer map of {hw[0]} x {hw[1]})", str(lp), "labels_key")
+            lk = _pick(
+                lvars,
+                labels_key,
+                (known_gt, f"{ck.lower()}_gt"),
+                lambda v: _is_label_map(v, hw),
+                f"ground truth (2-D integer map of {hw[0]} x {hw[1]})",
+                str(lp),
+                "labels_key",
+            )
         except FieldError as e:
             # An explicit labels file that fails, or an ambiguity, is an answer; otherwise look on.
             if labels_path is not None or "ambiguous" in e.problem:
@@ -251,15 +349,27 @@ def load_mat(path: str | os.PathLike, labels_path: str | os.PathLike | None = No
             last_error = e
             continue
         labels = _as_labels(lvars[lk], str(lp), lk, hw)
-        return LabeledCube(cube, labels, _mat_wavelengths(variables, cube.shape[2], src), names, 0,
-                           src if lp == path else f"{src} + {lp}", ck, lk)
+        return LabeledCube(
+            cube,
+            labels,
+            _mat_wavelengths(variables, cube.shape[2], src),
+            names,
+            0,
+            src if lp == path else f"{src} + {lp}",
+            ck,
+            lk,
+        )
     if last_error is not None:
         seen: dict[str, np.ndarray] = {}
         for _, lvars in sources:
             seen.update(lvars)
         raise _explain_shape(last_error, seen, hw)
-    raise FieldError(src, "labels_key", "no ground truth found: the file holds only the cube and no sibling "
-                     f"{path.stem}_gt{path.suffix} exists", "pass labels_path= (the *_gt.mat file)")
+    raise FieldError(
+        src,
+        "labels_key",
+        f"no ground truth found: the file holds only the cube and no sibling {path.stem}_gt{path.suffix} exists",
+        "pass labels_path= (the *_gt.mat file)",
+    )
 
 
 def _explain_shape(e: FieldError, variables: dict[str, np.ndarray], hw: tuple[int, int]) -> FieldError:
@@ -269,8 +379,12 @@ def _explain_shape(e: FieldError, variables: dict[str, np.ndarray], hw: tuple[in
     two_d = {k: v.shape for k, v in variables.items() if isinstance(v, np.ndarray) and v.ndim == 2 and min(v.shape) > 1}
     wrong = {k: s for k, s in two_d.items() if s != hw}
     if wrong and "no ground truth" in e.problem:
-        return FieldError(e.source, next(iter(wrong)), f"shape mismatch: 2-D maps {wrong} do not match the cube's "
-                          f"{hw[0]} x {hw[1]}", "use the ground truth that belongs to this cube")
+        return FieldError(
+            e.source,
+            next(iter(wrong)),
+            f"shape mismatch: 2-D maps {wrong} do not match the cube's {hw[0]} x {hw[1]}",
+            "use the ground truth that belongs to this cube",
+        )
     return e
 
 
@@ -286,8 +400,17 @@ def _mat_wavelengths(variables: dict[str, np.ndarray], n_bands: int, src: str) -
 
 # --- ENVI --------------------------------------------------------------------------------------
 
-_ENVI_DTYPES = {1: np.uint8, 2: np.int16, 3: np.int32, 4: np.float32, 5: np.float64, 12: np.uint16,
-                13: np.uint32, 14: np.int64, 15: np.uint64}
+_ENVI_DTYPES = {
+    1: np.uint8,
+    2: np.int16,
+    3: np.int32,
+    4: np.float32,
+    5: np.float64,
+    12: np.uint16,
+    13: np.uint32,
+    14: np.int64,
+    15: np.uint64,
+}
 
 
 def _open_envi(hdr: Path, what: str):
@@ -307,30 +430,49 @@ def _open_envi(hdr: Path, what: str):
     try:
         dtype = _ENVI_DTYPES[int(meta["data type"])]
     except (KeyError, ValueError, TypeError):
-        raise CubeFormatError(src, "data type", f"unsupported ENVI data type {meta['data type']!r}",
-                              "use a real numeric type (1-5, 12-15)") from None
+        raise CubeFormatError(
+            src,
+            "data type",
+            f"unsupported ENVI data type {meta['data type']!r}",
+            "use a real numeric type (1-5, 12-15)",
+        ) from None
     try:
         img = envi.open(src)
     except Exception as e:
-        raise CubeFormatError(src, "(data file)", f"cannot open the data file ({type(e).__name__}: {e})",
-                              "put the data file beside the header, named like it (.img, .dat, .raw or no suffix)") from e
+        raise CubeFormatError(
+            src,
+            "(data file)",
+            f"cannot open the data file ({type(e).__name__}: {e})",
+            "put the data file beside the header, named like it (.img, .dat, .raw or no suffix)",
+        ) from e
     data_file = Path(img.filename)
     try:
-        expected = (int(meta.get("header offset", 0))
-                    + int(meta["samples"]) * int(meta["lines"]) * int(meta["bands"]) * np.dtype(dtype).itemsize)
+        expected = (
+            int(meta.get("header offset", 0))
+            + int(meta["samples"]) * int(meta["lines"]) * int(meta["bands"]) * np.dtype(dtype).itemsize
+        )
     except (TypeError, ValueError):
-        raise CubeFormatError(src, "samples/lines/bands", "not integers in the header",
-                              "write them as plain integers, e.g. samples = 512") from None
+        raise CubeFormatError(
+            src, "samples/lines/bands", "not integers in the header", "write them as plain integers, e.g. samples = 512"
+        ) from None
     require_image_axes(meta, src)
     size = data_file.stat().st_size
     if size < expected:
-        raise CubeFormatError(str(data_file), "(data file)", f"truncated: {size} bytes, the header needs {expected}",
-                              "copy the complete data file (or fix samples/lines/bands in the header)")
+        raise CubeFormatError(
+            str(data_file),
+            "(data file)",
+            f"truncated: {size} bytes, the header needs {expected}",
+            "copy the complete data file (or fix samples/lines/bands in the header)",
+        )
     return img, meta
 
 
-def load_envi(hdr_path: str | os.PathLike, labels_hdr: str | os.PathLike | None = None,
-              labels: np.ndarray | None = None, background: int | None = 0) -> LabeledCube:
+def load_envi(
+    hdr_path: str | os.PathLike,
+    labels_hdr: str | os.PathLike | None = None,
+    labels: np.ndarray | None = None,
+    background: int | None = 0,
+) -> LabeledCube:
     """ENVI cube + labels (an ENVI classification image, or an array)."""
     hdr = Path(hdr_path)
     img, meta = _open_envi(hdr, "cube")
@@ -351,17 +493,24 @@ def load_envi(hdr_path: str | os.PathLike, labels_hdr: str | os.PathLike | None 
         lab = _as_labels(labels, str(lh), "(data file)", cube.shape[:2])
         source = f"{src} + {lh}"
         if names is not None and lab.size and lab.max() >= len(names):
-            raise FieldError(str(lh), "class names", f"{len(names)} names but labels go up to {lab.max()}",
-                             "list one name per class value in the header")
+            raise FieldError(
+                str(lh),
+                "class names",
+                f"{len(names)} names but labels go up to {lab.max()}",
+                "list one name per class value in the header",
+            )
     elif labels is not None:
         lab = _as_labels(labels, "labels", "labels", cube.shape[:2])
         source = src
     else:
-        raise FieldError(src, "labels_hdr", "no labels given", "pass labels_hdr= (ENVI classification image) or labels=")
+        raise FieldError(
+            src, "labels_hdr", "no labels given", "pass labels_hdr= (ENVI classification image) or labels="
+        )
     return LabeledCube(cube, lab, wl, names, background, source)
 
 
 # --- a cube without labels, to classify -------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class ImageCube:
@@ -398,13 +547,18 @@ def read_image_cube(path: str | os.PathLike, cube_key: str | None = None) -> Ima
             raise CubeFormatError(src, "(file)", f"not a readable .npy array ({e})", "save it with numpy.save") from e
         cube = _as_cube(arr, src, "(array)")
     else:
-        raise FieldError(src, "(path)", f"unknown kind of cube file {p.suffix!r}",
-                         "give a corrected cube (.h5), an ENVI .hdr, a .mat or a .npy (H, W, bands) array")
+        raise FieldError(
+            src,
+            "(path)",
+            f"unknown kind of cube file {p.suffix!r}",
+            "give a corrected cube (.h5), an ENVI .hdr, a .mat or a .npy (H, W, bands) array",
+        )
     cube = np.ascontiguousarray(cube)
     return ImageCube(cube, np.isfinite(cube).all(axis=2), wl, src)
 
 
 # --- our own dataset scenes -------------------------------------------------------------------------
+
 
 def load_scene(folder: str | os.PathLike) -> LabeledCube:
     """A scene folder of a dataset made by datasets/make.py (cube.h5 + labels.h5); background -1."""
@@ -415,15 +569,24 @@ def load_scene(folder: str | os.PathLike) -> LabeledCube:
     cube = read_cube(folder / "cube.h5")
     lab = read_labels(folder / "labels.h5")
     if lab.class_id.shape != cube.valid.shape:
-        raise FieldError(str(folder / "labels.h5"), "class_id", f"shape {lab.class_id.shape} differs from the cube's "
-                         f"{cube.valid.shape}", "regenerate the scene")
+        raise FieldError(
+            str(folder / "labels.h5"),
+            "class_id",
+            f"shape {lab.class_id.shape} differs from the cube's {cube.valid.shape}",
+            "regenerate the scene",
+        )
     labels = np.where(cube.valid, lab.class_id, -1).astype(np.int32)
-    return LabeledCube(cube.reflectance, labels, cube.wavelength_nm, lab.class_names, -1, str(folder),
-                       "reflectance", "class_id")
+    return LabeledCube(
+        cube.reflectance, labels, cube.wavelength_nm, lab.class_names, -1, str(folder), "reflectance", "class_id"
+    )
 
 
-def load_labeled(path: str | os.PathLike, labels: str | os.PathLike | None = None,
-                 cube_key: str | None = None, labels_key: str | None = None) -> LabeledCube:
+def load_labeled(
+    path: str | os.PathLike,
+    labels: str | os.PathLike | None = None,
+    cube_key: str | None = None,
+    labels_key: str | None = None,
+) -> LabeledCube:
     """Dispatch on the path: .mat -> load_mat, .hdr -> load_envi, a scene folder -> load_scene."""
     p = Path(path)
     if p.is_dir():
@@ -432,9 +595,25 @@ def load_labeled(path: str | os.PathLike, labels: str | os.PathLike | None = Non
         return load_mat(p, labels, cube_key, labels_key)
     if p.suffix.lower() == ".hdr":
         return load_envi(p, labels)
-    raise FieldError(str(p), "(path)", f"unknown kind of file {p.suffix!r}",
-                     "give a .mat file, an ENVI .hdr or a dataset scene folder")
+    raise FieldError(
+        str(p),
+        "(path)",
+        f"unknown kind of file {p.suffix!r}",
+        "give a .mat file, an ENVI .hdr or a dataset scene folder",
+    )
 
 
-__all__ = ["LabeledCube", "ImageCube", "read_image_cube", "load_mat", "load_envi", "load_scene", "load_labeled", "KNOWN_MAT_KEYS",
-           "INDIAN_PINES", "SALINAS", "PAVIA_UNIVERSITY", "PAVIA_CENTRE"]
+__all__ = [
+    "LabeledCube",
+    "ImageCube",
+    "read_image_cube",
+    "load_mat",
+    "load_envi",
+    "load_scene",
+    "load_labeled",
+    "KNOWN_MAT_KEYS",
+    "INDIAN_PINES",
+    "SALINAS",
+    "PAVIA_UNIVERSITY",
+    "PAVIA_CENTRE",
+]

@@ -103,6 +103,7 @@ class Labels:
 
 # --- generation ----------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class DatasetPlan:
     """Which samples exist, which split each is in, and which scene uses which."""
@@ -114,28 +115,46 @@ class DatasetPlan:
     scene_layouts: list[str]
 
 
-def plan_dataset(n_scenes: int, seed: int, layout: str = "mixed", difficulty: str = "realistic",
-                 fibres: Sequence[str] | None = None, dyes: Sequence[str] | None = None,
-                 samples_per_class: Sequence[int] = SAMPLES_PER_CLASS,
-                 scene_fractions: Sequence[float] = SCENE_FRACTIONS,
-                 config: SceneConfig | None = None) -> DatasetPlan:
+def plan_dataset(
+    n_scenes: int,
+    seed: int,
+    layout: str = "mixed",
+    difficulty: str = "realistic",
+    fibres: Sequence[str] | None = None,
+    dyes: Sequence[str] | None = None,
+    samples_per_class: Sequence[int] = SAMPLES_PER_CLASS,
+    scene_fractions: Sequence[float] = SCENE_FRACTIONS,
+    config: SceneConfig | None = None,
+) -> DatasetPlan:
     """Draw the sample pool, split it by sample, and give every scene a split, seed and layout."""
     if n_scenes < 1:
         raise FieldError("make_dataset", "n_scenes", f"must be >= 1, got {n_scenes}")
     if layout not in LAYOUT_CHOICES:
-        raise FieldError("make_dataset", "layout", f"unknown layout {layout!r}", f"choose one of {list(LAYOUT_CHOICES)}")
+        raise FieldError(
+            "make_dataset", "layout", f"unknown layout {layout!r}", f"choose one of {list(LAYOUT_CHOICES)}"
+        )
     if difficulty not in materials.DIFFICULTY:
-        raise FieldError("make_dataset", "difficulty", f"unknown difficulty {difficulty!r}",
-                         f"choose one of {sorted(materials.DIFFICULTY)}")
+        raise FieldError(
+            "make_dataset",
+            "difficulty",
+            f"unknown difficulty {difficulty!r}",
+            f"choose one of {sorted(materials.DIFFICULTY)}",
+        )
     spc = [int(n) for n in samples_per_class]
     if len(spc) != 3 or min(spc) < 0 or spc[0] < 1:
-        raise FieldError("make_dataset", "samples_per_class", f"expected (train, validation, test) counts, got {spc}",
-                         "e.g. (6, 2, 3)")
+        raise FieldError(
+            "make_dataset",
+            "samples_per_class",
+            f"expected (train, validation, test) counts, got {spc}",
+            "e.g. (6, 2, 3)",
+        )
     ss_pool, ss_split, ss_scenes, ss_layout = np.random.SeedSequence(int(seed)).spawn(4)
-    pool = make_samples(np.random.default_rng(ss_pool), fibres or PAPER_FIBRES, dyes or materials.DYES,
-                        sum(spc), difficulty, config)
-    sample_split = splits.split_samples([s.sample_id for s in pool], [s.class_id for s in pool], spc,
-                                        seed=int(ss_split.generate_state(1)[0]))
+    pool = make_samples(
+        np.random.default_rng(ss_pool), fibres or PAPER_FIBRES, dyes or materials.DYES, sum(spc), difficulty, config
+    )
+    sample_split = splits.split_samples(
+        [s.sample_id for s in pool], [s.class_id for s in pool], spc, seed=int(ss_split.generate_state(1)[0])
+    )
     # Scenes: with a single scene there is only training data; otherwise test gets at least one.
     fractions = list(scene_fractions) if n_scenes > 1 else [1.0, 0.0, 0.0]
     if n_scenes == 2:
@@ -160,8 +179,12 @@ def _scene_samples(plan: DatasetPlan, index: int, config: SceneConfig) -> list[P
         if plan.sample_split[sid] == split:
             by_class.setdefault(s.class_id, []).append(s)
     if not by_class:
-        raise FieldError("make_dataset", "samples_per_class", f"no physical samples in split {split!r}",
-                         "give that split at least one sample per class")
+        raise FieldError(
+            "make_dataset",
+            "samples_per_class",
+            f"no physical samples in split {split!r}",
+            "give that split at least one sample per class",
+        )
     n = config.n_pieces_discrete if layout == "discrete" else config.n_pieces_cluttered
     n = min(n, sum(len(v) for v in by_class.values()))
     queues = {c: [v[i] for i in rng.permutation(len(v))] for c, v in by_class.items()}
@@ -188,15 +211,16 @@ def render_rgb_on_grid(scene: TextileScene, x_mm: np.ndarray, y_mm: np.ndarray, 
     out = np.empty((y_mm.size, x_mm.size, 3), dtype=np.uint8)
     block = max(1, 200_000 // max(x_mm.size, 1))
     for r0 in range(0, y_mm.size, block):
-        ys = y_mm[r0:r0 + block]
+        ys = y_mm[r0 : r0 + block]
         X, Y = np.meshgrid(x_mm, ys)
         refl = scene.reflectance_at(X.ravel(), Y.ravel(), wl).reshape(ys.size, x_mm.size, wl.size)
-        out[r0:r0 + ys.size] = render_rgb(refl, wl, lamp, rng)
+        out[r0 : r0 + ys.size] = render_rgb(refl, wl, lamp, rng)
     return out
 
 
-def image_scene(scene: TextileScene, seed: int, quick: bool = False,
-                references: Any = None) -> tuple[Any, dict[str, Any], Any]:
+def image_scene(
+    scene: TextileScene, seed: int, quick: bool = False, references: Any = None
+) -> tuple[Any, dict[str, Any], Any]:
     """Scan `scene` with the simulated PRISM and reconstruct it -> (corrected Cube, scan metadata,
     the references used). Pass the references back in for the next scene: like a real cell, a
     dataset session records dark and white once, not before every scan."""
@@ -205,15 +229,25 @@ def image_scene(scene: TextileScene, seed: int, quick: bool = False,
 
     raw = simulate_scan(scene, seed=seed, quick=quick, references=references)
     cube = reconstruct(raw)
-    meta = {"n_frames": raw.n_frames, "n_bands": raw.n_bands, "width_px": raw.width,
-            "working_height_mm": raw.geometry.working_height_mm,
-            "references_reused": references is not None,
-            **{k: v for k, v in raw.metadata.items() if isinstance(v, (int, float, str, bool))}}
+    meta = {
+        "n_frames": raw.n_frames,
+        "n_bands": raw.n_bands,
+        "width_px": raw.width,
+        "working_height_mm": raw.geometry.working_height_mm,
+        "references_reused": references is not None,
+        **{k: v for k, v in raw.metadata.items() if isinstance(v, (int, float, str, bool))},
+    }
     return cube, meta, scan_references(raw)
 
 
-def generate_scene(plan: DatasetPlan, index: int, quick: bool = False, rgb: bool = True,
-                   config: SceneConfig | None = None, references: Any = None) -> tuple[SceneRecord, Any]:
+def generate_scene(
+    plan: DatasetPlan,
+    index: int,
+    quick: bool = False,
+    rgb: bool = True,
+    config: SceneConfig | None = None,
+    references: Any = None,
+) -> tuple[SceneRecord, Any]:
     """Build scene `index` of the plan, scan it with the simulated PRISM and reconstruct it.
 
     Returns the record and the references used (to pass to the next scene)."""
@@ -224,13 +258,15 @@ def generate_scene(plan: DatasetPlan, index: int, quick: bool = False, rgb: bool
     cube, meta, references = image_scene(scene, seed, quick, references)
     gt = scene.ground_truth(cube.x_mm, cube.y_mm)
     picture = render_rgb_on_grid(scene, cube.x_mm, cube.y_mm, seed) if rgb else None
-    record = SceneRecord(index, f"scene_{index:04d}", plan.scene_splits[index], seed, layout, scene, cube, gt,
-                         picture, meta)
+    record = SceneRecord(
+        index, f"scene_{index:04d}", plan.scene_splits[index], seed, layout, scene, cube, gt, picture, meta
+    )
     return record, references
 
 
-def iter_scenes(plan: DatasetPlan, quick: bool = False, rgb: bool = True,
-                config: SceneConfig | None = None) -> Iterator[SceneRecord]:
+def iter_scenes(
+    plan: DatasetPlan, quick: bool = False, rgb: bool = True, config: SceneConfig | None = None
+) -> Iterator[SceneRecord]:
     """Every scene of the plan, one at a time (a full-size cube is ~0.8 GB); the dark and white
     references of the first scan are reused for the rest of the session."""
     references = None
@@ -240,6 +276,7 @@ def iter_scenes(plan: DatasetPlan, quick: bool = False, rgb: bool = True,
 
 
 # --- labels file -------------------------------------------------------------------------------
+
 
 def write_labels(path: str | os.PathLike, record: SceneRecord, sample_split: dict[str, str]) -> None:
     """Write the scene's ground truth (format: module docstring), atomically."""
@@ -262,17 +299,24 @@ def write_labels(path: str | os.PathLike, record: SceneRecord, sample_split: dic
             cols: dict[str, Any] = {
                 "instance_id": np.array([q.instance_id for q in p], dtype=np.int16),
                 "class_id": np.array([q.class_id for q in p], dtype=np.int16),
-                "visible_fraction": gt.visible_fraction, "visible_area_mm2": gt.visible_area_mm2,
+                "visible_fraction": gt.visible_fraction,
+                "visible_area_mm2": gt.visible_area_mm2,
                 "full_area_mm2": gt.full_area_mm2,
-                "x_mm": np.array([q.x_mm for q in p]), "y_mm": np.array([q.y_mm for q in p]),
-                "z_mm": np.array([q.z_mm for q in p]), "yaw_rad": np.array([q.yaw_rad for q in p]),
+                "x_mm": np.array([q.x_mm for q in p]),
+                "y_mm": np.array([q.y_mm for q in p]),
+                "z_mm": np.array([q.z_mm for q in p]),
+                "yaw_rad": np.array([q.yaw_rad for q in p]),
                 "layer": np.array([q.layer for q in p], dtype=np.int16),
             }
             for k, v in cols.items():
                 g.create_dataset(k, data=np.asarray(v))
             str_dt = h5py.string_dtype()
-            for k, v in (("sample_id", [q.sample_id for q in p]), ("fibre", [q.fibre for q in p]),
-                         ("dye", [q.dye for q in p]), ("split", [sample_split[q.sample_id] for q in p])):
+            for k, v in (
+                ("sample_id", [q.sample_id for q in p]),
+                ("fibre", [q.fibre for q in p]),
+                ("dye", [q.dye for q in p]),
+                ("split", [sample_split[q.sample_id] for q in p]),
+            ):
                 g.create_dataset(k, data=np.array(v, dtype=object), dtype=str_dt)
 
 
@@ -281,8 +325,12 @@ def read_labels(path: str | os.PathLike) -> Labels:
     src = str(path)
     with open_hdf5(src, FieldError, "regenerate the scene") as h5:
         if h5.attrs.get("format") != LABELS_FORMAT:
-            raise FieldError(src, "format", f"expected {LABELS_FORMAT!r}, got {h5.attrs.get('format')!r}",
-                             "this is not a labels file of a spectralgrasp dataset")
+            raise FieldError(
+                src,
+                "format",
+                f"expected {LABELS_FORMAT!r}, got {h5.attrs.get('format')!r}",
+                "this is not a labels file of a spectralgrasp dataset",
+            )
         arrays = {}
         for n in ("class_id", "instance_id", "layer_count", "back_side", "instance_stack", "x_mm", "y_mm"):
             if n not in h5:
@@ -306,6 +354,7 @@ def read_labels(path: str | os.PathLike) -> Labels:
 
 
 # --- the dataset folder --------------------------------------------------------------------------
+
 
 def _versions() -> dict[str, str]:
     import importlib.metadata as md
@@ -333,8 +382,12 @@ def _fresh_folder(out: Path) -> tuple[Path, Path | None]:
         if not out.is_dir():
             raise FieldError(str(out), "(path)", "exists and is not a folder", "choose another --out")
         if any(out.iterdir()) and not (out / "manifest.json").exists():
-            raise FieldError(str(out), "(path)", "exists, is not empty and holds no dataset manifest",
-                             "choose an empty or new folder")
+            raise FieldError(
+                str(out),
+                "(path)",
+                "exists, is not empty and holds no dataset manifest",
+                "choose an empty or new folder",
+            )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     mask = os.umask(0)
@@ -343,8 +396,9 @@ def _fresh_folder(out: Path) -> tuple[Path, Path | None]:
     return tmp, (out if out.exists() else None)
 
 
-def write_scene(folder: Path, rec: SceneRecord, sample_split: dict[str, str], dataset_seed: int,
-                compression: str | None = None) -> dict[str, Any]:
+def write_scene(
+    folder: Path, rec: SceneRecord, sample_split: dict[str, str], dataset_seed: int, compression: str | None = None
+) -> dict[str, Any]:
     """Write one scene's files into `folder` -> its manifest entry (paths relative to the dataset)."""
     from spectralgrasp.cube.cubefile import save_png, write_cube
 
@@ -352,17 +406,26 @@ def write_scene(folder: Path, rec: SceneRecord, sample_split: dict[str, str], da
     rec.cube.attrs.update({"scene_id": rec.scene_id, "scene_seed": rec.seed, "dataset_seed": dataset_seed})
     write_cube(folder / "cube.h5", rec.cube, compression=compression)
     write_labels(folder / "labels.h5", rec, sample_split)
-    files = {"cube": f"{rec.scene_id}/cube.h5", "labels": f"{rec.scene_id}/labels.h5",
-             "scene": f"{rec.scene_id}/scene.json"}
+    files = {
+        "cube": f"{rec.scene_id}/cube.h5",
+        "labels": f"{rec.scene_id}/labels.h5",
+        "scene": f"{rec.scene_id}/scene.json",
+    }
     if rec.rgb is not None:
         save_png(folder / "rgb.png", rec.rgb)
         files["rgb"] = f"{rec.scene_id}/rgb.png"
     write_json(folder / "scene.json", rec.scene.to_dict())
     gt = rec.ground_truth
     return {
-        "id": rec.scene_id, "index": rec.index, "split": rec.split, "seed": rec.seed, "layout": rec.layout,
-        "files": files, "sample_ids": [p.sample_id for p in rec.scene.pieces],
-        "n_pieces": len(rec.scene.pieces), "cube_shape": list(rec.cube.shape),
+        "id": rec.scene_id,
+        "index": rec.index,
+        "split": rec.split,
+        "seed": rec.seed,
+        "layout": rec.layout,
+        "files": files,
+        "sample_ids": [p.sample_id for p in rec.scene.pieces],
+        "n_pieces": len(rec.scene.pieces),
+        "cube_shape": list(rec.cube.shape),
         "valid_fraction": float(rec.cube.valid.mean()),
         "max_layers": int(gt.layer_count.max()),
         "mean_visible_fraction": float(np.mean(gt.visible_fraction)) if gt.visible_fraction.size else None,
@@ -370,33 +433,60 @@ def write_scene(folder: Path, rec: SceneRecord, sample_split: dict[str, str], da
     }
 
 
-def dataset_manifest(plan: DatasetPlan, scenes: list[dict[str, Any]], *, seed: int, layout: str, difficulty: str,
-                     quick: bool, samples_per_class: Sequence[int], rgb: bool, compression: str | None,
-                     config: SceneConfig) -> dict[str, Any]:
+def dataset_manifest(
+    plan: DatasetPlan,
+    scenes: list[dict[str, Any]],
+    *,
+    seed: int,
+    layout: str,
+    difficulty: str,
+    quick: bool,
+    samples_per_class: Sequence[int],
+    rgb: bool,
+    compression: str | None,
+    config: SceneConfig,
+) -> dict[str, Any]:
     """The manifest of a dataset from its plan and the scene entries of `write_scene`, in scene order."""
     classes_used = sorted({s.class_id for s in plan.samples.values()})
-    return _json_ready({
-        "format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-        "n_scenes": len(scenes), "seed": seed, "layout": layout, "difficulty": difficulty, "quick": quick,
-        "class_names": list(materials.CLASS_NAMES), "classes_used": classes_used,
-        "background_class": -1,
-        "splits": {name: [s["id"] for s in scenes if s["split"] == name] for name in splits.SPLITS},
-        "sample_split": plan.sample_split,
-        "samples": {sid: {"fibre": s.fibre, "dye": s.dye, "class_id": s.class_id, "split": plan.sample_split[sid]}
-                    for sid, s in plan.samples.items()},
-        "scenes": scenes,
-        "parameters": {
-            "scene_config": dataclasses.asdict(config),
-            "samples_per_class": {"train": samples_per_class[0], "validation": samples_per_class[1],
-                                  "test": samples_per_class[2]},
-            "scene_split_fractions": list(SCENE_FRACTIONS),
-            "difficulty": dataclasses.asdict(materials.DIFFICULTY[difficulty]),
-            "rgb_camera": {"lamp_k": RGB_LAMP_K, "wavelength_nm": [float(RGB_WAVELENGTH_NM[0]),
-                                                                   float(RGB_WAVELENGTH_NM[-1]), 5.0]} if rgb else None,
-            "cube_compression": compression,
-        },
-        "software": _versions(),
-    })
+    return _json_ready(
+        {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "n_scenes": len(scenes),
+            "seed": seed,
+            "layout": layout,
+            "difficulty": difficulty,
+            "quick": quick,
+            "class_names": list(materials.CLASS_NAMES),
+            "classes_used": classes_used,
+            "background_class": -1,
+            "splits": {name: [s["id"] for s in scenes if s["split"] == name] for name in splits.SPLITS},
+            "sample_split": plan.sample_split,
+            "samples": {
+                sid: {"fibre": s.fibre, "dye": s.dye, "class_id": s.class_id, "split": plan.sample_split[sid]}
+                for sid, s in plan.samples.items()
+            },
+            "scenes": scenes,
+            "parameters": {
+                "scene_config": dataclasses.asdict(config),
+                "samples_per_class": {
+                    "train": samples_per_class[0],
+                    "validation": samples_per_class[1],
+                    "test": samples_per_class[2],
+                },
+                "scene_split_fractions": list(SCENE_FRACTIONS),
+                "difficulty": dataclasses.asdict(materials.DIFFICULTY[difficulty]),
+                "rgb_camera": {
+                    "lamp_k": RGB_LAMP_K,
+                    "wavelength_nm": [float(RGB_WAVELENGTH_NM[0]), float(RGB_WAVELENGTH_NM[-1]), 5.0],
+                }
+                if rgb
+                else None,
+                "cube_compression": compression,
+            },
+            "software": _versions(),
+        }
+    )
 
 
 def publish_dataset(tmp: Path, out: Path, previous: Path | None, plan: DatasetPlan, manifest: dict[str, Any]) -> None:
@@ -404,7 +494,9 @@ def publish_dataset(tmp: Path, out: Path, previous: Path | None, plan: DatasetPl
     `out`, replacing the `previous` dataset there; the caller removes `tmp` if this raises."""
     from spectralgrasp.datasets.card import dataset_card
 
-    write_json(tmp / "samples.json", [dict(s.to_dict(), split=plan.sample_split[sid]) for sid, s in plan.samples.items()])
+    write_json(
+        tmp / "samples.json", [dict(s.to_dict(), split=plan.sample_split[sid]) for sid, s in plan.samples.items()]
+    )
     with atomic_path(tmp / "README.md") as p:
         p.write_text(dataset_card(manifest))
     write_json(tmp / "manifest.json", manifest)
@@ -417,10 +509,21 @@ def publish_dataset(tmp: Path, out: Path, previous: Path | None, plan: DatasetPl
         os.replace(tmp, out)
 
 
-def make_dataset(out: Path, n_scenes: int, seed: int, layout: str = "mixed", difficulty: str = "realistic",
-                 quick: bool = False, *, fibres: Sequence[str] | None = None, dyes: Sequence[str] | None = None,
-                 samples_per_class: Sequence[int] = SAMPLES_PER_CLASS, rgb: bool = True,
-                 compression: str | None = None, config: SceneConfig | None = None) -> dict[str, Any]:
+def make_dataset(
+    out: Path,
+    n_scenes: int,
+    seed: int,
+    layout: str = "mixed",
+    difficulty: str = "realistic",
+    quick: bool = False,
+    *,
+    fibres: Sequence[str] | None = None,
+    dyes: Sequence[str] | None = None,
+    samples_per_class: Sequence[int] = SAMPLES_PER_CLASS,
+    rgb: bool = True,
+    compression: str | None = None,
+    config: SceneConfig | None = None,
+) -> dict[str, Any]:
     """Make a dataset folder (layout: module docstring); returns the manifest.
 
     The folder is built beside `out` and renamed into place at the end, so `out` is either the
@@ -435,9 +538,18 @@ def make_dataset(out: Path, n_scenes: int, seed: int, layout: str = "mixed", dif
         for rec in iter_scenes(plan, quick=quick, rgb=rgb, config=config):
             scenes.append(write_scene(tmp / rec.scene_id, rec, plan.sample_split, seed, compression))
             del rec
-        manifest = dataset_manifest(plan, scenes, seed=seed, layout=layout, difficulty=difficulty, quick=quick,
-                                    samples_per_class=samples_per_class, rgb=rgb, compression=compression,
-                                    config=config)
+        manifest = dataset_manifest(
+            plan,
+            scenes,
+            seed=seed,
+            layout=layout,
+            difficulty=difficulty,
+            quick=quick,
+            samples_per_class=samples_per_class,
+            rgb=rgb,
+            compression=compression,
+            config=config,
+        )
         publish_dataset(tmp, out, previous, plan, manifest)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -464,6 +576,20 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     return m
 
 
-__all__ = ["make_dataset", "read_manifest", "read_labels", "write_labels", "plan_dataset", "iter_scenes",
-           "write_scene", "dataset_manifest", "publish_dataset",
-           "generate_scene", "image_scene", "render_rgb_on_grid", "DatasetPlan", "SceneRecord", "Labels"]
+__all__ = [
+    "make_dataset",
+    "read_manifest",
+    "read_labels",
+    "write_labels",
+    "plan_dataset",
+    "iter_scenes",
+    "write_scene",
+    "dataset_manifest",
+    "publish_dataset",
+    "generate_scene",
+    "image_scene",
+    "render_rgb_on_grid",
+    "DatasetPlan",
+    "SceneRecord",
+    "Labels",
+]

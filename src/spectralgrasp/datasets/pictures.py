@@ -28,7 +28,9 @@ def _inputs(path: Path) -> tuple[Path, Path | None, Path | None, str]:
     if path.is_dir():
         cube = path / "cube.h5"
         if not cube.exists():
-            raise FieldError(str(path), "cube.h5", "no cube in this folder", "give a dataset scene folder or a cube file")
+            raise FieldError(
+                str(path), "cube.h5", "no cube in this folder", "give a dataset scene folder or a cube file"
+            )
         labels = path / "labels.h5"
         rgb = path / "rgb.png"
         return cube, labels if labels.exists() else None, rgb if rgb.exists() else None, path.name
@@ -118,8 +120,12 @@ def make_pictures(path: Path, out: Path) -> list[Path]:
         return written
     lab = read_labels(labels_path)
     if lab.class_id.shape != cube.valid.shape:
-        raise FieldError(str(labels_path), "class_id", f"shape {lab.class_id.shape} differs from the cube's {cube.valid.shape}",
-                         "use the labels made with this cube")
+        raise FieldError(
+            str(labels_path),
+            "class_id",
+            f"shape {lab.class_id.shape} differs from the cube's {cube.valid.shape}",
+            "use the labels made with this cube",
+        )
     names = lab.class_names
     classes = sorted(int(c) for c in np.unique(lab.class_id) if c >= 0)
     colours = _class_colours(classes)

@@ -62,23 +62,50 @@ class PieceSet:
 
     def select(self, keep: np.ndarray) -> "PieceSet":
         k = np.asarray(keep)
-        return PieceSet(self.mean_reflectance[k], self.n_px[k], self.fibre[k], self.dye[k], self.sample_id[k],
-                        self.wavelength_nm, self.source)
+        return PieceSet(
+            self.mean_reflectance[k],
+            self.n_px[k],
+            self.fibre[k],
+            self.dye[k],
+            self.sample_id[k],
+            self.wavelength_nm,
+            self.source,
+        )
 
 
 def _concat(parts: list[dict], wavelength_nm: np.ndarray, source: str) -> PieceSet:
     b = np.asarray(wavelength_nm).size
     if not parts:
-        return PieceSet(np.zeros((0, b)), np.zeros(0, np.int64), np.array([], str), np.array([], str),
-                        np.array([], str), np.asarray(wavelength_nm, np.float64), source)
+        return PieceSet(
+            np.zeros((0, b)),
+            np.zeros(0, np.int64),
+            np.array([], str),
+            np.array([], str),
+            np.array([], str),
+            np.asarray(wavelength_nm, np.float64),
+            source,
+        )
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return PieceSet(cat["mean_reflectance"], cat["n_px"], cat["fibre"].astype(str), cat["dye"].astype(str),
-                    cat["sample_id"].astype(str), np.asarray(wavelength_nm, np.float64), source)
+    return PieceSet(
+        cat["mean_reflectance"],
+        cat["n_px"],
+        cat["fibre"].astype(str),
+        cat["dye"].astype(str),
+        cat["sample_id"].astype(str),
+        np.asarray(wavelength_nm, np.float64),
+        source,
+    )
 
 
-def measure_pieces(reflectance: np.ndarray, valid: np.ndarray, instance_id: np.ndarray,
-                   fibre: Sequence[str], dye: Sequence[str], sample_id: Sequence[str],
-                   min_px: int | None = None) -> dict:
+def measure_pieces(
+    reflectance: np.ndarray,
+    valid: np.ndarray,
+    instance_id: np.ndarray,
+    fibre: Sequence[str],
+    dye: Sequence[str],
+    sample_id: Sequence[str],
+    min_px: int | None = None,
+) -> dict:
     """The rows of one labelled image: `instance_id` (H, W) indexes `fibre`, `dye`, `sample_id`;
     pieces with fewer than `min_px` interior pixels (default: the object model's) are left out."""
     inst = np.where(np.asarray(valid, bool), instance_id, -1)
@@ -90,8 +117,14 @@ def measure_pieces(reflectance: np.ndarray, valid: np.ndarray, instance_id: np.n
 LAYOUTS = ("discrete", "cluttered", "mixed")
 
 
-def simulate_pieces(n_scenes: int, seed: int, fibres: Sequence[str] | None = None, dyes: Sequence[str] | None = None,
-                    progress: Callable[[str], None] | None = None, layout: str = "discrete") -> PieceSet:
+def simulate_pieces(
+    n_scenes: int,
+    seed: int,
+    fibres: Sequence[str] | None = None,
+    dyes: Sequence[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+    layout: str = "discrete",
+) -> PieceSet:
     """Pieces of new physical samples in `n_scenes` simulated scenes (module docstring); `layout`
     "mixed" alternates discrete and cluttered scenes (in a heap a piece's visible part is smaller
     and its rim borders other cloth: the object model should see such pieces too)."""
@@ -114,17 +147,30 @@ def simulate_pieces(n_scenes: int, seed: int, fibres: Sequence[str] | None = Non
         gt = scene.ground_truth(cube.x_mm, cube.y_mm)
         ok = np.asarray(cube.valid) & np.isfinite(cube.reflectance).all(-1)
         pieces = scene.pieces
-        parts.append(measure_pieces(cube.reflectance, ok, gt.instance_id, [p.fibre for p in pieces],
-                                    [p.dye for p in pieces], [p.sample_id for p in pieces]))
+        parts.append(
+            measure_pieces(
+                cube.reflectance,
+                ok,
+                gt.instance_id,
+                [p.fibre for p in pieces],
+                [p.dye for p in pieces],
+                [p.sample_id for p in pieces],
+            )
+        )
         wl = np.asarray(cube.wavelength_nm)
         if progress:
             progress(f"scene {k + 1}/{n_scenes}: {len(parts[-1]['n_px'])} pieces")
-    return _concat(parts, wl, f"simulated: {n_scenes} {layout} scenes, seed {seed}, fibres {list(fibres)}, "
-                               f"dyes {list(dyes)}")
+    return _concat(
+        parts, wl, f"simulated: {n_scenes} {layout} scenes, seed {seed}, fibres {list(fibres)}, dyes {list(dyes)}"
+    )
 
 
-def dataset_pieces(path: str | os.PathLike, split: str = "train", progress: Callable[[str], None] | None = None,
-                   min_px: int | None = None) -> PieceSet:
+def dataset_pieces(
+    path: str | os.PathLike,
+    split: str = "train",
+    progress: Callable[[str], None] | None = None,
+    min_px: int | None = None,
+) -> PieceSet:
     """The labelled pieces of the `split` scenes of a dataset folder (datasets/make.py layout)."""
     from spectralgrasp.cube.cubefile import read_cube
     from spectralgrasp.datasets.make import read_labels, read_manifest
@@ -141,15 +187,20 @@ def dataset_pieces(path: str | os.PathLike, split: str = "train", progress: Call
         inst = lab.instances
         for key in ("instance_id", "fibre", "dye", "sample_id"):
             if key not in inst:
-                raise FieldError(str(ds / s["files"]["labels"]), f"instances/{key}", "missing", "regenerate the dataset")
+                raise FieldError(
+                    str(ds / s["files"]["labels"]), f"instances/{key}", "missing", "regenerate the dataset"
+                )
         n = int(np.max(inst["instance_id"])) + 1 if len(inst["instance_id"]) else 0
         table = {k: [""] * n for k in ("fibre", "dye", "sample_id")}
         for r, iid in enumerate(inst["instance_id"]):
             for k in table:
                 table[k][int(iid)] = str(inst[k][r])
         ok = np.asarray(cube.valid) & np.isfinite(cube.reflectance).all(-1)
-        parts.append(measure_pieces(cube.reflectance, ok, lab.instance_id, table["fibre"], table["dye"],
-                                    table["sample_id"], min_px))
+        parts.append(
+            measure_pieces(
+                cube.reflectance, ok, lab.instance_id, table["fibre"], table["dye"], table["sample_id"], min_px
+            )
+        )
         wl = np.asarray(cube.wavelength_nm)
         if progress:
             progress(f"{split} scene {i + 1}/{len(scenes)}: {len(parts[-1]['n_px'])} pieces")
@@ -160,9 +211,17 @@ def write_pieces(path: str | os.PathLike, pieces: PieceSet) -> None:
     from spectralgrasp.util_io import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, format=np.array(FORMAT_NAME), mean_reflectance=pieces.mean_reflectance, n_px=pieces.n_px,
-                 fibre=pieces.fibre.astype(str), dye=pieces.dye.astype(str), sample_id=pieces.sample_id.astype(str),
-                 wavelength_nm=pieces.wavelength_nm, source=np.array(pieces.source))
+        np.savez(
+            fh,
+            format=np.array(FORMAT_NAME),
+            mean_reflectance=pieces.mean_reflectance,
+            n_px=pieces.n_px,
+            fibre=pieces.fibre.astype(str),
+            dye=pieces.dye.astype(str),
+            sample_id=pieces.sample_id.astype(str),
+            wavelength_nm=pieces.wavelength_nm,
+            source=np.array(pieces.source),
+        )
 
 
 def read_pieces(path: str | os.PathLike) -> PieceSet:
@@ -170,22 +229,38 @@ def read_pieces(path: str | os.PathLike) -> PieceSet:
     try:
         z = np.load(src, allow_pickle=False)
     except (OSError, ValueError) as e:
-        raise FieldError(src, "(file)", f"cannot be read as .npz ({e})", "make it with `spectralgrasp dataset pieces`") from e
+        raise FieldError(
+            src, "(file)", f"cannot be read as .npz ({e})", "make it with `spectralgrasp dataset pieces`"
+        ) from e
     with z:
         if "format" not in z.files or str(z["format"]) != FORMAT_NAME:
             raise FieldError(src, "format", f"expected {FORMAT_NAME!r}", "make it with `spectralgrasp dataset pieces`")
         for k in ("mean_reflectance", "n_px", "fibre", "dye", "sample_id", "wavelength_nm"):
             if k not in z.files:
                 raise FieldError(src, k, "missing", "make it again with `spectralgrasp dataset pieces`")
-        p = PieceSet(np.asarray(z["mean_reflectance"], np.float64), np.asarray(z["n_px"], np.int64),
-                     z["fibre"].astype(str), z["dye"].astype(str), z["sample_id"].astype(str),
-                     np.asarray(z["wavelength_nm"], np.float64), str(z["source"]) if "source" in z.files else "")
+        p = PieceSet(
+            np.asarray(z["mean_reflectance"], np.float64),
+            np.asarray(z["n_px"], np.int64),
+            z["fibre"].astype(str),
+            z["dye"].astype(str),
+            z["sample_id"].astype(str),
+            np.asarray(z["wavelength_nm"], np.float64),
+            str(z["source"]) if "source" in z.files else "",
+        )
     n = p.n_px.size
-    if p.mean_reflectance.shape != (n, p.wavelength_nm.size) or any(a.shape != (n,) for a in (p.fibre, p.dye, p.sample_id)):
-        raise FieldError(src, "mean_reflectance", f"shape {p.mean_reflectance.shape} does not fit {n} pieces of "
-                         f"{p.wavelength_nm.size} bands", "make it again with `spectralgrasp dataset pieces`")
+    if p.mean_reflectance.shape != (n, p.wavelength_nm.size) or any(
+        a.shape != (n,) for a in (p.fibre, p.dye, p.sample_id)
+    ):
+        raise FieldError(
+            src,
+            "mean_reflectance",
+            f"shape {p.mean_reflectance.shape} does not fit {n} pieces of {p.wavelength_nm.size} bands",
+            "make it again with `spectralgrasp dataset pieces`",
+        )
     if not np.all(np.isfinite(p.mean_reflectance)):
-        raise FieldError(src, "mean_reflectance", "holds NaN or inf", "make it again with `spectralgrasp dataset pieces`")
+        raise FieldError(
+            src, "mean_reflectance", "holds NaN or inf", "make it again with `spectralgrasp dataset pieces`"
+        )
     return p
 
 

@@ -103,26 +103,42 @@ def candidate_folders(scene: PublicScene, folder: str | os.PathLike | None = Non
 def find_scene(name: str, folder: str | os.PathLike | None = None) -> tuple[PublicScene, Path]:
     """The scene's description and the folder holding both of its files (hashes checked)."""
     if name not in PUBLIC_SCENES:
-        raise FieldError("--scene", "scene", f"unknown public scene {name!r}", f"choose one of {sorted(PUBLIC_SCENES)}, "
-                         "or pass a labelled file with --cube / --gt")
+        raise FieldError(
+            "--scene",
+            "scene",
+            f"unknown public scene {name!r}",
+            f"choose one of {sorted(PUBLIC_SCENES)}, or pass a labelled file with --cube / --gt",
+        )
     scene = PUBLIC_SCENES[name]
     looked = candidate_folders(scene, folder)
     for d in looked:
         cube, gt = d / scene.cube_file, d / scene.gt_file
         if not (cube.is_file() and gt.is_file()):
             if folder is not None and d == Path(folder):
-                raise FieldError(str(d), scene.cube_file, "the folder given does not hold both files "
-                                 f"({scene.cube_file}, {scene.gt_file})", "pass the folder that holds them")
+                raise FieldError(
+                    str(d),
+                    scene.cube_file,
+                    f"the folder given does not hold both files ({scene.cube_file}, {scene.gt_file})",
+                    "pass the folder that holds them",
+                )
             continue
         for path, want in ((cube, scene.cube_sha256), (gt, scene.gt_sha256)):
             got = _sha256(path)
             if got != want:
-                raise FieldError(str(path), "sha256", f"is {got[:16]}..., expected {want[:16]}... (damaged, or "
-                                 "another version of the scene)", f"replace it with the file from {scene.package}")
+                raise FieldError(
+                    str(path),
+                    "sha256",
+                    f"is {got[:16]}..., expected {want[:16]}... (damaged, or another version of the scene)",
+                    f"replace it with the file from {scene.package}",
+                )
         return scene, d
-    raise FieldError("--scene", name, "not found in " + ", ".join(str(d) for d in looked),
-                     f"install the package that ships it (`uv pip install {scene.package}`, part of the locked "
-                     f"environment), or put {scene.cube_file} and {scene.gt_file} in one of those folders")
+    raise FieldError(
+        "--scene",
+        name,
+        "not found in " + ", ".join(str(d) for d in looked),
+        f"install the package that ships it (`uv pip install {scene.package}`, part of the locked "
+        f"environment), or put {scene.cube_file} and {scene.gt_file} in one of those folders",
+    )
 
 
 def load_public(name: str, folder: str | os.PathLike | None = None) -> LabeledCube:
@@ -132,10 +148,19 @@ def load_public(name: str, folder: str | os.PathLike | None = None) -> LabeledCu
     cube = _as_cube(np.load(d / scene.cube_file, allow_pickle=False), src, "cube")
     if cube.shape != scene.shape:
         raise FieldError(src, "shape", f"is {cube.shape}, expected {scene.shape}", f"use the file from {scene.package}")
-    labels = _as_labels(np.load(d / scene.gt_file, allow_pickle=False), str(d / scene.gt_file), "labels",
-                        cube.shape[:2])
-    return LabeledCube(np.ascontiguousarray(cube), labels, None, scene.class_names, 0, f"public:{scene.name}",
-                       scene.cube_file, scene.gt_file)
+    labels = _as_labels(
+        np.load(d / scene.gt_file, allow_pickle=False), str(d / scene.gt_file), "labels", cube.shape[:2]
+    )
+    return LabeledCube(
+        np.ascontiguousarray(cube),
+        labels,
+        None,
+        scene.class_names,
+        0,
+        f"public:{scene.name}",
+        scene.cube_file,
+        scene.gt_file,
+    )
 
 
 __all__ = ["PublicScene", "PUBLIC_SCENES", "INDIAN_PINES_SCENE", "find_scene", "load_public", "candidate_folders"]

@@ -29,8 +29,12 @@ SPLITS = ("train", "validation", "test")
 def _check_fractions(fractions: Sequence[float], n: int, source: str) -> np.ndarray:
     f = np.asarray(fractions, dtype=np.float64)
     if f.shape != (n,) or np.any(f < 0) or not np.isfinite(f).all() or f.sum() <= 0:
-        raise FieldError(source, "fractions", f"expected {n} non-negative fractions, got {list(fractions)}",
-                         "e.g. (0.6, 0.2, 0.2) for train, validation, test")
+        raise FieldError(
+            source,
+            "fractions",
+            f"expected {n} non-negative fractions, got {list(fractions)}",
+            "e.g. (0.6, 0.2, 0.2) for train, validation, test",
+        )
     return f / f.sum()
 
 
@@ -47,7 +51,7 @@ def _allocate(n: int, fractions: np.ndarray) -> np.ndarray:
     for rank, i in enumerate(priority):
         if fractions[i] > 0 and counts[i] == 0:
             rich = [j for j in range(len(counts)) if counts[j] > 1]
-            poor = [j for j in priority[rank + 1:] if counts[j] == 1]
+            poor = [j for j in priority[rank + 1 :] if counts[j] == 1]
             if rich:
                 counts[max(rich, key=lambda j: counts[j])] -= 1
             elif poor:
@@ -58,9 +62,13 @@ def _allocate(n: int, fractions: np.ndarray) -> np.ndarray:
     return counts
 
 
-def split_samples(sample_ids: Sequence[str], class_ids: Sequence[Hashable],
-                  fractions: Sequence[float] = (0.6, 0.2, 0.2), seed: int = 0,
-                  names: Sequence[str] = SPLITS) -> dict[str, str]:
+def split_samples(
+    sample_ids: Sequence[str],
+    class_ids: Sequence[Hashable],
+    fractions: Sequence[float] = (0.6, 0.2, 0.2),
+    seed: int = 0,
+    names: Sequence[str] = SPLITS,
+) -> dict[str, str]:
     """Assign whole physical samples to splits, stratified by class -> {sample_id: split name}.
 
     Within each class the samples are shuffled (seeded) and cut by `fractions` (largest remainder;
@@ -69,8 +77,9 @@ def split_samples(sample_ids: Sequence[str], class_ids: Sequence[Hashable],
     ids = list(sample_ids)
     classes = list(class_ids)
     if len(ids) != len(classes):
-        raise FieldError("split_samples", "class_ids", f"{len(classes)} classes for {len(ids)} samples",
-                         "give one class per sample")
+        raise FieldError(
+            "split_samples", "class_ids", f"{len(classes)} classes for {len(ids)} samples", "give one class per sample"
+        )
     if len(set(ids)) != len(ids):
         raise FieldError("split_samples", "sample_ids", "sample ids are not unique", "give each physical sample one id")
     f = _check_fractions(fractions, len(names), "split_samples")
@@ -82,14 +91,15 @@ def split_samples(sample_ids: Sequence[str], class_ids: Sequence[Hashable],
         counts = _allocate(len(members), f)
         start = 0
         for name, n in zip(names, counts):
-            for s in members[start:start + n]:
+            for s in members[start : start + n]:
                 out[s] = name
             start += n
     return {s: out[s] for s in ids}
 
 
-def split_items(n: int, fractions: Sequence[float] = (0.6, 0.2, 0.2), seed: int = 0,
-                names: Sequence[str] = SPLITS) -> list[str]:
+def split_items(
+    n: int, fractions: Sequence[float] = (0.6, 0.2, 0.2), seed: int = 0, names: Sequence[str] = SPLITS
+) -> list[str]:
     """Split n items (e.g. scenes) into named parts by fractions, seeded -> name per item."""
     f = _check_fractions(fractions, len(names), "split_items")
     counts = _allocate(n, f)
@@ -97,20 +107,26 @@ def split_items(n: int, fractions: Sequence[float] = (0.6, 0.2, 0.2), seed: int 
     return [names[i] for i in labels[np.random.default_rng(seed).permutation(n)]]
 
 
-def sample_pixel_masks(instance_id: np.ndarray, instance_sample: Sequence[str],
-                       sample_split: dict[str, str], names: Sequence[str] = SPLITS) -> dict[str, np.ndarray]:
+def sample_pixel_masks(
+    instance_id: np.ndarray, instance_sample: Sequence[str], sample_split: dict[str, str], names: Sequence[str] = SPLITS
+) -> dict[str, np.ndarray]:
     """Per-pixel masks of one scene: pixels whose top-most piece is a sample of each split."""
     inst = np.asarray(instance_id)
     split_of_instance = np.array([sample_split.get(s, "") for s in instance_sample] + [""], dtype=object)
     missing = [s for s in instance_sample if s not in sample_split]
     if missing:
-        raise FieldError("sample_pixel_masks", "sample_split", f"no split for samples {missing[:5]}",
-                         "split every physical sample of the scene")
+        raise FieldError(
+            "sample_pixel_masks",
+            "sample_split",
+            f"no split for samples {missing[:5]}",
+            "split every physical sample of the scene",
+        )
     lookup = split_of_instance[np.where(inst >= 0, inst, len(instance_sample))]
     return {name: lookup == name for name in names}
 
 
 # --- splits of one labelled image (benchmark files) -------------------------------------------------
+
 
 def _labelled(labels: np.ndarray, background: int | None) -> np.ndarray:
     y = np.asarray(labels)
@@ -122,8 +138,9 @@ def _labelled(labels: np.ndarray, background: int | None) -> np.ndarray:
     return ok
 
 
-def _draw_per_class(labels: np.ndarray, background: int | None, seed: int,
-                    n_train: Callable[[int], int]) -> dict[str, np.ndarray]:
+def _draw_per_class(
+    labels: np.ndarray, background: int | None, seed: int, n_train: Callable[[int], int]
+) -> dict[str, np.ndarray]:
     """Random training pixels per class, `n_train(class size)` of them; the rest is test."""
     y = np.asarray(labels)
     ok = _labelled(y, background)
@@ -137,26 +154,35 @@ def _draw_per_class(labels: np.ndarray, background: int | None, seed: int,
     return {"train": train, "test": ok & ~train}
 
 
-def stratified_fraction(labels: np.ndarray, train_fraction: float, seed: int = 0,
-                        background: int | None = 0) -> dict[str, np.ndarray]:
+def stratified_fraction(
+    labels: np.ndarray, train_fraction: float, seed: int = 0, background: int | None = 0
+) -> dict[str, np.ndarray]:
     """A random `train_fraction` of every class's pixels for training (at least one), the rest test."""
     if not 0.0 < train_fraction < 1.0:
         raise FieldError("stratified_fraction", "train_fraction", f"must be in (0, 1), got {train_fraction}")
     return _draw_per_class(labels, background, seed, lambda n: max(1, int(round(train_fraction * n))))
 
 
-def fixed_per_class(labels: np.ndarray, n_per_class: int, seed: int = 0,
-                    background: int | None = 0) -> dict[str, np.ndarray]:
+def fixed_per_class(
+    labels: np.ndarray, n_per_class: int, seed: int = 0, background: int | None = 0
+) -> dict[str, np.ndarray]:
     """`n_per_class` random training pixels per class; a class with fewer than 2 n gives half of
     its pixels (rounded up), so that every class keeps test pixels. The rest is test."""
     if n_per_class < 1:
         raise FieldError("fixed_per_class", "n_per_class", f"must be >= 1, got {n_per_class}")
-    return _draw_per_class(labels, background, seed,
-                           lambda n: n_per_class if n >= 2 * n_per_class else math.ceil(n / 2))
+    return _draw_per_class(
+        labels, background, seed, lambda n: n_per_class if n >= 2 * n_per_class else math.ceil(n / 2)
+    )
 
 
-def spatial_blocks(labels: np.ndarray, block_px: int, train_fraction: float, seed: int = 0,
-                   background: int | None = 0, buffer_px: int = 0) -> dict[str, np.ndarray]:
+def spatial_blocks(
+    labels: np.ndarray,
+    block_px: int,
+    train_fraction: float,
+    seed: int = 0,
+    background: int | None = 0,
+    buffer_px: int = 0,
+) -> dict[str, np.ndarray]:
     """Spatially disjoint split: the image is cut into block_px x block_px tiles; tiles are taken
     for training in a seeded random order until `train_fraction` of the labelled pixels is reached;
     the other tiles are test. Test pixels within `buffer_px` (Chebyshev distance) of a training
@@ -194,5 +220,12 @@ def spatial_blocks(labels: np.ndarray, block_px: int, train_fraction: float, see
     return {"train": train, "test": test}
 
 
-__all__ = ["SPLITS", "split_samples", "split_items", "sample_pixel_masks", "stratified_fraction",
-           "fixed_per_class", "spatial_blocks"]
+__all__ = [
+    "SPLITS",
+    "split_samples",
+    "split_items",
+    "sample_pixel_masks",
+    "stratified_fraction",
+    "fixed_per_class",
+    "spatial_blocks",
+]

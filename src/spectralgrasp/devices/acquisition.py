@@ -87,8 +87,11 @@ def record_sweep(
                 raise
             samples.extend(servo.encoder_samples())
             if time.monotonic() > deadline:
-                raise DeviceTimeout("servo", f"sweep did not finish within {config.sweep_timeout_s} s",
-                                    "check the servo's speed and limits, or raise AcquisitionConfig.sweep_timeout_s")
+                raise DeviceTimeout(
+                    "servo",
+                    f"sweep did not finish within {config.sweep_timeout_s} s",
+                    "check the servo's speed and limits, or raise AcquisitionConfig.sweep_timeout_s",
+                )
     finally:
         camera.stop()
     samples.extend(servo.encoder_samples())
@@ -108,10 +111,13 @@ def record_sweep(
     # (large) frame stack is built once.
     keep = np.flatnonzero(np.isfinite(angle))
     if keep.size == 0:
-        raise DeviceError("camera", f"none of the {len(frames)} frames' timestamps ({ts.min():.3f}..{ts.max():.3f} s) "
-                          f"falls within the encoder's ({et.min():.3f}..{et.max():.3f} s): the clocks differ",
-                          "put frames and encoder on one clock: PTP, a trigger, or host timestamps with the "
-                          "servo's clock offset (camera timestamp = \"servo\" in the hardware configuration)")
+        raise DeviceError(
+            "camera",
+            f"none of the {len(frames)} frames' timestamps ({ts.min():.3f}..{ts.max():.3f} s) "
+            f"falls within the encoder's ({et.min():.3f}..{et.max():.3f} s): the clocks differ",
+            "put frames and encoder on one clock: PTP, a trigger, or host timestamps with the "
+            'servo\'s clock offset (camera timestamp = "servo" in the hardware configuration)',
+        )
     data = np.stack([frames[k].data for k in keep]).astype(np.uint16, copy=False)
     ids = np.array([frames[k].frame_id for k in keep], dtype=np.int64)
     return data, angle[keep], ts[keep], ids
@@ -132,7 +138,10 @@ class References:
 
 
 def acquire_references(
-    camera: LineCamera, servo: ScanServo, stage: ScanStage, geometry: PrismGeometry,
+    camera: LineCamera,
+    servo: ScanServo,
+    stage: ScanStage,
+    geometry: PrismGeometry,
     config: AcquisitionConfig = AcquisitionConfig(),
 ) -> References:
     """Dark frames (shutter closed), then the white reference: static at nadir, or a sweep."""
@@ -163,8 +172,11 @@ def acquire_scan(
     if references is None:
         references = acquire_references(camera, servo, stage, geometry, config)
     elif references.exposure_s is not None and references.exposure_s != config.exposure_s:
-        raise DeviceError("camera", f"references were recorded at exposure {references.exposure_s} s, "
-                          f"the scan uses {config.exposure_s} s", "record new references")
+        raise DeviceError(
+            "camera",
+            f"references were recorded at exposure {references.exposure_s} s, the scan uses {config.exposure_s} s",
+            "record new references",
+        )
     stage.prepare("scene")
     frames, angle, ts, ids = record_sweep(camera, servo, geometry, config)
     lo, hi = geometry.theta_range_rad
@@ -172,14 +184,24 @@ def acquire_scan(
     inside = (angle >= lo - config.run_in_rad) & (angle <= hi + config.run_in_rad)
     if not inside.all():  # copy the frames only when some must go
         frames, angle, ts, ids = frames[inside], angle[inside], ts[inside], ids[inside]
-    meta = {"exposure_s": config.exposure_s, "speed_rpm": config.speed_rpm,
-            "line_rate_hz": config.line_rate_hz(geometry), "frame_id_first": int(ids[0]) if ids.size else None,
-            "white_mode": config.white_mode}
+    meta = {
+        "exposure_s": config.exposure_s,
+        "speed_rpm": config.speed_rpm,
+        "line_rate_hz": config.line_rate_hz(geometry),
+        "frame_id_first": int(ids[0]) if ids.size else None,
+        "white_mode": config.white_mode,
+    }
     meta.update(metadata or {})
     return RawScan(
-        frames=frames, motor_angle_rad=angle, timestamp_s=ts,
+        frames=frames,
+        motor_angle_rad=angle,
+        timestamp_s=ts,
         wavelength_nm=np.asarray(camera.wavelength_nm, dtype=np.float64),
-        dark=references.dark, white=references.white,
-        geometry=geometry, saturation_dn=int(camera.saturation_dn),
-        white_motor_angle_rad=references.white_motor_angle_rad, frame_id=ids, metadata=meta,
+        dark=references.dark,
+        white=references.white,
+        geometry=geometry,
+        saturation_dn=int(camera.saturation_dn),
+        white_motor_angle_rad=references.white_motor_angle_rad,
+        frame_id=ids,
+        metadata=meta,
     ).validate("acquire_scan")

@@ -59,9 +59,12 @@ def aravis_module():
         gi.require_version("Aravis", "0.8")
         from gi.repository import Aravis
     except (ImportError, ValueError) as e:
-        raise DeviceError("camera (Aravis)", f"Aravis 0.8 is not importable ({e})",
-                          "run `make setup` (Debian/Ubuntu: apt-get install gir1.2-aravis-0.8 python3-gi, "
-                          "then .ci/setup-aravis.sh links PyGObject into the venv)") from None
+        raise DeviceError(
+            "camera (Aravis)",
+            f"Aravis 0.8 is not importable ({e})",
+            "run `make setup` (Debian/Ubuntu: apt-get install gir1.2-aravis-0.8 python3-gi, "
+            "then .ci/setup-aravis.sh links PyGObject into the venv)",
+        ) from None
     return Aravis
 
 
@@ -78,33 +81,67 @@ class AravisLineCamera:
     """LineCamera over Aravis. `device`: an Aravis device id, IP address or serial (None: the first
     camera found). Use as a context manager. Thread-safe for one grabbing thread."""
 
-    def __init__(self, device: str | None, *, wavelength_nm: Sequence[float], pixel_format: str = "Mono12",
-                 region: tuple[int, int, int, int] | None = None, timestamp: str = "device",
-                 timestamp_offset_s: float = 0.0, saturation_dn: int | None = None, n_buffers: int = 64):
+    def __init__(
+        self,
+        device: str | None,
+        *,
+        wavelength_nm: Sequence[float],
+        pixel_format: str = "Mono12",
+        region: tuple[int, int, int, int] | None = None,
+        timestamp: str = "device",
+        timestamp_offset_s: float = 0.0,
+        saturation_dn: int | None = None,
+        n_buffers: int = 64,
+    ):
         wl = np.asarray(wavelength_nm, dtype=np.float64)
         if wl.ndim != 1 or wl.size < 1 or not np.all(np.isfinite(wl)) or np.any(np.diff(wl) <= 0):
-            raise FieldError("AravisLineCamera", "wavelength_nm", "must be a non-empty, finite, strictly increasing "
-                             "list (one per spectral row)", "copy it from the camera's calibration sheet")
+            raise FieldError(
+                "AravisLineCamera",
+                "wavelength_nm",
+                "must be a non-empty, finite, strictly increasing list (one per spectral row)",
+                "copy it from the camera's calibration sheet",
+            )
         if pixel_format not in MONO_BITS:
-            raise FieldError("AravisLineCamera", "pixel_format", f"{pixel_format!r} is not an unpacked mono format",
-                             f"use one of {', '.join(MONO_BITS)}")
-        if region is not None and (len(region) != 4 or not all(isinstance(v, int) and v >= 0 for v in region)
-                                   or region[2] < 1 or region[3] < 1):
-            raise FieldError("AravisLineCamera", "region", f"{region!r} is not (offset_x, offset_y, width, height)",
-                             "pass four non-negative ints, width and height >= 1")
+            raise FieldError(
+                "AravisLineCamera",
+                "pixel_format",
+                f"{pixel_format!r} is not an unpacked mono format",
+                f"use one of {', '.join(MONO_BITS)}",
+            )
+        if region is not None and (
+            len(region) != 4 or not all(isinstance(v, int) and v >= 0 for v in region) or region[2] < 1 or region[3] < 1
+        ):
+            raise FieldError(
+                "AravisLineCamera",
+                "region",
+                f"{region!r} is not (offset_x, offset_y, width, height)",
+                "pass four non-negative ints, width and height >= 1",
+            )
         if region is not None and region[3] != wl.size:
-            raise FieldError("AravisLineCamera", "region", f"height {region[3]} != {wl.size} wavelengths",
-                             "read one sensor row per listed wavelength")
+            raise FieldError(
+                "AravisLineCamera",
+                "region",
+                f"height {region[3]} != {wl.size} wavelengths",
+                "read one sensor row per listed wavelength",
+            )
         if timestamp not in ("device", "host"):
-            raise FieldError("AravisLineCamera", "timestamp", f"{timestamp!r} is not 'device' or 'host'",
-                             "device: the camera's (PTP) clock; host: the host's monotonic clock")
+            raise FieldError(
+                "AravisLineCamera",
+                "timestamp",
+                f"{timestamp!r} is not 'device' or 'host'",
+                "device: the camera's (PTP) clock; host: the host's monotonic clock",
+            )
         if not math.isfinite(timestamp_offset_s):
             raise FieldError("AravisLineCamera", "timestamp_offset_s", "must be finite", "e.g. 0.0")
         bits = MONO_BITS[pixel_format]
         sat = (1 << bits) - 1 if saturation_dn is None else saturation_dn
         if not (isinstance(sat, int) and 0 < sat < (1 << bits) + 1):
-            raise FieldError("AravisLineCamera", "saturation_dn", f"{saturation_dn!r} not in 1..{(1 << bits) - 1}",
-                             f"the {pixel_format} ceiling is {(1 << bits) - 1}")
+            raise FieldError(
+                "AravisLineCamera",
+                "saturation_dn",
+                f"{saturation_dn!r} not in 1..{(1 << bits) - 1}",
+                f"the {pixel_format} ceiling is {(1 << bits) - 1}",
+            )
         self.device_name = device
         self.device = f"camera {device or '(first found)'}"
         self._wavelength_nm = wl
@@ -146,14 +183,20 @@ class AravisLineCamera:
         try:
             cam = Aravis.Camera.new(self.device_name)
         except Exception as e:  # gi raises GLib.Error; its text says what Aravis could not do
-            raise DeviceError(self.device, f"cannot open: {_gerror(e)}",
-                              "check the cable, power and IP settings; `arv-tool-0.8` lists the cameras it sees "
-                              "(GigE: the camera and the NIC must be on one subnet)") from None
+            raise DeviceError(
+                self.device,
+                f"cannot open: {_gerror(e)}",
+                "check the cable, power and IP settings; `arv-tool-0.8` lists the cameras it sees "
+                "(GigE: the camera and the NIC must be on one subnet)",
+            ) from None
         try:
             formats = list(cam.dup_available_pixel_formats_as_strings() or [])
             if self.pixel_format not in formats:
-                raise DeviceError(self.device, f"pixel format {self.pixel_format} not offered (it offers "
-                                  f"{', '.join(formats) or 'none'})", "set pixel_format to one it offers")
+                raise DeviceError(
+                    self.device,
+                    f"pixel format {self.pixel_format} not offered (it offers {', '.join(formats) or 'none'})",
+                    "set pixel_format to one it offers",
+                )
             cam.set_pixel_format_from_string(self.pixel_format)
             if self.region is not None:
                 cam.set_region(*self.region)
@@ -161,14 +204,24 @@ class AravisLineCamera:
         except DeviceError:
             raise
         except Exception as e:
-            raise DeviceError(self.device, f"configuration refused: {_gerror(e)}",
-                              "check region against the sensor size and the camera's increments") from None
+            raise DeviceError(
+                self.device,
+                f"configuration refused: {_gerror(e)}",
+                "check region against the sensor size and the camera's increments",
+            ) from None
         if self.region is not None and (width, height) != tuple(self.region[2:]):
-            raise DeviceError(self.device, f"asked for a {self.region[2]} x {self.region[3]} region, the camera set "
-                              f"{width} x {height}", "use a width/height the camera's increments allow")
+            raise DeviceError(
+                self.device,
+                f"asked for a {self.region[2]} x {self.region[3]} region, the camera set {width} x {height}",
+                "use a width/height the camera's increments allow",
+            )
         if height != self._wavelength_nm.size:
-            raise FieldError(self.device, "wavelength_nm", f"{self._wavelength_nm.size} wavelengths for a "
-                             f"{height}-row image", "set region's height to the number of bands, or fix the list")
+            raise FieldError(
+                self.device,
+                "wavelength_nm",
+                f"{self._wavelength_nm.size} wavelengths for a {height}-row image",
+                "set region's height to the number of bands, or fix the list",
+            )
         self._camera, self._shape = cam, (int(height), int(width))
         self.device = f"camera {self.device_name or cam.get_device_id()}"
 
@@ -188,28 +241,44 @@ class AravisLineCamera:
         if not (math.isfinite(line_rate_hz) and line_rate_hz > 0):
             raise FieldError(self.device, "line_rate_hz", f"{line_rate_hz!r} must be > 0", "e.g. 435")
         if not (math.isfinite(exposure_s) and 0 < exposure_s <= 1.0 / line_rate_hz):
-            raise FieldError(self.device, "exposure_s", f"{exposure_s!r} s does not fit one line period "
-                             f"({1.0 / line_rate_hz:.6f} s at {line_rate_hz} Hz)", "shorten the exposure or the rate")
+            raise FieldError(
+                self.device,
+                "exposure_s",
+                f"{exposure_s!r} s does not fit one line period ({1.0 / line_rate_hz:.6f} s at {line_rate_hz} Hz)",
+                "shorten the exposure or the rate",
+            )
         try:
             lo_us, hi_us = cam.get_exposure_time_bounds()
             lo_hz, hi_hz = cam.get_frame_rate_bounds()
             if not (lo_us <= exposure_s * 1e6 <= hi_us):
-                raise DeviceError(self.device, f"exposure {exposure_s * 1e6:.1f} us outside the camera's "
-                                  f"{lo_us:.1f}..{hi_us:.1f} us", "choose an exposure it supports")
+                raise DeviceError(
+                    self.device,
+                    f"exposure {exposure_s * 1e6:.1f} us outside the camera's {lo_us:.1f}..{hi_us:.1f} us",
+                    "choose an exposure it supports",
+                )
             if not (lo_hz <= line_rate_hz <= hi_hz):
-                raise DeviceError(self.device, f"line rate {line_rate_hz:.1f} Hz outside the camera's "
-                                  f"{lo_hz:.1f}..{hi_hz:.1f} Hz", "reduce the region, or slow the prism")
+                raise DeviceError(
+                    self.device,
+                    f"line rate {line_rate_hz:.1f} Hz outside the camera's {lo_hz:.1f}..{hi_hz:.1f} Hz",
+                    "reduce the region, or slow the prism",
+                )
             cam.set_exposure_time(exposure_s * 1e6)
             cam.set_frame_rate(line_rate_hz)
             got_hz = cam.get_frame_rate()
         except DeviceError:
             raise
         except Exception as e:
-            raise DeviceError(self.device, f"exposure/line rate refused: {_gerror(e)}",
-                              "check the camera's trigger mode (free-running expected)") from None
+            raise DeviceError(
+                self.device,
+                f"exposure/line rate refused: {_gerror(e)}",
+                "check the camera's trigger mode (free-running expected)",
+            ) from None
         if abs(got_hz - line_rate_hz) > 0.01 * line_rate_hz:
-            raise DeviceError(self.device, f"asked for {line_rate_hz:.2f} Hz, the camera runs at {got_hz:.2f} Hz",
-                              "the exposure or the link bandwidth limits the rate")
+            raise DeviceError(
+                self.device,
+                f"asked for {line_rate_hz:.2f} Hz, the camera runs at {got_hz:.2f} Hz",
+                "the exposure or the link bandwidth limits the rate",
+            )
         self._exposure_s = float(exposure_s)
 
     def start(self) -> None:
@@ -224,8 +293,11 @@ class AravisLineCamera:
                 stream.push_buffer(Aravis.Buffer.new_allocate(size))
             cam.start_acquisition()
         except Exception as e:
-            raise DeviceError(self.device, f"cannot start acquisition: {_gerror(e)}",
-                              "another program may hold the camera's control channel: close it") from None
+            raise DeviceError(
+                self.device,
+                f"cannot start acquisition: {_gerror(e)}",
+                "another program may hold the camera's control channel: close it",
+            ) from None
         with self._lock:
             self._stream = stream
 
@@ -241,15 +313,20 @@ class AravisLineCamera:
             left_us = int(max(0.0, deadline - time.monotonic()) * 1e6)
             buf = stream.timeout_pop_buffer(max(1, left_us))
             if buf is None:
-                raise DeviceTimeout(self.device, f"no frame within {timeout_s} s",
-                                    "check the trigger, the line rate, and (GigE) the packet size and NIC MTU")
+                raise DeviceTimeout(
+                    self.device,
+                    f"no frame within {timeout_s} s",
+                    "check the trigger, the line rate, and (GigE) the packet size and NIC MTU",
+                )
             try:
                 if buf.get_status() != Aravis.BufferStatus.SUCCESS:
                     self.incomplete_frames += 1
                     if time.monotonic() > deadline:
-                        raise DeviceTimeout(self.device, f"only incomplete frames within {timeout_s} s "
-                                            f"(last status {buf.get_status().value_nick})",
-                                            "lost packets: raise the NIC's receive buffers or lower the rate")
+                        raise DeviceTimeout(
+                            self.device,
+                            f"only incomplete frames within {timeout_s} s (last status {buf.get_status().value_nick})",
+                            "lost packets: raise the NIC's receive buffers or lower the rate",
+                        )
                     continue
                 frame = self._to_frame(buf)
             finally:
@@ -269,8 +346,12 @@ class AravisLineCamera:
     def identify(self) -> dict[str, str]:
         """Vendor, model, serial and firmware as the camera reports them."""
         cam = self._need_camera()
-        info = {"vendor": cam.get_vendor_name(), "model": cam.get_model_name(),
-                "serial": cam.get_device_serial_number(), "device_id": cam.get_device_id()}
+        info = {
+            "vendor": cam.get_vendor_name(),
+            "model": cam.get_model_name(),
+            "serial": cam.get_device_serial_number(),
+            "device_id": cam.get_device_id(),
+        }
         dev = cam.get_device()
         for feature in ("DeviceFirmwareVersion", "DeviceVersion"):
             try:
@@ -288,8 +369,9 @@ class AravisLineCamera:
         try:
             value = cam.get_device().read_register(0x0000)
         except Exception as e:
-            raise DeviceError(self.device, f"cannot read register 0: {_gerror(e)}",
-                              "check the link; connect() again") from None
+            raise DeviceError(
+                self.device, f"cannot read register 0: {_gerror(e)}", "check the link; connect() again"
+            ) from None
         return int(value[1] if isinstance(value, tuple) else value)
 
     def _to_frame(self, buf) -> Frame:
@@ -298,9 +380,12 @@ class AravisLineCamera:
         dtype = np.uint8 if self.pixel_format == "Mono8" else np.dtype("<u2")
         raw = buf.get_data()
         if not fmt_ok or len(raw) < h * w * np.dtype(dtype).itemsize:
-            raise DeviceError(self.device, f"buffer of {buf.get_image_width()} x {buf.get_image_height()} px, "
-                              f"{len(raw)} bytes, expected {w} x {h} {self.pixel_format}",
-                              "another program changed the camera's region: connect() again")
+            raise DeviceError(
+                self.device,
+                f"buffer of {buf.get_image_width()} x {buf.get_image_height()} px, "
+                f"{len(raw)} bytes, expected {w} x {h} {self.pixel_format}",
+                "another program changed the camera's region: connect() again",
+            )
         data = np.frombuffer(raw, dtype=dtype, count=h * w).reshape(h, w).astype(np.uint16)
         if self.timestamp == "device":
             t = buf.get_timestamp() * 1e-9

@@ -75,11 +75,15 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
         from spectralgrasp.devices.camera_aravis import AravisLineCamera
 
         region = cfg.get("region")
-        return AravisLineCamera(cfg.get("device"), wavelength_nm=camera_wavelengths_nm(cfg),
-                                pixel_format=cfg.get("pixel_format"), region=tuple(region) if region else None,
-                                timestamp="host" if cfg.get("timestamp") == "servo" else cfg.get("timestamp"),
-                                timestamp_offset_s=float(cfg.get("timestamp_offset_s")),
-                                saturation_dn=cfg.get("saturation_dn"))
+        return AravisLineCamera(
+            cfg.get("device"),
+            wavelength_nm=camera_wavelengths_nm(cfg),
+            pixel_format=cfg.get("pixel_format"),
+            region=tuple(region) if region else None,
+            timestamp="host" if cfg.get("timestamp") == "servo" else cfg.get("timestamp"),
+            timestamp_offset_s=float(cfg.get("timestamp_offset_s")),
+            saturation_dn=cfg.get("saturation_dn"),
+        )
     if (cfg.section, cfg.kind) == ("servo", "tcp"):
         from spectralgrasp.devices.servo_tcp import TcpScanServo
 
@@ -87,14 +91,23 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
     if (cfg.section, cfg.kind) == ("suction", "modbus"):
         from spectralgrasp.devices.suction_modbus import ModbusSuctionCup
 
-        return ModbusSuctionCup(cfg.get("url"), device_id=cfg.get("device_id"), coil=cfg.get("coil"),
-                                timeout_s=float(cfg.get("timeout_s")), retries=cfg.get("retries"),
-                                part_present_input=cfg.get("part_present_input"))
+        return ModbusSuctionCup(
+            cfg.get("url"),
+            device_id=cfg.get("device_id"),
+            coil=cfg.get("coil"),
+            timeout_s=float(cfg.get("timeout_s")),
+            retries=cfg.get("retries"),
+            part_present_input=cfg.get("part_present_input"),
+        )
     if (cfg.section, cfg.kind) == ("robot", "tcp"):
         from spectralgrasp.devices.robot_tcp import TcpRobot
 
-        return TcpRobot(cfg.get("host"), cfg.get("port"), timeout_s=float(cfg.get("timeout_s")),
-                        state_timeout_s=float(cfg.get("state_timeout_s")))
+        return TcpRobot(
+            cfg.get("host"),
+            cfg.get("port"),
+            timeout_s=float(cfg.get("timeout_s")),
+            state_timeout_s=float(cfg.get("state_timeout_s")),
+        )
     if (cfg.section, cfg.kind) == ("suction", "sim"):
         from spectralgrasp.devices.sim_suction import SimulatedSuctionCup
 
@@ -143,8 +156,10 @@ def _check_camera(cfg: DeviceConfig, cam) -> dict[str, Any]:
         finally:
             cam.stop()
         wl = np.asarray(cam.wavelength_nm)
-        detail = (f"frame {frame.data.shape[0]} bands x {frame.data.shape[1]} px, {wl[0]:.0f}-{wl[-1]:.0f} nm, "
-                  f"max {int(frame.data.max())} of {cam.saturation_dn} DN")
+        detail = (
+            f"frame {frame.data.shape[0]} bands x {frame.data.shape[1]} px, {wl[0]:.0f}-{wl[-1]:.0f} nm, "
+            f"max {int(frame.data.max())} of {cam.saturation_dn} DN"
+        )
     finally:
         cam.disconnect()
     return {"model": model, "firmware": firmware, "latency_ms": latency, "detail": detail}
@@ -172,8 +187,10 @@ def _check_suction(cfg: DeviceConfig, cup) -> dict[str, Any]:
     cup.connect()
     try:
         info = cup.identify()
-        model = " ".join(v for v in (info.get("vendor"), info.get("product_code")) if v) or \
-            "relay board (does not report its identity: Modbus function 43 unsupported)"
+        model = (
+            " ".join(v for v in (info.get("vendor"), info.get("product_code")) if v)
+            or "relay board (does not report its identity: Modbus function 43 unsupported)"
+        )
         firmware = info.get("revision", "")
         latency = _latency_ms(cup.is_active)
         detail = f"coil is {'ON' if cup.is_active() else 'OFF'} (left as it was)"
@@ -191,10 +208,16 @@ def _check_robot(cfg: DeviceConfig, robot) -> dict[str, Any]:
         obs = robot.get_observation()
         fault = robot.fault_reason()
         q = ", ".join(f"{v:.3f}" for v in obs.joint_positions_rad)
-        detail = (f"joints [{q}] rad, state at {robot.stream_rate_hz:g} Hz, "
-                  f"{'FAULT ' + fault if fault else 'no fault'} (not moved)")
-        return {"model": f"{robot.model} ({PROTOCOL})", "firmware": robot.firmware, "latency_ms": latency,
-                "detail": detail}
+        detail = (
+            f"joints [{q}] rad, state at {robot.stream_rate_hz:g} Hz, "
+            f"{'FAULT ' + fault if fault else 'no fault'} (not moved)"
+        )
+        return {
+            "model": f"{robot.model} ({PROTOCOL})",
+            "firmware": robot.firmware,
+            "latency_ms": latency,
+            "detail": detail,
+        }
     finally:
         robot.disconnect()
 
@@ -203,8 +226,13 @@ def check_device(cfg: DeviceConfig, sim_prism=None) -> DeviceReport:
     """Connect to one device and report; a failure is reported (with its fix), not raised."""
     target = _target(cfg)
     if (cfg.section, cfg.kind) == ("robot", "sim"):
-        return DeviceReport("robot", cfg.kind, target, None, detail="the simulated arm is built by the sorting "
-                            "cell from its scene; nothing to connect to")
+        return DeviceReport(
+            "robot",
+            cfg.kind,
+            target,
+            None,
+            detail="the simulated arm is built by the sorting cell from its scene; nothing to connect to",
+        )
     try:
         dev = open_device(cfg, sim_prism)
         check = {"camera": _check_camera, "servo": _check_servo, "suction": _check_suction, "robot": _check_robot}
@@ -221,8 +249,16 @@ def check_devices(config: HardwareConfig) -> list[DeviceReport]:
 
 # --- a scan on the configured rig (`spectralgrasp hw scan`) --------------------------------------
 
-_GEOMETRY_KEYS = ("facets", "circumradius_mm", "camera_axis_height_mm", "camera_distance_mm", "working_height_mm",
-                  "nadir_pixel_mm", "optical_center_px", "rows")
+_GEOMETRY_KEYS = (
+    "facets",
+    "circumradius_mm",
+    "camera_axis_height_mm",
+    "camera_distance_mm",
+    "working_height_mm",
+    "nadir_pixel_mm",
+    "optical_center_px",
+    "rows",
+)
 
 
 def prism_geometry(config: HardwareConfig, width_px: int):
@@ -248,17 +284,24 @@ def acquisition_config(config: HardwareConfig):
     from spectralgrasp.devices.acquisition import AcquisitionConfig
 
     p = config.prism
-    return AcquisitionConfig(speed_rpm=float(p["speed_rpm"]), exposure_s=float(p["exposure_s"]),
-                             n_dark=int(p["n_dark"]), n_white=int(p["n_white"]), white_mode=p["white_mode"])
+    return AcquisitionConfig(
+        speed_rpm=float(p["speed_rpm"]),
+        exposure_s=float(p["exposure_s"]),
+        n_dark=int(p["n_dark"]),
+        n_white=int(p["n_white"]),
+        white_mode=p["white_mode"],
+    )
 
 
 class OperatorStage:
     """ScanStage of a real rig without motorised shutter or panel: asks the operator (or, with
     `ask=None`, assumes it is done, e.g. for loopback stand-ins or a rig that does it itself)."""
 
-    PROMPTS = {"dark": "Cover the lens (or close the shutter) for the dark reference",
-               "white": "Lay the white reference panel under the scanner",
-               "scene": "Remove the panel and put the scene on the table"}
+    PROMPTS = {
+        "dark": "Cover the lens (or close the shutter) for the dark reference",
+        "white": "Lay the white reference panel under the scanner",
+        "scene": "Remove the panel and put the scene on the table",
+    }
 
     def __init__(self, ask: Callable[[str], Any] | None = None):
         self.ask = ask
@@ -293,8 +336,11 @@ def acquire_configured_scan(config: HardwareConfig, stage=None):
 
                 acq = dataclasses.replace(acq, exposure_s=prism.camera.default_exposure_s)
             geometry = prism.geometry if prism is not None else prism_geometry(config, camera.width_px)
-            meta = {"hardware_config": config.source, "camera": f"{config.camera.kind}: {_target(config.camera)}",
-                    "servo": f"{config.servo.kind}: {_target(config.servo)}"}
+            meta = {
+                "hardware_config": config.source,
+                "camera": f"{config.camera.kind}: {_target(config.camera)}",
+                "servo": f"{config.servo.kind}: {_target(config.servo)}",
+            }
             if hasattr(camera, "identify"):
                 meta["camera_identity"] = camera.identify()
             return acquire_scan(camera, servo, stage, geometry, acq, metadata=meta)

@@ -65,6 +65,7 @@ def _port(v: Any) -> str | None:
 def _positive(limit: float) -> Callable[[Any], str | None]:
     def check(v: Any) -> str | None:
         return None if math.isfinite(v) and 0 < v <= limit else f"must be in (0, {limit:g}]"
+
     return check
 
 
@@ -81,8 +82,12 @@ def _finite(v: Any) -> str | None:
 
 
 def _region(v: Any) -> str | None:
-    ok = (len(v) == 4 and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)
-          and v[2] >= 1 and v[3] >= 1)
+    ok = (
+        len(v) == 4
+        and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)
+        and v[2] >= 1
+        and v[3] >= 1
+    )
     return None if ok else "must be [offset_x, offset_y, width, height], non-negative ints, width/height >= 1"
 
 
@@ -92,8 +97,11 @@ def _wl_range(v: Any) -> str | None:
 
 
 def _wl_list(v: Any) -> str | None:
-    ok = (len(v) >= 1 and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in v)
-          and all(b > a for a, b in zip(v, v[1:])))
+    ok = (
+        len(v) >= 1
+        and all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in v)
+        and all(b > a for a, b in zip(v, v[1:]))
+    )
     return None if ok else "must be a non-empty list of increasing wavelengths in nm"
 
 
@@ -115,8 +123,7 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
     },
     ("camera", "aravis"): {
         "device": _Key((str,), None, None, '"192.168.10.20" (or omit: the first camera found)'),
-        "pixel_format": _Key((str,), "Mono12", _one_of("Mono8", "Mono10", "Mono12", "Mono14", "Mono16"),
-                             '"Mono12"'),
+        "pixel_format": _Key((str,), "Mono12", _one_of("Mono8", "Mono10", "Mono12", "Mono14", "Mono16"), '"Mono12"'),
         "region": _Key((list,), None, _region, "[0, 0, 640, 224]"),
         "wavelength_nm": _Key((list,), None, _wl_list, "[935.0, 938.5, ...] one per band"),
         "wavelength_range_nm": _Key((list,), None, _wl_range, "[935.0, 1720.0] (bands spread evenly)"),
@@ -132,14 +139,20 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
     },
     ("suction", "sim"): {},
     ("suction", "modbus"): {
-        "url": _Key((str,), None, None, '"serial:///dev/ttyUSB0?baudrate=38400&parity=E" or "rtu+tcp://HOST:PORT"',
-                    required=True),
+        "url": _Key(
+            (str,),
+            None,
+            None,
+            '"serial:///dev/ttyUSB0?baudrate=38400&parity=E" or "rtu+tcp://HOST:PORT"',
+            required=True,
+        ),
         "device_id": _Key((int,), 1, _int_range(1, 247), "1"),
         "coil": _Key((int,), 0, _int_range(0, 65535), "0"),
         "timeout_s": _Key(_NUM, 0.5, _positive(60.0), "0.5"),
         "retries": _Key((int,), 2, _int_range(0, 10), "2"),
-        "part_present_input": _Key((int,), None, _int_range(0, 65535),
-                                   "0 (the board's digital input the cup's pressure switch is wired to)"),
+        "part_present_input": _Key(
+            (int,), None, _int_range(0, 65535), "0 (the board's digital input the cup's pressure switch is wired to)"
+        ),
     },
     ("robot", "sim"): {},
     ("robot", "tcp"): {
@@ -147,8 +160,9 @@ SCHEMA: dict[tuple[str, str], dict[str, _Key]] = {
         "port": _Key((int,), None, _port, "5030", required=True),
         "timeout_s": _Key(_NUM, 0.5, _positive(60.0), "0.5"),
         "state_timeout_s": _Key(_NUM, 0.1, _positive(10.0), "0.1"),
-        "calibration": _Key((str,), None, None, '"robot.json" (from spectralgrasp calibrate robot; relative to '
-                            'this file)'),
+        "calibration": _Key(
+            (str,), None, None, '"robot.json" (from spectralgrasp calibrate robot; relative to this file)'
+        ),
     },
 }
 
@@ -190,8 +204,9 @@ class HardwareConfig:
     suction: DeviceConfig = DeviceConfig("suction", "sim")
     robot: DeviceConfig = DeviceConfig("robot", "sim")
     source: str = "(defaults)"
-    prism: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType(
-        {k: v.default for k, v in PRISM_KEYS.items() if v.default is not None}))
+    prism: Mapping[str, Any] = field(
+        default_factory=lambda: MappingProxyType({k: v.default for k, v in PRISM_KEYS.items() if v.default is not None})
+    )
 
     def devices(self) -> tuple[DeviceConfig, ...]:
         return (self.camera, self.servo, self.suction, self.robot)
@@ -214,8 +229,12 @@ def _section(src: str, name: str, raw: Any) -> DeviceConfig:
     kind = raw.get("kind", "sim")
     if not isinstance(kind, str) or (name, kind) not in SCHEMA:
         hint = _suggest(kind, kinds) if isinstance(kind, str) else ""
-        raise FieldError(src, f"{name}.kind", f"{kind!r} is not a known {name} driver",
-                         f"{hint}use one of {', '.join(repr(k) for k in kinds)}")
+        raise FieldError(
+            src,
+            f"{name}.kind",
+            f"{kind!r} is not a known {name} driver",
+            f"{hint}use one of {', '.join(repr(k) for k in kinds)}",
+        )
     settings = _settings(src, name, kind, SCHEMA[(name, kind)], raw)
     if kind == "aravis":
         _check_camera(src, settings)
@@ -241,8 +260,12 @@ def _settings(src: str, name: str, kind: str | None, keys: dict[str, _Key], raw:
         spec = keys[key]
         is_bool = isinstance(value, bool)
         if not isinstance(value, spec.types) or (is_bool and bool not in spec.types):
-            raise FieldError(src, f"{name}.{key}", f"{value!r} is {type(value).__name__}, expected "
-                             f"{_type_name(spec.types)}", f"e.g. {key} = {spec.example}")
+            raise FieldError(
+                src,
+                f"{name}.{key}",
+                f"{value!r} is {type(value).__name__}, expected {_type_name(spec.types)}",
+                f"e.g. {key} = {spec.example}",
+            )
         problem = spec.check(value) if spec.check else None
         if problem:
             raise FieldError(src, f"{name}.{key}", f"{value!r} {problem}", f"e.g. {key} = {spec.example}")
@@ -250,8 +273,9 @@ def _settings(src: str, name: str, kind: str | None, keys: dict[str, _Key], raw:
     for key, spec in keys.items():
         if key not in settings:
             if spec.required:
-                raise FieldError(src, f"{name}.{key}", f"missing (needed for {name}.kind = {kind!r})",
-                                 f"add {key} = {spec.example}")
+                raise FieldError(
+                    src, f"{name}.{key}", f"missing (needed for {name}.kind = {kind!r})", f"add {key} = {spec.example}"
+                )
             if spec.default is not None:
                 settings[key] = spec.default
     return settings
@@ -260,16 +284,29 @@ def _settings(src: str, name: str, kind: str | None, keys: dict[str, _Key], raw:
 def _check_camera(src: str, s: dict[str, Any]) -> None:
     has_list, has_range = "wavelength_nm" in s, "wavelength_range_nm" in s
     if has_list == has_range:
-        raise FieldError(src, "camera.wavelength_nm", "give exactly one of wavelength_nm and wavelength_range_nm"
-                         if has_list else "missing: GenICam does not report the bands' wavelengths",
-                         "copy them from the camera's calibration sheet: wavelength_nm = [...] (one per band) or "
-                         "wavelength_range_nm = [first, last] with region's height bands")
+        raise FieldError(
+            src,
+            "camera.wavelength_nm",
+            "give exactly one of wavelength_nm and wavelength_range_nm"
+            if has_list
+            else "missing: GenICam does not report the bands' wavelengths",
+            "copy them from the camera's calibration sheet: wavelength_nm = [...] (one per band) or "
+            "wavelength_range_nm = [first, last] with region's height bands",
+        )
     if has_range and "region" not in s:
-        raise FieldError(src, "camera.region", "missing: wavelength_range_nm needs the number of bands",
-                         "add region = [offset_x, offset_y, width, n_bands]")
+        raise FieldError(
+            src,
+            "camera.region",
+            "missing: wavelength_range_nm needs the number of bands",
+            "add region = [offset_x, offset_y, width, n_bands]",
+        )
     if has_list and "region" in s and s["region"][3] != len(s["wavelength_nm"]):
-        raise FieldError(src, "camera.wavelength_nm", f"{len(s['wavelength_nm'])} wavelengths for a region "
-                         f"{s['region'][3]} rows high", "one wavelength per band (region's height)")
+        raise FieldError(
+            src,
+            "camera.wavelength_nm",
+            f"{len(s['wavelength_nm'])} wavelengths for a region {s['region'][3]} rows high",
+            "one wavelength per band (region's height)",
+        )
 
 
 def parse_config(doc: Any, source: str = "hardware configuration") -> HardwareConfig:
@@ -278,20 +315,31 @@ def parse_config(doc: Any, source: str = "hardware configuration") -> HardwareCo
         raise FieldError(source, "(top level)", "is not a table", "start with [camera], [servo], ...")
     for name in doc:
         if name not in SECTIONS + (PRISM,):
-            raise FieldError(source, name or '""', "unknown section", f"{_suggest(name, SECTIONS + (PRISM,))}"
-                             f"sections: {', '.join(SECTIONS + (PRISM,))}")
+            raise FieldError(
+                source,
+                name or '""',
+                "unknown section",
+                f"{_suggest(name, SECTIONS + (PRISM,))}sections: {', '.join(SECTIONS + (PRISM,))}",
+            )
     got: dict[str, Any] = {name: _section(source, name, doc[name]) for name in SECTIONS if name in doc}
     if PRISM in doc:
         if not isinstance(doc[PRISM], dict):
-            raise FieldError(source, PRISM, f"is {type(doc[PRISM]).__name__}, expected a table",
-                             "write it as [prism] working_height_mm = 348.0 ...")
+            raise FieldError(
+                source,
+                PRISM,
+                f"is {type(doc[PRISM]).__name__}, expected a table",
+                "write it as [prism] working_height_mm = 348.0 ...",
+            )
         got["prism"] = MappingProxyType(_settings(source, PRISM, None, PRISM_KEYS, doc[PRISM]))
     cfg = HardwareConfig(**got, source=source)
     if (cfg.camera.kind == "sim") != (cfg.servo.kind == "sim"):
         sim, real = ("camera", "servo") if cfg.camera.kind == "sim" else ("servo", "camera")
-        raise FieldError(source, f"{real}.kind", f"the simulated {sim} needs the simulated {real} "
-                         "(they share one simulated clock)", 'set both camera.kind and servo.kind to "sim", or '
-                         "both to real drivers")
+        raise FieldError(
+            source,
+            f"{real}.kind",
+            f"the simulated {sim} needs the simulated {real} (they share one simulated clock)",
+            'set both camera.kind and servo.kind to "sim", or both to real drivers',
+        )
     return cfg
 
 
@@ -302,13 +350,15 @@ def load_config(path: str | os.PathLike) -> HardwareConfig:
         with open(path, "rb") as f:
             doc = tomllib.load(f)
     except FileNotFoundError:
-        raise FieldError(src, "(file)", "does not exist", "pass the path of your hardware TOML "
-                         "(see docs/hardware.md for an example)") from None
+        raise FieldError(
+            src, "(file)", "does not exist", "pass the path of your hardware TOML (see docs/hardware.md for an example)"
+        ) from None
     except IsADirectoryError:
         raise FieldError(src, "(file)", "is a folder", "pass the TOML file itself") from None
     except OSError as e:
         raise FieldError(src, "(file)", f"cannot be read ({e.strerror})", "check its permissions") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise FieldError(src, "(syntax)", f"not valid TOML: {e}", "fix the line it names (strings need quotes)") \
-            from None
+        raise FieldError(
+            src, "(syntax)", f"not valid TOML: {e}", "fix the line it names (strings need quotes)"
+        ) from None
     return parse_config(doc, src)

@@ -71,9 +71,18 @@ class RelayState:
     _loop: Any = None
 
 
-async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_coils: int = 8,
-                fault: Fault = "none", lifetime_s: float = 300.0, serial_port: str | None = None,
-                parity: str = "E", state: RelayState | None = None, announce: bool = True) -> None:
+async def serve(
+    port: int = 0,
+    host: str = "127.0.0.1",
+    device_id: int = 1,
+    n_coils: int = 8,
+    fault: Fault = "none",
+    lifetime_s: float = 300.0,
+    serial_port: str | None = None,
+    parity: str = "E",
+    state: RelayState | None = None,
+    announce: bool = True,
+) -> None:
     """Serve on loopback TCP (RTU framing), or on `serial_port` (a tty: RTU as on RS-485, 38400 baud)."""
     if host not in _LOOPBACK:
         raise ValueError(f"the fake relay binds to loopback only, got host={host!r} (use 127.0.0.1)")
@@ -95,7 +104,9 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
                 r, b = a - start_address, a % 16
                 if 0 <= r < len(current_registers):
                     on = a < len(bits) and bool(bits[a])
-                    current_registers[r] = (current_registers[r] | (1 << b)) if on else (current_registers[r] & ~(1 << b))
+                    current_registers[r] = (
+                        (current_registers[r] | (1 << b)) if on else (current_registers[r] & ~(1 << b))
+                    )
         if writing and fault == "none" and state.on_coil is not None:
             for i, v in enumerate(set_values):
                 state.on_coil(address + i, bool(v))
@@ -108,16 +119,22 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
                 conn.close()
         elif fault == "stuck" and function_code in _WRITE_CODES and set_values is not None:
             # The write is acknowledged but the output keeps its state: make the update a no-op.
-            set_values[:] = list(current_registers[address - start_address: address - start_address + count])
+            set_values[:] = list(current_registers[address - start_address : address - start_address + count])
         return None
 
     identity = ModbusDeviceIdentification(info_name=IDENTITY)
     # Non-shared blocks (coils, discrete inputs, holding, input registers): one bit per coil address.
-    device = SimDevice(id=device_id, identity=identity, action=action, simdata=(
-        [SimData(0, count=n_coils, values=False, datatype=DataType.BITS)],
-        [SimData(0, count=1, values=False, datatype=DataType.BITS)],
-        [SimData(0, count=1, values=0, datatype=DataType.REGISTERS)],
-        [SimData(0, count=1, values=0, datatype=DataType.REGISTERS)]))
+    device = SimDevice(
+        id=device_id,
+        identity=identity,
+        action=action,
+        simdata=(
+            [SimData(0, count=n_coils, values=False, datatype=DataType.BITS)],
+            [SimData(0, count=1, values=False, datatype=DataType.BITS)],
+            [SimData(0, count=1, values=0, datatype=DataType.REGISTERS)],
+            [SimData(0, count=1, values=0, datatype=DataType.REGISTERS)],
+        ),
+    )
 
     async def nobody(*_args):  # id 0 stands for every other id: on a bus nobody answers those
         await asyncio.sleep(lifetime_s)
@@ -130,8 +147,9 @@ async def serve(port: int = 0, host: str = "127.0.0.1", device_id: int = 1, n_co
         where = f"{bound[0]}:{bound[1]}"
         state._server, state._loop, state.port = server, asyncio.get_running_loop(), int(bound[1])
     else:
-        server = ModbusSerialServer([device, others], framer=FramerType.RTU, port=serial_port, baudrate=38400,
-                                    parity=parity, identity=identity)
+        server = ModbusSerialServer(
+            [device, others], framer=FramerType.RTU, port=serial_port, baudrate=38400, parity=parity, identity=identity
+        )
         await server.serve_forever(background=True)
         where = serial_port
     if announce:
@@ -149,8 +167,14 @@ class FakeRelay:
 
     `state` (RelayState) is the board's live state: change its fault, or hook its coil and inputs."""
 
-    def __init__(self, state: RelayState | None = None, device_id: int = 1, n_coils: int = 8,
-                 lifetime_s: float = 300.0, port: int = 0):
+    def __init__(
+        self,
+        state: RelayState | None = None,
+        device_id: int = 1,
+        n_coils: int = 8,
+        lifetime_s: float = 300.0,
+        port: int = 0,
+    ):
         self.state = state if state is not None else RelayState()
         self._port = port
         self._args = dict(device_id=device_id, n_coils=n_coils, lifetime_s=lifetime_s, state=self.state, announce=False)
@@ -205,8 +229,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--parity", choices=("N", "E", "O"), default="E", help="serial parity (pseudo-terminals: N)")
     a = p.parse_args(argv)
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # injected faults are not server errors
-    asyncio.run(serve(a.port, device_id=a.device_id, n_coils=a.coils, fault=a.fault, lifetime_s=a.lifetime_s,
-                      serial_port=a.serial, parity=a.parity))
+    asyncio.run(
+        serve(
+            a.port,
+            device_id=a.device_id,
+            n_coils=a.coils,
+            fault=a.fault,
+            lifetime_s=a.lifetime_s,
+            serial_port=a.serial,
+            parity=a.parity,
+        )
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover

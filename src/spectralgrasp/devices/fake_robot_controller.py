@@ -50,8 +50,9 @@ def forward_kinematics_mm(q: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     for a, d, al, th in zip(DH_A_MM, DH_D_MM, DH_ALPHA_RAD, q):
         ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
-        T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
-                          [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
+        T = T @ np.array(
+            [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
+        )
     return T[:3, 3].copy()
 
 
@@ -120,8 +121,9 @@ class _Arm:
             out = np.flatnonzero((sp < self.q_min) | (sp > self.q_max))
             if out.size:
                 j = int(out[0])
-                self.fault = (f"LIMIT J{j + 1} set-point {sp[j]:.4f} rad outside "
-                              f"[{self.q_min[j]:.4f}, {self.q_max[j]:.4f}]")
+                self.fault = (
+                    f"LIMIT J{j + 1} set-point {sp[j]:.4f} rad outside [{self.q_min[j]:.4f}, {self.q_max[j]:.4f}]"
+                )
                 self.setpoint = self.q.copy()
                 return
             step = np.abs(sp - self.setpoint)
@@ -129,8 +131,10 @@ class _Arm:
             fast = np.flatnonzero(step > allowed)
             if fast.size:
                 j = int(fast[0])
-                self.fault = (f"SPEED J{j + 1} set-point jumps {step[j]:.4f} rad in one period "
-                              f"(max {allowed[j]:.4f} at {self.v_max[j]:.3f} rad/s)")
+                self.fault = (
+                    f"SPEED J{j + 1} set-point jumps {step[j]:.4f} rad in one period "
+                    f"(max {allowed[j]:.4f} at {self.v_max[j]:.3f} rad/s)"
+                )
                 self.setpoint = self.q.copy()
                 return
             self.setpoint = sp
@@ -177,8 +181,14 @@ class FakeRobotController(LineServer):
     _connection_class = _Connection
     _accept_thread_name = "fake-arm-accept"
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeArmConfig = FakeArmConfig(),
-                 faults: Faults = Faults(), lifetime_s: float = 300.0):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        config: FakeArmConfig = FakeArmConfig(),
+        faults: Faults = Faults(),
+        lifetime_s: float = 300.0,
+    ):
         self.config, self.faults = config, faults
         self.arm = _Arm(config)
         self._t_start = time.monotonic()
@@ -205,8 +215,7 @@ class FakeRobotController(LineServer):
 
     def handle(self, raw: bytes, conn: _Connection) -> str | None:
         """One line -> its reply (None: SET, which is streamed without a reply)."""
-        nargs = {"PING": 0, "INFO": 0, "LIMITS": 0, "STREAM": 1, "SET": N_JOINTS, "ESTOP": 0, "RESET": 0,
-                 "FAULT": 0}
+        nargs = {"PING": 0, "INFO": 0, "LIMITS": 0, "STREAM": 1, "SET": N_JOINTS, "ESTOP": 0, "RESET": 0, "FAULT": 0}
         parsed = self._parse_command(raw, nargs)
         if isinstance(parsed, str):
             return parsed

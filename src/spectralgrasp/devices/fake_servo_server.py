@@ -206,8 +206,14 @@ class FakeServoServer(LineServer):
     _connection_class = _Connection
     _accept_thread_name = "fake-servo-accept"
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, config: FakeServoConfig = FakeServoConfig(),
-                 faults: Faults = Faults(), lifetime_s: float = 300.0):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        config: FakeServoConfig = FakeServoConfig(),
+        faults: Faults = Faults(),
+        lifetime_s: float = 300.0,
+    ):
         self.config = config
         self.faults = faults
         self._t_start = time.monotonic()
@@ -253,8 +259,7 @@ class FakeServoServer(LineServer):
             return nums
         target = nums[0]
         if not cfg.theta_min_rad <= target <= cfg.theta_max_rad:
-            return (f"ERR 4 theta {target:.6f} rad outside the limits "
-                    f"[{cfg.theta_min_rad:.6f}, {cfg.theta_max_rad:.6f}]")
+            return f"ERR 4 theta {target:.6f} rad outside the limits [{cfg.theta_min_rad:.6f}, {cfg.theta_max_rad:.6f}]"
         speed = cfg.max_speed_rad_s if verb == "MOVE" else nums[1]
         if not 0 < speed <= cfg.max_speed_rad_s:
             return f"ERR 5 speed {speed:g} rad/s outside (0, {cfg.max_speed_rad_s:.6f}]"

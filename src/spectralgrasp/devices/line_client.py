@@ -114,8 +114,9 @@ class LineClient:
         try:
             sock.sendall((line + "\n").encode("ascii"))
         except OSError as e:
-            self._fail(DeviceError, f"sending {line.split()[0]} failed: {e}",
-                       "check the connection, then connect() again")
+            self._fail(
+                DeviceError, f"sending {line.split()[0]} failed: {e}", "check the connection, then connect() again"
+            )
 
     def _command(self, line: str) -> list[str]:
         """Send one command, wait for its reply; returns the reply's words (starting 'OK', VERB)."""
@@ -127,16 +128,20 @@ class LineClient:
             except queue.Empty:
                 # A late reply would be read as the next command's answer: the link is unusable now.
                 self._set_fault(DeviceError, f"link out of sync after {verb} timed out", "call connect() again")
-                raise DeviceTimeout(self.device, f"no reply to {verb} within {self.timeout_s} s",
-                                    "check that the controller is running; raise timeout_s if it is slow") from None
+                raise DeviceTimeout(
+                    self.device,
+                    f"no reply to {verb} within {self.timeout_s} s",
+                    "check that the controller is running; raise timeout_s if it is slow",
+                ) from None
             if reply is None:  # the reader hit a fault
                 self._raise_fault()
             words = reply.split()
             if words[0] == "ERR":
                 raise self._refused(line, reply, words)
             if len(words) < 2 or words[0] != "OK" or words[1] != (verb if verb != "PING" else "PONG"):
-                self._fail(DeviceError, f"reply {reply!r} does not answer {verb}",
-                           "the link is out of sync: connect() again")
+                self._fail(
+                    DeviceError, f"reply {reply!r} does not answer {verb}", "the link is out of sync: connect() again"
+                )
             return words
 
     # --- the sticky link fault -------------------------------------------------------------------
@@ -169,8 +174,11 @@ class LineClient:
                 with self._state_lock:
                     closing, detail = self._closing or self._sock is not sock, self._closed_detail()
                 if not closing:
-                    self._set_fault(DeviceError, f"connection closed by the controller{detail}",
-                                    "check the cable and the controller, then connect() again")
+                    self._set_fault(
+                        DeviceError,
+                        f"connection closed by the controller{detail}",
+                        "check the cable and the controller, then connect() again",
+                    )
                 return
             buf += chunk
             *lines, buf = buf.split(b"\n")
@@ -178,8 +186,11 @@ class LineClient:
                 if not self._dispatch(raw.rstrip(b"\r")):
                     return
             if len(buf) > self._max_line_bytes:
-                self._set_fault(DeviceError, self._too_long_problem(buf),
-                                f"the peer does not speak {self._protocol}: check the port")
+                self._set_fault(
+                    DeviceError,
+                    self._too_long_problem(buf),
+                    f"the peer does not speak {self._protocol}: check the port",
+                )
                 return
 
     def _dispatch(self, raw: bytes) -> bool:
@@ -194,6 +205,9 @@ class LineClient:
                 return True
             if self._on_push(line):
                 return True
-        self._set_fault(DeviceError, f"malformed line from the controller: {raw[:80]!r}",
-                        f"the peer does not speak {self._protocol}: check the port and the firmware")
+        self._set_fault(
+            DeviceError,
+            f"malformed line from the controller: {raw[:80]!r}",
+            f"the peer does not speak {self._protocol}: check the port and the firmware",
+        )
         return False

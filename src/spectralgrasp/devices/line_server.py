@@ -33,8 +33,10 @@ class LineConnection:
         self.closed = threading.Event()
         self._send_lock = threading.Lock()
         self._lines_sent = 0
-        self._threads = [threading.Thread(target=self._serve, daemon=True, name=self._thread_names[0]),
-                         threading.Thread(target=self._stream, daemon=True, name=self._thread_names[1])]
+        self._threads = [
+            threading.Thread(target=self._serve, daemon=True, name=self._thread_names[0]),
+            threading.Thread(target=self._stream, daemon=True, name=self._thread_names[1]),
+        ]
         for th in self._threads:
             th.start()
 

@@ -60,8 +60,15 @@ class TcpRobot(LineClient):
 
     joint_names: tuple[str, ...] = tuple(f"J{i + 1}" for i in range(N_JOINTS))
 
-    def __init__(self, host: str, port: int, timeout_s: float = 0.5, *, state_timeout_s: float = 0.1,
-                 goal_tol_rad: float = math.radians(0.1)):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        timeout_s: float = 0.5,
+        *,
+        state_timeout_s: float = 0.1,
+        goal_tol_rad: float = math.radians(0.1),
+    ):
         if not (isinstance(port, int) and 0 < port < 65536):
             raise FieldError("TcpRobot", "port", f"{port!r} is not a TCP port", "pass an int in 1..65535")
         if not timeout_s > 0 or not state_timeout_s > 0:
@@ -79,22 +86,30 @@ class TcpRobot(LineClient):
     def connect(self) -> None:
         """Open the link, check the protocol, read identity and limits, start the state stream."""
         self.disconnect()
-        fix = (f"check that the arm's controller runs the SGARM/1 bridge and listens on {self.host}:{self.port} "
-               "(for a test: uv run python -m spectralgrasp.devices.fake_robot_controller --port 0)")
+        fix = (
+            f"check that the arm's controller runs the SGARM/1 bridge and listens on {self.host}:{self.port} "
+            "(for a test: uv run python -m spectralgrasp.devices.fake_robot_controller --port 0)"
+        )
         self._open_link(fix)
         try:
             words = self._command("PING")
             if words[2:] != [PROTOCOL, str(N_JOINTS)]:
-                raise DeviceError(self.device, f"PING answered {' '.join(words)!r}, expected "
-                                  f"'OK PONG {PROTOCOL} {N_JOINTS}'", "the peer does not speak SGARM/1 for a 6-axis arm")
+                raise DeviceError(
+                    self.device,
+                    f"PING answered {' '.join(words)!r}, expected 'OK PONG {PROTOCOL} {N_JOINTS}'",
+                    "the peer does not speak SGARM/1 for a 6-axis arm",
+                )
             info = self._command("INFO")
             self.model, self.firmware = (info[2], info[3]) if len(info) == 4 else (" ".join(info[2:]), "")
             lim = self._numbers(self._command("LIMITS"), 3 * N_JOINTS, "LIMITS")
-            self.q_min_rad, self.q_max_rad = lim[:N_JOINTS], lim[N_JOINTS:2 * N_JOINTS]
-            self.v_max_rad_s = lim[2 * N_JOINTS:]
+            self.q_min_rad, self.q_max_rad = lim[:N_JOINTS], lim[N_JOINTS : 2 * N_JOINTS]
+            self.v_max_rad_s = lim[2 * N_JOINTS :]
             if np.any(self.q_min_rad >= self.q_max_rad) or np.any(self.v_max_rad_s <= 0):
-                raise DeviceError(self.device, "LIMITS are inconsistent (q_min >= q_max or v_max <= 0)",
-                                  "check the controller's joint limit configuration")
+                raise DeviceError(
+                    self.device,
+                    "LIMITS are inconsistent (q_min >= q_max or v_max <= 0)",
+                    "check the controller's joint limit configuration",
+                )
             self.stream_rate_hz = float(self._numbers(self._command("STREAM ON"), 1, "STREAM ON")[0])
             self.get_observation()  # the first state proves the stream runs
         except BaseException:
@@ -112,18 +127,25 @@ class TcpRobot(LineClient):
             if state is not None and age <= self.state_timeout_s:
                 return state
             if time.monotonic() > deadline:
-                raise DeviceTimeout(self.device, f"no state from the controller for {age:.3f} s "
-                                    f"(limit {self.state_timeout_s} s)" if state else
-                                    f"no state from the controller within {self.state_timeout_s} s",
-                                    "check the controller and the network; the arm holds without set-points")
+                raise DeviceTimeout(
+                    self.device,
+                    f"no state from the controller for {age:.3f} s (limit {self.state_timeout_s} s)"
+                    if state
+                    else f"no state from the controller within {self.state_timeout_s} s",
+                    "check the controller and the network; the arm holds without set-points",
+                )
             time.sleep(0.001)
 
     def send_action(self, action: RobotAction) -> None:
         """Stream one joint set-point (no reply; the controller enforces its limits)."""
         q = np.asarray(action.joint_positions_rad, dtype=np.float64)
         if q.shape != (N_JOINTS,) or not np.all(np.isfinite(q)):
-            raise FieldError("RobotAction", "joint_positions_rad", f"expected {N_JOINTS} finite angles, got {q!r}",
-                             "pass a (6,) float array in radians")
+            raise FieldError(
+                "RobotAction",
+                "joint_positions_rad",
+                f"expected {N_JOINTS} finite angles, got {q!r}",
+                "pass a (6,) float array in radians",
+            )
         self._send("SET " + " ".join(f"{v:.9f}" for v in q))
 
     # --- extras ----------------------------------------------------------------------------------
@@ -182,9 +204,12 @@ class TcpRobot(LineClient):
                 return obs
             if time.monotonic() > deadline:
                 j = int(np.argmax(err))
-                raise DeviceTimeout(self.device, f"goal not reached within {timeout_s} s: {self.joint_names[j]} is "
-                                    f"{err[j]:.4f} rad off (tolerance {self.goal_tol_rad:.4f})",
-                                    "check for a collision or a blocked joint; then reset() and retry")
+                raise DeviceTimeout(
+                    self.device,
+                    f"goal not reached within {timeout_s} s: {self.joint_names[j]} is "
+                    f"{err[j]:.4f} rad off (tolerance {self.goal_tol_rad:.4f})",
+                    "check for a collision or a blocked joint; then reset() and retry",
+                )
             self.send_action(RobotAction(goal))  # keep the stream alive while waiting
             time.sleep(period)
 
@@ -193,15 +218,19 @@ class TcpRobot(LineClient):
         obs = obs or self.get_observation()
         if obs.in_fault:
             reason = self.fault_reason() or obs.fault_reason
-            raise DeviceError(self.device, f"controller stopped the arm: {reason}",
-                              "fix the cause, then reset() (an ESTOP needs the operator)")
+            raise DeviceError(
+                self.device,
+                f"controller stopped the arm: {reason}",
+                "fix the cause, then reset() (an ESTOP needs the operator)",
+            )
 
     def _reset_stream_state(self) -> None:
         self._state = None
 
     def _refused(self, line: str, reply: str, words: list[str]) -> DeviceError:
-        return DeviceError(self.device, f"controller refused {line!r}: {reply}",
-                           "see the ERR codes in devices/robot_tcp.py")
+        return DeviceError(
+            self.device, f"controller refused {line!r}: {reply}", "see the ERR codes in devices/robot_tcp.py"
+        )
 
     def _numbers(self, words: list[str], n: int, what: str) -> np.ndarray:
         try:
@@ -209,8 +238,9 @@ class TcpRobot(LineClient):
         except ValueError:
             x = None
         if x is None or not np.all(np.isfinite(x)):
-            self._fail(DeviceError, f"malformed {what} reply {' '.join(words)!r}",
-                       "check that the controller speaks SGARM/1")
+            self._fail(
+                DeviceError, f"malformed {what} reply {' '.join(words)!r}", "check that the controller speaks SGARM/1"
+            )
         return x
 
     def _on_push(self, line: str) -> bool:
@@ -223,10 +253,14 @@ class TcpRobot(LineClient):
                 ok = False
             if ok:
                 code = parts[-1]
-                obs = RobotObservation(joint_positions_rad=nums[1:1 + N_JOINTS],
-                                       joint_velocities_rad_s=nums[1 + N_JOINTS:1 + 2 * N_JOINTS],
-                                       tool_xyz_mm=nums[1 + 2 * N_JOINTS:], timestamp_s=float(nums[0]),
-                                       in_fault=code != "0", fault_reason="" if code == "0" else code)
+                obs = RobotObservation(
+                    joint_positions_rad=nums[1 : 1 + N_JOINTS],
+                    joint_velocities_rad_s=nums[1 + N_JOINTS : 1 + 2 * N_JOINTS],
+                    tool_xyz_mm=nums[1 + 2 * N_JOINTS :],
+                    timestamp_s=float(nums[0]),
+                    in_fault=code != "0",
+                    fault_reason="" if code == "0" else code,
+                )
                 with self._state_lock:
                     self._state, self._state_time = obs, time.monotonic()
                 return True

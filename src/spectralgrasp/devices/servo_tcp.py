@@ -81,9 +81,17 @@ class TcpScanServo(LineClient):
     _protocol, _max_line_bytes, _reader_name = PROTOCOL, _MAX_LINE_BYTES, "servo-tcp-reader"
     _bare_replies = ("OK", "ERR")
 
-    def __init__(self, host: str, port: int, timeout_s: float = 1.0, *, poll_interval_s: float = 0.005,
-                 in_position_tol_rad: float = math.radians(0.02), status_max_age_s: float = 0.002,
-                 max_buffered_samples: int = 600_000):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        timeout_s: float = 1.0,
+        *,
+        poll_interval_s: float = 0.005,
+        in_position_tol_rad: float = math.radians(0.02),
+        status_max_age_s: float = 0.002,
+        max_buffered_samples: int = 600_000,
+    ):
         if not (isinstance(port, int) and 0 < port < 65536):
             raise FieldError("TcpScanServo", "port", f"{port!r} is not a TCP port", "pass an int in 1..65535")
         if not timeout_s > 0:
@@ -104,14 +112,19 @@ class TcpScanServo(LineClient):
     def connect(self) -> None:
         """Open the connection, check the protocol (PING) and start the encoder stream."""
         self.disconnect()
-        fix = (f"check that the controller is powered, on the network and listening on {self.host}:{self.port} "
-               "(for a test: uv run python -m spectralgrasp.devices.fake_servo_server --port 0)")
+        fix = (
+            f"check that the controller is powered, on the network and listening on {self.host}:{self.port} "
+            "(for a test: uv run python -m spectralgrasp.devices.fake_servo_server --port 0)"
+        )
         self._open_link(fix)
         try:
             words = self._command("PING")
             if words[1:] != ["PONG", PROTOCOL]:
-                raise DeviceError(self.device, f"PING answered {' '.join(words)!r}, expected 'OK PONG {PROTOCOL}'",
-                                  "the peer does not speak SGSERVO/1: check the port")
+                raise DeviceError(
+                    self.device,
+                    f"PING answered {' '.join(words)!r}, expected 'OK PONG {PROTOCOL}'",
+                    "the peer does not speak SGSERVO/1: check the port",
+                )
             self.stream_rate_hz = self._number(self._command("STREAM ON"), 3, "STREAM ON")
         except BaseException:
             self.disconnect()
@@ -131,21 +144,31 @@ class TcpScanServo(LineClient):
                     break
                 if time.monotonic() > deadline:
                     self._motion_command("STOP")
-                    raise DeviceTimeout(self.device, f"MOVE {theta:.6f} rad not in position within {timeout_s} s "
-                                        f"(stopped at {sample.angle_rad:.6f} rad)",
-                                        "check for a stalled or blocked prism, the drive's enable and its limits")
+                    raise DeviceTimeout(
+                        self.device,
+                        f"MOVE {theta:.6f} rad not in position within {timeout_s} s "
+                        f"(stopped at {sample.angle_rad:.6f} rad)",
+                        "check for a stalled or blocked prism, the drive's enable and its limits",
+                    )
                 time.sleep(self.poll_interval_s)
         if abs(sample.angle_rad - theta) > self.in_position_tol_rad:
-            raise DeviceError(self.device, f"MOVE {theta:.6f} rad stopped at {sample.angle_rad:.6f} rad, "
-                              f"{abs(sample.angle_rad - theta):.2e} rad off (tolerance {self.in_position_tol_rad:.2e})",
-                              "check the controller's in-position window and tuning")
+            raise DeviceError(
+                self.device,
+                f"MOVE {theta:.6f} rad stopped at {sample.angle_rad:.6f} rad, "
+                f"{abs(sample.angle_rad - theta):.2e} rad off (tolerance {self.in_position_tol_rad:.2e})",
+                "check the controller's in-position window and tuning",
+            )
 
     def start_sweep(self, theta_stop_rad: float, speed_rad_s: float) -> None:
         theta = self._finite("theta_stop_rad", theta_stop_rad)
         speed = self._finite("speed_rad_s", speed_rad_s)
         if speed <= 0:
-            raise FieldError("TcpScanServo.start_sweep", "speed_rad_s", f"{speed} must be > 0",
-                             "pass the speed's magnitude; the direction follows from theta_stop_rad")
+            raise FieldError(
+                "TcpScanServo.start_sweep",
+                "speed_rad_s",
+                f"{speed} must be > 0",
+                "pass the speed's magnitude; the direction follows from theta_stop_rad",
+            )
         with self._cmd_lock:
             words = self._motion_command(f"SWEEP {theta:.9f} {speed:.9f}")
             self.motion_start_s = self._number(words, 2, "SWEEP")
@@ -202,11 +225,13 @@ class TcpScanServo(LineClient):
     def _status(self) -> tuple[bool, EncoderSample]:
         words = self._command("STATUS")
         if len(words) != 5 or words[2] not in ("0", "1"):
-            self._fail(DeviceError, f"malformed STATUS reply {' '.join(words)!r}",
-                       "expected 'OK STATUS <0|1> <t_s> <theta_rad>'")
+            self._fail(
+                DeviceError,
+                f"malformed STATUS reply {' '.join(words)!r}",
+                "expected 'OK STATUS <0|1> <t_s> <theta_rad>'",
+            )
         moving = words[2] == "1"
-        sample = EncoderSample(angle_rad=self._number(words, 4, "STATUS"),
-                               timestamp_s=self._number(words, 3, "STATUS"))
+        sample = EncoderSample(angle_rad=self._number(words, 4, "STATUS"), timestamp_s=self._number(words, 3, "STATUS"))
         with self._state_lock:
             self._moving, self._status_time = moving, time.monotonic()
         return moving, sample
@@ -217,8 +242,11 @@ class TcpScanServo(LineClient):
     def _refused(self, line: str, reply: str, words: list[str]) -> DeviceError:
         code = words[1] if len(words) > 1 else "?"
         text = " ".join(words[2:])
-        return DeviceError(self.device, f"controller refused {line!r}: ERR {code} {text}",
-                           "see the ERR code table in devices/servo_tcp.py")
+        return DeviceError(
+            self.device,
+            f"controller refused {line!r}: ERR {code} {text}",
+            "see the ERR code table in devices/servo_tcp.py",
+        )
 
     def _number(self, words: list[str], i: int, what: str) -> float:
         try:
@@ -226,8 +254,11 @@ class TcpScanServo(LineClient):
         except (IndexError, ValueError):
             x = math.nan
         if not math.isfinite(x):
-            self._fail(DeviceError, f"malformed {what} reply {' '.join(words)!r} (field {i})",
-                       "check the controller's firmware speaks SGSERVO/1")
+            self._fail(
+                DeviceError,
+                f"malformed {what} reply {' '.join(words)!r} (field {i})",
+                "check the controller's firmware speaks SGSERVO/1",
+            )
         return x
 
     @staticmethod
@@ -237,8 +268,9 @@ class TcpScanServo(LineClient):
         except (TypeError, ValueError):
             v = math.nan
         if not math.isfinite(v):
-            raise FieldError("TcpScanServo", name, f"{x!r} is not a finite number of radians (or rad/s)",
-                             "pass a finite float")
+            raise FieldError(
+                "TcpScanServo", name, f"{x!r} is not a finite number of radians (or rad/s)", "pass a finite float"
+            )
         return v
 
     def _closed_detail(self) -> str:

@@ -55,6 +55,7 @@ class SimClock:
 
 # --- servo ---------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class ServoParams:
     control_accuracy_rad: float = math.radians(0.01)  # SPEC
@@ -105,8 +106,19 @@ class _Sweep:
         """True angle at times t (any shape)."""
         t = np.asarray(t, dtype=np.float64)
         out = np.empty(t.size)
-        _sweep_angle(t.ravel(), self.t0, self.theta0, self.theta1, self._t_acc, self.duration, self.accel,
-                     self.ripple_frac, self.ripple_hz, self.ripple_phase, out)
+        _sweep_angle(
+            t.ravel(),
+            self.t0,
+            self.theta0,
+            self.theta1,
+            self._t_acc,
+            self.duration,
+            self.accel,
+            self.ripple_frac,
+            self.ripple_hz,
+            self.ripple_phase,
+            out,
+        )
         return out.reshape(t.shape)
 
 
@@ -134,8 +146,14 @@ class SimulatedServo:
     """The prism's servo + encoder (ScanServo protocol). Angles: paper convention; the encoder
     reads true angle - rig.encoder_zero_offset_rad."""
 
-    def __init__(self, clock: SimClock, rig: AsBuiltRig, rng: np.random.Generator,
-                 params: ServoParams = ServoParams(), start_theta_rad: float | None = None):
+    def __init__(
+        self,
+        clock: SimClock,
+        rig: AsBuiltRig,
+        rng: np.random.Generator,
+        params: ServoParams = ServoParams(),
+        start_theta_rad: float | None = None,
+    ):
         self.clock, self.rig, self.params, self._rng = clock, rig, params, rng
         lo, hi = math.pi / 4 - 2 * math.pi / rig.facets, math.pi / 4
         theta = 0.5 * (lo + hi) if start_theta_rad is None else start_theta_rad
@@ -166,8 +184,11 @@ class SimulatedServo:
         target = theta_rad + self.rig.encoder_zero_offset_rad + self._rng.uniform(-1, 1) * p.control_accuracy_rad
         sweep = _Sweep(now, start, target, p.max_speed_rad_s, p.accel_rad_s2, 0.0, 1.0, 0.0)
         if sweep.duration + p.settle_s > timeout_s:
-            raise DeviceTimeout("servo", f"move to {theta_rad:.4f} rad needs {sweep.duration:.2f} s > timeout {timeout_s} s",
-                                "raise the timeout or the servo's speed")
+            raise DeviceTimeout(
+                "servo",
+                f"move to {theta_rad:.4f} rad needs {sweep.duration:.2f} s > timeout {timeout_s} s",
+                "raise the timeout or the servo's speed",
+            )
         self._traj = sweep
         self.version += 1
         self.clock.advance_to(sweep.t_end + p.settle_s)
@@ -181,8 +202,16 @@ class SimulatedServo:
         start = float(self.true_angle(now))
         target = theta_stop_rad + self.rig.encoder_zero_offset_rad
         speed = speed_rad_s * (1.0 + p.speed_error_frac)
-        self._traj = _Sweep(now, start, target, speed, p.accel_rad_s2, p.ripple_frac, p.ripple_hz,
-                            float(self._rng.uniform(0, 2 * math.pi)))
+        self._traj = _Sweep(
+            now,
+            start,
+            target,
+            speed,
+            p.accel_rad_s2,
+            p.ripple_frac,
+            p.ripple_hz,
+            float(self._rng.uniform(0, 2 * math.pi)),
+        )
         self.version += 1
 
     @property
@@ -220,6 +249,7 @@ class SimulatedServo:
 
 # --- stage ---------------------------------------------------------------------------------------
 
+
 class SimulatedStage:
     """What the camera sees: shutter closed ("dark"), a Spectralon R90 panel filling the table
     ("white"), or the scene ("scene")."""
@@ -244,6 +274,7 @@ class SimulatedStage:
 
 # --- camera --------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class CameraParams:
     drop_rate: float = 0.005
@@ -257,16 +288,26 @@ class CameraParams:
 class SimulatedLineCamera:
     """A free-running push-broom camera looking at the prism (LineCamera protocol)."""
 
-    def __init__(self, clock: SimClock, rig: AsBuiltRig, servo: SimulatedServo, stage: SimulatedStage,
-                 seed_seq: np.random.SeedSequence, illumination: Illumination = Illumination(),
-                 supersampling: optics.Supersampling = optics.Supersampling(), params: CameraParams = CameraParams(),
-                 spectral_step_nm: float | None = None, white_supersampling: optics.Supersampling | None = None):
+    def __init__(
+        self,
+        clock: SimClock,
+        rig: AsBuiltRig,
+        servo: SimulatedServo,
+        stage: SimulatedStage,
+        seed_seq: np.random.SeedSequence,
+        illumination: Illumination = Illumination(),
+        supersampling: optics.Supersampling = optics.Supersampling(),
+        params: CameraParams = CameraParams(),
+        spectral_step_nm: float | None = None,
+        white_supersampling: optics.Supersampling | None = None,
+    ):
         self.clock, self.rig, self.servo, self.stage = clock, rig, servo, stage
         self.illumination, self.supersampling, self.params = illumination, supersampling, params
         # The white panel is uniform: its frames only need the light's smooth variation over a pixel
         # (falloff, vignetting, facet edges), which the default 2 x 2 sub-rays sample well.
         self.white_supersampling = white_supersampling or optics.Supersampling(
-            min(supersampling.n_u, 2), min(supersampling.n_t, 2))
+            min(supersampling.n_u, 2), min(supersampling.n_t, 2)
+        )
         ss_events, ss_rays, ss_noise = seed_seq.spawn(3)
         self._rng_events = np.random.default_rng(ss_events)
         self._ray_seed = int(ss_rays.generate_state(1, dtype=np.uint64)[0])
@@ -309,8 +350,11 @@ class SimulatedLineCamera:
         if not (exposure_s > 0 and line_rate_hz > 0):
             raise DeviceError("camera", f"exposure {exposure_s} s and line rate {line_rate_hz} Hz must be > 0")
         if exposure_s + self.params.readout_s > 1.0 / line_rate_hz:
-            raise DeviceError("camera", f"exposure {exposure_s * 1e3:.3f} ms does not fit a {line_rate_hz:.1f} Hz line period",
-                              f"use an exposure below {(1.0 / line_rate_hz - self.params.readout_s) * 1e3:.3f} ms")
+            raise DeviceError(
+                "camera",
+                f"exposure {exposure_s * 1e3:.3f} ms does not fit a {line_rate_hz:.1f} Hz line period",
+                f"use an exposure below {(1.0 / line_rate_hz - self.params.readout_s) * 1e3:.3f} ms",
+            )
         self._exposure_s, self._line_rate_hz = float(exposure_s), float(line_rate_hz)
 
     def start(self) -> None:
@@ -383,23 +427,28 @@ class SimulatedLineCamera:
         if scene is None or n == 0:  # shutter closed: dark current and noise only
             weights = np.zeros((n, cam.width_px, 1), dtype=np.float32)
             refl = np.zeros((1, self._render_wl.size), dtype=np.float32)
-            return self.sensor.expose(refl, weights, self.response, self._exposure_s, self._noise_seed,
-                                      frame_ids, uniform=True)
+            return self.sensor.expose(
+                refl, weights, self.response, self._exposure_s, self._noise_seed, frame_ids, uniform=True
+            )
         rays = optics.draw_subrays(self.rig, ss, frame_ids, self._ray_seed)
         t = np.asarray(t_mid_s)[:, None, None] + rays.t_frac * self._exposure_s
         theta = self.servo.true_angle(t)
-        hits = optics.trace(self.rig, theta.ravel(), rays.u_px.ravel(), rays.v_px.ravel(),
-                            rays.pupil_xy.reshape(-1, 2))
+        hits = optics.trace(self.rig, theta.ravel(), rays.u_px.ravel(), rays.v_px.ravel(), rays.pupil_xy.reshape(-1, 2))
         x = np.where(hits.hit, hits.x_mm, 0.0)
         y = np.where(hits.hit, hits.y_mm, 0.0)
-        w = (self.illumination.relative_irradiance(x, y)
-             * optics.relative_illumination(self.rig, rays.u_px.ravel(), rays.v_px.ravel()) * hits.hit / ss.n_sub)
+        w = (
+            self.illumination.relative_irradiance(x, y)
+            * optics.relative_illumination(self.rig, rays.u_px.ravel(), rays.v_px.ravel())
+            * hits.hit
+            / ss.n_sub
+        )
         weights = w.astype(np.float32).reshape(n, cam.width_px, ss.n_sub)
         uniform = getattr(scene, "uniform_reflectance", None)
         if uniform is not None:
             refl = np.asarray(uniform(self._render_wl), dtype=np.float32)[None, :]
-            return self.sensor.expose(refl, weights, self.response, self._exposure_s, self._noise_seed,
-                                      frame_ids, uniform=True)
+            return self.sensor.expose(
+                refl, weights, self.response, self._exposure_s, self._noise_seed, frame_ids, uniform=True
+            )
         refl = scene.reflectance_at(x, y, self._render_wl)
         return self.sensor.expose(refl, weights, self.response, self._exposure_s, self._noise_seed, frame_ids)
 
@@ -411,14 +460,25 @@ class SimulatedLineCamera:
 
 # --- the bundle ----------------------------------------------------------------------------------
 
+
 class SimulatedPrism:
     """Camera + servo + stage of one simulated rig, sharing a clock and a seed."""
 
-    def __init__(self, scene: Any, rig: AsBuiltRig | None = None, camera: CameraSpec | None = None, seed: int = 0,
-                 illumination: Illumination = Illumination(), supersampling: optics.Supersampling = optics.Supersampling(),
-                 drop_rate: float = 0.005, duplicate_rate: float = 0.002, servo_params: ServoParams = ServoParams(),
-                 camera_params: CameraParams | None = None, spectral_step_nm: float | None = None,
-                 white_supersampling: optics.Supersampling | None = None):
+    def __init__(
+        self,
+        scene: Any,
+        rig: AsBuiltRig | None = None,
+        camera: CameraSpec | None = None,
+        seed: int = 0,
+        illumination: Illumination = Illumination(),
+        supersampling: optics.Supersampling = optics.Supersampling(),
+        drop_rate: float = 0.005,
+        duplicate_rate: float = 0.002,
+        servo_params: ServoParams = ServoParams(),
+        camera_params: CameraParams | None = None,
+        spectral_step_nm: float | None = None,
+        white_supersampling: optics.Supersampling | None = None,
+    ):
         rig = rig if rig is not None else as_built()
         if camera is not None:
             rig = rig.with_camera(camera)
@@ -429,8 +489,18 @@ class SimulatedPrism:
         self.stage = SimulatedStage(scene)
         cp = camera_params or CameraParams()
         cp = dataclasses.replace(cp, drop_rate=float(drop_rate), duplicate_rate=float(duplicate_rate))
-        self.camera = SimulatedLineCamera(self.clock, rig, self.servo, self.stage, ss_camera, illumination,
-                                          supersampling, cp, spectral_step_nm, white_supersampling)
+        self.camera = SimulatedLineCamera(
+            self.clock,
+            rig,
+            self.servo,
+            self.stage,
+            ss_camera,
+            illumination,
+            supersampling,
+            cp,
+            spectral_step_nm,
+            white_supersampling,
+        )
 
     @property
     def geometry(self):
@@ -438,10 +508,17 @@ class SimulatedPrism:
         return nominal_geometry(self.rig)
 
 
-def simulate_scan(scene: Any, seed: int = 0, working_height_mm: float | None = None, quick: bool = False,
-                  rig: AsBuiltRig | None = None, camera: CameraSpec | None = None,
-                  acquisition: AcquisitionConfig | None = None, references: References | None = None,
-                  **kw: Any) -> RawScan:
+def simulate_scan(
+    scene: Any,
+    seed: int = 0,
+    working_height_mm: float | None = None,
+    quick: bool = False,
+    rig: AsBuiltRig | None = None,
+    camera: CameraSpec | None = None,
+    acquisition: AcquisitionConfig | None = None,
+    references: References | None = None,
+    **kw: Any,
+) -> RawScan:
     """One simulated scan of `scene`: darks, a white-panel sweep, the scene sweep -> RawScan.
 
     Uses the as-built rig (`sim.rig.as_built()` unless `rig` is given) and writes the NOMINAL
@@ -461,14 +538,17 @@ def simulate_scan(scene: Any, seed: int = 0, working_height_mm: float | None = N
     prism = SimulatedPrism(scene, rig=rig, seed=seed, **kw)
     geometry = prism.geometry
     config = acquisition or AcquisitionConfig(exposure_s=prism.camera.default_exposure_s)
-    meta = {"simulator": "spectralgrasp.devices.sim_prism", "camera": rig.camera.name, "seed": int(seed),
-            "supersampling": dataclasses.asdict(prism.camera.supersampling),
-            "illumination_temperature_k": prism.camera.illumination.temperature_k,
-            "white_panel": "Spectralon R90 (hylite reference/spectra/spectralon/R90.txt)",
-            # The truth, for evaluating a calibration; calibration code must not read it.
-            "sim_truth": prism.rig.truth_dict()}
-    scan = acquire_scan(prism.camera, prism.servo, prism.stage, geometry, config, metadata=meta,
-                        references=references)
+    meta = {
+        "simulator": "spectralgrasp.devices.sim_prism",
+        "camera": rig.camera.name,
+        "seed": int(seed),
+        "supersampling": dataclasses.asdict(prism.camera.supersampling),
+        "illumination_temperature_k": prism.camera.illumination.temperature_k,
+        "white_panel": "Spectralon R90 (hylite reference/spectra/spectralon/R90.txt)",
+        # The truth, for evaluating a calibration; calibration code must not read it.
+        "sim_truth": prism.rig.truth_dict(),
+    }
+    scan = acquire_scan(prism.camera, prism.servo, prism.stage, geometry, config, metadata=meta, references=references)
     scan.white_reflectance = prism.camera.band_reflectance(prism.stage.white)
     target = getattr(scene, "calibration_target", None)
     if isinstance(target, dict):

@@ -52,8 +52,11 @@ EXCEPTION_CODES = {
     6: ("SERVER DEVICE BUSY", "the board is busy: retry later, or raise `retries`"),
     8: ("MEMORY PARITY ERROR", "the board's memory is faulty: replace it"),
     10: ("GATEWAY PATH UNAVAILABLE", "the gateway is misconfigured: check its serial settings"),
-    11: ("GATEWAY TARGET FAILED TO RESPOND", "no board answered behind the gateway: check `device_id`, "
-         "baud rate, parity and the RS-485 wiring (A/B, termination)"),
+    11: (
+        "GATEWAY TARGET FAILED TO RESPOND",
+        "no board answered behind the gateway: check `device_id`, "
+        "baud rate, parity and the RS-485 wiring (A/B, termination)",
+    ),
 }
 _PARITIES = ("N", "E", "O")
 
@@ -95,13 +98,18 @@ def parse_modbus_url(url: str, source: str = "modbus URL", field: str = "url") -
             raise FieldError(source, field, f"{url!r} names no serial device (three slashes: serial:///dev/...)", fix)
         unknown = set(query) - {"baudrate", "parity", "stopbits", "bytesize"}
         if unknown:
-            raise FieldError(source, field, f"unknown serial option(s) {sorted(unknown)} in {url!r}",
-                             "use baudrate, parity, stopbits, bytesize")
+            raise FieldError(
+                source,
+                field,
+                f"unknown serial option(s) {sorted(unknown)} in {url!r}",
+                "use baudrate, parity, stopbits, bytesize",
+            )
         opts = {k: v[-1] for k, v in query.items()}
 
         def integer(key: str, default: int, allowed: range | tuple[int, ...]) -> int:
-            allowed_text = (f"{allowed.start}..{allowed.stop - 1}" if isinstance(allowed, range)
-                            else ", ".join(map(str, allowed)))
+            allowed_text = (
+                f"{allowed.start}..{allowed.stop - 1}" if isinstance(allowed, range) else ", ".join(map(str, allowed))
+            )
             raw = opts.get(key, str(default))
             try:
                 val = int(raw)
@@ -114,9 +122,14 @@ def parse_modbus_url(url: str, source: str = "modbus URL", field: str = "url") -
         parity = opts.get("parity", "E").upper()
         if parity not in _PARITIES:
             raise FieldError(source, f"{field}.parity", f"{opts['parity']!r} is not N, E or O", "e.g. parity=E")
-        return ModbusLink("serial", u.path, baudrate=integer("baudrate", 38400, range(300, 4_000_001)),
-                          parity=parity, stopbits=integer("stopbits", 1, (1, 2)),
-                          bytesize=integer("bytesize", 8, (7, 8)))
+        return ModbusLink(
+            "serial",
+            u.path,
+            baudrate=integer("baudrate", 38400, range(300, 4_000_001)),
+            parity=parity,
+            stopbits=integer("stopbits", 1, (1, 2)),
+            bytesize=integer("bytesize", 8, (7, 8)),
+        )
     if scheme in ("rtu+tcp", "tcp"):
         if not host:
             raise FieldError(source, field, f"{url!r} names no host", fix)
@@ -133,22 +146,44 @@ class ModbusSuctionCup:
     before DeviceTimeout (so a dead board costs (1 + retries) x timeout_s).
     """
 
-    def __init__(self, link: ModbusLink | str, *, device_id: int = 1, coil: int = 0, timeout_s: float = 0.5,
-                 retries: int = 2, part_present_input: int | None = None):
+    def __init__(
+        self,
+        link: ModbusLink | str,
+        *,
+        device_id: int = 1,
+        coil: int = 0,
+        timeout_s: float = 0.5,
+        retries: int = 2,
+        part_present_input: int | None = None,
+    ):
         self.link = parse_modbus_url(link) if isinstance(link, str) else link
         if not (isinstance(device_id, int) and 0 <= device_id <= 247):
-            raise FieldError("ModbusSuctionCup", "device_id", f"{device_id!r} is not a Modbus device id",
-                             "pass the board's address, an int in 1..247 (0 is broadcast, never answered)")
+            raise FieldError(
+                "ModbusSuctionCup",
+                "device_id",
+                f"{device_id!r} is not a Modbus device id",
+                "pass the board's address, an int in 1..247 (0 is broadcast, never answered)",
+            )
         if not (isinstance(coil, int) and 0 <= coil <= 0xFFFF):
-            raise FieldError("ModbusSuctionCup", "coil", f"{coil!r} is not a coil address",
-                             "pass the 0-based coil address, an int in 0..65535 (the release: 0)")
+            raise FieldError(
+                "ModbusSuctionCup",
+                "coil",
+                f"{coil!r} is not a coil address",
+                "pass the 0-based coil address, an int in 0..65535 (the release: 0)",
+            )
         if not (isinstance(timeout_s, (int, float)) and 0 < timeout_s <= 60):
             raise FieldError("ModbusSuctionCup", "timeout_s", f"{timeout_s!r} must be in (0, 60] s", "e.g. 0.5")
         if not (isinstance(retries, int) and 0 <= retries <= 10):
             raise FieldError("ModbusSuctionCup", "retries", f"{retries!r} must be an int in 0..10", "e.g. 2")
-        if part_present_input is not None and not (isinstance(part_present_input, int) and 0 <= part_present_input <= 0xFFFF):
-            raise FieldError("ModbusSuctionCup", "part_present_input", f"{part_present_input!r} is not an input address",
-                             "pass the 0-based discrete input the cup's pressure switch is wired to, or None")
+        if part_present_input is not None and not (
+            isinstance(part_present_input, int) and 0 <= part_present_input <= 0xFFFF
+        ):
+            raise FieldError(
+                "ModbusSuctionCup",
+                "part_present_input",
+                f"{part_present_input!r} is not an input address",
+                "pass the 0-based discrete input the cup's pressure switch is wired to, or None",
+            )
         self.device_id, self.coil = device_id, coil
         self.part_present_input = part_present_input
         self.timeout_s, self.retries = float(timeout_s), retries
@@ -162,17 +197,35 @@ class ModbusSuctionCup:
         self.disconnect()
         ln = self.link
         if ln.transport == "serial":
-            client = ModbusSerialClient(ln.address, framer=FramerType.RTU, baudrate=ln.baudrate, parity=ln.parity,
-                                        stopbits=ln.stopbits, bytesize=ln.bytesize, timeout=self.timeout_s,
-                                        retries=self.retries, reconnect_delay=0)
-            fix = (f"check that {ln.address} exists and is readable by this user (group dialout), "
-                   "and that the USB RS-485 adapter is plugged in")
+            client = ModbusSerialClient(
+                ln.address,
+                framer=FramerType.RTU,
+                baudrate=ln.baudrate,
+                parity=ln.parity,
+                stopbits=ln.stopbits,
+                bytesize=ln.bytesize,
+                timeout=self.timeout_s,
+                retries=self.retries,
+                reconnect_delay=0,
+            )
+            fix = (
+                f"check that {ln.address} exists and is readable by this user (group dialout), "
+                "and that the USB RS-485 adapter is plugged in"
+            )
         else:
             framer = FramerType.RTU if ln.transport == "rtu+tcp" else FramerType.SOCKET
-            client = ModbusTcpClient(ln.address, port=ln.tcp_port, framer=framer, timeout=self.timeout_s,
-                                     retries=self.retries, reconnect_delay=0)
-            fix = (f"check that the gateway is powered and listening on {ln.address}:{ln.tcp_port} "
-                   "(for a test: uv run python -m spectralgrasp.devices.fake_modbus_relay --port 0)")
+            client = ModbusTcpClient(
+                ln.address,
+                port=ln.tcp_port,
+                framer=framer,
+                timeout=self.timeout_s,
+                retries=self.retries,
+                reconnect_delay=0,
+            )
+            fix = (
+                f"check that the gateway is powered and listening on {ln.address}:{ln.tcp_port} "
+                "(for a test: uv run python -m spectralgrasp.devices.fake_modbus_relay --port 0)"
+            )
         if not client.connect():
             client.close()
             raise DeviceError(self.device, "cannot open the link", fix)
@@ -209,8 +262,11 @@ class ModbusSuctionCup:
         r = self._request("read coil", lambda c: c.read_coils(self.coil, count=1, device_id=self.device_id))
         bits = getattr(r, "bits", None)
         if not bits:
-            raise DeviceError(self.device, f"read coil answered without coil values ({r!r})",
-                              "check that the device is a relay board (function 1)")
+            raise DeviceError(
+                self.device,
+                f"read coil answered without coil values ({r!r})",
+                "check that the device is a relay board (function 1)",
+            )
         return bool(bits[0])
 
     @property
@@ -220,37 +276,50 @@ class ModbusSuctionCup:
     def part_present(self) -> bool:
         """The cup's part-present switch, read from the board's discrete input (never cached)."""
         if self.part_present_input is None:
-            raise DeviceError(self.device, "no part-present switch configured",
-                              "wire the cup's pressure switch to a digital input and set suction.part_present_input")
+            raise DeviceError(
+                self.device,
+                "no part-present switch configured",
+                "wire the cup's pressure switch to a digital input and set suction.part_present_input",
+            )
         a = self.part_present_input
         r = self._request("read input", lambda c: c.read_discrete_inputs(a, count=1, device_id=self.device_id))
         bits = getattr(r, "bits", None)
         if not bits:
-            raise DeviceError(self.device, f"read input answered without input values ({r!r})",
-                              "check that the board has digital inputs (function 2)")
+            raise DeviceError(
+                self.device,
+                f"read input answered without input values ({r!r})",
+                "check that the board has digital inputs (function 2)",
+            )
         return bool(bits[0])
 
     # --- extras ----------------------------------------------------------------------------------
     def identify(self) -> dict[str, str]:
         """Vendor, product code and revision (function 43/14), where the board reports them; {} if not."""
         try:
-            r = self._request("read device identification", lambda c: c.read_device_information(
-                device_id=self.device_id))
+            r = self._request(
+                "read device identification", lambda c: c.read_device_information(device_id=self.device_id)
+            )
         except DeviceTimeout:
             raise
         except DeviceError:
             return {}  # many relay boards do not implement function 43: not an error
         names = {0: "vendor", 1: "product_code", 2: "revision"}
         info = getattr(r, "information", {}) or {}
-        return {names[k]: (v.decode("ascii", "replace") if isinstance(v, bytes) else str(v))
-                for k, v in info.items() if k in names}
+        return {
+            names[k]: (v.decode("ascii", "replace") if isinstance(v, bytes) else str(v))
+            for k, v in info.items()
+            if k in names
+        }
 
     def _set(self, on: bool) -> None:
         state = "ON" if on else "OFF"
         self._request(f"write coil {state}", lambda c: c.write_coil(self.coil, on, device_id=self.device_id))
         if self.is_active() != on:
-            raise DeviceError(self.device, f"coil reads back {'OFF' if on else 'ON'} after writing {state}",
-                              "check the relay's supply and output wiring, and that `coil` is the valve's coil")
+            raise DeviceError(
+                self.device,
+                f"coil reads back {'OFF' if on else 'ON'} after writing {state}",
+                "check the relay's supply and output wiring, and that `coil` is the valve's coil",
+            )
 
     def _request(self, what: str, call):
         with self._lock:
@@ -261,13 +330,19 @@ class ModbusSuctionCup:
             try:
                 r = call(client)
             except ModbusIOException:
-                raise DeviceTimeout(self.device, f"no answer to {what} within {self.timeout_s} s "
-                                    f"x {1 + self.retries} tries ({time.monotonic() - t0:.2f} s)",
-                                    "check the board's power, device_id, baud rate and parity, and the RS-485 "
-                                    "wiring; raise timeout_s if the link is slow") from None
+                raise DeviceTimeout(
+                    self.device,
+                    f"no answer to {what} within {self.timeout_s} s "
+                    f"x {1 + self.retries} tries ({time.monotonic() - t0:.2f} s)",
+                    "check the board's power, device_id, baud rate and parity, and the RS-485 "
+                    "wiring; raise timeout_s if the link is slow",
+                ) from None
             except ConnectionException as e:
-                raise DeviceError(self.device, f"connection lost during {what}: {e}",
-                                  "check the cable / gateway, then connect() again") from None
+                raise DeviceError(
+                    self.device,
+                    f"connection lost during {what}: {e}",
+                    "check the cable / gateway, then connect() again",
+                ) from None
             except ModbusException as e:
                 raise DeviceError(self.device, f"{what} failed: {e}", "check the link settings") from None
         if r.isError():

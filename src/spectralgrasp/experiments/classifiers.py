@@ -101,27 +101,45 @@ def _figure(path: Path, models: dict[str, dict[str, Any]], caption: str) -> None
 
     by_sample = any(m.get("oa_ci95_by_sample") for m in models.values())
     new = all(m.get("new_samples") for m in models.values()) and bool(models)
-    cols = ["model", "OA % [95 % CI, pixels]"] + (["CI, samples"] if by_sample else []) + [
-        "AA %", "kappa", "train s", "infer s / image", "Mpx/s", "params"] + (
-        [f"OA % new samples ({next(iter(models.values()))['new_samples'].get('n_samples')})"] if new else [])
+    cols = (
+        ["model", "OA % [95 % CI, pixels]"]
+        + (["CI, samples"] if by_sample else [])
+        + ["AA %", "kappa", "train s", "infer s / image", "Mpx/s", "params"]
+        + ([f"OA % new samples ({next(iter(models.values()))['new_samples'].get('n_samples')})"] if new else [])
+    )
     rows = []
     for n, m in models.items():
         row = [n, f"{m['oa'] * 100:.2f} [{m['oa_ci95'][0] * 100:.2f}, {m['oa_ci95'][1] * 100:.2f}]"]
         row += [_pct(m.get("oa_ci95_by_sample"))] if by_sample else []
-        row += [f"{m['aa'] * 100:.2f}", f"{m['kappa']:.4f}", f"{m['train_s']:.0f}", f"{m['infer_s_per_image']:.2f}",
-                f"{m['pixels_per_s'] / 1e6:.3f}", f"{m['params']}"]
+        row += [
+            f"{m['aa'] * 100:.2f}",
+            f"{m['kappa']:.4f}",
+            f"{m['train_s']:.0f}",
+            f"{m['infer_s_per_image']:.2f}",
+            f"{m['pixels_per_s'] / 1e6:.3f}",
+            f"{m['params']}",
+        ]
         if new:
             ns = m["new_samples"]
             row += [f"{ns['oa'] * 100:.2f} {_pct(ns.get('oa_ci95_by_sample'))}"]
         rows.append(row)
-    fig, axes = plt.subplots(1, 2, figsize=(15 if new else 13, 3.2), gridspec_kw={"width_ratios": [2.2 if new else 1.6, 1]})
+    fig, axes = plt.subplots(
+        1, 2, figsize=(15 if new else 13, 3.2), gridspec_kw={"width_ratios": [2.2 if new else 1.6, 1]}
+    )
     t = axes[0].table(cellText=rows, colLabels=cols, loc="center")
     t.auto_set_font_size(False)
     t.set_fontsize(8)
     t.auto_set_column_width(list(range(len(cols))))
     t.scale(1, 1.4)
-    axes[0].set_title("measured here (CPU)" + ("; CIs over samples: bootstrap over physical samples" if by_sample
-                                               else "; params of svm: support-vector values + coefficients, of rf: tree nodes"), fontsize=8)
+    axes[0].set_title(
+        "measured here (CPU)"
+        + (
+            "; CIs over samples: bootstrap over physical samples"
+            if by_sample
+            else "; params of svm: support-vector values + coefficients, of rf: tree nodes"
+        ),
+        fontsize=8,
+    )
     fig.suptitle(caption, fontsize=7)
     prow = [[n, f"{p['train_h']:.2f}", f"{p['infer_s']:.1f}", f"{p['accuracy'] * 100:.2f}"] for n, p in PAPER.items()]
     t2 = axes[1].table(cellText=prow, colLabels=["model", "train h", "infer s / image", "accuracy %"], loc="center")
@@ -171,25 +189,45 @@ def new_sample_images(source, data: Path | None, new: Path, also: tuple[Path, ..
     from spectralgrasp.perception.pixels import open_source
 
     if data is None:
-        raise FieldError("experiment classifiers", "new_samples", "scoring new samples needs a dataset to train on",
-                         "train on a dataset folder (--data, or the standard one), not on --cube")
+        raise FieldError(
+            "experiment classifiers",
+            "new_samples",
+            "scoring new samples needs a dataset to train on",
+            "train on a dataset folder (--data, or the standard one), not on --cube",
+        )
     other = open_source(new)
     if tuple(other.labels) != tuple(source.labels):
-        raise FieldError(str(new), "labels", f"classes {list(other.labels)} differ from the training data's "
-                         f"{list(source.labels)}", "make the new dataset with the same fibres")
-    if other.n_bands != source.n_bands or grid_difference_nm(other.wavelength_nm, source.wavelength_nm) > WAVELENGTH_TOL_NM:
-        raise FieldError(str(new), "wavelength_nm", "the new dataset's bands differ from the training data's",
-                         "make it with the same sensor (--quick or not, as the training data)")
+        raise FieldError(
+            str(new),
+            "labels",
+            f"classes {list(other.labels)} differ from the training data's {list(source.labels)}",
+            "make the new dataset with the same fibres",
+        )
+    if (
+        other.n_bands != source.n_bands
+        or grid_difference_nm(other.wavelength_nm, source.wavelength_nm) > WAVELENGTH_TOL_NM
+    ):
+        raise FieldError(
+            str(new),
+            "wavelength_nm",
+            "the new dataset's bands differ from the training data's",
+            "make it with the same sensor (--quick or not, as the training data)",
+        )
     for ref, what in [(data, "the training data")] + [(a, "another new-sample dataset") for a in also]:
         n = shared_samples(ref, new)
         if n:
-            raise FieldError(str(new), "samples", f"{n} physical samples are also in {what} {ref}",
-                             "make each new dataset with its own --seed")
+            raise FieldError(
+                str(new),
+                "samples",
+                f"{n} physical samples are also in {what} {ref}",
+                "make each new dataset with its own --seed",
+            )
     return [im for ims in other.images.values() for im in ims]
 
 
-def score_new_samples(sets: list[tuple[Path, list]], mnf, run, n_classes: int, input_kind: str,
-                      patch_px: int) -> dict[str, Any]:
+def score_new_samples(
+    sets: list[tuple[Path, list]], mnf, run, n_classes: int, input_kind: str, patch_px: int
+) -> dict[str, Any]:
     """Figures over every labelled pixel of the new-sample datasets, pooled (samples keyed
     "<dataset index>/<sample>": the same sample id in two datasets is two samples), and each one's."""
     from spectralgrasp.perception.train import _accuracy_stats, evaluate, sample_bootstrap_ci
@@ -197,14 +235,24 @@ def score_new_samples(sets: list[tuple[Path, list]], mnf, run, n_classes: int, i
     conf, counts, per = np.zeros((n_classes, n_classes), np.int64), {}, {}
     for i, (path, images) in enumerate(sets):
         e = evaluate(images, mnf, run, n_classes, input_kind, patch_px)
-        per[str(path)] = {k: e.get(k) for k in ("oa", "aa", "kappa", "oa_ci95_by_sample", "n_samples", "n",
-                                                 "sample_counts")}
+        per[str(path)] = {
+            k: e.get(k) for k in ("oa", "aa", "kappa", "oa_ci95_by_sample", "n_samples", "n", "sample_counts")
+        }
         conf += np.asarray(e["confusion"], np.int64)
         counts.update({f"{i}/{k}": v for k, v in (e.get("sample_counts") or {}).items()})
     st = _accuracy_stats(conf)
-    return {"oa": st["oa"], "aa": st["aa"], "kappa": st["kappa"], "oa_ci95": st["oa_ci95"],
-            "oa_ci95_by_sample": sample_bootstrap_ci(counts), "n_samples": len(counts), "n": st["n"],
-            "sample_counts": counts, "confusion": conf.tolist(), "per_dataset": per}
+    return {
+        "oa": st["oa"],
+        "aa": st["aa"],
+        "kappa": st["kappa"],
+        "oa_ci95": st["oa_ci95"],
+        "oa_ci95_by_sample": sample_bootstrap_ci(counts),
+        "n_samples": len(counts),
+        "n": st["n"],
+        "sample_counts": counts,
+        "confusion": conf.tolist(),
+        "per_dataset": per,
+    }
 
 
 def _versus_best_other(scores: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -217,13 +265,26 @@ def _versus_best_other(scores: dict[str, dict[str, Any]]) -> dict[str, Any]:
     others = [k for k in scores if k != "ours"]
     if "ours" in scores and others and scores["ours"].get("sample_counts"):
         rival = max(others, key=oa.get)
-        out["ours_minus_best_other"] = {"model": rival, "oa_ci95_by_sample": paired_sample_bootstrap_ci(
-            scores[rival]["sample_counts"], scores["ours"]["sample_counts"])}
+        out["ours_minus_best_other"] = {
+            "model": rival,
+            "oa_ci95_by_sample": paired_sample_bootstrap_ci(
+                scores[rival]["sample_counts"], scores["ours"]["sample_counts"]
+            ),
+        }
     return out
 
 
-def _classical(name: str, source, seed: int, quick: bool, spectra: np.ndarray, mask: np.ndarray, say,
-               by_sample: bool, extra: list | None = None) -> dict[str, Any]:
+def _classical(
+    name: str,
+    source,
+    seed: int,
+    quick: bool,
+    spectra: np.ndarray,
+    mask: np.ndarray,
+    say,
+    by_sample: bool,
+    extra: list | None = None,
+) -> dict[str, Any]:
     """Tune, fit and score a classical reference (perception/classical.py) on the standardised
     bands, in the figures' format of the networks. Its time per image is measured on up to
     CLASSICAL_TIMING_PX of the timing image's valid pixels and scaled to all of them (an SVM's
@@ -242,7 +303,11 @@ def _classical(name: str, source, seed: int, quick: bool, spectra: np.ndarray, m
     say(f"{name}: grid search on {len(train)} + {len(val)} pixels ({bands.n_components} standardised bands)")
     fitted = fit_classical(train.x, train.y, val.x, val.y, cfg, by_sample)
     train_s = time.perf_counter() - t0
-    t = evaluate(source.images["test"], bands, fitted.run(n_cls), n_cls, "spectrum") if source.images.get("test") else {}
+    t = (
+        evaluate(source.images["test"], bands, fitted.run(n_cls), n_cls, "spectrum")
+        if source.images.get("test")
+        else {}
+    )
     rows, cols = np.nonzero(mask)
     take = min(rows.size, CLASSICAL_TIMING_PX)
     sub = spectra[rows[:take], cols[:take]]
@@ -251,34 +316,70 @@ def _classical(name: str, source, seed: int, quick: bool, spectra: np.ndarray, m
     timed_s = timed(lambda: run_fn(bands.apply(sub)), runs=1, warmup=0)["median_s"]
     infer = timed_s * rows.size / max(take, 1)
     est = fitted.estimator
-    params = int(est.support_vectors_.size + est.dual_coef_.size) if name == "svm" else int(
-        sum(tr.tree_.node_count for tr in est.estimators_))
+    params = (
+        int(est.support_vectors_.size + est.dual_coef_.size)
+        if name == "svm"
+        else int(sum(tr.tree_.node_count for tr in est.estimators_))
+    )
     scored: dict[str, Any] = {}
     if extra is not None:
         say(f"{name}: scoring the new samples")
         scored["new_samples"] = score_new_samples(extra, bands, run_fn, n_cls, "spectrum", 1)
-    return {**scored, "oa": t.get("oa"), "aa": t.get("aa"), "kappa": t.get("kappa"), "oa_ci95": t.get("oa_ci95"),
-            "train_s": train_s, "infer_s_per_image": infer, "pixels_per_s": float(rows.size) / infer,
-            "default_runtime": "sklearn", "infer_s_per_image_default_runtime": infer, "infer_timed_pixels": take,
-            "params": params, "params_meaning": "support vectors x bands + dual coefficients" if name == "svm"
-            else "tree nodes", "best_params": fitted.best_params, "cv_aa": fitted.cv_aa,
-            "cv": "validation split as the held-out fold" if by_sample else f"{cfg.folds}-fold stratified over "
-            "the training and validation pixels", "grid": fitted.grid, "train_pixels": fitted.n_train,
-            "features": f"{bands.n_components} standardised bands",
-            "test_pixels": t.get("n"), "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
-            "test_samples": t.get("n_samples"), "sample_counts": t.get("sample_counts"),
-            "per_class_accuracy": t.get("per_class_accuracy"), "confusion": t.get("confusion"),
-            "source": SOURCES[name]}
+    return {
+        **scored,
+        "oa": t.get("oa"),
+        "aa": t.get("aa"),
+        "kappa": t.get("kappa"),
+        "oa_ci95": t.get("oa_ci95"),
+        "train_s": train_s,
+        "infer_s_per_image": infer,
+        "pixels_per_s": float(rows.size) / infer,
+        "default_runtime": "sklearn",
+        "infer_s_per_image_default_runtime": infer,
+        "infer_timed_pixels": take,
+        "params": params,
+        "params_meaning": "support vectors x bands + dual coefficients" if name == "svm" else "tree nodes",
+        "best_params": fitted.best_params,
+        "cv_aa": fitted.cv_aa,
+        "cv": "validation split as the held-out fold"
+        if by_sample
+        else f"{cfg.folds}-fold stratified over the training and validation pixels",
+        "grid": fitted.grid,
+        "train_pixels": fitted.n_train,
+        "features": f"{bands.n_components} standardised bands",
+        "test_pixels": t.get("n"),
+        "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
+        "test_samples": t.get("n_samples"),
+        "sample_counts": t.get("sample_counts"),
+        "per_class_accuracy": t.get("per_class_accuracy"),
+        "confusion": t.get("confusion"),
+        "source": SOURCES[name],
+    }
 
 
 CLASSICAL_TIMING_PX = 50_000
 
 
-def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, gt: Path | None = None,
-        scene: str | None = None, scene_dir: Path | None = None,
-        split: str = "random:0.1", models: list[str] | None = None, seed: int = 0, cache: Path | None = None,
-        quick: bool = False, threads: int = 2, train_threads: int = 1, new_samples: list[Path] | None = None,
-        features: str = "mnf", train_overrides: dict[str, Any] | None = None, console=None) -> dict[str, Any]:
+def run(
+    json_path: Path,
+    *,
+    data: Path | None = None,
+    cube: Path | None = None,
+    gt: Path | None = None,
+    scene: str | None = None,
+    scene_dir: Path | None = None,
+    split: str = "random:0.1",
+    models: list[str] | None = None,
+    seed: int = 0,
+    cache: Path | None = None,
+    quick: bool = False,
+    threads: int = 2,
+    train_threads: int = 1,
+    new_samples: list[Path] | None = None,
+    features: str = "mnf",
+    train_overrides: dict[str, Any] | None = None,
+    console=None,
+) -> dict[str, Any]:
     import torch
 
     from spectralgrasp.perception.classical import CLASSICAL_NAMES
@@ -308,11 +409,16 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         data = data if data is not None else standard_dataset(cache, quick, console)
         source = open_source(data)
     new_samples = [Path(p) for p in (new_samples or [])]
-    extra = [(p, new_sample_images(source, None if cube is not None else data, p, tuple(new_samples[:i])))
-             for i, p in enumerate(new_samples)] or None
+    extra = [
+        (p, new_sample_images(source, None if cube is not None else data, p, tuple(new_samples[:i])))
+        for i, p in enumerate(new_samples)
+    ] or None
     over = dict(train_overrides or {}, features=features)
-    cfg_of = ((lambda n: TrainConfig.quick(model=n, seed=seed, **over)) if quick
-              else (lambda n: TrainConfig(model=n, seed=seed, **over)))
+    cfg_of = (
+        (lambda n: TrainConfig.quick(model=n, seed=seed, **over))
+        if quick
+        else (lambda n: TrainConfig(model=n, seed=seed, **over))
+    )
     torch.set_num_threads(train_threads)
     say(f"fitting MNF on the training pixels ({source.n_bands} bands)")
     t0 = time.perf_counter()
@@ -325,8 +431,10 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
     for n in names:
         if n in CLASSICAL_NAMES:
             out[n] = _classical(n, source, seed, quick, spectra, mask, say, by_sample, extra)
-            say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, {out[n]['best_params']}, "
-                f"train {out[n]['train_s']:.0f} s")
+            say(
+                f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, {out[n]['best_params']}, "
+                f"train {out[n]['train_s']:.0f} s"
+            )
             write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
             continue
         say(f"{n}: training")
@@ -341,20 +449,32 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
         shipped = Classifier(md, "auto", threads=threads)  # what `classify` runs by default
         shipped_s = infer if shipped.runtime == "onnx" else _infer_s(shipped, spectra, mask, quick)
         t = res.test or {}
-        out[n] = {"oa": t.get("oa"), "aa": t.get("aa"), "kappa": t.get("kappa"), "oa_ci95": t.get("oa_ci95"),
-                  "train_s": train_s, "infer_s_per_image": infer, "pixels_per_s": float(mask.sum()) / infer,
-                  "default_runtime": shipped.runtime, "infer_s_per_image_default_runtime": shipped_s,
-                  "params": int(sum(p.numel() for p in res.model.parameters())), "best_epoch": res.fit.best_epoch,
-                  "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
-                  "test_pixels": t.get("n"), "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
-                  "test_samples": t.get("n_samples"), "sample_counts": t.get("sample_counts"),
-                  "per_class_accuracy": t.get("per_class_accuracy"),
-                  "confusion": t.get("confusion"), "source": get_spec(n).source,
-                  "features": f"{res.mnf.n_components} {'standardised bands' if features == 'bands' else 'MNF components'}",
-                  "train_pixels": res.pools["train"], "train_steps": res.fit.steps,
-                  "best_step": res.fit.best_step}
-        say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, "
-            f"{infer:.2f} s / image")
+        out[n] = {
+            "oa": t.get("oa"),
+            "aa": t.get("aa"),
+            "kappa": t.get("kappa"),
+            "oa_ci95": t.get("oa_ci95"),
+            "train_s": train_s,
+            "infer_s_per_image": infer,
+            "pixels_per_s": float(mask.sum()) / infer,
+            "default_runtime": shipped.runtime,
+            "infer_s_per_image_default_runtime": shipped_s,
+            "params": int(sum(p.numel() for p in res.model.parameters())),
+            "best_epoch": res.fit.best_epoch,
+            "epochs_run": sum(1 for h in res.fit.history if h["phase"] == "train"),
+            "test_pixels": t.get("n"),
+            "oa_ci95_by_sample": t.get("oa_ci95_by_sample"),
+            "test_samples": t.get("n_samples"),
+            "sample_counts": t.get("sample_counts"),
+            "per_class_accuracy": t.get("per_class_accuracy"),
+            "confusion": t.get("confusion"),
+            "source": get_spec(n).source,
+            "features": f"{res.mnf.n_components} {'standardised bands' if features == 'bands' else 'MNF components'}",
+            "train_pixels": res.pools["train"],
+            "train_steps": res.fit.steps,
+            "best_step": res.fit.best_step,
+        }
+        say(f"{n}: OA {out[n]['oa']:.4f}, AA {out[n]['aa']:.4f}, train {train_s:.0f} s, {infer:.2f} s / image")
         if extra is not None:
             say(f"{n}: scoring the new samples")
             spec = get_spec(n)
@@ -363,19 +483,29 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
             say(f"{n}: OA {e['oa']:.4f} on {e['n_samples']} new samples")
         write_json(json_path.with_suffix(".partial.json"), {"models": out, "complete": False})
     best = max(out.values(), key=lambda m: m["oa"])["oa"] if out else None
-    summary = {n: {"oa": m["oa"], "oa_ci95": m["oa_ci95"], "train_s": round(m["train_s"], 1),
-                   "infer_s_per_image": round(m["infer_s_per_image"], 3)} for n, m in out.items()}
+    summary = {
+        n: {
+            "oa": m["oa"],
+            "oa_ci95": m["oa_ci95"],
+            "train_s": round(m["train_s"], 1),
+            "infer_s_per_image": round(m["infer_s_per_image"], 3),
+        }
+        for n, m in out.items()
+    }
     if out:
         vs = _versus_best_other(out)
         summary["best_model"] = vs["best_model"]
         if "ours_minus_best_other" in vs:
             summary["ours_minus_best_other"] = vs["ours_minus_best_other"]
     if out and extra is not None:
-        summary["new_samples"] = {"paths": [str(p) for p in new_samples],
-                                  **_versus_best_other({k: m["new_samples"] for k, m in out.items()}),
-                                  "per_dataset": {str(p): _versus_best_other(
-                                      {k: m["new_samples"]["per_dataset"][str(p)] for k, m in out.items()})
-                                      for p in new_samples}}
+        summary["new_samples"] = {
+            "paths": [str(p) for p in new_samples],
+            **_versus_best_other({k: m["new_samples"] for k, m in out.items()}),
+            "per_dataset": {
+                str(p): _versus_best_other({k: m["new_samples"]["per_dataset"][str(p)] for k, m in out.items()})
+                for p in new_samples
+            },
+        }
     networks = {k: m for k, m in out.items() if k not in CLASSICAL_NAMES}
     if networks:
         best_net = max(networks, key=lambda k: networks[k]["oa"])
@@ -387,21 +517,33 @@ def run(json_path: Path, *, data: Path | None = None, cube: Path | None = None, 
                 summary[f"networks_below_{ref}"] = sorted(k for k, m in networks.items() if m["oa"] < out[ref]["oa"])
     if "ours" in out and "li2017" in out:
         summary["ours_vs_best_oa_pp"] = (out["ours"]["oa"] - best) * 100
-        summary["li2017_over_ours_inference_time"] = out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]
+        summary["li2017_over_ours_inference_time"] = (
+            out["li2017"]["infer_s_per_image"] / out["ours"]["infer_s_per_image"]
+        )
         summary["li2017_over_ours_inference_time_default_runtimes"] = (
-            out["li2017"]["infer_s_per_image_default_runtime"] / out["ours"]["infer_s_per_image_default_runtime"])
+            out["li2017"]["infer_s_per_image_default_runtime"] / out["ours"]["infer_s_per_image_default_runtime"]
+        )
     result = {
-        "experiment": "classifiers", "quick": bool(quick),
-        "data": source.description.get("data"), "split": source.description.get("split"),
-        "labels": list(source.labels), "seed": seed,
-        "image": {"name": image_name, "shape": list(spectra.shape), "valid_pixels": int(mask.sum()),
-                  "bands": int(spectra.shape[2])},
+        "experiment": "classifiers",
+        "quick": bool(quick),
+        "data": source.description.get("data"),
+        "split": source.description.get("split"),
+        "labels": list(source.labels),
+        "seed": seed,
+        "image": {
+            "name": image_name,
+            "shape": list(spectra.shape),
+            "valid_pixels": int(mask.sum()),
+            "bands": int(spectra.shape[2]),
+        },
         "mnf": {"n_components": mnf.n_components, "rule": mnf.rule, "regularisation": mnf.regularisation},
-        "mnf_fit_s": mnf_s, "machine": dict(machine_info(), torch_threads_train=train_threads,
-                                            inference_threads=threads),
-        "models": out, "summary": summary, "paper": PAPER,
+        "mnf_fit_s": mnf_s,
+        "machine": dict(machine_info(), torch_threads_train=train_threads, inference_threads=threads),
+        "models": out,
+        "summary": summary,
+        "paper": PAPER,
         "notes": "All models on the same MNF features and pools; times on a shared CPU, not the paper's GPU. "
-                 "The paper's figures are context, not targets; nothing was tuned to them or to the test split.",
+        "The paper's figures are context, not targets; nothing was tuned to them or to the test split.",
         "runtime_s": time.perf_counter() - t_start,
     }
     write_json(json_path, result)
@@ -424,10 +566,15 @@ def plot(result: dict[str, Any], path: Path) -> None:
     d = result.get("data") or {}
     split = result.get("split") or {}
     shape = result.get("image", {}).get("shape") or ["?"] * 3
-    caption = (f"{d.get('kind')} {d.get('path', '')}, split {split.get('kind', '')}, seed {result.get('seed')}, "
-               f"image {shape[0]}x{shape[1]}x{shape[2]}"
-               + (f"; new samples: {', '.join(new.get('paths') or [new.get('path', '')])}"
-                  if (new := result.get("summary", {}).get("new_samples")) else ""))
+    caption = (
+        f"{d.get('kind')} {d.get('path', '')}, split {split.get('kind', '')}, seed {result.get('seed')}, "
+        f"image {shape[0]}x{shape[1]}x{shape[2]}"
+        + (
+            f"; new samples: {', '.join(new.get('paths') or [new.get('path', '')])}"
+            if (new := result.get("summary", {}).get("new_samples"))
+            else ""
+        )
+    )
     _figure(Path(path), result["models"], caption)
 
 

@@ -40,10 +40,13 @@ def _targets(quick: bool):
     from spectralgrasp.sim.targets import DotGrid, make_target
 
     if quick:
-        return (DotGrid(rows=9, cols=6, pitch_mm=50.0, dot_diameter_mm=24.0, center_mm=(0.0, 5.0)),
-                DotGrid(rows=9, cols=5, pitch_mm=50.0, dot_diameter_mm=24.0, center_mm=(25.0, -20.0)))
-    return make_target("dot-grid"), DotGrid(rows=13, cols=8, pitch_mm=35.0, dot_diameter_mm=12.0,
-                                            center_mm=(17.5, -12.5))
+        return (
+            DotGrid(rows=9, cols=6, pitch_mm=50.0, dot_diameter_mm=24.0, center_mm=(0.0, 5.0)),
+            DotGrid(rows=9, cols=5, pitch_mm=50.0, dot_diameter_mm=24.0, center_mm=(25.0, -20.0)),
+        )
+    return make_target("dot-grid"), DotGrid(
+        rows=13, cols=8, pitch_mm=35.0, dot_diameter_mm=12.0, center_mm=(17.5, -12.5)
+    )
 
 
 def locate_dots(cube: Cube, target: DotGridTarget) -> tuple[np.ndarray, np.ndarray]:
@@ -123,15 +126,22 @@ def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
         "command": "spectralgrasp experiment geometry" + (" --quick" if quick else ""),
         "quick": quick,
         "seed": seed,
-        "grid": {"shape": list(grid.shape), "pixel_mm": list(grid.pixel_mm),
-                 "x_mm": [float(grid.x_mm[0]), float(grid.x_mm[-1])], "y_mm": [float(grid.y_mm[0]), float(grid.y_mm[-1])]},
+        "grid": {
+            "shape": list(grid.shape),
+            "pixel_mm": list(grid.pixel_mm),
+            "x_mm": [float(grid.x_mm[0]), float(grid.x_mm[-1])],
+            "y_mm": [float(grid.y_mm[0]), float(grid.y_mm[-1])],
+        },
         "camera": test.metadata.get("camera"),
         "training_target": train.target,
         "held_out_target": test.target,
         "models": per_model,
         "calibration": {
-            "rms_residual_px": cal.rms_residual_px, "max_residual_px": cal.max_residual_px,
-            "rms_residual_mm": cal.rms_residual_mm, "n_points": cal.n_points, "n_rejected": cal.n_rejected,
+            "rms_residual_px": cal.rms_residual_px,
+            "max_residual_px": cal.max_residual_px,
+            "rms_residual_mm": cal.rms_residual_mm,
+            "n_points": cal.n_points,
+            "n_rejected": cal.n_rejected,
             "fitted": {k: getattr(cal.geometry, k) for k in cal.parameters},
             "nominal": {k: getattr(nominal, k) for k in cal.parameters},
             "uncertainty": cal.uncertainty,
@@ -152,26 +162,43 @@ def _plot(path: Path, vectors: dict, figures: dict, grid) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    titles = {"paper_nominal": "paper formulas, nominal", "exact_nominal": "exact model, nominal",
-              "calibrated": "exact model, calibrated"}
+    titles = {
+        "paper_nominal": "paper formulas, nominal",
+        "exact_nominal": "exact model, nominal",
+        "calibrated": "exact model, calibrated",
+    }
     fig, axes = plt.subplots(1, len(vectors), figsize=(5.2 * len(vectors), 7.0), sharey=True)
     for ax, (name, (xy, err)) in zip(np.atleast_1d(axes), vectors.items()):
         f = figures[name]
         rms = np.sqrt(np.mean(np.sum(err**2, axis=1))) if err.size else 1.0
         # Each panel has its own arrow scale (errors differ ~100x between panels); the key says it.
         key_mm = float(10 ** np.floor(np.log10(max(rms, 1e-3)) + 0.3))
-        q = ax.quiver(xy[:, 0], xy[:, 1], err[:, 0], err[:, 1], angles="xy", scale_units="xy",
-                      scale=key_mm / 20.0, color="tab:red", width=0.005)
-        ax.quiverkey(q, 0.70, 0.03, key_mm, f"error {key_mm:g} mm", labelpos="E", coordinates="axes",
-                     fontproperties={"size": 8})
+        q = ax.quiver(
+            xy[:, 0],
+            xy[:, 1],
+            err[:, 0],
+            err[:, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=key_mm / 20.0,
+            color="tab:red",
+            width=0.005,
+        )
+        ax.quiverkey(
+            q, 0.70, 0.03, key_mm, f"error {key_mm:g} mm", labelpos="E", coordinates="axes", fontproperties={"size": 8}
+        )
         ax.plot(xy[:, 0], xy[:, 1], "k.", ms=3)
         ax.set_xlim(grid.x_mm[0] - 20, grid.x_mm[-1] + 20)
         ax.set_ylim(grid.y_mm[0] - 45, grid.y_mm[-1] + 20)
         ax.set_aspect("equal")
         ax.set_xlabel("x (mm)")
         rms_px = f["rms_error_px"]
-        ax.set_title(f"{titles.get(name, name)}\nRMS {rms_px:.2f} px, max {f['max_error_px']:.2f} px (n={f['n_dots']})"
-                     if rms_px is not None else f"{titles.get(name, name)}\nno dots found", fontsize=10)
+        ax.set_title(
+            f"{titles.get(name, name)}\nRMS {rms_px:.2f} px, max {f['max_error_px']:.2f} px (n={f['n_dots']})"
+            if rms_px is not None
+            else f"{titles.get(name, name)}\nno dots found",
+            fontsize=10,
+        )
     np.atleast_1d(axes)[0].set_ylabel("y (mm)")
     fig.suptitle("Dot position error on a held-out scan (arrows: error, scaled per panel)")
     fig.tight_layout()

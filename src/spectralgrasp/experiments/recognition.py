@@ -69,10 +69,13 @@ class Setup:
 
 
 # 13 x 16 = 208 discrete and 11 x 20 = 220 cluttered test pieces (a few fall under MIN_VISIBLE_MM2).
-FULL = Setup(train_scenes={"discrete": 3, "cluttered": 3}, test_scenes={"discrete": 13, "cluttered": 11},
-             quick=False)
-QUICK = Setup(train_scenes={"discrete": 1, "cluttered": 1}, test_scenes={"discrete": 1, "cluttered": 1},
-              quick=True, n_pieces={"discrete": 16, "cluttered": 16})
+FULL = Setup(train_scenes={"discrete": 3, "cluttered": 3}, test_scenes={"discrete": 13, "cluttered": 11}, quick=False)
+QUICK = Setup(
+    train_scenes={"discrete": 1, "cluttered": 1},
+    test_scenes={"discrete": 1, "cluttered": 1},
+    quick=True,
+    n_pieces={"discrete": 16, "cluttered": 16},
+)
 LAYOUTS = ("discrete", "cluttered")
 INPUTS = ("hsi", "rgb")
 
@@ -103,6 +106,7 @@ def rgb_cube(rgb: np.ndarray, cube: Any) -> Any:
 
 
 # --- scoring ---------------------------------------------------------------------------------------
+
 
 def match(labels: np.ndarray, gt_instance: np.ndarray, counted: np.ndarray) -> list[tuple[int, int, float]]:
     """One-to-one (object id, gt instance, IoU) pairs with IoU >= 0.5 among the `counted` pieces
@@ -150,8 +154,15 @@ def pixel_scores(conf: np.ndarray, piece_correct: np.ndarray, piece_total: np.nd
         ci = [float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))]
     else:
         ci = [float("nan"), float("nan")]
-    return {"oa": oa, "aa": aa, "kappa": float(kappa), "oa_ci95": ci, "n_pixels": int(n), "n_pieces": int(k),
-            "confusion": conf.tolist()}
+    return {
+        "oa": oa,
+        "aa": aa,
+        "kappa": float(kappa),
+        "oa_ci95": ci,
+        "n_pixels": int(n),
+        "n_pieces": int(k),
+        "confusion": conf.tolist(),
+    }
 
 
 class _Tally:
@@ -173,16 +184,29 @@ class _Tally:
         m = max(self.n_matched, 1)
         return {
             "pixel": pixel_scores(self.conf, np.array(self.piece_correct), np.array(self.piece_total), seed),
-            "segmentation": {"instance_precision": self.n_matched / max(self.n_objects, 1),
-                             "instance_recall": self.n_matched / max(self.n_gt, 1),
-                             "mean_iou": float(np.mean(self.ious)) if self.ious else 0.0,
-                             "n_pieces": self.n_gt, "n_objects": self.n_objects, "n_tiny_pieces": self.n_tiny},
-            "object": {"accuracy": self.correct / m, "n": self.n_matched, "abstain_rate": self.abstained / m,
-                       "accuracy_of_labelled": self.correct / max(self.n_matched - self.abstained, 1),
-                       "accuracy_without_abstain": self.correct_forced / m,
-                       "end_to_end": self.correct / max(self.n_gt, 1), "errors": self.errors},
-            "suction": {"valid_rate": self.valid_point / max(self.with_point, 1), "n": self.with_point,
-                        "point_rate": self.with_point / m, "no_point_reasons": self.no_point_reasons},
+            "segmentation": {
+                "instance_precision": self.n_matched / max(self.n_objects, 1),
+                "instance_recall": self.n_matched / max(self.n_gt, 1),
+                "mean_iou": float(np.mean(self.ious)) if self.ious else 0.0,
+                "n_pieces": self.n_gt,
+                "n_objects": self.n_objects,
+                "n_tiny_pieces": self.n_tiny,
+            },
+            "object": {
+                "accuracy": self.correct / m,
+                "n": self.n_matched,
+                "abstain_rate": self.abstained / m,
+                "accuracy_of_labelled": self.correct / max(self.n_matched - self.abstained, 1),
+                "accuracy_without_abstain": self.correct_forced / m,
+                "end_to_end": self.correct / max(self.n_gt, 1),
+                "errors": self.errors,
+            },
+            "suction": {
+                "valid_rate": self.valid_point / max(self.with_point, 1),
+                "n": self.with_point,
+                "point_rate": self.with_point / m,
+                "no_point_reasons": self.no_point_reasons,
+            },
             "perceive_median_s": float(np.median([t["total_s"] for t in self.times])) if self.times else None,
         }
 
@@ -199,8 +223,18 @@ def target_lut(names: tuple[str, ...]) -> np.ndarray:
     return lut
 
 
-def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lut: np.ndarray,
-                cup_diameter_mm: float, test_instances: np.ndarray, scene_seed: int = 0) -> None:
+def score_scene(
+    t: _Tally,
+    perception,
+    probs_gt,
+    gt,
+    valid: np.ndarray,
+    grid,
+    lut: np.ndarray,
+    cup_diameter_mm: float,
+    test_instances: np.ndarray,
+    scene_seed: int = 0,
+) -> None:
     """Add one scene's figures to the tally. `probs_gt`: pixel probabilities over the ground-truth
     pieces' pixels (for the pixel scores); `test_instances`: bool per instance (a test sample)."""
     from spectralgrasp.perception.suction import footprint_on
@@ -220,7 +254,9 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lu
         t.piece_total.append(int(sel.sum()))
     # objects
     px_area = grid.pixel_area_mm2
-    area = np.bincount(np.maximum(inst, 0).ravel(), weights=(inst >= 0).ravel(), minlength=test_instances.size) * px_area
+    area = (
+        np.bincount(np.maximum(inst, 0).ravel(), weights=(inst >= 0).ravel(), minlength=test_instances.size) * px_area
+    )
     counted = test_instances & (area >= MIN_VISIBLE_MM2)
     t.n_tiny += int((test_instances & (area > 0) & (area < MIN_VISIBLE_MM2)).sum())
     t.n_gt += int(counted.sum())
@@ -239,9 +275,18 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lu
         elif o.label == true_name:
             t.correct += 1
         if o.label != true_name:
-            t.errors.append({"scene_seed": scene_seed, "sample": gt.instance_sample[gid], "true": true_name,
-                             "label": o.label, "best_guess": guess, "confidence": round(o.confidence, 3),
-                             "iou": round(iou, 3), "covered": o.covered})
+            t.errors.append(
+                {
+                    "scene_seed": scene_seed,
+                    "sample": gt.instance_sample[gid],
+                    "true": true_name,
+                    "label": o.label,
+                    "best_guess": guess,
+                    "confidence": round(o.confidence, 3),
+                    "iou": round(iou, 3),
+                    "covered": o.covered,
+                }
+            )
         if o.suction:
             t.with_point += 1
             t.valid_point += footprint_on(inst == gid, o.suction[0].xy_mm, grid, cup_diameter_mm)
@@ -252,6 +297,7 @@ def score_scene(t: _Tally, perception, probs_gt, gt, valid: np.ndarray, grid, lu
 
 
 # --- the run -------------------------------------------------------------------------------------------
+
 
 def _fit_gaussian(x: np.ndarray, y: np.ndarray, names, wl, rgb: bool):
     from spectralgrasp.perception.baselines import GaussianPixelClassifier
@@ -267,7 +313,9 @@ def _hsi_classifier(model: str | Path | None, n_bands: int):
         from spectralgrasp.perception.classify import load_classifier
 
         try:
-            return load_classifier(None, n_bands=n_bands), f"shipped default model for {n_bands}-band cubes (MNF + 1-D CNN)"
+            return load_classifier(
+                None, n_bands=n_bands
+            ), f"shipped default model for {n_bands}-band cubes (MNF + 1-D CNN)"
         except FieldError:
             return None, f"Gaussian baseline (no shipped model for {n_bands}-band cubes): PCA 20 + QDA on cube spectra"
     if str(model) == "gaussian":
@@ -277,8 +325,14 @@ def _hsi_classifier(model: str | Path | None, n_bands: int):
     return load_model(model), f"spectral model from {model}"
 
 
-def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = None, save_models: Path | None = None,
-        setup: Setup | None = None, progress=None) -> dict[str, Any]:
+def run(
+    json_path: Path,
+    quick: bool = False,
+    model_dir: Path | str | None = None,
+    save_models: Path | None = None,
+    setup: Setup | None = None,
+    progress=None,
+) -> dict[str, Any]:
     """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON.
     `progress(str)` is told about every scene."""
     say = progress or (lambda msg: None)
@@ -293,8 +347,9 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     plan = make_plan(setup)
     names = tuple(dict.fromkeys(materials.CLASS_NAMES[s.class_id].split("/")[0] for s in plan.samples.values()))
     n_pieces = setup.n_pieces or {}
-    config = SceneConfig(**({"n_pieces_discrete": n_pieces["discrete"], "n_pieces_cluttered": n_pieces["cluttered"]}
-                            if n_pieces else {}))
+    config = SceneConfig(
+        **({"n_pieces_discrete": n_pieces["discrete"], "n_pieces_cluttered": n_pieces["cluttered"]} if n_pieces else {})
+    )
     pcfg = PerceptionConfig()
     references = None
     scenes_log = []
@@ -306,14 +361,22 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     for i in [k for k in order if plan.scene_splits[k] == "train"]:
         t0 = time.perf_counter()
         rec, references = generate_scene(plan, i, quick=setup.quick, rgb=True, config=config, references=references)
-        r, c = interior_pixels(rec.ground_truth, rec.cube.valid, np.random.default_rng([rec.seed, 7]),
-                               PIXELS_PER_TRAIN_PIECE)
+        r, c = interior_pixels(
+            rec.ground_truth, rec.cube.valid, np.random.default_rng([rec.seed, 7]), PIXELS_PER_TRAIN_PIECE
+        )
         wl = rec.cube.wavelength_nm
         xs["hsi"].append(rec.cube.reflectance[r, c].astype(np.float32))
         xs["rgb"].append(rgb_cube(rec.rgb, rec.cube).reflectance[r, c])
         ys.append(rec.ground_truth.class_id[r, c].astype(np.int64))
-        scenes_log.append({"split": "train", "layout": rec.layout, "seed": rec.seed, "pieces": len(rec.scene.pieces),
-                           "seconds": round(time.perf_counter() - t0, 1)})
+        scenes_log.append(
+            {
+                "split": "train",
+                "layout": rec.layout,
+                "seed": rec.seed,
+                "pieces": len(rec.scene.pieces),
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
+        )
         say(f"train scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec
     hsi, hsi_kind = _hsi_classifier(model_dir, int(wl.size))
@@ -323,8 +386,12 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
     if (lut[:-1] < 0).all():
         from spectralgrasp.errors import FieldError
 
-        raise FieldError(str(model_dir), "labels", f"none of the model's classes {names} is a textile of the scenes",
-                         "use a model trained on the textile classes (fibre or fibre/dye names)")
+        raise FieldError(
+            str(model_dir),
+            "labels",
+            f"none of the model's classes {names} is a textile of the scenes",
+            "use a model trained on the textile classes (fibre or fibre/dye names)",
+        )
     y = lut[np.concatenate(ys)]
     keep = y >= 0
     t0 = time.perf_counter()
@@ -352,8 +419,18 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
         for inp, cube, clf in (("hsi", rec.cube, hsi), ("rgb", rgb_cube(rec.rgb, rec.cube), rgb)):
             p = perceive(cube, clf, None, pcfg)
             probs_gt = clf.predict_proba(cube, gt.instance_id >= 0)
-            score_scene(tallies[rec.layout][inp], p, probs_gt, gt, cube.valid, grid, lut,
-                        pcfg.suction.cup_diameter_mm, test_inst, rec.seed)
+            score_scene(
+                tallies[rec.layout][inp],
+                p,
+                probs_gt,
+                gt,
+                cube.valid,
+                grid,
+                lut,
+                pcfg.suction.cup_diameter_mm,
+                test_inst,
+                rec.seed,
+            )
             if (rec.layout, inp) not in examples:
                 from spectralgrasp.cube.cubefile import pseudo_rgb
 
@@ -361,32 +438,57 @@ def run(json_path: Path, quick: bool = False, model_dir: Path | str | None = Non
                 from spectralgrasp.perception.pipeline import overlay
 
                 examples[(rec.layout, inp)] = overlay(p, bg)
-        scenes_log.append({"split": "test", "layout": rec.layout, "seed": rec.seed, "pieces": len(rec.scene.pieces),
-                           "seconds": round(time.perf_counter() - t0, 1)})
+        scenes_log.append(
+            {
+                "split": "test",
+                "layout": rec.layout,
+                "seed": rec.seed,
+                "pieces": len(rec.scene.pieces),
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
+        )
         say(f"test scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec, gt
     results: dict[str, Any] = {lay: {inp: tallies[lay][inp].result(setup.seed) for inp in INPUTS} for lay in LAYOUTS}
     json_path = Path(json_path)
-    summary = {f"{lay}_{inp}_{k}": round(v, 4) for lay in LAYOUTS for inp in INPUTS for k, v in (
-        ("pixel_oa", results[lay][inp]["pixel"]["oa"]), ("object_accuracy", results[lay][inp]["object"]["accuracy"]),
-        ("object_accuracy_without_abstain", results[lay][inp]["object"]["accuracy_without_abstain"]),
-        ("suction_valid_rate", results[lay][inp]["suction"]["valid_rate"]))}
+    summary = {
+        f"{lay}_{inp}_{k}": round(v, 4)
+        for lay in LAYOUTS
+        for inp in INPUTS
+        for k, v in (
+            ("pixel_oa", results[lay][inp]["pixel"]["oa"]),
+            ("object_accuracy", results[lay][inp]["object"]["accuracy"]),
+            ("object_accuracy_without_abstain", results[lay][inp]["object"]["accuracy_without_abstain"]),
+            ("suction_valid_rate", results[lay][inp]["suction"]["valid_rate"]),
+        )
+    }
     summary.update({f"{lay}_object_n": results[lay]["hsi"]["object"]["n"] for lay in LAYOUTS})
     out = {
-        **results, "humans_paper": HUMANS_PAPER, "summary": summary, "classes": list(names),
-        "method": {"hsi": hsi_kind, "rgb": "Gaussian baseline: QDA on log RGB of the RGB render (same split)",
-                   "segmentation": "default spectral segmenter (perception/segment.py), same on both inputs",
-                   "suction": f"clearance method, {pcfg.suction.cup_diameter_mm:g} mm cup; valid = whole footprint "
-                              "on the matched piece's visible top surface (ground truth)",
-                   "matching": "IoU >= 0.5, one to one", "min_visible_mm2": MIN_VISIBLE_MM2,
-                   "pixel_ci": f"bootstrap over pieces ({BOOTSTRAP} resamples)"},
-        "setup": dataclasses.asdict(setup), "scenes": scenes_log, "train_s": round(train_s, 1),
+        **results,
+        "humans_paper": HUMANS_PAPER,
+        "summary": summary,
+        "classes": list(names),
+        "method": {
+            "hsi": hsi_kind,
+            "rgb": "Gaussian baseline: QDA on log RGB of the RGB render (same split)",
+            "segmentation": "default spectral segmenter (perception/segment.py), same on both inputs",
+            "suction": f"clearance method, {pcfg.suction.cup_diameter_mm:g} mm cup; valid = whole footprint "
+            "on the matched piece's visible top surface (ground truth)",
+            "matching": "IoU >= 0.5, one to one",
+            "min_visible_mm2": MIN_VISIBLE_MM2,
+            "pixel_ci": f"bootstrap over pieces ({BOOTSTRAP} resamples)",
+        },
+        "setup": dataclasses.asdict(setup),
+        "scenes": scenes_log,
+        "train_s": round(train_s, 1),
         "bands": int(wl.size) if wl is not None else None,
         "seconds": round(time.perf_counter() - t_start, 1),
-        "command": "uv run spectralgrasp experiment recognition --json " + str(json_path)
-                   + (f" --model {model_dir}" if model_dir else "") + (" --quick" if setup.quick else ""),
+        "command": "uv run spectralgrasp experiment recognition --json "
+        + str(json_path)
+        + (f" --model {model_dir}" if model_dir else "")
+        + (" --quick" if setup.quick else ""),
         "split": "samples and split of `spectralgrasp dataset make --seed %d` (by physical sample); test scenes "
-                 "hold test samples only" % setup.seed,
+        "hold test samples only" % setup.seed,
     }
     write_json(json_path, out)
     _picture(json_path.with_suffix(".png"), out, examples)
@@ -410,8 +512,9 @@ def _picture(path: Path, out: dict[str, Any], examples: dict) -> None:
             ax.set_xticks(range(len(names)), names, fontsize=5)
             ax.set_yticks(range(len(names)), names, fontsize=5)
             res = out[lay][inp]
-            ax.set_title(f"{lay} {inp}: pixel OA {res['pixel']['oa']:.3f}, object {res['object']['accuracy']:.3f}",
-                         fontsize=9)
+            ax.set_title(
+                f"{lay} {inp}: pixel OA {res['pixel']['oa']:.3f}, object {res['object']['accuracy']:.3f}", fontsize=9
+            )
         for c, inp in enumerate(INPUTS):
             ax = axes[r, 2 + c]
             if (lay, inp) in examples:

@@ -55,12 +55,14 @@ QUICK_HEIGHTS_MM = (330.0, 600.0)
 PAPER = {330.0: (4.0, 0.13), 380.0: (3.56, 0.14), 450.0: (2.24, 0.22), 550.0: (1.78, 0.28), 600.0: (1.41, 0.35)}
 CONTRAST_THRESHOLD = 0.2
 SHIFT_SEARCH_LINE_WIDTHS = 0.15
-CRITERION = ("Michelson contrast C = (min of the 3 bar values - max of the 2 gap values) / (min bars + max gaps), "
-             f"median over sub-pixel chart placements, >= {CONTRAST_THRESHOLD}; values = band-mean reflectance "
-             "sampled bilinearly at bar/gap centres, averaged along the central 60 % of the bar length, within +-"
-             f"{SHIFT_SEARCH_LINE_WIDTHS} line widths of the fiducial-registered position; and the element's "
-             "frequency <= the image grid's Nyquist frequency along the profile; limit = last element resolved "
-             "before the first failure, coarse to fine")
+CRITERION = (
+    "Michelson contrast C = (min of the 3 bar values - max of the 2 gap values) / (min bars + max gaps), "
+    f"median over sub-pixel chart placements, >= {CONTRAST_THRESHOLD}; values = band-mean reflectance "
+    "sampled bilinearly at bar/gap centres, averaged along the central 60 % of the bar length, within +-"
+    f"{SHIFT_SEARCH_LINE_WIDTHS} line widths of the fiducial-registered position; and the element's "
+    "frequency <= the image grid's Nyquist frequency along the profile; limit = last element resolved "
+    "before the first failure, coarse to fine"
+)
 
 
 def resolution_camera(quick: bool) -> CameraSpec:
@@ -71,9 +73,17 @@ def resolution_camera(quick: bool) -> CameraSpec:
     """
     n_bands = 4 if quick else 8
     lo, hi = 500.0, 800.0
-    cam = dataclasses.replace(VNIR, name=f"VNIR optics, {n_bands} binned bands (resolution experiment)",
-                              n_bands=n_bands, wavelength_min_nm=lo, wavelength_max_nm=hi,
-                              fwhm_nm=(hi - lo) / (n_bands - 1), default_exposure_s=None, n_dead=0, n_hot=0)
+    cam = dataclasses.replace(
+        VNIR,
+        name=f"VNIR optics, {n_bands} binned bands (resolution experiment)",
+        n_bands=n_bands,
+        wavelength_min_nm=lo,
+        wavelength_max_nm=hi,
+        fwhm_nm=(hi - lo) / (n_bands - 1),
+        default_exposure_s=None,
+        n_dead=0,
+        n_hot=0,
+    )
     if quick:
         cam = dataclasses.replace(cam, width_px=192, full_width_px=VNIR.width_px)
     return cam
@@ -146,8 +156,12 @@ def element_contrast(img: np.ndarray, gx: np.ndarray, gy: np.ndarray, affine: np
     return float(best)
 
 
-def resolved_limit(elements: list[dict], contrasts: list[float], orientations: tuple[str, ...],
-                   nyquist_lp_per_mm: dict[str, float] | None = None) -> dict | None:
+def resolved_limit(
+    elements: list[dict],
+    contrasts: list[float],
+    orientations: tuple[str, ...],
+    nyquist_lp_per_mm: dict[str, float] | None = None,
+) -> dict | None:
     """Finest (group, element) resolved in all `orientations`, stopping at the first failure.
 
     nyquist_lp_per_mm: per orientation, the highest frequency the image grid can carry along the
@@ -160,8 +174,10 @@ def resolved_limit(elements: list[dict], contrasts: list[float], orientations: t
     last = None
     for key in sorted(table, key=lambda ge: usaf_lp(*ge)):
         lp = usaf_lp(*key)
-        if all(table[key].get(o, -1.0) >= CONTRAST_THRESHOLD and lp <= nyq.get(o, math.inf) * (1 + 1e-9)
-               for o in orientations):
+        if all(
+            table[key].get(o, -1.0) >= CONTRAST_THRESHOLD and lp <= nyq.get(o, math.inf) * (1 + 1e-9)
+            for o in orientations
+        ):
             last = key
         else:
             break
@@ -175,8 +191,9 @@ def usaf_lp(group: int, element: int) -> float:
     return 2.0 ** (group + (element - 1) / 6.0)
 
 
-def measure_height(height_mm: float, quick: bool, seed: int, rig: AsBuiltRig | None = None,
-                   placements: int | None = None) -> dict[str, Any]:
+def measure_height(
+    height_mm: float, quick: bool, seed: int, rig: AsBuiltRig | None = None, placements: int | None = None
+) -> dict[str, Any]:
     """Scan + reconstruct + read the chart at one working height (module docstring)."""
     from spectralgrasp.cube.reconstruct import reconstruct
     from spectralgrasp.devices.sim_prism import simulate_scan
@@ -232,12 +249,20 @@ def measure_height(height_mm: float, quick: bool, seed: int, rig: AsBuiltRig | N
         "nyquist_lp_per_mm": {"x": nyq["bars_along_y"], "y": nyq["bars_along_x"]},
         "placements": n_place,
         "registration_affine_first_placement": crop[2].tolist(),
-        "elements": [{"group": el["group"], "element": el["element"], "orientation": el["orientation"],
-                      "lp_per_mm": el["lp_per_mm"], "contrast_median": c,
-                      "contrast_per_placement": [pp[i] for pp in per_placement]}
-                     for i, (el, c) in enumerate(zip(elements, contrasts))],
+        "elements": [
+            {
+                "group": el["group"],
+                "element": el["element"],
+                "orientation": el["orientation"],
+                "lp_per_mm": el["lp_per_mm"],
+                "contrast_median": c,
+                "contrast_per_placement": [pp[i] for pp in per_placement],
+            }
+            for i, (el, c) in enumerate(zip(elements, contrasts))
+        ],
         "timing_s": {"scan": t_scan, "reconstruct": t_rec},
-        "_crop": crop[0], "_crop_extent": crop[1],
+        "_crop": crop[0],
+        "_crop_extent": crop[1],
     }
 
 
@@ -251,8 +276,11 @@ def _figure(path: Path, rows: list[dict]) -> None:
     fig = plt.figure(figsize=(4 + 2.6 * n, 4.2))
     ax = fig.add_subplot(1, n + 1, 1)
     h = [r["working_height_mm"] for r in rows]
-    for key, label, style in (("lp_per_mm_x", "ours, along x (slit)", "o-"), ("lp_per_mm_y", "ours, along y (scan)", "s-"),
-                              ("lp_per_mm", "ours, both", "k^-")):
+    for key, label, style in (
+        ("lp_per_mm_x", "ours, along x (slit)", "o-"),
+        ("lp_per_mm_y", "ours, along y (scan)", "s-"),
+        ("lp_per_mm", "ours, both", "k^-"),
+    ):
         ax.plot(h, [r[key] if r[key] is not None else np.nan for r in rows], style, label=label)
     hp = sorted(PAPER)
     ax.plot(hp, [PAPER[k][0] for k in hp], "r--", label="paper")
@@ -296,23 +324,42 @@ def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
     result = {
         "experiment": "resolution",
         "quick": bool(quick),
-        "summary": {f"{r['working_height_mm']:.0f}": {"ours_lp_per_mm": r["lp_per_mm"],
-                                                      "paper_lp_per_mm": r["paper_lp_per_mm"],
-                                                      "ours_min_resolvable_mm": r["min_resolvable_mm"],
-                                                      "paper_min_resolvable_mm": r["paper_min_resolvable_mm"]}
-                    for r in rows},
+        "summary": {
+            f"{r['working_height_mm']:.0f}": {
+                "ours_lp_per_mm": r["lp_per_mm"],
+                "paper_lp_per_mm": r["paper_lp_per_mm"],
+                "ours_min_resolvable_mm": r["min_resolvable_mm"],
+                "paper_min_resolvable_mm": r["paper_min_resolvable_mm"],
+            }
+            for r in rows
+        },
         "heights": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
-        "paper": [{"working_height_mm": h, "lp_per_mm": PAPER[h][0], "min_resolvable_mm": PAPER[h][1]} for h in sorted(PAPER)],
+        "paper": [
+            {"working_height_mm": h, "lp_per_mm": PAPER[h][0], "min_resolvable_mm": PAPER[h][1]} for h in sorted(PAPER)
+        ],
         "criterion": CRITERION,
-        "chart": {"standard": "MIL-STD-150A (USAF 1951)", "groups": [-2, -1, 0, 1, 2], "scale": 1,
-                  "line_width_mm": "1 / (2 * 2**(group + (element - 1) / 6))", "tones": "bright 0.80 on dark 0.04"},
-        "rig": {"camera": rig.camera.name, "width_px": rig.camera.width_px, "rows": g.rows,
-                "pixel_pitch_um": rig.camera.pixel_pitch_um, "focal_length_mm": rig.focal_length_mm,
-                "f_number": rig.lens.f_number, "focus": "refocused at nadir at every height",
-                "lens_blur_sigma_px": rig.lens.blur_sigma_px, "slit_width_px": rig.camera.slit_width_px,
-                "supersampling": dataclasses.asdict(ss), "placements": rows[0]["placements"],
-                "as_built_errors": rig.truth_dict(),
-                "model": "reconstruct(scan) with the nominal geometry (ExactModel), default metric grid"},
+        "chart": {
+            "standard": "MIL-STD-150A (USAF 1951)",
+            "groups": [-2, -1, 0, 1, 2],
+            "scale": 1,
+            "line_width_mm": "1 / (2 * 2**(group + (element - 1) / 6))",
+            "tones": "bright 0.80 on dark 0.04",
+        },
+        "rig": {
+            "camera": rig.camera.name,
+            "width_px": rig.camera.width_px,
+            "rows": g.rows,
+            "pixel_pitch_um": rig.camera.pixel_pitch_um,
+            "focal_length_mm": rig.focal_length_mm,
+            "f_number": rig.lens.f_number,
+            "focus": "refocused at nadir at every height",
+            "lens_blur_sigma_px": rig.lens.blur_sigma_px,
+            "slit_width_px": rig.camera.slit_width_px,
+            "supersampling": dataclasses.asdict(ss),
+            "placements": rows[0]["placements"],
+            "as_built_errors": rig.truth_dict(),
+            "model": "reconstruct(scan) with the nominal geometry (ExactModel), default metric grid",
+        },
         "notes": notes,
         "runtime_s": time.perf_counter() - t0,
     }

@@ -58,7 +58,9 @@ class SoakSetup:
 
     def __post_init__(self) -> None:
         if self.picks < 1 or self.batch_size < 1 or self.fault_every < 0:
-            raise FieldError("experiment soak", "picks/batch_size/fault_every", "picks and batch_size >= 1, fault_every >= 0")
+            raise FieldError(
+                "experiment soak", "picks/batch_size/fault_every", "picks and batch_size >= 1, fault_every >= 0"
+            )
 
 
 class _FlakyValve:
@@ -107,8 +109,21 @@ def rss_bytes() -> int:
 
 
 class _MallInfo2(ctypes.Structure):  # glibc's struct mallinfo2 (malloc.h)
-    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
-                                               "fsmblks", "uordblks", "fordblks", "keepcost")]
+    _fields_ = [
+        (n, ctypes.c_size_t)
+        for n in (
+            "arena",
+            "ordblks",
+            "smblks",
+            "hblks",
+            "hblkhd",
+            "usmblks",
+            "fsmblks",
+            "uordblks",
+            "fordblks",
+            "keepcost",
+        )
+    ]
 
 
 @functools.cache
@@ -144,7 +159,9 @@ def trim_heap() -> bool:
     return True
 
 
-def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_dir: str | Path | None = None) -> dict[str, Any]:
+def run(
+    setup: SoakSetup, progress: Callable[[str], None] | None = None, record_dir: str | Path | None = None
+) -> dict[str, Any]:
     import tracemalloc
 
     from spectralgrasp.cell.layout import CellLayout, fibre_bins
@@ -158,8 +175,15 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
     from spectralgrasp.world.scenes import make_scene
 
     if setup.quick:
-        setup = SoakSetup(**{**asdict(setup), "picks": min(setup.picks, 30), "batch_size": min(setup.batch_size, 6),
-                             "warmup_batches": 1, "fault_every": min(setup.fault_every or 10, 10)})
+        setup = SoakSetup(
+            **{
+                **asdict(setup),
+                "picks": min(setup.picks, 30),
+                "batch_size": min(setup.batch_size, 6),
+                "warmup_batches": 1,
+                "fault_every": min(setup.fault_every or 10, 10),
+            }
+        )
     bins = fibre_bins(CellLayout())
     t0 = time.perf_counter()
     tmp = tempfile.TemporaryDirectory(prefix="soak-") if record_dir is None else None
@@ -182,17 +206,25 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
         k = batches
         batches += 1
         try:
-            raw = SimCell(make_scene(seed=setup.seed * 100_000 + k, layout="discrete", n_pieces=setup.batch_size,
-                                     dyes=("black",)))
+            raw = SimCell(
+                make_scene(seed=setup.seed * 100_000 + k, layout="discrete", n_pieces=setup.batch_size, dyes=("black",))
+            )
             raw.settle(0.2)
             cell = GuardedCell(raw, suction=_FlakyValve(raw, setup.fault_every, counter))
             feed = ScanFeed()
             safety = Safety(cell)
             path = rdir / f"batch_{k:04d}.mcap"
             rec = RunRecorder(path, {"soak": asdict(setup), "batch": k}, raw, bins) if setup.record else None
-            res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm, grid_mm=setup.grid_mm),
-                              KinematicToolExecutor(raw.layout), bins, feed=feed, config=LoopConfig(), recorder=rec,
-                              safety=safety)
+            res = run_sorting(
+                cell,
+                OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm, grid_mm=setup.grid_mm),
+                KinematicToolExecutor(raw.layout),
+                bins,
+                feed=feed,
+                config=LoopConfig(),
+                recorder=rec,
+                safety=safety,
+            )
             if rec is not None:
                 rec.close()
                 log = read_record(path)
@@ -250,12 +282,28 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
         return round(100.0 * (series[-1] - series[warm_i]) / series[warm_i], 3)
 
     heap_ok = bool(heap) and all(h is not None for h in heap)
-    ok = (not stopped_early and not crashes and not unaccounted and not records_bad and growth is not None and growth < 5.0)
+    ok = (
+        not stopped_early
+        and not crashes
+        and not unaccounted
+        and not records_bad
+        and growth is not None
+        and growth < 5.0
+    )
     return {
-        "picks": picks, "picks_asked": setup.picks, "stopped_early": stopped_early, "batches": batches, "pieces": pieces, "in_their_bins": successes,
+        "picks": picks,
+        "picks_asked": setup.picks,
+        "stopped_early": stopped_early,
+        "batches": batches,
+        "pieces": pieces,
+        "in_their_bins": successes,
         "success_rate": successes / pieces if pieces else 0.0,
-        "crashes": crashes, "batches_not_accounted_for": unaccounted, "records_not_read_back": records_bad,
-        "faults_injected": counter["injected"], "faults_handled": faults, "faults_resumed": resumed,
+        "crashes": crashes,
+        "batches_not_accounted_for": unaccounted,
+        "records_not_read_back": records_bad,
+        "faults_injected": counter["injected"],
+        "faults_handled": faults,
+        "faults_resumed": resumed,
         "stop_reasons": stops,
         "rss_mib_after_warmup": round(rss_warm / 2**20, 2) if rss_warm else None,
         "rss_mib_end": round(rss_end / 2**20, 2) if rss_end else None,
@@ -263,19 +311,29 @@ def run(setup: SoakSetup, progress: Callable[[str], None] | None = None, record_
         "rss_growth_pct_second_half": round(growth_half, 3) if growth_half is not None else None,
         "rss_untrimmed_growth_pct": growth_of(rss_untrimmed),
         "native_heap_in_use_growth_pct": growth_of([h["in_use"] for h in heap]) if heap_ok else None,
-        "native_heap_mib_after_warmup": ({k: round(v / 2**20, 2) for k, v in heap[warm_i].items()}
-                                         if heap_ok and warm_i is not None and warm_i >= 0 else None),
+        "native_heap_mib_after_warmup": (
+            {k: round(v / 2**20, 2) for k, v in heap[warm_i].items()}
+            if heap_ok and warm_i is not None and warm_i >= 0
+            else None
+        ),
         "native_heap_mib_end": {k: round(v / 2**20, 2) for k, v in heap[-1].items()} if heap_ok else None,
         "heap_trimmed": bool(setup.trim_heap and heap_ok),
-        "python_heap_growth_kib": round((heap_end - heap_warm) / 1024, 1) if heap_end is not None and heap_warm is not None else None,
+        "python_heap_growth_kib": round((heap_end - heap_warm) / 1024, 1)
+        if heap_end is not None and heap_warm is not None
+        else None,
         "rss_per_batch": [[p, round(b / 2**20, 2)] for p, b in rss],
         "rss_untrimmed_per_batch_mib": [round(b / 2**20, 2) for b in rss_untrimmed],
         "native_heap_in_use_per_batch_mib": [round(h["in_use"] / 2**20, 2) for h in heap] if heap_ok else None,
         "passed": bool(ok),
         "criteria": "zero crashes, every piece accounted for, every record read back, RSS growth < 5 % after warm-up",
-        "settings": {**asdict(setup), "executor": "kinematic cup, no arm", "perception": "oracle (ground truth), no scanner",
-                     "records": "one MCAP per batch, fsynced per pick, read back, then deleted"},
-        "sim_time_s": round(sim_s, 1), "picks_per_sim_hour": round(3600.0 * picks / sim_s, 1) if sim_s else 0.0,
+        "settings": {
+            **asdict(setup),
+            "executor": "kinematic cup, no arm",
+            "perception": "oracle (ground truth), no scanner",
+            "records": "one MCAP per batch, fsynced per pick, read back, then deleted",
+        },
+        "sim_time_s": round(sim_s, 1),
+        "picks_per_sim_hour": round(3600.0 * picks / sim_s, 1) if sim_s else 0.0,
         "wall_time_s": round(time.perf_counter() - t0, 1),
         "note": "wall time on a machine shared with other jobs",
     }

@@ -54,8 +54,10 @@ SENSORS = ("hsi", "rgb")
 PERCEPTIONS = ("model", "oracle")
 EXECUTORS = ("arm", "kinematic")
 DYES = ("black",)
-PAPER_NOTE = ("paper: discrete HSI near-perfect; cluttered HSI 27-45 % lower per textile; RGB discrete "
-              "significantly lower (Fig. 'sorting results')")
+PAPER_NOTE = (
+    "paper: discrete HSI near-perfect; cluttered HSI 27-45 % lower per textile; RGB discrete "
+    "significantly lower (Fig. 'sorting results')"
+)
 
 
 @dataclass(frozen=True)
@@ -74,10 +76,19 @@ class SortingSetup:
     last_resort: bool = True  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
 
     def __post_init__(self) -> None:
-        for name, allowed in (("scenario", SCENARIOS), ("sensor", SENSORS), ("perception", PERCEPTIONS),
-                              ("executor", EXECUTORS)):
+        for name, allowed in (
+            ("scenario", SCENARIOS),
+            ("sensor", SENSORS),
+            ("perception", PERCEPTIONS),
+            ("executor", EXECUTORS),
+        ):
             if getattr(self, name) not in allowed:
-                raise FieldError("experiment sorting", name, f"unknown {name} {getattr(self, name)!r}", f"choose one of {list(allowed)}")
+                raise FieldError(
+                    "experiment sorting",
+                    name,
+                    f"unknown {name} {getattr(self, name)!r}",
+                    f"choose one of {list(allowed)}",
+                )
         if self.pieces < 1 or self.trials < 1 or self.batch_size < 1:
             raise FieldError("experiment sorting", "pieces/trials/batch_size", "must be >= 1")
 
@@ -121,8 +132,9 @@ def _scanner(setup: SortingSetup):
     return HsiScanner(seed=setup.seed, camera=binned_vnir() if _uses_gaussian(setup) else None)
 
 
-def fit_classifier(setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None,
-                   dyes: tuple[str, ...] = DYES):
+def fit_classifier(
+    setup: SortingSetup, scanner, progress: Callable[[str], None] | None = None, dyes: tuple[str, ...] = DYES
+):
     """The Gaussian baseline, fitted on scans of training samples disjoint from every trial's.
 
     Labels are the fibres (the dye is a nuisance, as for the shipped model); each training scene
@@ -188,8 +200,15 @@ def run_batch(scene, setup: SortingSetup, scanner, classifier, bins: dict[str, s
     else:
         perceiver = PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm, last_resort=setup.last_resort)
         scan = scanner
-    result = run_sorting(cell, perceiver, make_executor(setup.executor, cell), bins, scanner=scan, feed=feed,
-                         config=loop_config or LoopConfig())
+    result = run_sorting(
+        cell,
+        perceiver,
+        make_executor(setup.executor, cell),
+        bins,
+        scanner=scan,
+        feed=feed,
+        config=loop_config or LoopConfig(),
+    )
     return cell, result
 
 
@@ -216,12 +235,17 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
             from spectralgrasp.perception.classify import load_classifier
 
             classifier = load_classifier(setup.model_dir)  # None: the shipped default textile model
-            classifier_name = f"trained model {setup.model_dir}" if setup.model_dir else \
-                "the shipped default textile model (perception/default_model: 'ours', full VNIR sensor)"
+            classifier_name = (
+                f"trained model {setup.model_dir}"
+                if setup.model_dir
+                else "the shipped default textile model (perception/default_model: 'ours', full VNIR sensor)"
+            )
         else:
             classifier = fit_classifier(setup, scanner, progress)
-            classifier_name = (f"Gaussian baseline (perception.baselines, {'RGB, log input' if setup.sensor == 'rgb' else 'PCA 20 + QDA'}) "
-                               f"fitted on {2 if setup.quick else setup.train_scenes} scans of other samples")
+            classifier_name = (
+                f"Gaussian baseline (perception.baselines, {'RGB, log input' if setup.sensor == 'rgb' else 'PCA 20 + QDA'}) "
+                f"fitted on {2 if setup.quick else setup.train_scenes} scans of other samples"
+            )
     per_trial = []
     failures = {c: 0 for c in FAILURE_CAUSES}
     accounted = True
@@ -230,8 +254,10 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         samples = trial_samples(setup, trial)
         outcomes, stops, t_sim, picks = [], [], 0.0, 0
         for b in range(0, len(samples), setup.batch_size):
-            batch = samples[b:b + setup.batch_size]
-            scene = make_scene(seed=setup.seed * 1000 + trial * 50 + b // setup.batch_size, layout=setup.scenario, samples=batch)
+            batch = samples[b : b + setup.batch_size]
+            scene = make_scene(
+                seed=setup.seed * 1000 + trial * 50 + b // setup.batch_size, layout=setup.scenario, samples=batch
+            )
             cell, res = run_batch(scene, setup, scanner, classifier, bins)
             accounted &= res.accounted_for and len(res.pieces) == len(batch)
             outcomes += res.pieces
@@ -241,33 +267,71 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
             for k, v in res.failures().items():
                 failures[k] += v
             if progress:
-                progress(f"trial {trial + 1}/{setup.trials}, batch {b // setup.batch_size + 1}: "
-                         f"{res.n_success}/{len(batch)} in their bins ({res.stop_reason})")
+                progress(
+                    f"trial {trial + 1}/{setup.trials}, batch {b // setup.batch_size + 1}: "
+                    f"{res.n_success}/{len(batch)} in their bins ({res.stop_reason})"
+                )
         n_picks += picks
         sim_s += t_sim
-        rate = {f: (sum(o.success for o in outcomes if o.fibre == f) / max(1, sum(o.fibre == f for o in outcomes))) for f in fibres}
-        per_trial.append({"trial": trial, "success_rate": sum(o.success for o in outcomes) / len(outcomes),
-                          "per_material": rate, "picks": picks, "sim_time_s": round(t_sim, 2), "stop_reasons": stops,
-                          "outcomes": [{"sample": o.sample_id, "fibre": o.fibre, "where": o.where, "success": o.success,
-                                        "cause": o.cause, "detail": o.detail} for o in outcomes]})
+        rate = {
+            f: (sum(o.success for o in outcomes if o.fibre == f) / max(1, sum(o.fibre == f for o in outcomes)))
+            for f in fibres
+        }
+        per_trial.append(
+            {
+                "trial": trial,
+                "success_rate": sum(o.success for o in outcomes) / len(outcomes),
+                "per_material": rate,
+                "picks": picks,
+                "sim_time_s": round(t_sim, 2),
+                "stop_reasons": stops,
+                "outcomes": [
+                    {
+                        "sample": o.sample_id,
+                        "fibre": o.fibre,
+                        "where": o.where,
+                        "success": o.success,
+                        "cause": o.cause,
+                        "detail": o.detail,
+                    }
+                    for o in outcomes
+                ],
+            }
+        )
     m, s = _mean_std([t["success_rate"] for t in per_trial])
     per_material = {}
     for f in fibres:
         fm, fs = _mean_std([t["per_material"][f] for t in per_trial])
-        per_material[f] = {"success_rate_mean": fm, "success_rate_std": fs, "per_trial": [t["per_material"][f] for t in per_trial]}
+        per_material[f] = {
+            "success_rate_mean": fm,
+            "success_rate_std": fs,
+            "per_trial": [t["per_material"][f] for t in per_trial],
+        }
     return {
-        "scenario": setup.scenario, "sensor": setup.sensor, "pieces": setup.pieces, "trials": setup.trials,
+        "scenario": setup.scenario,
+        "sensor": setup.sensor,
+        "pieces": setup.pieces,
+        "trials": setup.trials,
         "overall": {"success_rate_mean": m, "success_rate_std": s},
         "per_material": per_material,
         "picks_per_hour": 3600.0 * n_picks / sim_s if sim_s > 0 else 0.0,
         "failures": failures,
         "accounted_for": bool(accounted),
-        "perception": setup.perception, "classifier": classifier_name,
-        "camera": (getattr(getattr(scanner, "camera", None), "name", None) or ("RGB render" if setup.sensor == "rgb" else "VNIR"))
-        if scanner is not None else "none (oracle reads the ground truth)",
+        "perception": setup.perception,
+        "classifier": classifier_name,
+        "camera": (
+            getattr(getattr(scanner, "camera", None), "name", None)
+            or ("RGB render" if setup.sensor == "rgb" else "VNIR")
+        )
+        if scanner is not None
+        else "none (oracle reads the ground truth)",
         "executor": "6-axis arm (MuJoCo, LQT + IK)" if setup.executor == "arm" else "kinematic cup, no arm",
-        "batch_size": setup.batch_size, "seed": setup.seed, "quick": setup.quick, "last_resort": setup.last_resort,
-        "sim_time_s": round(sim_s, 2), "wall_time_s": round(time.perf_counter() - t_wall, 1),
+        "batch_size": setup.batch_size,
+        "seed": setup.seed,
+        "quick": setup.quick,
+        "last_resort": setup.last_resort,
+        "sim_time_s": round(sim_s, 2),
+        "wall_time_s": round(time.perf_counter() - t_wall, 1),
         "paper": PAPER_NOTE,
         "per_trial": per_trial,
     }
@@ -290,10 +354,21 @@ def plot(results: list[dict[str, Any]], path: Path) -> None:
             pm = r["per_material"][f]
             x = j - 0.4 + width * (k + 0.5)
             lo, hi = pm["success_rate_mean"] - pm["success_rate_std"], pm["success_rate_mean"] + pm["success_rate_std"]
-            ax.fill_between([x - width * 0.45, x + width * 0.45], [100 * lo] * 2, [100 * min(hi, 1.0)] * 2,
-                            color=colours[k % 4], alpha=0.3, lw=0, label=name if j == 0 else None)
-            ax.plot([x - width * 0.45, x + width * 0.45], [100 * pm["success_rate_mean"]] * 2, color=colours[k % 4], lw=2)
-            ax.scatter([x] * len(pm["per_trial"]), [100 * v for v in pm["per_trial"]], s=8, color=colours[k % 4], zorder=3)
+            ax.fill_between(
+                [x - width * 0.45, x + width * 0.45],
+                [100 * lo] * 2,
+                [100 * min(hi, 1.0)] * 2,
+                color=colours[k % 4],
+                alpha=0.3,
+                lw=0,
+                label=name if j == 0 else None,
+            )
+            ax.plot(
+                [x - width * 0.45, x + width * 0.45], [100 * pm["success_rate_mean"]] * 2, color=colours[k % 4], lw=2
+            )
+            ax.scatter(
+                [x] * len(pm["per_trial"]), [100 * v for v in pm["per_trial"]], s=8, color=colours[k % 4], zorder=3
+            )
     ax.set_xticks(range(len(fibres)))
     ax.set_xticklabels([f.capitalize() for f in fibres])
     ax.set_ylabel("sorting success (%)")

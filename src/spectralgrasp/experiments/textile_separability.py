@@ -48,8 +48,9 @@ FULL = Setup(n_scenes=6, samples_per_class=(8, 0, 4), quick=False)
 QUICK = Setup(n_scenes=2, samples_per_class=(4, 0, 4), quick=True)
 
 
-def interior_pixels(gt, valid: np.ndarray, rng: np.random.Generator,
-                    per_piece: int = PIXELS_PER_PIECE) -> tuple[np.ndarray, np.ndarray]:
+def interior_pixels(
+    gt, valid: np.ndarray, rng: np.random.Generator, per_piece: int = PIXELS_PER_PIECE
+) -> tuple[np.ndarray, np.ndarray]:
     """(row, col) of the pixels used: inside one piece by >= 1 pixel, valid, at most `per_piece` of
     each piece (a seeded draw, kept in scan order)."""
     from scipy.ndimage import binary_erosion
@@ -72,9 +73,16 @@ def collect(setup: Setup) -> dict[str, Any]:
     """Pixels of every view with their class and split, from freshly simulated scenes."""
     from spectralgrasp.datasets.make import generate_scene, plan_dataset
 
-    plan = plan_dataset(setup.n_scenes, setup.seed, layout="discrete", difficulty=setup.difficulty,
-                        fibres=FIBRES, dyes=DYES, samples_per_class=setup.samples_per_class,
-                        scene_fractions=(0.5, 0.0, 0.5))
+    plan = plan_dataset(
+        setup.n_scenes,
+        setup.seed,
+        layout="discrete",
+        difficulty=setup.difficulty,
+        fibres=FIBRES,
+        dyes=DYES,
+        samples_per_class=setup.samples_per_class,
+        scene_fractions=(0.5, 0.0, 0.5),
+    )
     data: dict[str, list] = {v: [] for v in VIEWS}
     labels, split, scenes = [], [], []
     sample_spectra: dict[str, tuple[int, np.ndarray, str]] = {}
@@ -94,13 +102,24 @@ def collect(setup: Setup) -> dict[str, Any]:
         for k, p in enumerate(scene.pieces):
             if p.sample_id not in sample_spectra:
                 sample_spectra[p.sample_id] = (p.class_id, scene.surface_spectra(wl)[k], plan.sample_split[p.sample_id])
-        scenes.append({"id": rec.scene_id, "split": rec.split, "seed": rec.seed, "pixels": int(r.size),
-                       "seconds": round(time.perf_counter() - t0, 2)})
+        scenes.append(
+            {
+                "id": rec.scene_id,
+                "split": rec.split,
+                "seed": rec.seed,
+                "pixels": int(r.size),
+                "seconds": round(time.perf_counter() - t0, 2),
+            }
+        )
         del rec, cube
     return {
         "views": {v: np.concatenate(data[v]) for v in VIEWS},
-        "labels": np.concatenate(labels), "split": np.concatenate(split), "scenes": scenes,
-        "sample_spectra": sample_spectra, "wavelength_nm": wl, "plan": plan,
+        "labels": np.concatenate(labels),
+        "split": np.concatenate(split),
+        "scenes": scenes,
+        "sample_spectra": sample_spectra,
+        "wavelength_nm": wl,
+        "plan": plan,
     }
 
 
@@ -114,8 +133,13 @@ def _score(train_x, train_y, test_x, test_y, classes: list[int]) -> dict[str, An
     for t, p in zip(test_y, pred):
         conf[idx[int(t)], idx[int(p)]] += 1
     per_class = conf.diagonal() / np.maximum(conf.sum(1), 1)
-    return {"accuracy": float((pred == test_y).mean()), "per_class_accuracy": per_class.tolist(),
-            "confusion": conf.tolist(), "n_train": int(train_y.size), "n_test": int(test_y.size)}
+    return {
+        "accuracy": float((pred == test_y).mean()),
+        "per_class_accuracy": per_class.tolist(),
+        "confusion": conf.tolist(),
+        "n_train": int(train_y.size),
+        "n_test": int(test_y.size),
+    }
 
 
 def run(json_path: Path, quick: bool = False) -> dict[str, Any]:
@@ -128,14 +152,17 @@ def run(json_path: Path, quick: bool = False) -> dict[str, Any]:
     classes = sorted(materials.material_id(f, "black") for f in FIBRES)
     names = [materials.CLASS_NAMES[c] for c in classes]
     tr, te = d["split"] == "train", d["split"] == "test"
-    results = {v: _score(d["views"][v][tr], d["labels"][tr], d["views"][v][te], d["labels"][te], classes)
-               for v in VIEWS}
+    results = {
+        v: _score(d["views"][v][tr], d["labels"][tr], d["views"][v][te], d["labels"][te], classes) for v in VIEWS
+    }
     # the same classifier on one texture-free spectrum per physical sample (no pixels at all)
     ss = d["sample_spectra"]
     sx = np.array([s[1] for s in ss.values()])
     sy = np.array([s[0] for s in ss.values()])
     ssplit = np.array([s[2] for s in ss.values()])
-    per_sample = _score(sx[ssplit == "train"], sy[ssplit == "train"], sx[ssplit == "test"], sy[ssplit == "test"], classes)
+    per_sample = _score(
+        sx[ssplit == "train"], sy[ssplit == "train"], sx[ssplit == "test"], sy[ssplit == "test"], classes
+    )
     json_path = Path(json_path)
     out = {
         "summary": {f"accuracy_{v}": round(results[v]["accuracy"], 4) for v in VIEWS} | {"chance": 1.0 / len(classes)},
@@ -143,16 +170,16 @@ def run(json_path: Path, quick: bool = False) -> dict[str, Any]:
         "results": results,
         "per_sample_spectra": per_sample,
         "method": "nearest class mean by spectral angle (world/spectral_angle.py), class means from training-sample "
-                  "pixels, tested on test-sample pixels (split by physical sample); nothing tuned",
-        "setup": dataclasses.asdict(setup) | {"fibres": FIBRES, "dyes": DYES, "pixels_per_piece": PIXELS_PER_PIECE,
-                                              "layout": "discrete"},
+        "pixels, tested on test-sample pixels (split by physical sample); nothing tuned",
+        "setup": dataclasses.asdict(setup)
+        | {"fibres": FIBRES, "dyes": DYES, "pixels_per_piece": PIXELS_PER_PIECE, "layout": "discrete"},
         "samples": {k: v for k, v in d["plan"].sample_split.items()},
         "scenes": d["scenes"],
         "bands": int(d["wavelength_nm"].size),
         "wavelength_range_nm": [float(d["wavelength_nm"][0]), float(d["wavelength_nm"][-1])],
         "seconds": round(time.perf_counter() - t0, 1),
         "command": f"uv run python -m spectralgrasp.experiments.textile_separability --json {json_path}"
-                   + (" --quick" if quick else ""),
+        + (" --quick" if quick else ""),
     }
     write_json(json_path, out)
     _picture(json_path.with_suffix(".png"), out, d)
@@ -188,8 +215,15 @@ def _picture(path: Path, out: dict[str, Any], d: dict[str, Any]) -> None:
         ax.imshow(conf, vmin=0, vmax=1, cmap="Blues")
         for i in range(len(names)):
             for j in range(len(names)):
-                ax.text(j, i, f"{conf[i, j]:.2f}", ha="center", va="center", fontsize=8,
-                        color="white" if conf[i, j] > 0.5 else "black")
+                ax.text(
+                    j,
+                    i,
+                    f"{conf[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    color="white" if conf[i, j] > 0.5 else "black",
+                )
         ax.set_xticks(range(len(names)), names, fontsize=8, rotation=30)
         ax.set_yticks(range(len(names)), names, fontsize=8)
         ax.set_title(f"{v}: accuracy {out['results'][v]['accuracy']:.3f}", fontsize=10)

@@ -44,9 +44,18 @@ DH_D_MM = np.array([340.0, 0.0, 0.0, 280.0, 0.0, 72.0])
 DH_A_MM = np.array([0.0, 260.0, 25.0, 0.0, 0.0, 0.0])
 DH_ALPHA_RAD = np.deg2rad([90.0, 0.0, 90.0, -90.0, 90.0, 0.0])
 
-JOINT_LIMITS_RAD = np.deg2rad(np.array([
-    [-170.0, 170.0], [-145.0, 90.0], [-125.0, 280.0], [-190.0, 190.0], [-120.0, 120.0], [-360.0, 360.0],
-]))
+JOINT_LIMITS_RAD = np.deg2rad(
+    np.array(
+        [
+            [-170.0, 170.0],
+            [-145.0, 90.0],
+            [-125.0, 280.0],
+            [-190.0, 190.0],
+            [-120.0, 120.0],
+            [-360.0, 360.0],
+        ]
+    )
+)
 # Catalogue top speeds, UNVERIFIED (REFERENCE-DATA.md); for comparison a Fanuc LR Mate 200iD has
 # 450, 380, 520, 550, 545, 1000 deg/s.
 JOINT_SPEED_LIMITS_RAD_S = np.deg2rad(np.array([480.0, 460.0, 520.0, 560.0, 560.0, 900.0]))
@@ -99,8 +108,13 @@ def arm_model(tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM):
     return arm_spec(tool_length_mm).compile()
 
 
-def attach_arm(parent, pos_mm=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), prefix: str = "arm/",
-               tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM):
+def attach_arm(
+    parent,
+    pos_mm=(0.0, 0.0, 0.0),
+    quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+    prefix: str = "arm/",
+    tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
+):
     """Attach the arm (bodies, joints, sites, actuators) to `parent` (a `mujoco.MjSpec`) at a frame
     of its world body: the robot base at `pos_mm`, rotated by `quat_wxyz`. Names get `prefix`
     ("arm/J1", "arm/tool"); returns the frame. Joint ranges stay in radians whatever the parent's
@@ -117,10 +131,9 @@ def dh_forward(q_rad, tool_length_mm: float = 0.0) -> np.ndarray:
     T = np.eye(4)
     for qi, d, a, al in zip(q, DH_D_MM, DH_A_MM, DH_ALPHA_RAD):
         ct, st, ca, sa = math.cos(qi), math.sin(qi), math.cos(al), math.sin(al)
-        T = T @ np.array([[ct, -st * ca, st * sa, a * ct],
-                          [st, ct * ca, -ct * sa, a * st],
-                          [0.0, sa, ca, d],
-                          [0.0, 0.0, 0.0, 1.0]])
+        T = T @ np.array(
+            [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
+        )
     if tool_length_mm:
         tool = np.eye(4)
         tool[2, 3] = tool_length_mm

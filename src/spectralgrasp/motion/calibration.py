@@ -74,20 +74,33 @@ class RobotCalibration:
     @classmethod
     def from_dict(cls, d: dict, source: str = "robot calibration") -> "RobotCalibration":
         if d.get("format") != FORMAT_NAME:
-            raise CalibrationError(f"{source}: field 'format': expected {FORMAT_NAME!r}, got {d.get('format')!r} "
-                                   "(fix: write it with `spectralgrasp calibrate robot`)")
+            raise CalibrationError(
+                f"{source}: field 'format': expected {FORMAT_NAME!r}, got {d.get('format')!r} "
+                "(fix: write it with `spectralgrasp calibrate robot`)"
+            )
         try:
             R = np.asarray(d["rotation_matrix"], float)
             t = np.asarray(d["translation_mm"], float)
         except KeyError as e:
             raise CalibrationError(f"{source}: field '{e.args[0]}': missing") from e
-        if R.shape != (3, 3) or t.shape != (3,) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) \
-                or np.linalg.det(R) < 0:
-            raise CalibrationError(f"{source}: field 'rotation_matrix' / 'translation_mm': not a 3 x 3 rotation "
-                                   "and a 3-vector")
+        if (
+            R.shape != (3, 3)
+            or t.shape != (3,)
+            or not np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+            or np.linalg.det(R) < 0
+        ):
+            raise CalibrationError(
+                f"{source}: field 'rotation_matrix' / 'translation_mm': not a 3 x 3 rotation and a 3-vector"
+            )
         pts = np.asarray(d.get("points") or np.zeros((0, 7)), float).reshape(-1, 7)
-        return cls(R, t, float(d.get("rms_residual_mm", 0.0)), float(d.get("max_residual_mm", 0.0)),
-                   int(d.get("n_points", pts.shape[0])), pts)
+        return cls(
+            R,
+            t,
+            float(d.get("rms_residual_mm", 0.0)),
+            float(d.get("max_residual_mm", 0.0)),
+            int(d.get("n_points", pts.shape[0])),
+            pts,
+        )
 
     def save(self, path: str | os.PathLike) -> None:
         write_json(path, self.to_dict())
@@ -110,11 +123,15 @@ def fit_table_to_robot(table_mm, robot_mm, weights=None, source: str = "points")
     P = np.asarray(table_mm, float)
     Q = np.asarray(robot_mm, float)
     if P.ndim != 2 or P.shape[1] != 3 or Q.shape != P.shape:
-        raise CalibrationError(f"{source}: field 'table_mm' / 'robot_mm': expected two lists of the same number of "
-                               f"[x, y, z] points, got shapes {P.shape} and {Q.shape}")
+        raise CalibrationError(
+            f"{source}: field 'table_mm' / 'robot_mm': expected two lists of the same number of "
+            f"[x, y, z] points, got shapes {P.shape} and {Q.shape}"
+        )
     if P.shape[0] < 3:
-        raise CalibrationError(f"{source}: field 'table_mm': {P.shape[0]} point pairs; at least 3 non-collinear "
-                               "are needed (fix: touch more marks)")
+        raise CalibrationError(
+            f"{source}: field 'table_mm': {P.shape[0]} point pairs; at least 3 non-collinear "
+            "are needed (fix: touch more marks)"
+        )
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
         raise CalibrationError(f"{source}: field 'table_mm' / 'robot_mm': every coordinate must be a finite number")
     w = np.ones(P.shape[0]) if weights is None else np.asarray(weights, float)
@@ -124,14 +141,17 @@ def fit_table_to_robot(table_mm, robot_mm, weights=None, source: str = "points")
     cq = (w[:, None] * Q).sum(0) / w.sum()
     sv = np.linalg.svd(P - cp, compute_uv=False)
     if sv[0] <= 0 or sv[1] < 1e-3 * sv[0]:
-        raise CalibrationError(f"{source}: field 'table_mm': the points are (nearly) collinear, so the rotation about "
-                               "their line is undetermined (fix: add points off that line)")
+        raise CalibrationError(
+            f"{source}: field 'table_mm': the points are (nearly) collinear, so the rotation about "
+            "their line is undetermined (fix: add points off that line)"
+        )
     rot, _ = Rotation.align_vectors(Q - cq, P - cp, weights=w)
     R = rot.as_matrix()
     t = cq - R @ cp
     res = np.linalg.norm(P @ R.T + t - Q, axis=1)
-    return RobotCalibration(R, t, float(np.sqrt(np.mean(res ** 2))), float(res.max()), int(P.shape[0]),
-                            np.column_stack([P, Q, res]))
+    return RobotCalibration(
+        R, t, float(np.sqrt(np.mean(res**2))), float(res.max()), int(P.shape[0]), np.column_stack([P, Q, res])
+    )
 
 
 def parse_points(d: dict, source: str = "points.json") -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -139,8 +159,10 @@ def parse_points(d: dict, source: str = "points.json") -> tuple[np.ndarray, np.n
     the same marks in the table frame (imager) and in the robot base frame (touched with the tool
     centre), row by row; weights optional."""
     if not isinstance(d, dict) or "table_mm" not in d or "robot_mm" not in d:
-        raise CalibrationError(f"{source}: fields 'table_mm' and 'robot_mm' are required: "
-                               '{"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...]}')
+        raise CalibrationError(
+            f"{source}: fields 'table_mm' and 'robot_mm' are required: "
+            '{"table_mm": [[x, y, z], ...], "robot_mm": [[x, y, z], ...]}'
+        )
     try:
         P = np.asarray(d["table_mm"], float)
         Q = np.asarray(d["robot_mm"], float)

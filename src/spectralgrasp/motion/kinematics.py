@@ -62,8 +62,10 @@ class Workspace:
                 return f"{axis} = {v:.1f} mm is outside the workspace [{lo:.0f}, {hi:.0f}] mm"
         r = math.hypot(p_mm[0], p_mm[1])
         if r < self.min_radius_mm:
-            return (f"{r:.1f} mm from the J1 axis, closer than the workspace's {self.min_radius_mm:.0f} mm "
-                    f"(the wrist would pass over the base column)")
+            return (
+                f"{r:.1f} mm from the J1 axis, closer than the workspace's {self.min_radius_mm:.0f} mm "
+                f"(the wrist would pass over the base column)"
+            )
         return ""
 
 
@@ -101,8 +103,10 @@ def reach_violation(target_xyz_mm: np.ndarray, tool_length_mm: float) -> str:
     wrist = np.asarray(target_xyz_mm, float) + np.array([0.0, 0.0, tool_length_mm + FLANGE_MM])
     dist = float(np.linalg.norm(wrist - np.array([0.0, 0.0, SHOULDER_HEIGHT_MM])))
     if dist > REACH_MM:
-        return (f"beyond reach: the wrist centre would be {dist:.1f} mm from the shoulder, the arm "
-                f"reaches {REACH_MM:.1f} mm")
+        return (
+            f"beyond reach: the wrist centre would be {dist:.1f} mm from the shoulder, the arm "
+            f"reaches {REACH_MM:.1f} mm"
+        )
     fold_mm = abs(math.hypot(25.0, 280.0) - 260.0) + 40.0  # links cannot fold onto each other
     if dist < fold_mm:
         return f"too close to the shoulder: wrist centre {dist:.1f} mm from it (at least {fold_mm:.0f} mm)"
@@ -125,8 +129,13 @@ class DownwardIK:
     Holds a mink Configuration and tasks; reuse one instance (building it costs a model compile).
     Not thread-safe: one instance per thread."""
 
-    def __init__(self, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM, workspace: Workspace = DEFAULT_WORKSPACE,
-                 step_cap_rad: float = 0.5, damping: float = 1e-6):
+    def __init__(
+        self,
+        tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
+        workspace: Workspace = DEFAULT_WORKSPACE,
+        step_cap_rad: float = 0.5,
+        damping: float = 1e-6,
+    ):
         import mink
 
         self.tool_length_mm = float(tool_length_mm)
@@ -155,15 +164,23 @@ class DownwardIK:
         cos_angle = (np.trace(R.T @ Rc) - 1.0) / 2.0
         return pos, math.acos(min(1.0, max(-1.0, cos_angle)))
 
-    def solve(self, target_xyz_mm, yaw_rad: float = 0.0, q_init=None, tol_mm: float = 0.01,
-              tol_rad: float = 1e-4, max_iters: int = 60) -> IKResult:
+    def solve(
+        self,
+        target_xyz_mm,
+        yaw_rad: float = 0.0,
+        q_init=None,
+        tol_mm: float = 0.01,
+        tol_rad: float = 1e-4,
+        max_iters: int = 60,
+    ) -> IKResult:
         """Joint angles putting the tool centre at `target_xyz_mm` (base frame), tool down, yaw
         `yaw_rad`, starting from `q_init` (default: the ready pose turned to face the target); if
         that seed stalls, once more from the latter."""
         p = np.asarray(target_xyz_mm, dtype=float).reshape(-1)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            return IKResult(READY_Q_RAD.copy(), False, f"target {target_xyz_mm!r} is not a finite (x, y, z) in mm",
-                            math.inf)
+            return IKResult(
+                READY_Q_RAD.copy(), False, f"target {target_xyz_mm!r} is not a finite (x, y, z) in mm", math.inf
+            )
         q0 = azimuth_seed(p, yaw_rad) if q_init is None else np.asarray(q_init, dtype=float).reshape(-1)
         if q0.shape != (6,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"q_init: expected 6 finite joint angles in rad, got {q_init!r}")
@@ -189,8 +206,9 @@ class DownwardIK:
         it = 0
         while (err_mm > tol_mm or err_rad > tol_rad) and it < max_iters:
             try:
-                v = mink.solve_ik(self.configuration, [self.task], 1.0, "daqp", damping=self.damping,
-                                  limits=self.limits)
+                v = mink.solve_ik(
+                    self.configuration, [self.task], 1.0, "daqp", damping=self.damping, limits=self.limits
+                )
             except mink.NoSolutionFound:
                 break
             self.configuration.integrate_inplace(v, 1.0)
@@ -199,11 +217,18 @@ class DownwardIK:
         q = self.configuration.q.copy()
         if err_mm <= tol_mm and err_rad <= tol_rad:
             return IKResult(q, True, "", err_mm, err_rad, it)
-        at_limit = [JOINT_NAMES[i] for i in range(6)
-                    if min(q[i] - JOINT_LIMITS_RAD[i, 0], JOINT_LIMITS_RAD[i, 1] - q[i]) < 1e-3]
+        at_limit = [
+            JOINT_NAMES[i] for i in range(6) if min(q[i] - JOINT_LIMITS_RAD[i, 0], JOINT_LIMITS_RAD[i, 1] - q[i]) < 1e-3
+        ]
         why = f" ({', '.join(at_limit)} at the joint limit)" if at_limit else ""
-        return IKResult(q, False, f"no joint solution reached{why}: {err_mm:.2f} mm / "
-                                  f"{math.degrees(err_rad):.2f} deg short after {it} steps", err_mm, err_rad, it)
+        return IKResult(
+            q,
+            False,
+            f"no joint solution reached{why}: {err_mm:.2f} mm / {math.degrees(err_rad):.2f} deg short after {it} steps",
+            err_mm,
+            err_rad,
+            it,
+        )
 
 
 @lru_cache(maxsize=4)
@@ -211,8 +236,16 @@ def _solver(tool_length_mm: float, workspace: Workspace) -> DownwardIK:
     return DownwardIK(tool_length_mm, workspace)
 
 
-def solve_ik(target_xyz_mm, yaw_rad: float = 0.0, q_init=None, *, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
-             workspace: Workspace = DEFAULT_WORKSPACE, tol_mm: float = 0.01, max_iters: int = 60) -> IKResult:
+def solve_ik(
+    target_xyz_mm,
+    yaw_rad: float = 0.0,
+    q_init=None,
+    *,
+    tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
+    workspace: Workspace = DEFAULT_WORKSPACE,
+    tol_mm: float = 0.01,
+    max_iters: int = 60,
+) -> IKResult:
     """IK for a downward tool: joint angles (rad, J1..J6) that put the tool centre at `target_xyz_mm`
     (robot base frame, mm) with yaw `yaw_rad`, seeded from `q_init` (default: the ready pose turned
     to face the target).
@@ -220,8 +253,9 @@ def solve_ik(target_xyz_mm, yaw_rad: float = 0.0, q_init=None, *, tool_length_mm
     Never raises for an unreachable target: returns `ok=False` and a `reason` (outside the
     workspace, beyond reach, joint limit in the way). Uses one cached solver per tool length and
     workspace (not thread-safe; build a `DownwardIK` per thread)."""
-    return _solver(float(tool_length_mm), workspace).solve(target_xyz_mm, yaw_rad, q_init, tol_mm=tol_mm,
-                                                            max_iters=max_iters)
+    return _solver(float(tool_length_mm), workspace).solve(
+        target_xyz_mm, yaw_rad, q_init, tol_mm=tol_mm, max_iters=max_iters
+    )
 
 
 def forward_tool_mm(q_rad, *, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM) -> np.ndarray:
@@ -229,5 +263,15 @@ def forward_tool_mm(q_rad, *, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM) ->
     return _solver(float(tool_length_mm), DEFAULT_WORKSPACE).forward(q_rad)[0]
 
 
-__all__ = ["DEFAULT_WORKSPACE", "DownwardIK", "azimuth_seed", "IKResult", "READY_Q_RAD", "Workspace", "forward_tool_mm",
-           "reach_violation", "solve_ik", "tool_down_rotation"]
+__all__ = [
+    "DEFAULT_WORKSPACE",
+    "DownwardIK",
+    "azimuth_seed",
+    "IKResult",
+    "READY_Q_RAD",
+    "Workspace",
+    "forward_tool_mm",
+    "reach_violation",
+    "solve_ik",
+    "tool_down_rotation",
+]

@@ -84,7 +84,7 @@ class LQTResult:
 def discrete_model(dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation of the triple integrator (physical units)."""
     A = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-    B = np.array([dt ** 3 / 6, dt * dt / 2, dt])
+    B = np.array([dt**3 / 6, dt * dt / 2, dt])
     return A, B
 
 
@@ -94,8 +94,10 @@ def waypoint_steps(times_s, rate_hz: float = DEFAULT_RATE_HZ) -> np.ndarray:
     if steps[0] != 0:
         raise ValueError(f"times_s: the first waypoint is the start and must be at t = 0, got {times_s[0]}")
     if np.any(np.diff(steps) < 1):
-        raise ValueError("times_s: waypoint times must increase by at least one sample "
-                         f"({1 / rate_hz:.3f} s), got {list(np.round(times_s, 4))}")
+        raise ValueError(
+            "times_s: waypoint times must increase by at least one sample "
+            f"({1 / rate_hz:.3f} s), got {list(np.round(times_s, 4))}"
+        )
     return steps
 
 
@@ -105,9 +107,9 @@ def cost_matrices(steps: np.ndarray, stops: np.ndarray, weights: LQTWeights, dt:
     n = int(steps[-1])
     q = np.zeros((n + 1, 3))
     q[steps, 0] = weights.position_per_mm2
-    q[steps, 1] = np.where(stops, weights.velocity_s2_per_mm2 / dt ** 2, 0.0)
-    q[steps, 2] = np.where(stops, weights.acceleration_s4_per_mm2 / dt ** 4, 0.0)
-    r = weights.jerk_s5_per_mm2 * dt / dt ** 6
+    q[steps, 1] = np.where(stops, weights.velocity_s2_per_mm2 / dt**2, 0.0)
+    q[steps, 2] = np.where(stops, weights.acceleration_s4_per_mm2 / dt**4, 0.0)
+    r = weights.jerk_s5_per_mm2 * dt / dt**6
     return q, r
 
 
@@ -179,8 +181,9 @@ def _rollout(K, kff, x0, A, B):
     return X, U
 
 
-def track_waypoints(waypoints_mm, times_s, stops=None, weights: LQTWeights = LQTWeights(),
-                    rate_hz: float = DEFAULT_RATE_HZ) -> LQTResult:
+def track_waypoints(
+    waypoints_mm, times_s, stops=None, weights: LQTWeights = LQTWeights(), rate_hz: float = DEFAULT_RATE_HZ
+) -> LQTResult:
     """LQT path through `waypoints_mm` (M, D), reaching waypoint i at `times_s[i]` (times_s[0] = 0:
     the path starts at rest on waypoint 0). `stops` (M,) bool: come to rest there (default: all)."""
     W = np.asarray(waypoints_mm, dtype=float)
@@ -204,8 +207,8 @@ def track_waypoints(waypoints_mm, times_s, stops=None, weights: LQTWeights = LQT
         t_s=np.arange(n + 1) * dt,
         p_mm=X[:, 0, :].copy(),
         v_mm_s=X[:, 1, :] / dt,
-        a_mm_s2=X[:, 2, :] / dt ** 2,
-        jerk_mm_s3=U / dt ** 3,
+        a_mm_s2=X[:, 2, :] / dt**2,
+        jerk_mm_s3=U / dt**3,
         waypoint_steps=steps,
         rate_hz=float(rate_hz),
     )

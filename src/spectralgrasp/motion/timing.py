@@ -84,8 +84,9 @@ class LimitReport:
         if self.ok:
             return f"{what} within limits".strip()
         joint = f" of J{self.worst_index + 1}" if self.worst_index >= 0 else ""
-        return (f"{what} {self.worst}{joint} is {self.ratio[self.worst]:.2f} x its limit at "
-                f"t = {self.worst_time_s:.2f} s").strip()
+        return (
+            f"{what} {self.worst}{joint} is {self.ratio[self.worst]:.2f} x its limit at t = {self.worst_time_s:.2f} s"
+        ).strip()
 
     def stretch(self) -> float:
         """The time-scaling factor that brings every quantity to its limit if the path is kept and
@@ -110,13 +111,19 @@ def _report(series: dict[str, np.ndarray], limits: dict[str, np.ndarray | float 
     return LimitReport(peak, ratio, worst, float(where[worst][0]), where[worst][1])
 
 
-def check_cartesian(v_mm_s: np.ndarray, a_mm_s2: np.ndarray, jerk_mm_s3: np.ndarray, limits: CartesianLimits,
-                    dt: float) -> LimitReport:
+def check_cartesian(
+    v_mm_s: np.ndarray, a_mm_s2: np.ndarray, jerk_mm_s3: np.ndarray, limits: CartesianLimits, dt: float
+) -> LimitReport:
     """Norms of sampled tool velocity, acceleration (N, 3) and jerk (N-1, 3) against `limits`."""
-    return _report({"velocity": np.linalg.norm(v_mm_s, axis=1), "acceleration": np.linalg.norm(a_mm_s2, axis=1),
-                    "jerk": np.linalg.norm(jerk_mm_s3, axis=1)},
-                   {"velocity": limits.velocity_mm_s, "acceleration": limits.acceleration_mm_s2,
-                    "jerk": limits.jerk_mm_s3}, dt)
+    return _report(
+        {
+            "velocity": np.linalg.norm(v_mm_s, axis=1),
+            "acceleration": np.linalg.norm(a_mm_s2, axis=1),
+            "jerk": np.linalg.norm(jerk_mm_s3, axis=1),
+        },
+        {"velocity": limits.velocity_mm_s, "acceleration": limits.acceleration_mm_s2, "jerk": limits.jerk_mm_s3},
+        dt,
+    )
 
 
 def joint_derivatives(q_rad: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -130,26 +137,44 @@ def joint_derivatives(q_rad: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndar
 def check_joints(q_rad: np.ndarray, dt: float, limits: JointLimits = JointLimits()) -> LimitReport:
     """Per-joint speed, acceleration (and jerk if limited) of sampled joint angles (N, 6)."""
     v, a, j = joint_derivatives(np.asarray(q_rad, float), dt)
-    return _report({"velocity": v, "acceleration": a, "jerk": j},
-                   {"velocity": np.asarray(limits.velocity_rad_s), "acceleration": np.asarray(limits.acceleration_rad_s2),
-                    "jerk": None if limits.jerk_rad_s3 is None else np.asarray(limits.jerk_rad_s3)}, dt)
+    return _report(
+        {"velocity": v, "acceleration": a, "jerk": j},
+        {
+            "velocity": np.asarray(limits.velocity_rad_s),
+            "acceleration": np.asarray(limits.acceleration_rad_s2),
+            "jerk": None if limits.jerk_rad_s3 is None else np.asarray(limits.jerk_rad_s3),
+        },
+        dt,
+    )
 
 
 def segment_time_s(distance_mm: float, limits: CartesianLimits, min_segment_s: float = 0.1) -> float:
     """Shortest minimum-jerk rest-to-rest time over `distance_mm` within the limits (see module doc)."""
     d = abs(float(distance_mm))
-    return max(min_segment_s, MIN_JERK_PEAK_SPEED * d / limits.velocity_mm_s,
-               math.sqrt(MIN_JERK_PEAK_ACCEL * d / limits.acceleration_mm_s2),
-               math.cbrt(MIN_JERK_PEAK_JERK * d / limits.jerk_mm_s3))
+    return max(
+        min_segment_s,
+        MIN_JERK_PEAK_SPEED * d / limits.velocity_mm_s,
+        math.sqrt(MIN_JERK_PEAK_ACCEL * d / limits.acceleration_mm_s2),
+        math.cbrt(MIN_JERK_PEAK_JERK * d / limits.jerk_mm_s3),
+    )
 
 
 def _tightest(limits: list[CartesianLimits]) -> CartesianLimits:
-    return CartesianLimits(min(x.velocity_mm_s for x in limits), min(x.acceleration_mm_s2 for x in limits),
-                           min(x.jerk_mm_s3 for x in limits))
+    return CartesianLimits(
+        min(x.velocity_mm_s for x in limits),
+        min(x.acceleration_mm_s2 for x in limits),
+        min(x.jerk_mm_s3 for x in limits),
+    )
 
 
-def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), rate_hz: float = 100.0,
-                    min_segment_s: float = 0.1, stops=None, segment_limits=None) -> np.ndarray:
+def segment_times_s(
+    waypoints_mm,
+    limits: CartesianLimits = CartesianLimits(),
+    rate_hz: float = 100.0,
+    min_segment_s: float = 0.1,
+    stops=None,
+    segment_limits=None,
+) -> np.ndarray:
     """Duration of each segment between consecutive waypoints (M-1,), on the sample grid.
 
     `stops` (M,) bool, default all: the motion comes to rest there. A run of segments between two
@@ -172,21 +197,21 @@ def segment_times_s(waypoints_mm, limits: CartesianLimits = CartesianLimits(), r
         run.append(i)
         if not stop[i]:
             continue
-        legs = d[run[0]:run[-1]]
+        legs = d[run[0] : run[-1]]
         L = float(legs.sum())
-        T = segment_time_s(L, _tightest(seg_lim[run[0]:run[-1]]), min_segment_s)
+        T = segment_time_s(L, _tightest(seg_lim[run[0] : run[-1]]), min_segment_s)
         if len(legs) == 1:
             out[run[0]] = math.ceil(T * rate_hz - 1e-9) * grid
         else:
             # Invert the quintic distance profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (monotone).
             tau = np.linspace(0.0, 1.0, 2001)
-            frac = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+            frac = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
             share = np.cumsum(legs) / L if L > 0 else np.linspace(0, 1, len(legs) + 1)[1:]
             t_cum = np.ceil(np.interp(share, frac, tau) * T * rate_hz - 1e-9)
             t_cum[0] = max(t_cum[0], 1.0)
             for k in range(1, len(t_cum)):  # at least one sample per leg
                 t_cum[k] = max(t_cum[k], t_cum[k - 1] + 1)
-            out[run[0]:run[-1]] = np.diff(np.concatenate([[0.0], t_cum])) * grid
+            out[run[0] : run[-1]] = np.diff(np.concatenate([[0.0], t_cum])) * grid
         run = [i]
     return out
 

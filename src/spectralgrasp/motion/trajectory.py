@@ -192,10 +192,14 @@ def pick_waypoints(start_mm, pick_mm, release_mm, motion: PickMotion = PickMotio
     transit = np.array([r[0], r[1], z_transit])
     retreat[2] = max(retreat[2], z_transit)
     route = [("start", s, True)]
-    route += [(f"via {i + 1} to above", v, False) for i, v in enumerate(around_base(s, above, motion.base_clearance_mm))]
+    route += [
+        (f"via {i + 1} to above", v, False) for i, v in enumerate(around_base(s, above, motion.base_clearance_mm))
+    ]
     route += [("above", above, True), ("grip", grip, True), ("lift", lift, True)]
-    route += [(f"via {i + 1} to transit", v, False)
-              for i, v in enumerate(around_base(lift, transit, motion.base_clearance_mm))]
+    route += [
+        (f"via {i + 1} to transit", v, False)
+        for i, v in enumerate(around_base(lift, transit, motion.base_clearance_mm))
+    ]
     route += [("transit", transit, True), ("release", r, True), ("retreat", retreat, True)]
     labels = tuple(name for name, _, _ in route)
     W = np.array([p for _, p, _ in route])
@@ -241,9 +245,14 @@ def _lqt_points(W, segments, stops):
     return pts, times, st
 
 
-def lqt_schedule(waypoints_mm, dwell_s=None, limits: CartesianLimits = CartesianLimits(),
-                 rate_hz: float = DEFAULT_RATE_HZ, stops=None,
-                 segment_limits=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def lqt_schedule(
+    waypoints_mm,
+    dwell_s=None,
+    limits: CartesianLimits = CartesianLimits(),
+    rate_hz: float = DEFAULT_RATE_HZ,
+    stops=None,
+    segment_limits=None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The LQT's input for these waypoints, as `plan_trajectory` builds it: the points (a dwell
     repeats its waypoint), their times (s, from the segment-time rule) and which are stops."""
     W = np.asarray(waypoints_mm, float)
@@ -274,12 +283,25 @@ def _sample_segments(W, segments, stops, weights, rate_hz):
     return np.vstack(ps), np.vstack(vs), np.vstack(as_), np.vstack(js), np.array(starts)
 
 
-def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s=None, events=(), stops=None,
-                    cartesian_limits: CartesianLimits = CartesianLimits(), segment_limits=None,
-                    joint_limits: JointLimits = JointLimits(),
-                    rate_hz: float = DEFAULT_RATE_HZ, tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
-                    workspace: Workspace = DEFAULT_WORKSPACE, weights: LQTWeights = LQTWeights(),
-                    labels=None, max_retime_rounds: int = 4, ik: DownwardIK | None = None) -> JointTrajectory:
+def plan_trajectory(
+    waypoints_mm,
+    *,
+    yaw_rad: float = 0.0,
+    q_start=None,
+    dwell_s=None,
+    events=(),
+    stops=None,
+    cartesian_limits: CartesianLimits = CartesianLimits(),
+    segment_limits=None,
+    joint_limits: JointLimits = JointLimits(),
+    rate_hz: float = DEFAULT_RATE_HZ,
+    tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM,
+    workspace: Workspace = DEFAULT_WORKSPACE,
+    weights: LQTWeights = LQTWeights(),
+    labels=None,
+    max_retime_rounds: int = 4,
+    ik: DownwardIK | None = None,
+) -> JointTrajectory:
     """Plan a tool-down motion through `waypoints_mm` (M >= 2, robot base frame; the first is where
     the tool is now), stopping at each (or passing through where `stops[i]` is False; the first,
     the last and any with a dwell are stops), holding `dwell_s[i]` at waypoint i, firing `events`
@@ -317,8 +339,9 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
     stop = _stops(M, stops, dwell)
     if segment_limits is not None and len(segment_limits) != M - 1:
         raise MotionError(f"segment_limits: expected {M - 1} entries (one per move), got {len(segment_limits)}")
-    seg_lim = [cartesian_limits] * (M - 1) if segment_limits is None else \
-        [x or cartesian_limits for x in segment_limits]
+    seg_lim = (
+        [cartesian_limits] * (M - 1) if segment_limits is None else [x or cartesian_limits for x in segment_limits]
+    )
     segments = _schedule(W, dwell, stop, cartesian_limits, rate_hz, seg_lim)
 
     retimed: set[int] = set()
@@ -335,13 +358,16 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             if not res.ok:
                 seg = int(np.searchsorted(starts, k, side="right") - 1)
                 s = segments[min(seg, len(segments) - 1)]
-                raise UnreachableError(f"the path from {names[s.start]} to {names[s.end]} at t = {k * dt:.2f} s",
-                                       p[k], res.reason)
+                raise UnreachableError(
+                    f"the path from {names[s.start]} to {names[s.end]} at t = {k * dt:.2f} s", p[k], res.reason
+                )
             jump = float(np.max(np.abs(res.q - qk)))
             if jump > _MAX_JOINT_STEP_RAD:
-                raise MotionError(f"at t = {k * dt:.2f} s, tool at {np.round(p[k], 1).tolist()} mm, the arm would "
-                                  f"change posture (a joint jumps {np.degrees(jump):.0f} deg in one sample): the "
-                                  "path passes a singularity or a joint limit (fix: move the waypoints)")
+                raise MotionError(
+                    f"at t = {k * dt:.2f} s, tool at {np.round(p[k], 1).tolist()} mm, the arm would "
+                    f"change posture (a joint jumps {np.degrees(jump):.0f} deg in one sample): the "
+                    "path passes a singularity or a joint limit (fix: move the waypoints)"
+                )
             qk = res.q
             Q[k] = qk
         bad = []
@@ -349,7 +375,7 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             if s.start == s.end:
                 continue
             k0, k1 = starts[i], starts[i + 1] + 1
-            cart = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], seg_lim[s.start], dt)
+            cart = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0 : k1 - 1], seg_lim[s.start], dt)
             # Pad with the neighbours so the finite differences at the joins are the real ones.
             j0, j1 = max(0, k0 - 2), min(Q.shape[0], k1 + 2)
             joint = check_joints(Q[j0:j1], dt, joint_limits)
@@ -359,9 +385,11 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             break
         if _round == max_retime_rounds:
             i, cart, joint = bad[0]
-            raise MotionError(f"segment {names[segments[i].start]} -> {names[segments[i].end]}: "
-                              f"{cart.describe('tool') if not cart.ok else joint.describe('joint')} after "
-                              f"{max_retime_rounds} rounds of time scaling")
+            raise MotionError(
+                f"segment {names[segments[i].start]} -> {names[segments[i].end]}: "
+                f"{cart.describe('tool') if not cart.ok else joint.describe('joint')} after "
+                f"{max_retime_rounds} rounds of time scaling"
+            )
         stretched: set[int] = set()
         for i, cart, joint in bad:
             s = segments[i]
@@ -388,11 +416,13 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
                 continue
             k0, k1 = starts[i], starts[i + 1] + 1
             # Limits the segment reached, lowered by the worse of the two violation ratios.
-            peak = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0:k1 - 1], CartesianLimits(1.0, 1.0, 1.0), dt).peak
+            peak = check_cartesian(v[k0:k1], a[k0:k1], jerk[k0 : k1 - 1], CartesianLimits(1.0, 1.0, 1.0), dt).peak
             lim = seg_lim[s.start]
-            base = s.ruckig or CartesianLimits(min(peak["velocity"], lim.velocity_mm_s),
-                                               min(peak["acceleration"], lim.acceleration_mm_s2),
-                                               min(peak["jerk"], lim.jerk_mm_s3))
+            base = s.ruckig or CartesianLimits(
+                min(peak["velocity"], lim.velocity_mm_s),
+                min(peak["acceleration"], lim.acceleration_mm_s2),
+                min(peak["jerk"], lim.jerk_mm_s3),
+            )
             rv = max(cart.ratio["velocity"], joint.ratio["velocity"], 1.0) * 1.05
             ra = max(cart.ratio["acceleration"], joint.ratio["acceleration"], 1.0) * 1.05
             rj = max(cart.ratio["jerk"], joint.ratio.get("jerk", 0.0), 1.0) * 1.05
@@ -410,17 +440,32 @@ def plan_trajectory(waypoints_mm, *, yaw_rad: float = 0.0, q_start=None, dwell_s
             arrive[s.end] = starts[i + 1] * dt
     ev = tuple(TrajectoryEvent(float(arrive[i]), str(name), int(i)) for i, name in events)
     return JointTrajectory(
-        joint_names=JOINT_NAMES, time_from_start_s=t, positions_rad=Q, velocities_rad_s=vel, xyz_mm=p,
-        rate_hz=float(rate_hz), events=tuple(sorted(ev, key=lambda e: e.time_s)), waypoint_times_s=arrive,
+        joint_names=JOINT_NAMES,
+        time_from_start_s=t,
+        positions_rad=Q,
+        velocities_rad_s=vel,
+        xyz_mm=p,
+        rate_hz=float(rate_hz),
+        events=tuple(sorted(ev, key=lambda e: e.time_s)),
+        waypoint_times_s=arrive,
         retimed_segments=tuple((segments[i].start, segments[i].end) for i in sorted(retimed)),
         cartesian_report=check_cartesian(v, a, jerk, cartesian_limits, dt),
         joint_report=check_joints(Q, dt, joint_limits),
     )
 
 
-def plan_pick(start_mm, pick_mm, release_mm, *, motion: PickMotion = PickMotion(), yaw_rad: float = 0.0,
-              q_start=None, **kwargs) -> JointTrajectory:
+def plan_pick(
+    start_mm, pick_mm, release_mm, *, motion: PickMotion = PickMotion(), yaw_rad: float = 0.0, q_start=None, **kwargs
+) -> JointTrajectory:
     """`pick_waypoints` + `plan_trajectory`: the whole pick as one trajectory with its cup events."""
     plan = pick_waypoints(start_mm, pick_mm, release_mm, motion)
-    return plan_trajectory(plan.waypoints_mm, yaw_rad=yaw_rad, q_start=q_start, dwell_s=plan.dwell_s,
-                           events=plan.events, stops=plan.stops, labels=plan.labels, **kwargs)
+    return plan_trajectory(
+        plan.waypoints_mm,
+        yaw_rad=yaw_rad,
+        q_start=q_start,
+        dwell_s=plan.dwell_s,
+        events=plan.events,
+        stops=plan.stops,
+        labels=plan.labels,
+        **kwargs,
+    )

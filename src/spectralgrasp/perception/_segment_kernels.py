@@ -32,8 +32,15 @@ def gather_bands(spectra: np.ndarray, idx: np.ndarray, out: np.ndarray, finite: 
 
 
 @njit(parallel=True, cache=True, fastmath=False)
-def table_distance_and_shape(f: np.ndarray, mean: np.ndarray, scale: np.ndarray, eps: float,
-                             dist: np.ndarray, shape: np.ndarray, logb: np.ndarray) -> None:
+def table_distance_and_shape(
+    f: np.ndarray,
+    mean: np.ndarray,
+    scale: np.ndarray,
+    eps: float,
+    dist: np.ndarray,
+    shape: np.ndarray,
+    logb: np.ndarray,
+) -> None:
     """Per pixel of features f (n, K): dist = RMS of (f - mean) / scale over the bands (the table
     model's z-distance), shape = f / max(|f|, eps) (the unit spectrum), logb = log(max(|f|, eps))."""
     k = f.shape[1]

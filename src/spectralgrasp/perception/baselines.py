@@ -48,8 +48,13 @@ class GaussianPixelClassifier:
     wavelength_nm: np.ndarray | None = None
     arrays: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
-    def fit(self, pixels: np.ndarray, class_index: np.ndarray, labels: Sequence[str],
-            wavelength_nm: np.ndarray | None = None) -> "GaussianPixelClassifier":
+    def fit(
+        self,
+        pixels: np.ndarray,
+        class_index: np.ndarray,
+        labels: Sequence[str],
+        wavelength_nm: np.ndarray | None = None,
+    ) -> "GaussianPixelClassifier":
         """pixels (n, B); class_index (n,) into `labels`."""
         from sklearn.decomposition import PCA
         from sklearn.discriminant_analysis import QuadraticDiscriminantAnalysis
@@ -57,8 +62,11 @@ class GaussianPixelClassifier:
         x = np.asarray(pixels, np.float32)
         y = np.asarray(class_index)
         if x.ndim != 2 or y.shape != (x.shape[0],) or x.shape[0] == 0:
-            raise FieldError("GaussianPixelClassifier.fit", "pixels", f"need (n, B) pixels and (n,) labels, got "
-                             f"{x.shape} and {y.shape}")
+            raise FieldError(
+                "GaussianPixelClassifier.fit",
+                "pixels",
+                f"need (n, B) pixels and (n,) labels, got {x.shape} and {y.shape}",
+            )
         self.labels = tuple(labels)
         self.wavelength_nm = None if wavelength_nm is None else np.asarray(wavelength_nm, np.float64)
         xx = np.log(np.maximum(x, 1e-3)) if self.log_input else x
@@ -70,7 +78,7 @@ class GaussianPixelClassifier:
         qda = QuadraticDiscriminantAnalysis(reg_param=self.reg_param).fit(xx, y)
         arr["classes"] = qda.classes_.astype(np.int64)
         arr["means"] = np.asarray(qda.means_, np.float64)
-        arr["whiten"] = np.stack([r * (s ** -0.5) for r, s in zip(qda.rotations_, qda.scalings_)])
+        arr["whiten"] = np.stack([r * (s**-0.5) for r, s in zip(qda.rotations_, qda.scalings_)])
         arr["log_norm"] = np.array([-0.5 * np.sum(np.log(s)) for s in qda.scalings_]) + np.log(qda.priors_)
         arr["log_input"] = np.array(self.log_input)
         self.arrays = arr
@@ -112,8 +120,12 @@ class GaussianPixelClassifier:
         h, w, b = cube.reflectance.shape
         n_in = int(self.arrays["n_bands"])
         if b != n_in:
-            raise FieldError("GaussianPixelClassifier", "bands", f"the cube has {b} bands, the model was trained on "
-                             f"{n_in}", "use a cube from the camera and band range the model was trained on")
+            raise FieldError(
+                "GaussianPixelClassifier",
+                "bands",
+                f"the cube has {b} bands, the model was trained on {n_in}",
+                "use a cube from the camera and band range the model was trained on",
+            )
         x, m = _pixels(cube, mask)
         out = np.full((h, w, len(self.labels)), np.nan, np.float32)
         if x.shape[0]:

@@ -55,16 +55,30 @@ class ClassicalConfig:
 
     def __post_init__(self) -> None:
         if self.model not in CLASSICAL_NAMES:
-            raise FieldError("classical", "model", f"unknown classical model {self.model!r}",
-                             f"choose one of {list(CLASSICAL_NAMES)}")
+            raise FieldError(
+                "classical",
+                "model",
+                f"unknown classical model {self.model!r}",
+                f"choose one of {list(CLASSICAL_NAMES)}",
+            )
         if self.max_train_per_class < 2 or self.folds < 2:
-            raise FieldError("classical", "max_train_per_class", "needs at least 2 pixels per class and 2 folds",
-                             "raise max_train_per_class / folds")
+            raise FieldError(
+                "classical",
+                "max_train_per_class",
+                "needs at least 2 pixels per class and 2 folds",
+                "raise max_train_per_class / folds",
+            )
 
     @classmethod
     def quick(cls, **kw) -> "ClassicalConfig":
-        base: dict[str, Any] = dict(max_train_per_class=200, svm_c=(10.0, 1000.0), svm_gamma_scale=(0.3, 3.0),
-                                    rf_trees=60, rf_max_features=("sqrt", 0.3), rf_min_samples_leaf=(1,))
+        base: dict[str, Any] = dict(
+            max_train_per_class=200,
+            svm_c=(10.0, 1000.0),
+            svm_gamma_scale=(0.3, 3.0),
+            rf_trees=60,
+            rf_max_features=("sqrt", 0.3),
+            rf_min_samples_leaf=(1,),
+        )
         base.update(kw)
         return cls(**base)
 
@@ -81,11 +95,13 @@ class ClassicalResult:
 
     def run(self, n_classes: int) -> Callable[[np.ndarray], np.ndarray]:
         """features (N, k) -> class probabilities (N, n_classes), for perception.train.evaluate."""
+
         def run(x: np.ndarray) -> np.ndarray:
             out = np.zeros((x.shape[0], n_classes), np.float32)
             if x.shape[0]:
                 out[:, self.classes] = self.estimator.predict_proba(np.asarray(x, np.float64))
             return out
+
         return run
 
 
@@ -97,8 +113,14 @@ def _cap(x: np.ndarray, y: np.ndarray, cap: int, rng: np.random.Generator) -> np
     return np.sort(np.concatenate(keep)) if keep else np.zeros(0, np.int64)
 
 
-def fit_classical(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, val_y: np.ndarray,
-                  cfg: ClassicalConfig, by_sample: bool) -> ClassicalResult:
+def fit_classical(
+    train_x: np.ndarray,
+    train_y: np.ndarray,
+    val_x: np.ndarray,
+    val_y: np.ndarray,
+    cfg: ClassicalConfig,
+    by_sample: bool,
+) -> ClassicalResult:
     """Tune and fit `cfg.model` on (train, validation) pixel features (module docstring).
 
     `by_sample`: the validation split holds other physical samples than training (a dataset), so it
@@ -111,19 +133,30 @@ def fit_classical(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, v
     x = np.concatenate([train_x, val_x]).astype(np.float64)
     y = np.concatenate([train_y, val_y]).astype(np.int64)
     is_val = np.concatenate([np.zeros(len(train_y), bool), np.ones(len(val_y), bool)])
-    keep = np.sort(np.concatenate([np.flatnonzero(~is_val)[_cap(x[~is_val], y[~is_val], cfg.max_train_per_class, rng)],
-                                   np.flatnonzero(is_val)[_cap(x[is_val], y[is_val], cfg.max_train_per_class, rng)]]))
+    keep = np.sort(
+        np.concatenate(
+            [
+                np.flatnonzero(~is_val)[_cap(x[~is_val], y[~is_val], cfg.max_train_per_class, rng)],
+                np.flatnonzero(is_val)[_cap(x[is_val], y[is_val], cfg.max_train_per_class, rng)],
+            ]
+        )
+    )
     x, y, is_val = x[keep], y[keep], is_val[keep]
     if np.unique(y).size < 2:
-        raise FieldError("classical", "pixels", f"{np.unique(y).size} class in the training pixels",
-                         "a classifier needs at least two classes")
+        raise FieldError(
+            "classical",
+            "pixels",
+            f"{np.unique(y).size} class in the training pixels",
+            "a classifier needs at least two classes",
+        )
     k = x.shape[1]
     if cfg.model == "svm":
         est = SVC(kernel="rbf", class_weight="balanced", probability=True, random_state=cfg.seed)
         grid = {"C": list(cfg.svm_c), "gamma": [g / k for g in cfg.svm_gamma_scale]}
     else:
-        est = RandomForestClassifier(n_estimators=cfg.rf_trees, class_weight="balanced", random_state=cfg.seed,
-                                     n_jobs=cfg.n_jobs)
+        est = RandomForestClassifier(
+            n_estimators=cfg.rf_trees, class_weight="balanced", random_state=cfg.seed, n_jobs=cfg.n_jobs
+        )
         grid = {"max_features": list(cfg.rf_max_features), "min_samples_leaf": list(cfg.rf_min_samples_leaf)}
     held_out = by_sample and is_val.any() and (~is_val).any()  # validation is the one held-out fold
     if held_out:
@@ -131,8 +164,9 @@ def fit_classical(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, v
     else:
         cv = StratifiedKFold(cfg.folds, shuffle=True, random_state=cfg.seed)
     t0 = time.perf_counter()
-    search = GridSearchCV(est, grid, scoring="balanced_accuracy", cv=cv, refit=False,
-                          n_jobs=cfg.n_jobs if cfg.model == "svm" else 1)
+    search = GridSearchCV(
+        est, grid, scoring="balanced_accuracy", cv=cv, refit=False, n_jobs=cfg.n_jobs if cfg.model == "svm" else 1
+    )
     with warnings.catch_warnings():
         # a class with fewer pixels than folds (Indian Pines' Oats: 2 of 20 in a 10 % split) is
         # absent from some folds; scikit-learn warns and scores the fold without it
@@ -147,10 +181,22 @@ def fit_classical(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, v
         final.fit(x, y)
         n_train = int(y.size)
     res = search.cv_results_
-    table = [{"params": {kk: (float(v) if isinstance(v, (float, np.floating)) else v) for kk, v in p.items()},
-              "aa": float(s)} for p, s in zip(res["params"], res["mean_test_score"])]
-    return ClassicalResult(final, best, float(search.best_score_), n_train, np.asarray(final.classes_, np.int64),
-                           time.perf_counter() - t0, table)
+    table = [
+        {
+            "params": {kk: (float(v) if isinstance(v, (float, np.floating)) else v) for kk, v in p.items()},
+            "aa": float(s),
+        }
+        for p, s in zip(res["params"], res["mean_test_score"])
+    ]
+    return ClassicalResult(
+        final,
+        best,
+        float(search.best_score_),
+        n_train,
+        np.asarray(final.classes_, np.int64),
+        time.perf_counter() - t0,
+        table,
+    )
 
 
 __all__ = ["CLASSICAL_NAMES", "SOURCES", "ClassicalConfig", "ClassicalResult", "fit_classical"]

@@ -47,15 +47,16 @@ FUSED_ROWS = 8  # 8 x 512 px x 448 bands = 7 MB of spectra per graph run
 def _row_block(spectra: np.ndarray, mask: np.ndarray, r0: int, rows: int):
     """(block mask (h, W), block spectra, dense) of rows r0:r0 + rows, or None when no pixel of it is
     masked. `dense`: most of the block is wanted, so it goes in whole instead of gathered."""
-    m = mask[r0:r0 + rows]
+    m = mask[r0 : r0 + rows]
     frac = m.mean()
     if frac == 0:
         return None
-    return m, spectra[r0:r0 + rows], frac > DENSE_FRACTION
+    return m, spectra[r0 : r0 + rows], frac > DENSE_FRACTION
 
 
-def _scatter_block(out: np.ndarray, features_out: np.ndarray | None, r0: int, m: np.ndarray, p: np.ndarray,
-                   f: np.ndarray, dense: bool) -> None:
+def _scatter_block(
+    out: np.ndarray, features_out: np.ndarray | None, r0: int, m: np.ndarray, p: np.ndarray, f: np.ndarray, dense: bool
+) -> None:
     """Write one row block's probabilities `p` (and features `f`) into `out` (and `features_out`):
     for a dense block p, f cover every pixel of the block (NaN outside the mask); otherwise only the
     masked pixels, in mask order."""
@@ -97,9 +98,9 @@ def mnf_features(spectra: np.ndarray, mask: np.ndarray, mnf: MNFTransform, rows:
     out = np.zeros((h, w, mnf.n_components), np.float32)
     for r0, m, f, dense in _mnf_blocks(spectra, mask, mnf, rows):
         if dense:
-            out[r0:r0 + m.shape[0]] = f.reshape(m.shape[0], w, -1)
+            out[r0 : r0 + m.shape[0]] = f.reshape(m.shape[0], w, -1)
         else:
-            out[r0:r0 + m.shape[0]][m] = f
+            out[r0 : r0 + m.shape[0]][m] = f
     return out
 
 
@@ -111,8 +112,15 @@ def patches_at(features: np.ndarray, rows: np.ndarray, cols: np.ndarray, patch_p
     return np.ascontiguousarray(win[rows, cols])
 
 
-def predict_features(features: np.ndarray, mask: np.ndarray, run: Callable[[np.ndarray], np.ndarray],
-                     n_classes: int, input_kind: str, patch_px: int = 1, batch: int = BATCH) -> np.ndarray:
+def predict_features(
+    features: np.ndarray,
+    mask: np.ndarray,
+    run: Callable[[np.ndarray], np.ndarray],
+    n_classes: int,
+    input_kind: str,
+    patch_px: int = 1,
+    batch: int = BATCH,
+) -> np.ndarray:
     """float32 (H, W, C) probabilities where `mask`, NaN elsewhere. `run` maps a batch of inputs
     (n, k) or (n, k, p, p) to probabilities (n, C)."""
     h, w, _ = features.shape
@@ -148,8 +156,12 @@ class Classifier:
             raise FieldError("classify", "runtime", f"unknown runtime {runtime!r}", f"choose one of {list(RUNTIMES)}")
         kernel = model_dir.kernel_spectra_runner() if runtime in ("auto", "numba") else None
         if runtime == "numba" and kernel is None:
-            raise FieldError(str(model_dir.path), "runtime", "the numba runtime needs an `ours` model dir with "
-                             "weights.npz (two blocks of kernel 3)", "use --runtime onnx, or retrain to get weights.npz")
+            raise FieldError(
+                str(model_dir.path),
+                "runtime",
+                "the numba runtime needs an `ours` model dir with weights.npz (two blocks of kernel 3)",
+                "use --runtime onnx, or retrain to get weights.npz",
+            )
         self.runtime = "numba" if kernel is not None else ("onnx" if runtime == "auto" else runtime)
         self._run = model_dir.torch_runner(threads) if self.runtime == "torch" else model_dir.onnx_runner(threads)
         self._run_spectra = None  # spectra -> (probabilities, features) per block (spectrum models, not torch)
@@ -163,17 +175,27 @@ class Classifier:
 
     def check_cube(self, n_bands: int, wavelength_nm: np.ndarray | None, source: str = "cube") -> None:
         if n_bands != self.mnf.n_bands:
-            raise FieldError(source, "n_bands", f"the cube has {n_bands} bands, model {self.model_dir.path} expects "
-                             f"{self.mnf.n_bands}", "classify cubes of the camera the model was trained on, or retrain")
+            raise FieldError(
+                source,
+                "n_bands",
+                f"the cube has {n_bands} bands, model {self.model_dir.path} expects {self.mnf.n_bands}",
+                "classify cubes of the camera the model was trained on, or retrain",
+            )
         if wavelength_nm is not None:
             d = grid_difference_nm(wavelength_nm, self.mnf.wavelength_nm)
             if d > WAVELENGTH_TOL_NM:
-                raise FieldError(source, "wavelength_nm", f"the cube's wavelength grid differs from the model's "
-                                 f"(max difference {d if np.isfinite(d) else None} nm, tolerance "
-                                 f"{WAVELENGTH_TOL_NM} nm)", "resample the cube to the model's grid or retrain")
+                raise FieldError(
+                    source,
+                    "wavelength_nm",
+                    f"the cube's wavelength grid differs from the model's "
+                    f"(max difference {d if np.isfinite(d) else None} nm, tolerance "
+                    f"{WAVELENGTH_TOL_NM} nm)",
+                    "resample the cube to the model's grid or retrain",
+                )
 
-    def predict_array(self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS,
-                      features_out: np.ndarray | None = None) -> np.ndarray:
+    def predict_array(
+        self, spectra: np.ndarray, mask: np.ndarray, rows: int = STREAM_ROWS, features_out: np.ndarray | None = None
+    ) -> np.ndarray:
         """float32 (H, W, C) probabilities where `mask`, NaN elsewhere. `features_out` (H, W, k),
         if given, receives the MNF features where `mask` (left as it is elsewhere)."""
         if self.input_kind != "spectrum":  # patch models need every pixel's features first
@@ -191,8 +213,9 @@ class Classifier:
             _scatter_block(out, features_out, r0, m, self._run(f), f, dense)
         return out
 
-    def _predict_fused(self, spectra: np.ndarray, mask: np.ndarray, features_out: np.ndarray | None,
-                       rows: int = FUSED_ROWS) -> np.ndarray:
+    def _predict_fused(
+        self, spectra: np.ndarray, mask: np.ndarray, features_out: np.ndarray | None, rows: int = FUSED_ROWS
+    ) -> np.ndarray:
         """predict_array through the one-graph runner, row blocks spread over the thread pool.
         Dense blocks go in whole (no gather copy): their invalid pixels' NaN spectra give NaN rows,
         pixel by pixel, which are replaced by NaN anyway; features_out is written only in `mask`."""
@@ -229,15 +252,21 @@ class Classifier:
         if self.object_model is None:
             return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
         if self.object_model.input == "log_reflectance":  # averages the cube itself: no features kept
-            return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels,
-                                      object_model=self.object_model, spectra=cube.reflectance)
+            return PixelProbabilities(
+                self.predict_array(cube.reflectance, m),
+                m,
+                self.labels,
+                object_model=self.object_model,
+                spectra=cube.reflectance,
+            )
         feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32)
         p = self.predict_array(cube.reflectance, m, features_out=feats)
         return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model)
 
 
-def load_classifier(model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None,
-                    n_bands: int | None = None) -> Classifier:
+def load_classifier(
+    model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None, n_bands: int | None = None
+) -> Classifier:
     """The classifier of `model_dir`, or when None the shipped default textile model: the full
     sensor's (448 bands), or the one for `n_bands`-band cubes (e.g. 24: the quick sensor)."""
     from spectralgrasp.perception.modeldir import ModelDir, default_model_dir

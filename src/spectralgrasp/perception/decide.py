@@ -38,27 +38,39 @@ class DecisionConfig:
     def from_dict(cls, d: Mapping[str, Any], source: str = "decision config") -> "DecisionConfig":
         unknown = set(d) - {"bins", "reject_bin", "min_confidence", "reachable_mm"}
         if unknown:
-            raise FieldError(source, sorted(unknown)[0], "unknown key",
-                             "use bins, reject_bin, min_confidence, reachable_mm")
+            raise FieldError(
+                source, sorted(unknown)[0], "unknown key", "use bins, reject_bin, min_confidence, reachable_mm"
+            )
         bins = d.get("bins", {})
         if not isinstance(bins, Mapping) or not all(isinstance(k, str) and isinstance(v, str) for k, v in bins.items()):
-            raise FieldError(source, "bins", "expected a mapping of material label to bin name",
-                             'e.g. {"linen/black": "linen", "wool/black": "wool"}')
+            raise FieldError(
+                source,
+                "bins",
+                "expected a mapping of material label to bin name",
+                'e.g. {"linen/black": "linen", "wool/black": "wool"}',
+            )
         reach = d.get("reachable_mm")
         if reach is not None:
             if len(reach) != 4 or not (reach[2] > reach[0] and reach[3] > reach[1]):
-                raise FieldError(source, "reachable_mm", f"expected [x0, y0, x1, y1] with x1 > x0, y1 > y0, got {reach}")
+                raise FieldError(
+                    source, "reachable_mm", f"expected [x0, y0, x1, y1] with x1 > x0, y1 > y0, got {reach}"
+                )
             reach = tuple(float(v) for v in reach)
-        return cls(bins=dict(bins), reject_bin=d.get("reject_bin"), min_confidence=float(d.get("min_confidence", 0.0)),
-                   reachable_mm=reach)
+        return cls(
+            bins=dict(bins),
+            reject_bin=d.get("reject_bin"),
+            min_confidence=float(d.get("min_confidence", 0.0)),
+            reachable_mm=reach,
+        )
 
 
 def _reachable(xy: tuple[float, float], box: tuple[float, float, float, float] | None) -> bool:
     return box is None or (box[0] <= xy[0] <= box[2] and box[1] <= xy[1] <= box[3])
 
 
-def decide(objects: Sequence[DetectedObject], config: DecisionConfig = DecisionConfig(),
-           labels: Sequence[str] | None = None) -> PickDecision:
+def decide(
+    objects: Sequence[DetectedObject], config: DecisionConfig = DecisionConfig(), labels: Sequence[str] | None = None
+) -> PickDecision:
     """The next pick (or none, with the reason) and why every other piece was left."""
     if config.bins:
         bins = dict(config.bins)
@@ -76,7 +88,9 @@ def decide(objects: Sequence[DetectedObject], config: DecisionConfig = DecisionC
             skipped.append((o.object_id, o.reason or "abstained"))
             continue
         if o.confidence < config.min_confidence:
-            skipped.append((o.object_id, f"confidence {o.confidence:.2f} below the decider's {config.min_confidence:.2f}"))
+            skipped.append(
+                (o.object_id, f"confidence {o.confidence:.2f} below the decider's {config.min_confidence:.2f}")
+            )
             continue
         b = bins.get(o.label, config.reject_bin)
         if b is None:
@@ -97,13 +111,18 @@ def decide(objects: Sequence[DetectedObject], config: DecisionConfig = DecisionC
         key = (-covers_count.get(o.object_id, 0), -o.confidence, -s.clearance_mm, o.object_id)
         ready.append((key, o, b, s.xy_mm))
     if not ready:
-        why = "nothing to pick: " + ("no pieces seen" if not objects else f"all {len(objects)} pieces left (see skipped)")
+        why = "nothing to pick: " + (
+            "no pieces seen" if not objects else f"all {len(objects)} pieces left (see skipped)"
+        )
         return PickDecision(None, None, None, None, why, tuple(skipped))
     ready.sort(key=lambda t: t[0])
     key, o, b, xy = ready[0]
     n_on = -key[0]
-    why = (f"{o.label} at confidence {o.confidence:.2f}, uncovered"
-           + (f", on top of {n_on} piece(s)" if n_on else "") + f", cup clearance {-key[2]:.1f} mm")
+    why = (
+        f"{o.label} at confidence {o.confidence:.2f}, uncovered"
+        + (f", on top of {n_on} piece(s)" if n_on else "")
+        + f", cup clearance {-key[2]:.1f} mm"
+    )
     for _, other, _, _ in ready[1:]:
         skipped.append((other.object_id, "waits: another piece is picked first"))
     return PickDecision(o.object_id, o.label, b, xy, why, tuple(skipped))

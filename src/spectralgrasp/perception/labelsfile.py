@@ -1,10 +1,10 @@
 """The classification file `classify` writes, and its picture.
 
-  probabilities  float32 (H, W, C)  P(class k) where `mask`, NaN elsewhere
-  label          int16   (H, W)     most probable class, -1 where not classified
-  mask           bool    (H, W)     the pixels that were classified
-  x_mm, y_mm     the cube's grid
-  attrs          format, format_version, labels (JSON), model, runtime, cube
+probabilities  float32 (H, W, C)  P(class k) where `mask`, NaN elsewhere
+label          int16   (H, W)     most probable class, -1 where not classified
+mask           bool    (H, W)     the pixels that were classified
+x_mm, y_mm     the cube's grid
+attrs          format, format_version, labels (JSON), model, runtime, cube
 """
 
 from __future__ import annotations
@@ -22,8 +22,21 @@ from spectralgrasp.util_io import atomic_path, open_hdf5
 FORMAT_NAME = "spectralgrasp.pixel_probabilities"
 FORMAT_VERSION = 1
 # Distinct colours for up to 10 classes (tab10); unclassified pixels are black.
-PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-                    [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], np.uint8)
+PALETTE = np.array(
+    [
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [127, 127, 127],
+        [188, 189, 34],
+        [23, 190, 207],
+    ],
+    np.uint8,
+)
 
 
 def write_probabilities(path: str | os.PathLike, probs: PixelProbabilities, cube: Any, attrs: dict[str, Any]) -> None:

@@ -73,8 +73,12 @@ class CovarianceAccumulator:
 
     def mean_cov(self) -> tuple[np.ndarray, np.ndarray]:
         if self.count < 2 or self.total is None:
-            raise FieldError("mnf", "pixels", f"need at least 2 samples to estimate a covariance, got {self.count}",
-                             "give the fit more training pixels")
+            raise FieldError(
+                "mnf",
+                "pixels",
+                f"need at least 2 samples to estimate a covariance, got {self.count}",
+                "give the fit more training pixels",
+            )
         m = self.total / self.count
         cov = (self.outer - self.count * np.outer(m, m)) / (self.count - 1)
         return self.shift + m, (cov + cov.T) / 2
@@ -87,15 +91,24 @@ class CovarianceAccumulator:
             return other
         d = other.shift - self.shift  # re-express `other`'s sums about this accumulator's shift
         total = self.total + other.total + other.count * d
-        outer = (self.outer + other.outer + np.outer(other.total, d) + np.outer(d, other.total)
-                 + other.count * np.outer(d, d))
+        outer = (
+            self.outer
+            + other.outer
+            + np.outer(other.total, d)
+            + np.outer(d, other.total)
+            + other.count * np.outer(d, d)
+        )
         return CovarianceAccumulator(self.n_bands, self.count + other.count, self.shift, total, outer, self.centred)
 
     def second_moment(self) -> np.ndarray:
         """E[x x'] about zero (for differences, whose mean is zero by construction)."""
         if self.count < 2 or self.total is None:
-            raise FieldError("mnf", "noise", f"need neighbouring same-class pixel pairs, got {self.count}",
-                             "give the fit larger labelled regions")
+            raise FieldError(
+                "mnf",
+                "noise",
+                f"need neighbouring same-class pixel pairs, got {self.count}",
+                "give the fit larger labelled regions",
+            )
         s, m = self.shift, self.total / self.count
         # sum (xs + s)(xs + s)' = outer + n s m' + n m s' + n s s'
         mom = self.outer / self.count + np.outer(s, m) + np.outer(m, s) + np.outer(s, s)
@@ -140,32 +153,57 @@ class MNFTransform:
         """(..., B) -> (..., k) float32, one matrix multiply."""
         x = np.asarray(spectra, dtype=np.float32)
         if x.shape[-1] != self.n_bands:
-            raise FieldError("mnf", "n_bands", f"spectra have {x.shape[-1]} bands, the transform {self.n_bands}",
-                             "use a model trained on this camera's band set")
+            raise FieldError(
+                "mnf",
+                "n_bands",
+                f"spectra have {x.shape[-1]} bands, the transform {self.n_bands}",
+                "use a model trained on this camera's band set",
+            )
         return x @ self.matrix.astype(np.float32) + self.offset.astype(np.float32)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"mean": self.mean, "matrix": self.matrix, "snr": self.snr, "all_snr": self.all_snr,
-                "wavelength_nm": self.wavelength_nm, "regularisation": np.array(self.regularisation),
-                "rule": np.array(self.rule)}
+        return {
+            "mean": self.mean,
+            "matrix": self.matrix,
+            "snr": self.snr,
+            "all_snr": self.all_snr,
+            "wavelength_nm": self.wavelength_nm,
+            "regularisation": np.array(self.regularisation),
+            "rule": np.array(self.rule),
+        }
 
     @classmethod
     def from_arrays(cls, a, source: str = "mnf") -> "MNFTransform":
         for k in ("mean", "matrix", "snr", "all_snr", "wavelength_nm", "regularisation", "rule"):
             if k not in a:
                 raise FieldError(source, k, "missing from the MNF file", "retrain the model")
-        t = cls(np.asarray(a["mean"], np.float64), np.asarray(a["matrix"], np.float64), np.asarray(a["snr"]),
-                np.asarray(a["all_snr"]), np.asarray(a["wavelength_nm"], np.float64),
-                float(a["regularisation"]), str(a["rule"]))
+        t = cls(
+            np.asarray(a["mean"], np.float64),
+            np.asarray(a["matrix"], np.float64),
+            np.asarray(a["snr"]),
+            np.asarray(a["all_snr"]),
+            np.asarray(a["wavelength_nm"], np.float64),
+            float(a["regularisation"]),
+            str(a["rule"]),
+        )
         b = t.mean.shape[0]
         if t.matrix.ndim != 2 or t.matrix.shape[0] != b or t.wavelength_nm.shape != (b,):
-            raise FieldError(source, "matrix", f"shapes disagree: mean {t.mean.shape}, matrix {t.matrix.shape}, "
-                             f"wavelength_nm {t.wavelength_nm.shape}", "retrain the model")
+            raise FieldError(
+                source,
+                "matrix",
+                f"shapes disagree: mean {t.mean.shape}, matrix {t.matrix.shape}, wavelength_nm {t.wavelength_nm.shape}",
+                "retrain the model",
+            )
         return t
 
 
-def choose_components(snr: np.ndarray, n_components: int | float | None = None, min_snr: float = MIN_SNR,
-                      max_components: int = MAX_COMPONENTS, min_components: int = MIN_COMPONENTS) -> tuple[int, str]:
+def choose_components(
+    snr: np.ndarray,
+    n_components: int | float | None = None,
+    min_snr: float = MIN_SNR,
+    max_components: int = MAX_COMPONENTS,
+    min_components: int = MIN_COMPONENTS,
+) -> tuple[int, str]:
     """How many components to keep, and the rule in words. `snr` descending."""
     b = snr.size
     if n_components is None:
@@ -181,9 +219,15 @@ def choose_components(snr: np.ndarray, n_components: int | float | None = None, 
     return k, f"fixed {k} components"
 
 
-def fit_mnf(signal: CovarianceAccumulator, noise: CovarianceAccumulator, wavelength_nm: np.ndarray,
-            n_components: int | float | None = None, regularisation: float = REGULARISATION,
-            min_snr: float = MIN_SNR, max_components: int = MAX_COMPONENTS) -> MNFTransform:
+def fit_mnf(
+    signal: CovarianceAccumulator,
+    noise: CovarianceAccumulator,
+    wavelength_nm: np.ndarray,
+    n_components: int | float | None = None,
+    regularisation: float = REGULARISATION,
+    min_snr: float = MIN_SNR,
+    max_components: int = MAX_COMPONENTS,
+) -> MNFTransform:
     """Fit MNF from accumulated signal statistics and neighbour-difference statistics.
 
     `noise` accumulates the raw differences x_i - x_j; the noise covariance is half their second
@@ -234,5 +278,12 @@ def fit_mnf_image(spectra: np.ndarray, labels: np.ndarray, wavelength_nm: np.nda
     return fit_mnf(sig, noi, wavelength_nm, **kw)
 
 
-__all__ = ["MNFTransform", "CovarianceAccumulator", "fit_mnf", "fit_mnf_image", "neighbour_differences",
-           "choose_components", "standardised_bands"]
+__all__ = [
+    "MNFTransform",
+    "CovarianceAccumulator",
+    "fit_mnf",
+    "fit_mnf_image",
+    "neighbour_differences",
+    "choose_components",
+    "standardised_bands",
+]

@@ -30,8 +30,16 @@ def save_baseline(folder: str | Path, clf: GaussianPixelClassifier, input_kind: 
     with atomic_path(folder / "baseline.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **clf.to_arrays())
-    write_json(folder / "baseline.json", {"kind": BASELINE_KIND, "labels": list(clf.labels), "input": input_kind,
-                                          "n_components": clf.n_components, "reg_param": clf.reg_param})
+    write_json(
+        folder / "baseline.json",
+        {
+            "kind": BASELINE_KIND,
+            "labels": list(clf.labels),
+            "input": input_kind,
+            "n_components": clf.n_components,
+            "reg_param": clf.reg_param,
+        },
+    )
     return folder
 
 
@@ -39,7 +47,9 @@ def load_model(folder: str | Path) -> Any:
     """The pixel classifier saved in `folder` (either kind, module docstring)."""
     folder = Path(folder)
     if not folder.exists():
-        raise FieldError(str(folder), "(folder)", "does not exist", "train a model first (see docs/perception-scene.md)")
+        raise FieldError(
+            str(folder), "(folder)", "does not exist", "train a model first (see docs/perception-scene.md)"
+        )
     meta = folder / "baseline.json"
     if meta.exists():
         try:

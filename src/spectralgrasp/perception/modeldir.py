@@ -57,8 +57,14 @@ def default_model_dir(n_bands: int | None = None) -> Path:
                 return d
         except (OSError, json.JSONDecodeError):
             continue
-    raise FieldError("default model", "n_bands", f"no shipped model for {n_bands}-band cubes (the shipped ones are "
-                     "for the simulated full and quick sensors)", "train one: `spectralgrasp train --data ... -o DIR`")
+    raise FieldError(
+        "default model",
+        "n_bands",
+        f"no shipped model for {n_bands}-band cubes (the shipped ones are for the simulated full and quick sensors)",
+        "train one: `spectralgrasp train --data ... -o DIR`",
+    )
+
+
 ONNX_OPSET = 17
 
 
@@ -81,9 +87,16 @@ def export_onnx(model, path: Path, input_shape: tuple[int, ...]) -> None:
     with warnings.catch_warnings():
         # the TorchScript exporter is deprecated in favour of torch.export; it needs no onnxscript
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(net, (dummy,), str(path), input_names=["features"], output_names=["probabilities"],
-                          dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}}, opset_version=ONNX_OPSET,
-                          dynamo=False)
+        torch.onnx.export(
+            net,
+            (dummy,),
+            str(path),
+            input_names=["features"],
+            output_names=["probabilities"],
+            dynamic_axes={"features": {0: "n"}, "probabilities": {0: "n"}},
+            opset_version=ONNX_OPSET,
+            dynamo=False,
+        )
 
 
 def with_mnf(model, mnf: MNFTransform):
@@ -103,10 +116,16 @@ def with_mnf(model, mnf: MNFTransform):
     g = fused.graph
     (old,) = [i for i in g.input if i.name not in {t.name for t in g.initializer}]
     feat = old.name
-    g.initializer.extend([numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
-                          numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset")])
-    nodes = [helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
-             helper.make_node("Add", ["mnf_projected", "mnf_offset"], [feat])]
+    g.initializer.extend(
+        [
+            numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
+            numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset"),
+        ]
+    )
+    nodes = [
+        helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
+        helper.make_node("Add", ["mnf_projected", "mnf_offset"], [feat]),
+    ]
     for n in reversed(nodes):
         g.node.insert(0, n)
     g.input.remove(old)
@@ -131,25 +150,42 @@ def mnf_graph(mnf: MNFTransform):
     from onnx import helper, numpy_helper
 
     g = helper.make_graph(
-        [helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
-         helper.make_node("Add", ["mnf_projected", "mnf_offset"], ["features"])], "mnf",
+        [
+            helper.make_node("MatMul", ["spectra", "mnf_matrix"], ["mnf_projected"]),
+            helper.make_node("Add", ["mnf_projected", "mnf_offset"], ["features"]),
+        ],
+        "mnf",
         [helper.make_tensor_value_info("spectra", onnx.TensorProto.FLOAT, ["n", mnf.n_bands])],
         [helper.make_tensor_value_info("features", onnx.TensorProto.FLOAT, ["n", mnf.n_components])],
-        [numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
-         numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset")])
+        [
+            numpy_helper.from_array(mnf.matrix.astype(np.float32), "mnf_matrix"),
+            numpy_helper.from_array(mnf.offset.astype(np.float32), "mnf_offset"),
+        ],
+    )
     return helper.make_model(g, opset_imports=[helper.make_opsetid("", ONNX_OPSET)])
 
 
 def object_model_config(object_model, **extra) -> dict[str, Any]:
     """config.json's "object_model" entry: what kind it is and what it was fitted on."""
-    kind = ("linear discriminant on the mean MNF features of a piece" if object_model.input == "mnf" else
-            "linear discriminants on the log mean reflectance of a piece: a gate over dyes, one over "
-            "fibres per dye (perception/object_model.py)")
+    kind = (
+        "linear discriminant on the mean MNF features of a piece"
+        if object_model.input == "mnf"
+        else "linear discriminants on the log mean reflectance of a piece: a gate over dyes, one over "
+        "fibres per dye (perception/object_model.py)"
+    )
     return {"kind": kind, "input": object_model.input, "n_train_objects": object_model.n_train_objects, **extra}
 
 
-def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: tuple[str, ...], mnf: MNFTransform,
-                    model, card: str, object_model=None) -> Path:
+def write_model_dir(
+    path: str | os.PathLike,
+    *,
+    config: dict[str, Any],
+    labels: tuple[str, ...],
+    mnf: MNFTransform,
+    model,
+    card: str,
+    object_model=None,
+) -> Path:
     """Write a complete model dir atomically (see module docstring). Only rank 0 of a
     distributed run should call this."""
     import torch
@@ -165,8 +201,14 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o777 & ~mask)
-        cfg = dict(config, format=FORMAT_NAME, format_version=FORMAT_VERSION, labels=list(labels),
-                   n_bands=mnf.n_bands, n_features=mnf.n_components)
+        cfg = dict(
+            config,
+            format=FORMAT_NAME,
+            format_version=FORMAT_VERSION,
+            labels=list(labels),
+            n_bands=mnf.n_bands,
+            n_features=mnf.n_components,
+        )
         if object_model is not None:
             cfg["object_model"] = object_model_config(object_model)
             np.savez(tmp / "objects.npz", **object_model.to_arrays())
@@ -178,7 +220,9 @@ def write_model_dir(path: str | os.PathLike, *, config: dict[str, Any], labels: 
         model = model.eval()
         torch.save(model.state_dict(), tmp / "weights.pt")
         write_weights_npz(model.state_dict(), tmp / "weights.npz")
-        shape = (mnf.n_components,) if cfg["input"] == "spectrum" else (mnf.n_components, cfg["patch_px"], cfg["patch_px"])
+        shape = (
+            (mnf.n_components,) if cfg["input"] == "spectrum" else (mnf.n_components, cfg["patch_px"], cfg["patch_px"])
+        )
         export_onnx(get_spec(cfg["model"]).for_inference(model, mnf.n_components), tmp / "model.onnx", shape)
         (tmp / "README.md").write_text(card)
         if out.exists():
@@ -206,7 +250,9 @@ class ModelDir:
     def load(cls, path: str | os.PathLike) -> "ModelDir":
         p = Path(path)
         if not p.is_dir():
-            raise FieldError(str(p), "(path)", "is not a folder", "point --model to a folder made by `spectralgrasp train`")
+            raise FieldError(
+                str(p), "(path)", "is not a folder", "point --model to a folder made by `spectralgrasp train`"
+            )
         for f in FILES:
             if not (p / f).is_file():
                 raise FieldError(str(p), f, "file missing", "retrain or copy the complete model dir")
@@ -221,34 +267,57 @@ class ModelDir:
             if k not in cfg:
                 raise FieldError(str(p / "config.json"), k, "missing", "retrain the model")
         if tuple(cfg["labels"]) != labels:
-            raise FieldError(str(p / "labels.json"), "labels", f"{list(labels)} differ from config.json's {cfg['labels']}")
+            raise FieldError(
+                str(p / "labels.json"), "labels", f"{list(labels)} differ from config.json's {cfg['labels']}"
+            )
         with np.load(p / "mnf.npz", allow_pickle=False) as z:
             mnf = MNFTransform.from_arrays(z, str(p / "mnf.npz"))
         if mnf.n_bands != cfg["n_bands"]:
-            raise FieldError(str(p / "mnf.npz"), "n_bands", f"MNF fitted on {mnf.n_bands} bands, config says "
-                             f"{cfg['n_bands']}", "the files come from different models: retrain")
+            raise FieldError(
+                str(p / "mnf.npz"),
+                "n_bands",
+                f"MNF fitted on {mnf.n_bands} bands, config says {cfg['n_bands']}",
+                "the files come from different models: retrain",
+            )
         if mnf.n_components != cfg["n_features"]:
-            raise FieldError(str(p / "mnf.npz"), "n_features", f"MNF keeps {mnf.n_components} components, config "
-                             f"says {cfg['n_features']}", "the files come from different models: retrain")
+            raise FieldError(
+                str(p / "mnf.npz"),
+                "n_features",
+                f"MNF keeps {mnf.n_components} components, config says {cfg['n_features']}",
+                "the files come from different models: retrain",
+            )
         if "wavelength_nm" in cfg:
             wl = np.asarray(cfg["wavelength_nm"], np.float64)
             if wl.shape != mnf.wavelength_nm.shape or not np.allclose(wl, mnf.wavelength_nm, atol=1e-6):
-                raise FieldError(str(p / "mnf.npz"), "wavelength_nm", "the MNF's wavelength grid differs from "
-                                 "config.json's", "the files come from different models: retrain")
+                raise FieldError(
+                    str(p / "mnf.npz"),
+                    "wavelength_nm",
+                    "the MNF's wavelength grid differs from config.json's",
+                    "the files come from different models: retrain",
+                )
         obj = None
         if "object_model" in cfg:
             from spectralgrasp.perception.object_model import load_object_model
 
             if not (p / "objects.npz").is_file():
-                raise FieldError(str(p), "objects.npz", "file missing (config.json names an object model)",
-                                 "retrain or copy the complete model dir")
+                raise FieldError(
+                    str(p),
+                    "objects.npz",
+                    "file missing (config.json names an object model)",
+                    "retrain or copy the complete model dir",
+                )
             with np.load(p / "objects.npz", allow_pickle=False) as z:
                 obj = load_object_model(z, str(p / "objects.npz"))
             want = mnf.n_components if obj.input == "mnf" else mnf.n_bands
             if obj.labels != labels or obj.n_features != want:
-                raise FieldError(str(p / "objects.npz"), "labels/n_features", f"the object model has labels "
-                                 f"{list(obj.labels)} and {obj.n_features} inputs ({obj.input}), the model dir "
-                                 f"{list(labels)} and {want}", "the files come from different models: retrain")
+                raise FieldError(
+                    str(p / "objects.npz"),
+                    "labels/n_features",
+                    f"the object model has labels "
+                    f"{list(obj.labels)} and {obj.n_features} inputs ({obj.input}), the model dir "
+                    f"{list(labels)} and {want}",
+                    "the files come from different models: retrain",
+                )
         return cls(p, cfg, labels, mnf, obj)
 
     # --- the network ------------------------------------------------------------------------
@@ -267,9 +336,13 @@ class ModelDir:
             state = torch.load(self.path / "weights.pt", map_location="cpu", weights_only=True)
             model.load_state_dict(state)
         except (RuntimeError, KeyError, EOFError) as e:
-            raise FieldError(str(self.path / "weights.pt"), "weights", f"do not fit model {self.config['model']!r} "
-                             f"with {self.mnf.n_components} features and {len(self.labels)} classes ({e})",
-                             "retrain the model") from e
+            raise FieldError(
+                str(self.path / "weights.pt"),
+                "weights",
+                f"do not fit model {self.config['model']!r} "
+                f"with {self.mnf.n_components} features and {len(self.labels)} classes ({e})",
+                "retrain the model",
+            ) from e
         return model.eval()
 
     def torch_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
@@ -284,6 +357,7 @@ class ModelDir:
         def run(x: np.ndarray) -> np.ndarray:
             with torch.inference_mode():
                 return torch.softmax(model(torch.from_numpy(np.ascontiguousarray(x, np.float32))), dim=1).numpy()
+
         return run
 
     def _onnx_session(self, threads: int | None, mnf_in_front: bool = False):
@@ -300,8 +374,9 @@ class ModelDir:
                 model = with_mnf(model, self.mnf)
             return ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnx and onnxruntime raise their own unrelated types for bad files
-            raise FieldError(str(self.path / "model.onnx"), "model.onnx", f"not a loadable ONNX model ({e})",
-                             "retrain the model") from e
+            raise FieldError(
+                str(self.path / "model.onnx"), "model.onnx", f"not a loadable ONNX model ({e})", "retrain the model"
+            ) from e
 
     def onnx_spectra_runner(self, threads: int | None = 1) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """Spectrum models only: spectra (n, B) -> (probabilities (n, C), MNF features (n, k)), the
@@ -309,14 +384,19 @@ class ModelDir:
         several threads at once (ONNX Runtime allows it); with `threads=1` each call runs on its
         caller's thread, which is how `Classifier` spreads row blocks over the cores."""
         if self.config["input"] != "spectrum":
-            raise FieldError(str(self.path), "input", f"{self.config['input']!r} model: the MNF cannot go in front "
-                             "of a patch network", "use onnx_runner on MNF features")
+            raise FieldError(
+                str(self.path),
+                "input",
+                f"{self.config['input']!r} model: the MNF cannot go in front of a patch network",
+                "use onnx_runner on MNF features",
+            )
         self._check_input(self._onnx_session(threads))  # the network as saved: loadable, input size
         sess = self._onnx_session(threads, mnf_in_front=True)
 
         def run(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             p, f = sess.run(None, {"spectra": np.ascontiguousarray(x, np.float32)})
             return p, f
+
         return run
 
     def numpy_state(self) -> dict[str, np.ndarray] | None:
@@ -328,7 +408,9 @@ class ModelDir:
             with np.load(path, allow_pickle=False) as z:
                 return {k: z[k] for k in z.files}
         except (OSError, ValueError) as e:
-            raise FieldError(str(path), "weights.npz", f"not a readable .npz ({e})", "retrain or delete the file") from e
+            raise FieldError(
+                str(path), "weights.npz", f"not a readable .npz ({e})", "retrain or delete the file"
+            ) from e
 
     def kernel_spectra_runner(self) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None:
         """`ours` only: spectra (n, B) -> (probabilities, features) through the MNF in ONNX Runtime
@@ -342,9 +424,12 @@ class ModelDir:
         if state is None or not OursKernel.supports(state, self.mnf.n_components):
             return None
         if state["head.weight"].shape[0] != len(self.labels):
-            raise FieldError(str(self.path / "weights.npz"), "head.weight", f"{state['head.weight'].shape[0]} "
-                             f"outputs, the model dir has {len(self.labels)} labels", "the files come from different "
-                             "models: retrain")
+            raise FieldError(
+                str(self.path / "weights.npz"),
+                "head.weight",
+                f"{state['head.weight'].shape[0]} outputs, the model dir has {len(self.labels)} labels",
+                "the files come from different models: retrain",
+            )
         import onnxruntime as ort
 
         kernel = OursKernel.from_state(state, self.mnf.n_components)
@@ -355,6 +440,7 @@ class ModelDir:
         def run(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             f = sess.run(None, {"spectra": np.ascontiguousarray(x, np.float32)})[0]
             return kernel(f), f
+
         return run
 
     def onnx_runner(self, threads: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
@@ -363,6 +449,7 @@ class ModelDir:
 
         def run(x: np.ndarray) -> np.ndarray:
             return sess.run(None, {name: np.ascontiguousarray(x, np.float32)})[0]
+
         return run
 
     def _check_input(self, sess) -> str:
@@ -370,10 +457,24 @@ class ModelDir:
         want = tuple(self.input_shape())
         got = tuple(inp.shape[1:])
         if got != want:
-            raise FieldError(str(self.path / "model.onnx"), "n_features", f"ONNX input {got} differs from "
-                             f"MNF + config's {want}", "the files come from different models: retrain")
+            raise FieldError(
+                str(self.path / "model.onnx"),
+                "n_features",
+                f"ONNX input {got} differs from MNF + config's {want}",
+                "the files come from different models: retrain",
+            )
         return inp.name
 
 
-__all__ = ["ModelDir", "write_model_dir", "export_onnx", "with_mnf", "mnf_graph", "write_weights_npz", "DEFAULT_MODEL_DIR", "DEFAULT_QUICK_MODEL_DIR",
-           "default_model_dir", "FILES"]
+__all__ = [
+    "ModelDir",
+    "write_model_dir",
+    "export_onnx",
+    "with_mnf",
+    "mnf_graph",
+    "write_weights_npz",
+    "DEFAULT_MODEL_DIR",
+    "DEFAULT_QUICK_MODEL_DIR",
+    "default_model_dir",
+    "FILES",
+]

@@ -89,18 +89,27 @@ class ObjectSpectrumModel:
         """(n, k) or (k,) mean inputs (MNF features or reflectance, per `input`) -> (n, C) or (C,)."""
         x = self.transform(mean_input)
         if x.shape[-1] != self.n_features:
-            raise FieldError("object model", "n_features", f"got {x.shape[-1]} values, the model takes "
-                             f"{self.n_features} ({self.input})",
-                             "use the MNF of the same model dir" if self.input == "mnf" else
-                             "classify cubes of the camera the object model was fitted on")
+            raise FieldError(
+                "object model",
+                "n_features",
+                f"got {x.shape[-1]} values, the model takes {self.n_features} ({self.input})",
+                "use the MNF of the same model dir"
+                if self.input == "mnf"
+                else "classify cubes of the camera the object model was fitted on",
+            )
         s = x @ self.coef.T + self.intercept
         s = s - s.max(axis=-1, keepdims=True)
         e = np.exp(s)
         return e / e.sum(axis=-1, keepdims=True)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"labels": np.array(self.labels), "coef": self.coef, "intercept": self.intercept,
-                "n_train_objects": np.array(self.n_train_objects), "input": np.array(self.input)}
+        return {
+            "labels": np.array(self.labels),
+            "coef": self.coef,
+            "intercept": self.intercept,
+            "n_train_objects": np.array(self.n_train_objects),
+            "input": np.array(self.input),
+        }
 
     @classmethod
     def from_arrays(cls, z, source: str = "objects.npz", prefix: str = "") -> "ObjectSpectrumModel":
@@ -112,10 +121,19 @@ class ObjectSpectrumModel:
         except KeyError as e:
             raise FieldError(source, str(e).strip("'"), "missing", "retrain the model") from e
         kind = str(z["input"]) if "input" in _keys(z) else "mnf"  # files from before the log input: MNF
-        if coef.ndim != 2 or coef.shape[0] != len(labels) or intercept.shape != (len(labels),) \
-                or not np.all(np.isfinite(coef)) or not np.all(np.isfinite(intercept)):
-            raise FieldError(source, prefix + "coef", f"shapes {coef.shape} / {intercept.shape} do not fit "
-                             f"{len(labels)} classes, or are not finite", "retrain the model")
+        if (
+            coef.ndim != 2
+            or coef.shape[0] != len(labels)
+            or intercept.shape != (len(labels),)
+            or not np.all(np.isfinite(coef))
+            or not np.all(np.isfinite(intercept))
+        ):
+            raise FieldError(
+                source,
+                prefix + "coef",
+                f"shapes {coef.shape} / {intercept.shape} do not fit {len(labels)} classes, or are not finite",
+                "retrain the model",
+            )
         if kind not in INPUTS:
             raise FieldError(source, "input", f"unknown input {kind!r}", f"one of {list(INPUTS)}: retrain")
         return cls(labels, coef, intercept, n, kind)
@@ -135,12 +153,20 @@ class DyeGatedObjectModel:
 
     def __post_init__(self) -> None:
         if len(self.experts) != len(self.gate.labels) or not self.experts:
-            raise FieldError("object model", "experts", f"{len(self.experts)} experts for "
-                             f"{len(self.gate.labels)} dyes", "one expert per dye of the gate")
+            raise FieldError(
+                "object model",
+                "experts",
+                f"{len(self.experts)} experts for {len(self.gate.labels)} dyes",
+                "one expert per dye of the gate",
+            )
         for e in self.experts:
             if e.labels != self.experts[0].labels or e.n_features != self.gate.n_features or e.input != self.gate.input:
-                raise FieldError("object model", "experts", "experts differ in labels, inputs or input kind",
-                                 "fit them together with fit_dye_gated_model")
+                raise FieldError(
+                    "object model",
+                    "experts",
+                    "experts differ in labels, inputs or input kind",
+                    "fit them together with fit_dye_gated_model",
+                )
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -163,11 +189,17 @@ class DyeGatedObjectModel:
         return sum(g[..., d, None] * e.predict_proba(mean_input) for d, e in enumerate(self.experts))
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"kind": np.array("dye_gated"), "labels": np.array(self.labels), "input": np.array(self.input),
-                "n_train_objects": np.array(self.n_train_objects), "gate_labels": np.array(self.gate.labels),
-                "gate_coef": self.gate.coef, "gate_intercept": self.gate.intercept,
-                "expert_coef": np.stack([e.coef for e in self.experts]),
-                "expert_intercept": np.stack([e.intercept for e in self.experts])}
+        return {
+            "kind": np.array("dye_gated"),
+            "labels": np.array(self.labels),
+            "input": np.array(self.input),
+            "n_train_objects": np.array(self.n_train_objects),
+            "gate_labels": np.array(self.gate.labels),
+            "gate_coef": self.gate.coef,
+            "gate_intercept": self.gate.intercept,
+            "expert_coef": np.stack([e.coef for e in self.experts]),
+            "expert_intercept": np.stack([e.intercept for e in self.experts]),
+        }
 
     @classmethod
     def from_arrays(cls, z, source: str = "objects.npz") -> "DyeGatedObjectModel":
@@ -178,11 +210,20 @@ class DyeGatedObjectModel:
         except KeyError as e:
             raise FieldError(source, str(e).strip("'"), "missing", "run `spectralgrasp train-objects` again") from e
         want = (len(gate.labels), len(labels), gate.n_features)
-        if coef.shape != want or icpt.shape != want[:2] or not (np.all(np.isfinite(coef)) and np.all(np.isfinite(icpt))):
-            raise FieldError(source, "expert_coef", f"shape {coef.shape} / {icpt.shape}, expected {want} (dyes, "
-                             "labels, inputs), or not finite", "run `spectralgrasp train-objects` again")
-        experts = tuple(ObjectSpectrumModel(labels, coef[d], icpt[d], gate.n_train_objects, gate.input)
-                        for d in range(want[0]))
+        if (
+            coef.shape != want
+            or icpt.shape != want[:2]
+            or not (np.all(np.isfinite(coef)) and np.all(np.isfinite(icpt)))
+        ):
+            raise FieldError(
+                source,
+                "expert_coef",
+                f"shape {coef.shape} / {icpt.shape}, expected {want} (dyes, labels, inputs), or not finite",
+                "run `spectralgrasp train-objects` again",
+            )
+        experts = tuple(
+            ObjectSpectrumModel(labels, coef[d], icpt[d], gate.n_train_objects, gate.input) for d in range(want[0])
+        )
         return cls(gate, experts)
 
 
@@ -193,8 +234,9 @@ def load_object_model(z, source: str = "objects.npz"):
     return ObjectSpectrumModel.from_arrays(z, source)
 
 
-def fit_object_model(mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, ...],
-                     input: str = "mnf") -> ObjectSpectrumModel:
+def fit_object_model(
+    mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, ...], input: str = "mnf"
+) -> ObjectSpectrumModel:
     """Fit on one row of mean inputs per training piece (MNF features, or reflectance for input
     "log_reflectance": the log is taken here); `y` indexes `labels`."""
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
@@ -207,9 +249,12 @@ def fit_object_model(mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, .
         raise FieldError("object model", "mean_input", f"expected (n, k) rows for {y.size} labels, got {x.shape}")
     counts = np.bincount(y, minlength=len(labels))
     if np.unique(y).size != len(labels) or counts.min() < 2:
-        raise FieldError("object model", "training pieces", f"need at least 2 pieces of every class, got counts "
-                         f"{counts.tolist()} for {list(labels)}",
-                         "train on a dataset with more physical samples per class")
+        raise FieldError(
+            "object model",
+            "training pieces",
+            f"need at least 2 pieces of every class, got counts {counts.tolist()} for {list(labels)}",
+            "train on a dataset with more physical samples per class",
+        )
     lda = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto", priors=np.full(len(labels), 1.0 / len(labels)))
     lda.fit(x, y)
     coef, intercept = np.asarray(lda.coef_, np.float64), np.asarray(lda.intercept_, np.float64)
@@ -218,8 +263,9 @@ def fit_object_model(mean_input: np.ndarray, y: np.ndarray, labels: tuple[str, .
     return ObjectSpectrumModel(tuple(labels), coef, intercept, int(y.size), input)
 
 
-def fit_dye_gated_model(mean_reflectance: np.ndarray, y: np.ndarray, dye: np.ndarray, labels: tuple[str, ...],
-                        dyes: tuple[str, ...]) -> DyeGatedObjectModel:
+def fit_dye_gated_model(
+    mean_reflectance: np.ndarray, y: np.ndarray, dye: np.ndarray, labels: tuple[str, ...], dyes: tuple[str, ...]
+) -> DyeGatedObjectModel:
     """The gate on all pieces (class = dye), an expert per dye on that dye's pieces (class = label).
     `y` indexes `labels`, `dye` indexes `dyes`; every dye needs 2 pieces of every label."""
     dye = np.asarray(dye, np.int64)
@@ -228,13 +274,27 @@ def fit_dye_gated_model(mean_reflectance: np.ndarray, y: np.ndarray, dye: np.nda
     experts = []
     for d, name in enumerate(dyes):
         try:
-            experts.append(fit_object_model(np.asarray(mean_reflectance)[dye == d], y[dye == d], tuple(labels),
-                                            input="log_reflectance"))
+            experts.append(
+                fit_object_model(
+                    np.asarray(mean_reflectance)[dye == d], y[dye == d], tuple(labels), input="log_reflectance"
+                )
+            )
         except FieldError as e:
-            raise FieldError("object model", f"training pieces of dye {name!r}", e.problem,
-                             "every dye needs at least 2 pieces of every fibre") from e
+            raise FieldError(
+                "object model",
+                f"training pieces of dye {name!r}",
+                e.problem,
+                "every dye needs at least 2 pieces of every fibre",
+            ) from e
     return DyeGatedObjectModel(gate, tuple(experts))
 
 
-__all__ = ["ObjectSpectrumModel", "DyeGatedObjectModel", "fit_object_model", "fit_dye_gated_model",
-           "load_object_model", "model_input", "INPUTS"]
+__all__ = [
+    "ObjectSpectrumModel",
+    "DyeGatedObjectModel",
+    "fit_object_model",
+    "fit_dye_gated_model",
+    "load_object_model",
+    "model_input",
+    "INPUTS",
+]

@@ -93,7 +93,9 @@ def pose_of_mask(mask: np.ndarray, grid: Grid) -> dict:
         angle, lengths = 0.0, (0.0, 0.0)
     hx, hy = abs(grid.dx_mm) / 2, abs(grid.dy_mm) / 2
     return {
-        "area_mm2": float(r.size * grid.pixel_area_mm2), "centroid_mm": (cx, cy), "axes_rad": angle,
+        "area_mm2": float(r.size * grid.pixel_area_mm2),
+        "centroid_mm": (cx, cy),
+        "axes_rad": angle,
         "axis_lengths_mm": lengths,
         "bbox_mm": (float(x.min() - hx), float(y.min() - hy), float(x.max() + hx), float(y.max() + hy)),
     }
@@ -104,8 +106,10 @@ def _window(mask: np.ndarray, pad: int = 0) -> tuple[slice, slice]:
     c = np.flatnonzero(mask.any(axis=0))
     if r.size == 0:
         return slice(0, 0), slice(0, 0)
-    return (slice(max(r[0] - pad, 0), min(r[-1] + pad + 1, mask.shape[0])),
-            slice(max(c[0] - pad, 0), min(c[-1] + pad + 1, mask.shape[1])))
+    return (
+        slice(max(r[0] - pad, 0), min(r[-1] + pad + 1, mask.shape[0])),
+        slice(max(c[0] - pad, 0), min(c[-1] + pad + 1, mask.shape[1])),
+    )
 
 
 def masked_sum(values: np.ndarray, use: np.ndarray) -> tuple[np.ndarray, int]:
@@ -118,8 +122,9 @@ def masked_sum(values: np.ndarray, use: np.ndarray) -> tuple[np.ndarray, int]:
     return total, int(use.sum())
 
 
-def aggregate(probs: PixelProbabilities, mask: np.ndarray, cfg: ObjectConfig,
-              window: tuple[slice, slice] | None = None) -> tuple[np.ndarray, int]:
+def aggregate(
+    probs: PixelProbabilities, mask: np.ndarray, cfg: ObjectConfig, window: tuple[slice, slice] | None = None
+) -> tuple[np.ndarray, int]:
     """(mean class probabilities (C,), pixels used) over the interior of `mask` where classified."""
     from scipy.ndimage import binary_erosion
 
@@ -245,7 +250,7 @@ def covered_flags(labels: np.ndarray, grid: Grid, cfg: ObjectConfig) -> dict[int
 
     def overlap(i: int, j: int) -> int:
         (r0, c0), h = hull(i)
-        win = labels[r0:r0 + h.shape[0], c0:c0 + h.shape[1]] == j
+        win = labels[r0 : r0 + h.shape[0], c0 : c0 + h.shape[1]] == j
         return int((h & win).sum())
 
     for i, j in pairs:
@@ -257,12 +262,17 @@ def covered_flags(labels: np.ndarray, grid: Grid, cfg: ObjectConfig) -> dict[int
     return {i: tuple(sorted(v)) for i, v in on_top.items()}
 
 
-def detect_objects(labels: np.ndarray, probs: PixelProbabilities, grid: Grid,
-                   cfg: ObjectConfig = ObjectConfig()) -> tuple[list[DetectedObject], np.ndarray]:
+def detect_objects(
+    labels: np.ndarray, probs: PixelProbabilities, grid: Grid, cfg: ObjectConfig = ObjectConfig()
+) -> tuple[list[DetectedObject], np.ndarray]:
     """Objects of a segmentation (after splitting mixed segments) -> (objects, final labels)."""
     if labels.shape != probs.mask.shape:
-        raise FieldError("detect_objects", "labels", f"shape {labels.shape} differs from the probabilities' "
-                         f"{probs.mask.shape}", "segment and classify the same cube")
+        raise FieldError(
+            "detect_objects",
+            "labels",
+            f"shape {labels.shape} differs from the probabilities' {probs.mask.shape}",
+            "segment and classify the same cube",
+        )
     labels = split_mixed(labels, probs, grid, cfg)
     covers = covered_flags(labels, grid, cfg)
     from scipy.ndimage import find_objects
@@ -283,13 +293,27 @@ def detect_objects(labels: np.ndarray, probs: PixelProbabilities, grid: Grid,
             k = int(np.argmax(scores))
             conf = float(scores[k])
             if conf < cfg.min_confidence:
-                label, reason = None, (f"abstained: confidence {conf:.2f} below {cfg.min_confidence:.2f} "
-                                       f"(best guess {probs.labels[k]})")
+                label, reason = (
+                    None,
+                    (f"abstained: confidence {conf:.2f} below {cfg.min_confidence:.2f} (best guess {probs.labels[k]})"),
+                )
             else:
                 label, reason = probs.labels[k], ""
         on_me = covers.get(sid, ())
-        out.append(DetectedObject(object_id=sid, label=label, confidence=conf, class_scores=class_scores, mask=m,
-                                  covered=bool(on_me), reason=reason, covered_by=on_me, n_pixels=n, **pose))
+        out.append(
+            DetectedObject(
+                object_id=sid,
+                label=label,
+                confidence=conf,
+                class_scores=class_scores,
+                mask=m,
+                covered=bool(on_me),
+                reason=reason,
+                covered_by=on_me,
+                n_pixels=n,
+                **pose,
+            )
+        )
     return out, labels
 
 
@@ -301,5 +325,13 @@ def with_suction(obj: DetectedObject, candidates, reason: str) -> DetectedObject
     return replace(obj, suction=tuple(candidates), reason=r)
 
 
-__all__ = ["ObjectConfig", "Grid", "pose_of_mask", "aggregate", "split_mixed", "covered_flags", "detect_objects",
-           "with_suction"]
+__all__ = [
+    "ObjectConfig",
+    "Grid",
+    "pose_of_mask",
+    "aggregate",
+    "split_mixed",
+    "covered_flags",
+    "detect_objects",
+    "with_suction",
+]

@@ -79,16 +79,28 @@ def check_cube(cube: Any, classifier: PixelClassifier, source: str = "cube") -> 
     if wl is not None:
         wl = np.asarray(wl, np.float64)
         if wl.shape != (b,):
-            raise FieldError(source, "wavelength_nm", f"the cube has {b} bands, the classifier expects {wl.size}",
-                             "use a cube from the camera and band range the model was trained on (reconstruct --bands)")
+            raise FieldError(
+                source,
+                "wavelength_nm",
+                f"the cube has {b} bands, the classifier expects {wl.size}",
+                "use a cube from the camera and band range the model was trained on (reconstruct --bands)",
+            )
         off = float(np.max(np.abs(wl - np.asarray(cube.wavelength_nm, np.float64))))
         if off > 1.0:
-            raise FieldError(source, "wavelength_nm", f"band centres differ from the classifier's by up to {off:.1f} nm",
-                             "use a cube from the camera and band range the model was trained on")
+            raise FieldError(
+                source,
+                "wavelength_nm",
+                f"band centres differ from the classifier's by up to {off:.1f} nm",
+                "use a cube from the camera and band range the model was trained on",
+            )
 
 
-def perceive(cube: Any, classifier: PixelClassifier, segmenter: Segmenter | None = None,
-             config: PerceptionConfig = PerceptionConfig()) -> Perception:
+def perceive(
+    cube: Any,
+    classifier: PixelClassifier,
+    segmenter: Segmenter | None = None,
+    config: PerceptionConfig = PerceptionConfig(),
+) -> Perception:
     """Run the whole scene understanding on one corrected cube (module docstring)."""
     check_cube(cube, classifier)
     segmenter = segmenter if segmenter is not None else SpectralSegmenter()
@@ -100,8 +112,9 @@ def perceive(cube: Any, classifier: PixelClassifier, segmenter: Segmenter | None
     probs = classifier.predict_proba(cube, classify_mask(seg.labels, config.classify_stride))
     t["classify_s"] = time.perf_counter() - t0
     if probs.mask.shape != seg.labels.shape:
-        raise FieldError("classifier", "predict_proba", f"returned a {probs.mask.shape} mask for a "
-                         f"{seg.labels.shape} cube")
+        raise FieldError(
+            "classifier", "predict_proba", f"returned a {probs.mask.shape} mask for a {seg.labels.shape} cube"
+        )
     grid = Grid.of(cube)
     t0 = time.perf_counter()
     objs, labels = detect_objects(seg.labels, probs, grid, config.objects)
@@ -121,6 +134,7 @@ def perceive(cube: Any, classifier: PixelClassifier, segmenter: Segmenter | None
 
 # --- JSON ------------------------------------------------------------------------------------------
 
+
 def mask_rle(mask: np.ndarray) -> dict[str, Any]:
     """Run-length encoding in row-major order: counts alternate background, foreground, ...,
     starting with background (possibly 0)."""
@@ -139,7 +153,7 @@ def rle_to_mask(rle: dict[str, Any]) -> np.ndarray:
     pos, on = 0, False
     for n in rle["counts"]:
         if on:
-            vals[pos:pos + n] = True
+            vals[pos : pos + n] = True
         pos += n
         on = not on
     return vals.reshape(h, w)
@@ -150,15 +164,27 @@ def to_json(p: Perception, source: str = "", with_masks: bool = True) -> dict[st
     objs = []
     for o in p.objects:
         d = {
-            "object_id": o.object_id, "label": o.label, "confidence": round(o.confidence, 4),
+            "object_id": o.object_id,
+            "label": o.label,
+            "confidence": round(o.confidence, 4),
             "class_scores": {k: round(v, 4) for k, v in o.class_scores.items()},
-            "area_mm2": round(o.area_mm2, 1), "centroid_mm": [round(v, 2) for v in o.centroid_mm],
-            "axes_rad": round(o.axes_rad, 4), "axis_lengths_mm": [round(v, 2) for v in o.axis_lengths_mm],
-            "bbox_mm": [round(v, 2) for v in o.bbox_mm], "covered": o.covered, "covered_by": list(o.covered_by),
+            "area_mm2": round(o.area_mm2, 1),
+            "centroid_mm": [round(v, 2) for v in o.centroid_mm],
+            "axes_rad": round(o.axes_rad, 4),
+            "axis_lengths_mm": [round(v, 2) for v in o.axis_lengths_mm],
+            "bbox_mm": [round(v, 2) for v in o.bbox_mm],
+            "covered": o.covered,
+            "covered_by": list(o.covered_by),
             "n_pixels": o.n_pixels,
-            "suction": [{"xy_mm": [round(v, 2) for v in s.xy_mm], "score": round(s.score, 3),
-                         "clearance_mm": round(s.clearance_mm, 2), "footprint_fits": s.footprint_fits}
-                        for s in o.suction],
+            "suction": [
+                {
+                    "xy_mm": [round(v, 2) for v in s.xy_mm],
+                    "score": round(s.score, 3),
+                    "clearance_mm": round(s.clearance_mm, 2),
+                    "footprint_fits": s.footprint_fits,
+                }
+                for s in o.suction
+            ],
             "reason": o.reason,
         }
         if with_masks:
@@ -166,14 +192,27 @@ def to_json(p: Perception, source: str = "", with_masks: bool = True) -> dict[st
         objs.append(d)
     dec = p.decision
     return {
-        "format": "spectralgrasp.objects", "format_version": 1, "source": source,
-        "grid": {"x0_mm": float(p.grid.x_mm[0]), "y0_mm": float(p.grid.y_mm[0]), "dx_mm": p.grid.dx_mm,
-                 "dy_mm": p.grid.dy_mm, "width": int(p.grid.x_mm.size), "height": int(p.grid.y_mm.size)},
+        "format": "spectralgrasp.objects",
+        "format_version": 1,
+        "source": source,
+        "grid": {
+            "x0_mm": float(p.grid.x_mm[0]),
+            "y0_mm": float(p.grid.y_mm[0]),
+            "dx_mm": p.grid.dx_mm,
+            "dy_mm": p.grid.dy_mm,
+            "width": int(p.grid.x_mm.size),
+            "height": int(p.grid.y_mm.size),
+        },
         "class_labels": list(p.class_labels),
         "objects": objs,
-        "decision": {"object_id": dec.object_id, "label": dec.label, "bin": dec.bin_name,
-                     "suction_xy_mm": None if dec.suction_xy_mm is None else [round(v, 2) for v in dec.suction_xy_mm],
-                     "reason": dec.reason, "skipped": [{"object_id": i, "why": w} for i, w in dec.skipped]},
+        "decision": {
+            "object_id": dec.object_id,
+            "label": dec.label,
+            "bin": dec.bin_name,
+            "suction_xy_mm": None if dec.suction_xy_mm is None else [round(v, 2) for v in dec.suction_xy_mm],
+            "reason": dec.reason,
+            "skipped": [{"object_id": i, "why": w} for i, w in dec.skipped],
+        },
         "timings_s": {k: round(v, 4) for k, v in p.timings_s.items()},
         "segmentation": {k: v for k, v in p.segmentation_info.items() if isinstance(v, (int, float, str, bool))},
     }
@@ -215,4 +254,14 @@ def overlay(p: Perception, background: np.ndarray) -> np.ndarray:
     return np.asarray(im)
 
 
-__all__ = ["PerceptionConfig", "Perception", "perceive", "check_cube", "classify_mask", "to_json", "overlay", "mask_rle", "rle_to_mask"]
+__all__ = [
+    "PerceptionConfig",
+    "Perception",
+    "perceive",
+    "check_cube",
+    "classify_mask",
+    "to_json",
+    "overlay",
+    "mask_rle",
+    "rle_to_mask",
+]

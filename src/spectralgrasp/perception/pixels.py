@@ -93,12 +93,14 @@ class PixelSource:
 
 # --- a dataset folder ----------------------------------------------------------------------------
 
+
 def _h5_rows(path: Path) -> Callable[[int, int], np.ndarray]:
     def read(r0: int, r1: int) -> np.ndarray:
         import h5py
 
         with h5py.File(path, "r") as h5:
             return h5["reflectance"][r0:r1]
+
     return read
 
 
@@ -115,8 +117,9 @@ def dataset_source(folder: str | Path, max_scenes: dict[str, int] | None = None)
     names = m["class_names"]
     fibres_used = {names[c].split("/")[0] for c in m.get("classes_used", range(len(names)))}
     labels = tuple(f for f in materials.FIBRES if f in fibres_used)
-    fibre_of_class = np.array([labels.index(n.split("/")[0]) if n.split("/")[0] in labels else -1 for n in names],
-                              dtype=np.int16)
+    fibre_of_class = np.array(
+        [labels.index(n.split("/")[0]) if n.split("/")[0] in labels else -1 for n in names], dtype=np.int16
+    )
     images: dict[str, list[LabelledImage]] = {"train": [], "validation": [], "test": []}
     for s in m["scenes"]:
         split = s["split"]
@@ -131,8 +134,12 @@ def dataset_source(folder: str | Path, max_scenes: dict[str, int] | None = None)
             valid = h5["valid"][()]
             wl = h5["wavelength_nm"][()]
         if lab.class_id.shape != valid.shape:
-            raise FieldError(str(folder / s["files"]["labels"]), "class_id",
-                             f"shape {lab.class_id.shape} differs from the cube's {valid.shape}", "regenerate the scene")
+            raise FieldError(
+                str(folder / s["files"]["labels"]),
+                "class_id",
+                f"shape {lab.class_id.shape} differs from the cube's {valid.shape}",
+                "regenerate the scene",
+            )
         in_split = sample_pixel_masks(lab.instance_id, list(lab.instances["sample_id"]), m["sample_split"])[split]
         cls = lab.class_id.astype(np.int64)
         targets = np.full(valid.shape, UNUSED, np.int16)
@@ -140,21 +147,42 @@ def dataset_source(folder: str | Path, max_scenes: dict[str, int] | None = None)
         piece = valid & (cls >= 0) & in_split
         targets[piece] = fibre_of_class[cls[piece]]
         instances = np.where(targets >= 0, lab.instance_id, -1).astype(np.int32)
-        images[split].append(LabelledImage(s["id"], shape, wl, _h5_rows(cube_path), targets, instances,
-                                           tuple(str(x) for x in lab.instances["sample_id"])))
+        images[split].append(
+            LabelledImage(
+                s["id"],
+                shape,
+                wl,
+                _h5_rows(cube_path),
+                targets,
+                instances,
+                tuple(str(x) for x in lab.instances["sample_id"]),
+            )
+        )
     if not images["train"]:
         raise FieldError(str(folder), "splits", "the dataset has no training scene", "make it with more scenes")
-    desc = {"data": {"kind": "dataset", "path": str(folder), "seed": m.get("seed"), "n_scenes": m["n_scenes"],
-                     "layout": m.get("layout"), "quick": m.get("quick"),
-                     "scenes": {k: [im.name for im in v] for k, v in images.items()},
-                     "cube_shape": list(images["train"][0].shape)},
-            "split": {"kind": "by physical sample (dataset manifest)", "validation": "validation scenes",
-                      "samples_per_split": m.get("parameters", {}).get("samples_per_class")},
-            "label": "fibre (dye is a nuisance)"}
+    desc = {
+        "data": {
+            "kind": "dataset",
+            "path": str(folder),
+            "seed": m.get("seed"),
+            "n_scenes": m["n_scenes"],
+            "layout": m.get("layout"),
+            "quick": m.get("quick"),
+            "scenes": {k: [im.name for im in v] for k, v in images.items()},
+            "cube_shape": list(images["train"][0].shape),
+        },
+        "split": {
+            "kind": "by physical sample (dataset manifest)",
+            "validation": "validation scenes",
+            "samples_per_split": m.get("parameters", {}).get("samples_per_class"),
+        },
+        "label": "fibre (dye is a nuisance)",
+    }
     return PixelSource(labels, images, desc)
 
 
 # --- one labelled image (benchmark files) --------------------------------------------------------
+
 
 def parse_split(spec: str) -> tuple[str, float, float]:
     """'random:0.1' | 'per-class:N' | 'blocks:PX[:F]' -> (kind, value, fraction)."""
@@ -210,18 +238,31 @@ def labelled_image_source(lc: Any, split: str = "random:0.1", seed: int = 0) -> 
     read = lambda r0, r1: cube[r0:r1]  # noqa: E731
     wl = lc.wavelength_nm
     name = Path(lc.source).name or "image"
-    images = {"train": [LabelledImage(name, cube.shape, wl, read, targets(train_mask, True), context=ok)],
-              "validation": [LabelledImage(name, cube.shape, wl, read, targets(val_mask, False), context=ok)],
-              "test": [LabelledImage(name, cube.shape, wl, read, targets(parts["test"], False), context=ok)]}
-    desc = {"data": {"kind": "labelled image", "path": lc.source, "cube_shape": list(cube.shape)},
-            "split": {"kind": split, "seed": seed, "validation": f"{VALIDATION_FRACTION:g} of each class's training pixels",
-                      "pixels": {k: int(np.sum(im[0].targets >= 0)) for k, im in images.items()}},
-            "label": "the file's class map"}
+    images = {
+        "train": [LabelledImage(name, cube.shape, wl, read, targets(train_mask, True), context=ok)],
+        "validation": [LabelledImage(name, cube.shape, wl, read, targets(val_mask, False), context=ok)],
+        "test": [LabelledImage(name, cube.shape, wl, read, targets(parts["test"], False), context=ok)],
+    }
+    desc = {
+        "data": {"kind": "labelled image", "path": lc.source, "cube_shape": list(cube.shape)},
+        "split": {
+            "kind": split,
+            "seed": seed,
+            "validation": f"{VALIDATION_FRACTION:g} of each class's training pixels",
+            "pixels": {k: int(np.sum(im[0].targets >= 0)) for k, im in images.items()},
+        },
+        "label": "the file's class map",
+    }
     return PixelSource(names, images, desc)
 
 
-def open_source(path: str | Path, split: str | None = None, seed: int = 0, labels: str | Path | None = None,
-                max_scenes: dict[str, int] | None = None) -> PixelSource:
+def open_source(
+    path: str | Path,
+    split: str | None = None,
+    seed: int = 0,
+    labels: str | Path | None = None,
+    max_scenes: dict[str, int] | None = None,
+) -> PixelSource:
     """A dataset folder (has manifest.json) or a labelled file / scene folder with a --split."""
     p = Path(path)
     if p.is_dir() and (p / "manifest.json").exists():
@@ -231,5 +272,13 @@ def open_source(path: str | Path, split: str | None = None, seed: int = 0, label
     return labelled_image_source(load_labeled(p, labels), split or "random:0.1", seed)
 
 
-__all__ = ["LabelledImage", "PixelSource", "UNLABELLED", "UNUSED", "dataset_source", "labelled_image_source",
-           "open_source", "parse_split"]
+__all__ = [
+    "LabelledImage",
+    "PixelSource",
+    "UNLABELLED",
+    "UNUSED",
+    "dataset_source",
+    "labelled_image_source",
+    "open_source",
+    "parse_split",
+]

@@ -58,6 +58,7 @@ class Segmenter(Protocol):
 
 # --- features ------------------------------------------------------------------------------------
 
+
 def feature_bands(wavelength_nm: np.ndarray, n_bands: int, lo_nm: float = 420.0, hi_nm: float = 980.0) -> np.ndarray:
     """Indices of `n_bands` bands spread evenly over [lo, hi] nm (the noisy ends of a VNIR sensor
     left out); all bands when the cube has no more than that (e.g. an RGB image as a 3-band cube)."""
@@ -117,12 +118,13 @@ def gaussian_blur(f: np.ndarray, sigma_px: float) -> np.ndarray:
 
     k = gaussian_kernel(sigma_px)
     if f.shape[-1] > 512:  # OpenCV's channel limit (CV_CN_MAX)
-        return np.concatenate([gaussian_blur(f[..., i:i + 512], sigma_px) for i in range(0, f.shape[-1], 512)], -1)
+        return np.concatenate([gaussian_blur(f[..., i : i + 512], sigma_px) for i in range(0, f.shape[-1], 512)], -1)
     out = cv2.sepFilter2D(np.ascontiguousarray(f, np.float32), -1, k, k, borderType=cv2.BORDER_REPLICATE)
     return out.reshape(f.shape)  # OpenCV drops a single channel's axis
 
 
 # --- the table model -----------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class TableModel:
@@ -145,9 +147,17 @@ class TableModel:
         return med, np.maximum(mad, floor)
 
     @classmethod
-    def estimate(cls, features: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarray,
-                 scale_floor: float = 0.003, iterations: int = 2, inlier_z: float = 3.0,
-                 max_pixels: int = 20_000, source: str = "scene") -> "TableModel":
+    def estimate(
+        cls,
+        features: np.ndarray,
+        valid: np.ndarray,
+        wavelength_nm: np.ndarray,
+        scale_floor: float = 0.003,
+        iterations: int = 2,
+        inlier_z: float = 3.0,
+        max_pixels: int = 20_000,
+        source: str = "scene",
+    ) -> "TableModel":
         """Median / MAD over the valid pixels, then re-estimated on the pixels within `inlier_z`
         of that (so pieces, a minority, do not bias the table). Subsampled for speed."""
         at = np.flatnonzero(valid)
@@ -168,11 +178,13 @@ class TableModel:
         """The table model from a scan of the empty table (every valid pixel is table)."""
         f, valid = band_features(empty_table_cube, n_bands, smooth_px)
         idx = feature_bands(empty_table_cube.wavelength_nm, n_bands)
-        return cls.estimate(f, valid, np.asarray(empty_table_cube.wavelength_nm)[idx], iterations=0,
-                            source="empty_scan")
+        return cls.estimate(
+            f, valid, np.asarray(empty_table_cube.wavelength_nm)[idx], iterations=0, source="empty_scan"
+        )
 
 
 # --- the default segmenter ------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class SpectralSegmenterConfig:
@@ -229,8 +241,15 @@ def _distance_and_shape(f: np.ndarray, table: TableModel) -> tuple[np.ndarray, n
     f2 = np.ascontiguousarray(f, np.float32).reshape(h * w, k)
     dist, logb = np.empty((h, w), np.float32), np.empty((h, w), np.float32)
     shape = np.empty((h, w, k), np.float32)
-    table_distance_and_shape(f2, np.ascontiguousarray(table.mean, np.float32), np.ascontiguousarray(table.scale, np.float32),
-                             _EPS, dist.reshape(-1), shape.reshape(h * w, k), logb.reshape(-1))
+    table_distance_and_shape(
+        f2,
+        np.ascontiguousarray(table.mean, np.float32),
+        np.ascontiguousarray(table.scale, np.float32),
+        _EPS,
+        dist.reshape(-1),
+        shape.reshape(h * w, k),
+        logb.reshape(-1),
+    )
     return dist, shape, logb
 
 
@@ -317,7 +336,10 @@ def _refine_boundary(labels: np.ndarray, features: np.ndarray, table_mean: np.nd
     inner = (labels > 0) & ~rim
     cnt = np.maximum(np.bincount(labels[inner], minlength=n), 1)
     fi = features[inner]
-    means = np.stack([np.bincount(labels[inner], weights=fi[:, c], minlength=n) for c in range(fi.shape[1])], -1) / cnt[:, None]
+    means = (
+        np.stack([np.bincount(labels[inner], weights=fi[:, c], minlength=n) for c in range(fi.shape[1])], -1)
+        / cnt[:, None]
+    )
     d = means[lab] - table_mean
     alpha = ((features[rim] - table_mean) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12)
     out = labels.copy()
@@ -347,8 +369,13 @@ def _split_by_shape(labels: np.ndarray, pixel_mm: tuple[float, float], cfg: Spec
             continue
         edt = distance_transform_edt(np.pad(m, 1), sampling=(dy, dx))[1:-1, 1:-1]
         sep = max(int(round(2 * cfg.shape_split_min_radius_mm / max(dy, dx))), 1)
-        peaks = peak_local_max(edt, min_distance=sep, threshold_abs=cfg.shape_split_min_radius_mm,
-                               labels=m.astype(np.int32), exclude_border=False)
+        peaks = peak_local_max(
+            edt,
+            min_distance=sep,
+            threshold_abs=cfg.shape_split_min_radius_mm,
+            labels=m.astype(np.int32),
+            exclude_border=False,
+        )
         if len(peaks) < 2:
             continue
         markers = np.zeros(m.shape, np.int32)
@@ -371,8 +398,15 @@ def _relabel_sequential(labels: np.ndarray, min_px: int) -> np.ndarray:
     return relabel_sequential(labels)[0].astype(np.int32)
 
 
-def foreground_mask(features: np.ndarray, valid: np.ndarray, table: TableModel, z_thr: float,
-                    min_px: int, hole_px: int, dist: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def foreground_mask(
+    features: np.ndarray,
+    valid: np.ndarray,
+    table: TableModel,
+    z_thr: float,
+    min_px: int,
+    hole_px: int,
+    dist: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(foreground bool (H, W), distance (H, W)): far from the table, cleaned of specks and pinholes.
     `dist`: `table.distance(features)` when the caller has it already."""
     from skimage.morphology import remove_small_holes, remove_small_objects
@@ -442,8 +476,14 @@ def block_mean(f: np.ndarray, valid: np.ndarray, k: int) -> tuple[np.ndarray, np
     return out, ok
 
 
-def _segment_features(f: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarray, pixel_mm: tuple[float, float],
-                      cfg: SpectralSegmenterConfig, table: TableModel | None) -> tuple[Segmentation, TableModel]:
+def _segment_features(
+    f: np.ndarray,
+    valid: np.ndarray,
+    wavelength_nm: np.ndarray,
+    pixel_mm: tuple[float, float],
+    cfg: SpectralSegmenterConfig,
+    table: TableModel | None,
+) -> tuple[Segmentation, TableModel]:
     """(segmentation, the table model used): the default segmenter on band features (H, W, K)
     whose pixels are `pixel_mm` (dy, dx)."""
     from scipy.ndimage import binary_erosion
@@ -452,8 +492,12 @@ def _segment_features(f: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarra
 
     px_mm2 = pixel_mm[0] * pixel_mm[1]
     if table is not None and table.mean.shape[0] != f.shape[-1]:
-        raise FieldError("SpectralSegmenter", "table", f"table model has {table.mean.shape[0]} bands, the cube "
-                         f"gives {f.shape[-1]}", "build the table model from a scan with the same camera and bands")
+        raise FieldError(
+            "SpectralSegmenter",
+            "table",
+            f"table model has {table.mean.shape[0]} bands, the cube gives {f.shape[-1]}",
+            "build the table model from a scan with the same camera and bands",
+        )
     if table is None:
         table = TableModel.estimate(f, valid, wavelength_nm)
     min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
@@ -477,12 +521,17 @@ def _segment_features(f: np.ndarray, valid: np.ndarray, wavelength_nm: np.ndarra
     labels = _refine_boundary(labels, f, table.mean)
     labels = _split_by_shape(labels, pixel_mm, cfg)
     labels = _relabel_sequential(labels, min_px)
-    info = {"table": table.source, "segments": int(labels.max()), "gradient_median": g_ref,
-            "foreground_fraction": float(fg.mean())}
+    info = {
+        "table": table.source,
+        "segments": int(labels.max()),
+        "gradient_median": g_ref,
+        "foreground_fraction": float(fg.mean()),
+    }
     return Segmentation(labels, labels > 0, info), table
 
 
 # --- Segment Anything -----------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class SamSegmenter:
@@ -517,9 +566,12 @@ class SamSegmenter:
         table = self.table or TableModel.estimate(f, valid, np.asarray(cube.wavelength_nm)[idx])
         min_px = max(int(round(cfg.min_segment_mm2 / px_mm2)), 1)
         fg, _ = foreground_mask(f, valid, table, cfg.foreground_z, min_px, int(round(cfg.fill_holes_mm2 / px_mm2)))
-        gen = SamAutomaticMaskGenerator(self.model, points_per_side=self.points_per_side,
-                                        pred_iou_thresh=self.pred_iou_thresh,
-                                        stability_score_thresh=self.stability_score_thresh)
+        gen = SamAutomaticMaskGenerator(
+            self.model,
+            points_per_side=self.points_per_side,
+            pred_iou_thresh=self.pred_iou_thresh,
+            stability_score_thresh=self.stability_score_thresh,
+        )
         proposals = gen.generate(pseudo_rgb(cube))
         labels = np.zeros(fg.shape, np.int32)
         kept = 0
@@ -539,10 +591,27 @@ class SamSegmenter:
         labels = cc_label(labels, connectivity=1, background=0).astype(np.int32)
         labels = _refine_boundary(labels, f, table.mean)
         labels = _relabel_sequential(labels, min_px)
-        return Segmentation(labels, labels > 0, {"table": table.source, "segments": int(labels.max()),
-                                                 "sam_proposals": len(proposals), "sam_kept": kept,
-                                                 "backend": "sam"})
+        return Segmentation(
+            labels,
+            labels > 0,
+            {
+                "table": table.source,
+                "segments": int(labels.max()),
+                "sam_proposals": len(proposals),
+                "sam_kept": kept,
+                "backend": "sam",
+            },
+        )
 
 
-__all__ = ["Segmentation", "Segmenter", "TableModel", "SpectralSegmenter", "SpectralSegmenterConfig", "SamSegmenter",
-           "band_features", "feature_bands", "foreground_mask"]
+__all__ = [
+    "Segmentation",
+    "Segmenter",
+    "TableModel",
+    "SpectralSegmenter",
+    "SpectralSegmenterConfig",
+    "SamSegmenter",
+    "band_features",
+    "feature_bands",
+    "foreground_mask",
+]

@@ -58,7 +58,9 @@ class SuctionConfig:
         return self.cup_diameter_mm / 2 + self.margin_mm
 
 
-def clearance_map(mask: np.ndarray, cover: np.ndarray | None, grid: Grid, cover_margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
+def clearance_map(
+    mask: np.ndarray, cover: np.ndarray | None, grid: Grid, cover_margin_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(edge clearance, score) in mm over `mask`'s pixels (0 outside): the distance to the nearest
     pixel not in `mask`, and that reduced near `cover` (the pieces lying on it)."""
     from scipy.ndimage import distance_transform_edt
@@ -93,8 +95,9 @@ def _clearance_window(obj: DetectedObject, grid: Grid, cfg: SuctionConfig, cover
     return sub, sub_grid, edge, score
 
 
-def best_point(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(),
-               cover: Cover = None) -> tuple[tuple[float, float], float] | None:
+def best_point(
+    obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(), cover: Cover = None
+) -> tuple[tuple[float, float], float] | None:
     """(xy_mm, score) of the object's pixel of largest score (clearance, kept off `cover`), whether
     or not the whole cup fits there; None for an empty mask (the loop's last resort tries it)."""
     win = _clearance_window(obj, grid, cfg, cover)
@@ -105,8 +108,9 @@ def best_point(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConf
     return (float(sub_grid.x_mm[c]), float(sub_grid.y_mm[r])), float(score[r, c])
 
 
-def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(),
-                       cover: Cover = None) -> tuple[tuple[SuctionCandidate, ...], str]:
+def suction_candidates(
+    obj: DetectedObject, grid: Grid, cfg: SuctionConfig = SuctionConfig(), cover: Cover = None
+) -> tuple[tuple[SuctionCandidate, ...], str]:
     """(ranked candidates whose footprint fits, reason when there are none) for one object.
 
     `cover`: bool mask of the pieces lying on this one (None: nothing), or a function
@@ -122,9 +126,12 @@ def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = Suc
 
     def cand(r: int, c: int) -> SuctionCandidate:
         fits = bool(sub[r, c] and edge[r, c] > need and score[r, c] > need)
-        return SuctionCandidate(xy_mm=(float(sub_grid.x_mm[c]), float(sub_grid.y_mm[r])), score=float(score[r, c]),
-                                clearance_mm=float(min(edge[r, c], score[r, c])) if sub[r, c] else 0.0,
-                                footprint_fits=fits)
+        return SuctionCandidate(
+            xy_mm=(float(sub_grid.x_mm[c]), float(sub_grid.y_mm[r])),
+            score=float(score[r, c]),
+            clearance_mm=float(min(edge[r, c], score[r, c])) if sub[r, c] else 0.0,
+            footprint_fits=fits,
+        )
 
     if cfg.method == "centroid":
         cx, cy = obj.centroid_mm
@@ -138,13 +145,22 @@ def suction_candidates(obj: DetectedObject, grid: Grid, cfg: SuctionConfig = Suc
     ok = sub & (edge > need) & (score > need)
     if not ok.any():
         if best > need:
-            return (), (f"no suction point: the {cfg.cup_diameter_mm:g} mm cup fits only next to a piece lying on it "
-                        f"(cover margin {cfg.cover_margin_mm:g} mm)")
-        return (), (f"no suction point: the {cfg.cup_diameter_mm:g} mm cup does not fit on the visible part "
-                    f"(largest clearance {best:.1f} mm, needs {need:.1f} mm)")
+            return (), (
+                f"no suction point: the {cfg.cup_diameter_mm:g} mm cup fits only next to a piece lying on it "
+                f"(cover margin {cfg.cover_margin_mm:g} mm)"
+            )
+        return (), (
+            f"no suction point: the {cfg.cup_diameter_mm:g} mm cup does not fit on the visible part "
+            f"(largest clearance {best:.1f} mm, needs {need:.1f} mm)"
+        )
     sep_px = max(int(round(cfg.min_separation_mm / max(abs(grid.dx_mm), abs(grid.dy_mm)))), 1)
-    pts = peak_local_max(np.where(ok, score, 0.0), min_distance=sep_px, num_peaks=cfg.max_candidates,
-                         exclude_border=False, labels=ok.astype(np.int32))
+    pts = peak_local_max(
+        np.where(ok, score, 0.0),
+        min_distance=sep_px,
+        num_peaks=cfg.max_candidates,
+        exclude_border=False,
+        labels=ok.astype(np.int32),
+    )
     if len(pts) == 0:  # a flat plateau has no strict maximum: take its best pixel
         pts = np.array([np.unravel_index(np.argmax(np.where(ok, score, -np.inf)), ok.shape)])
     cands = sorted((cand(int(r), int(c)) for r, c in pts), key=lambda k: -k.score)
@@ -176,13 +192,24 @@ def footprint_on(mask: np.ndarray, xy_mm: tuple[float, float], grid: Grid, diame
     if cs.size == 0 or rs.size == 0:
         return False
     X, Y = np.meshgrid(grid.x_mm[cs], grid.y_mm[rs])
-    inside = (X - x) ** 2 + (Y - y) ** 2 <= r_mm ** 2
+    inside = (X - x) ** 2 + (Y - y) ** 2 <= r_mm**2
     # the disk must not reach past the image either
-    if (x - r_mm < grid.x_mm.min() - abs(grid.dx_mm) / 2 or x + r_mm > grid.x_mm.max() + abs(grid.dx_mm) / 2
-            or y - r_mm < grid.y_mm.min() - abs(grid.dy_mm) / 2 or y + r_mm > grid.y_mm.max() + abs(grid.dy_mm) / 2):
+    if (
+        x - r_mm < grid.x_mm.min() - abs(grid.dx_mm) / 2
+        or x + r_mm > grid.x_mm.max() + abs(grid.dx_mm) / 2
+        or y - r_mm < grid.y_mm.min() - abs(grid.dy_mm) / 2
+        or y + r_mm > grid.y_mm.max() + abs(grid.dy_mm) / 2
+    ):
         return False
     return bool(mask[np.ix_(rs, cs)][inside].all())
 
 
-__all__ = ["SuctionConfig", "clearance_map", "suction_candidates", "best_point", "cover_mask", "cover_window",
-           "footprint_on"]
+__all__ = [
+    "SuctionConfig",
+    "clearance_map",
+    "suction_candidates",
+    "best_point",
+    "cover_mask",
+    "cover_window",
+    "footprint_on",
+]

@@ -83,22 +83,37 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.select_on not in SELECT_ON:
-            raise FieldError("train", "select_on", f"unknown score {self.select_on!r}", f"choose one of {list(SELECT_ON)}")
+            raise FieldError(
+                "train", "select_on", f"unknown score {self.select_on!r}", f"choose one of {list(SELECT_ON)}"
+            )
         if self.lr_schedule not in LR_SCHEDULES:
-            raise FieldError("train", "lr_schedule", f"unknown schedule {self.lr_schedule!r}",
-                             f"choose one of {list(LR_SCHEDULES)}")
+            raise FieldError(
+                "train", "lr_schedule", f"unknown schedule {self.lr_schedule!r}", f"choose one of {list(LR_SCHEDULES)}"
+            )
         if self.features not in FEATURES:
-            raise FieldError("train", "features", f"unknown features {self.features!r}", f"choose one of {list(FEATURES)}")
+            raise FieldError(
+                "train", "features", f"unknown features {self.features!r}", f"choose one of {list(FEATURES)}"
+            )
         for name in ("epochs", "steps_per_epoch", "batch_size", "patience"):
             if int(getattr(self, name)) < 1:
-                raise FieldError("train", name, f"must be at least 1, got {getattr(self, name)}", "give a positive count")
+                raise FieldError(
+                    "train", name, f"must be at least 1, got {getattr(self, name)}", "give a positive count"
+                )
         if self.min_steps < 0:
             raise FieldError("train", "min_steps", f"must be >= 0, got {self.min_steps}", "give 0 for no floor")
 
     @classmethod
     def quick(cls, **kw) -> "TrainConfig":
-        base = dict(epochs=6, patience=3, steps_per_epoch=40, pretrain_epochs=2, max_train_per_class=2000,
-                    max_validation_per_class=500, max_unlabelled=2000, min_steps=0)
+        base = dict(
+            epochs=6,
+            patience=3,
+            steps_per_epoch=40,
+            pretrain_epochs=2,
+            max_train_per_class=2000,
+            max_validation_per_class=500,
+            max_unlabelled=2000,
+            min_steps=0,
+        )
         base.update(kw)
         return cls(**base)
 
@@ -162,6 +177,7 @@ def fit_source_mnf(source: PixelSource, cfg: TrainConfig) -> MNFTransform:
 
 # --- 2. pools of MNF features -------------------------------------------------------------------
 
+
 def _draw(counts: list[np.ndarray], cap: int, rng: np.random.Generator) -> list[list[np.ndarray]]:
     """For every class, `min(cap, total)` pixel ranks drawn without replacement over all images;
     returned per image and class as sorted ranks within that image's pixels of the class."""
@@ -203,9 +219,18 @@ def _add_pieces(pieces: list | None, im: LabelledImage, feats: np.ndarray) -> No
         pieces.append(piece_means(feats, im.instances, im.targets))
 
 
-def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, cap_per_class: int,
-                cap_unlabelled: int, seed: int, input_kind: str, patch_px: int = 1,
-                rows: int = 32, pieces: list | None = None) -> tuple[PixelPool, PixelPool]:
+def gather_pool(
+    images: list[LabelledImage],
+    n_classes: int,
+    mnf: MNFTransform,
+    cap_per_class: int,
+    cap_unlabelled: int,
+    seed: int,
+    input_kind: str,
+    patch_px: int = 1,
+    rows: int = 32,
+    pieces: list | None = None,
+) -> tuple[PixelPool, PixelPool]:
     """(labelled pool, unlabelled pool) of seeded per-class capped draws from `images`. `pieces`,
     if given, receives each image's piece means while its features are at hand (no second pass)."""
     rng = np.random.default_rng(seed)
@@ -221,10 +246,13 @@ def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, 
         width = im.shape[1]
         flat_f = feats.reshape(-1, feats.shape[2])
 
-        def take(idx: np.ndarray, feats: np.ndarray = feats, flat_f: np.ndarray = flat_f, width: int = width) -> np.ndarray:
+        def take(
+            idx: np.ndarray, feats: np.ndarray = feats, flat_f: np.ndarray = flat_f, width: int = width
+        ) -> np.ndarray:
             if input_kind == "spectrum":
                 return flat_f[idx]
             return patches_at(feats, idx // width, idx % width, patch_px)
+
         for c in range(n_classes):
             idx = np.flatnonzero(flat_t == c)[draws[i][c]]
             if idx.size:
@@ -242,6 +270,7 @@ def gather_pool(images: list[LabelledImage], n_classes: int, mnf: MNFTransform, 
 
 
 # --- 3-4. model, optimiser, sampler ---------------------------------------------------------------
+
 
 def make_optimizer(model, cfg: TrainConfig):
     import torch
@@ -272,11 +301,12 @@ class BalancedSampler:
         for k, members in enumerate(by_class):
             sel = pick_class == k
             idx[sel] = members[rng.integers(0, members.size, size=int(sel.sum()))]
-        idx = idx[self.rank::self.world_size]
-        return [idx[i:i + self.batch_size] for i in range(0, idx.size, self.batch_size)]
+        idx = idx[self.rank :: self.world_size]
+        return [idx[i : i + self.batch_size] for i in range(0, idx.size, self.batch_size)]
 
 
 # --- 5. the loop ---------------------------------------------------------------------------------
+
 
 def _accuracy_stats(confusion: np.ndarray) -> dict[str, float]:
     n = confusion.sum()
@@ -292,8 +322,14 @@ def _accuracy_stats(confusion: np.ndarray) -> dict[str, float]:
     z = 1.959964
     centre = (oa + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(oa * (1 - oa) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return {"oa": oa, "aa": float(per.mean()), "kappa": float(kappa), "oa_ci95": [centre - half, centre + half],
-            "n": int(n), "per_class_accuracy": [float(v) for v in np.diag(confusion) / np.maximum(rows, 1)]}
+    return {
+        "oa": oa,
+        "aa": float(per.mean()),
+        "kappa": float(kappa),
+        "oa_ci95": [centre - half, centre + half],
+        "n": int(n),
+        "per_class_accuracy": [float(v) for v in np.diag(confusion) / np.maximum(rows, 1)],
+    }
 
 
 def _predict_pool(model, x: np.ndarray, batch: int = 8192) -> np.ndarray:
@@ -304,7 +340,7 @@ def _predict_pool(model, x: np.ndarray, batch: int = 8192) -> np.ndarray:
     out = []
     with torch.inference_mode():
         for s in range(0, len(x), batch):
-            out.append(torch.log_softmax(model(torch.from_numpy(x[s:s + batch])), 1).numpy())
+            out.append(torch.log_softmax(model(torch.from_numpy(x[s : s + batch])), 1).numpy())
     return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
 
 
@@ -315,10 +351,19 @@ def _balanced_nll(logp: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(per)) if per else float("nan")
 
 
-def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: TrainConfig,
-        n_classes: int, rank: int = 0, world_size: int = 1,
-        on_epoch: Callable[[dict[str, float]], None] | None = None, wrap=None,
-        sync: Callable[[float], float] | None = None) -> FitResult:
+def fit(
+    model,
+    train: PixelPool,
+    val: PixelPool,
+    unlabelled: PixelPool,
+    cfg: TrainConfig,
+    n_classes: int,
+    rank: int = 0,
+    world_size: int = 1,
+    on_epoch: Callable[[dict[str, float]], None] | None = None,
+    wrap=None,
+    sync: Callable[[float], float] | None = None,
+) -> FitResult:
     """Train `model` in place; returns the best epoch's state. `wrap(model)` (e.g. DDP) is applied
     for the forward/backward passes; hooks are called on the bare model. `sync(value)` makes the
     ranks of a distributed run agree on the validation score (their mean), so all stop at the same
@@ -356,8 +401,12 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
                 on_epoch(res.history[-1])
         opt = make_optimizer(model, cfg)
     if cfg.batch_size % world_size:
-        raise FieldError("train", "batch_size", f"{cfg.batch_size} is not divisible by the {world_size} processes",
-                         "use a process count that divides the batch size")
+        raise FieldError(
+            "train",
+            "batch_size",
+            f"{cfg.batch_size} is not divisible by the {world_size} processes",
+            "use a process count that divides the batch size",
+        )
     sampler = BalancedSampler(train.y, cfg.batch_size // world_size, cfg.steps_per_epoch, cfg.seed, rank, world_size)
     ce = torch.nn.CrossEntropyLoss()
     ema = None
@@ -367,8 +416,13 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
         ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
     judged = model if ema is None else ema.module  # the weights validated and kept
     planned = cfg.epochs * cfg.steps_per_epoch
-    schedule = (torch.optim.lr_scheduler.LambdaLR(opt, lambda t: 0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * min(t, planned) / planned)))
-                if cfg.lr_schedule == "cosine" else None)
+    schedule = (
+        torch.optim.lr_scheduler.LambdaLR(
+            opt, lambda t: 0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * min(t, planned) / planned))
+        )
+        if cfg.lr_schedule == "cosine"
+        else None
+    )
     best, since, steps = -math.inf, 0, 0
     for ep in range(cfg.epochs):
         model.train()
@@ -394,8 +448,14 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
             np.add.at(conf, (val.y, logp.argmax(1)), 1)
         st = _accuracy_stats(conf)
         nll = _balanced_nll(logp, val.y) if len(val) else float("nan")
-        rec = {"phase": "train", "epoch": ep, "loss": total / max(1, len(batches)), "val_oa": st["oa"],
-               "val_aa": st["aa"], "val_nll": nll}
+        rec = {
+            "phase": "train",
+            "epoch": ep,
+            "loss": total / max(1, len(batches)),
+            "val_oa": st["oa"],
+            "val_aa": st["aa"],
+            "val_nll": nll,
+        }
         res.history.append(rec)
         if on_epoch:
             on_epoch(rec)
@@ -425,8 +485,7 @@ def fit(model, train: PixelPool, val: PixelPool, unlabelled: PixelPool, cfg: Tra
 BOOTSTRAP_DRAWS = 2000
 
 
-def sample_bootstrap_ci(counts: dict[str, tuple[int, int]], draws: int = BOOTSTRAP_DRAWS,
-                        seed: int = 0) -> list[float]:
+def sample_bootstrap_ci(counts: dict[str, tuple[int, int]], draws: int = BOOTSTRAP_DRAWS, seed: int = 0) -> list[float]:
     """95 % percentile interval of the OA, resampling physical samples with replacement.
 
     `counts`: sample -> (correct pixels, labelled pixels). Unlike the per-pixel Wilson interval this
@@ -440,8 +499,9 @@ def sample_bootstrap_ci(counts: dict[str, tuple[int, int]], draws: int = BOOTSTR
     return [float(v) for v in np.percentile(oa, [2.5, 97.5])]
 
 
-def paired_sample_bootstrap_ci(a: dict[str, tuple[int, int]], b: dict[str, tuple[int, int]],
-                               draws: int = BOOTSTRAP_DRAWS, seed: int = 0) -> list[float]:
+def paired_sample_bootstrap_ci(
+    a: dict[str, tuple[int, int]], b: dict[str, tuple[int, int]], draws: int = BOOTSTRAP_DRAWS, seed: int = 0
+) -> list[float]:
     """95 % percentile interval of OA(b) - OA(a) over the same test samples, both models scored on
     the same resampled samples (paired: what the samples share cancels). NaN unless the keys agree."""
     if not a or sorted(a) != sorted(b):
@@ -453,8 +513,9 @@ def paired_sample_bootstrap_ci(a: dict[str, tuple[int, int]], b: dict[str, tuple
     return [float(v) for v in np.percentile(diff, [2.5, 97.5])]
 
 
-def _add_sample_counts(counts: dict[str, list[int]] | None, im: LabelledImage, lab: np.ndarray,
-                       correct: np.ndarray) -> None:
+def _add_sample_counts(
+    counts: dict[str, list[int]] | None, im: LabelledImage, lab: np.ndarray, correct: np.ndarray
+) -> None:
     """Add the image's correct / labelled pixels per physical sample to `counts` (images without
     sample ids add nothing)."""
     if counts is None or im.instances is None or im.samples is None:
@@ -468,9 +529,16 @@ def _add_sample_counts(counts: dict[str, list[int]] | None, im: LabelledImage, l
         c[1] += int(n_all[q])
 
 
-def evaluate(images: list[LabelledImage], mnf: MNFTransform, run: Callable[[np.ndarray], np.ndarray],
-             n_classes: int, input_kind: str, patch_px: int = 1, rows: int = 32,
-             pieces: list | None = None) -> dict[str, Any]:
+def evaluate(
+    images: list[LabelledImage],
+    mnf: MNFTransform,
+    run: Callable[[np.ndarray], np.ndarray],
+    n_classes: int,
+    input_kind: str,
+    patch_px: int = 1,
+    rows: int = 32,
+    pieces: list | None = None,
+) -> dict[str, Any]:
     """Confusion and figures over every labelled pixel (targets >= 0) of `images`. For patch
     models the neighbourhood features come from every usable pixel of the image, as at inference.
     `pieces`, if given, receives each image's piece means (as in gather_pool)."""
@@ -501,10 +569,12 @@ def torch_run(model) -> Callable[[np.ndarray], np.ndarray]:
     def run(x: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
             return torch.softmax(model(torch.from_numpy(np.ascontiguousarray(x, np.float32))), 1).numpy()
+
     return run
 
 
 # --- 7. all of it ----------------------------------------------------------------------------------
+
 
 @dataclass
 class TrainResult:
@@ -521,9 +591,19 @@ class TrainResult:
     objects: dict[str, Any] | None = None  # its figures: pieces per split, validation / test accuracy
 
 
-def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = True, rank: int = 0,
-                world_size: int = 1, on_epoch=None, on_stage: Callable[[str], None] | None = None,
-                mnf: MNFTransform | None = None, wrap=None, sync: Callable[[float], float] | None = None) -> TrainResult:
+def train_model(
+    source: PixelSource,
+    cfg: TrainConfig,
+    *,
+    evaluate_test: bool = True,
+    rank: int = 0,
+    world_size: int = 1,
+    on_epoch=None,
+    on_stage: Callable[[str], None] | None = None,
+    mnf: MNFTransform | None = None,
+    wrap=None,
+    sync: Callable[[float], float] | None = None,
+) -> TrainResult:
     from spectralgrasp.perception.models import build_model, get_spec
     from spectralgrasp.perception.models.standardise import set_input_statistics
 
@@ -539,13 +619,34 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
     with_pieces = rank == 0 and all(im.instances is not None for ims in source.images.values() for im in ims)
     pieces: dict[str, list] = {"train": [], "validation": [], "test": []}
     say(f"gathering pixels ({mnf.n_components} MNF components)")
-    train, unl = gather_pool(source.images["train"], n_cls, mnf, cfg.max_train_per_class, cfg.max_unlabelled,
-                             cfg.seed, spec.input, spec.patch_px, cfg.block_rows,
-                             pieces["train"] if with_pieces else None)
-    val, _ = gather_pool(source.images.get("validation", []), n_cls, mnf, cfg.max_validation_per_class, 0,
-                         cfg.seed + 1, spec.input, spec.patch_px, cfg.block_rows,
-                         pieces["validation"] if with_pieces else None) \
-        if source.images.get("validation") else (PixelPool(train.x[:0], train.y[:0]), None)
+    train, unl = gather_pool(
+        source.images["train"],
+        n_cls,
+        mnf,
+        cfg.max_train_per_class,
+        cfg.max_unlabelled,
+        cfg.seed,
+        spec.input,
+        spec.patch_px,
+        cfg.block_rows,
+        pieces["train"] if with_pieces else None,
+    )
+    val, _ = (
+        gather_pool(
+            source.images.get("validation", []),
+            n_cls,
+            mnf,
+            cfg.max_validation_per_class,
+            0,
+            cfg.seed + 1,
+            spec.input,
+            spec.patch_px,
+            cfg.block_rows,
+            pieces["validation"] if with_pieces else None,
+        )
+        if source.images.get("validation")
+        else (PixelPool(train.x[:0], train.y[:0]), None)
+    )
     t2 = time.perf_counter()
     model = build_model(cfg.model, mnf.n_components, n_cls, cfg.seed)
     set_input_statistics(model, train.x)  # the published models' fixed input standardisation
@@ -554,15 +655,33 @@ def train_model(source: PixelSource, cfg: TrainConfig, *, evaluate_test: bool = 
     test = None
     if evaluate_test and source.images.get("test"):
         say("evaluating on the test split")
-        test = evaluate(source.images["test"], mnf, torch_run(model), n_cls, spec.input, spec.patch_px, cfg.block_rows,
-                        pieces["test"] if with_pieces else None)
+        test = evaluate(
+            source.images["test"],
+            mnf,
+            torch_run(model),
+            n_cls,
+            spec.input,
+            spec.patch_px,
+            cfg.block_rows,
+            pieces["test"] if with_pieces else None,
+        )
     obj_model = obj_figures = None
     if with_pieces:
         say("fitting the object-level model on the training pieces")
         obj_model, obj_figures = fit_pieces_object_model(pieces, source.labels, mnf.n_components)
-    return TrainResult(model, mnf, source.labels, res, {"train": len(train), "validation": len(val),
-                                                        "unlabelled": len(unl)}, t1 - t0, t2 - t1, test, cfg,
-                       obj_model, obj_figures)
+    return TrainResult(
+        model,
+        mnf,
+        source.labels,
+        res,
+        {"train": len(train), "validation": len(val), "unlabelled": len(unl)},
+        t1 - t0,
+        t2 - t1,
+        test,
+        cfg,
+        obj_model,
+        obj_figures,
+    )
 
 
 def _stack(parts: list, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -592,8 +711,11 @@ def fit_pieces_object_model(pieces: dict[str, list], labels: tuple[str, ...], k:
             continue
         p = model.predict_proba(xs)
         right = p.argmax(1) == ys
-        figures[split] = {"pieces": int(ys.size), "accuracy": float(right.mean()),
-                          "confident_and_right": float(np.mean(right & (p.max(1) >= min_conf)))}
+        figures[split] = {
+            "pieces": int(ys.size),
+            "accuracy": float(right.mean()),
+            "confident_and_right": float(np.mean(right & (p.max(1) >= min_conf))),
+        }
     return model, figures
 
 
@@ -602,33 +724,47 @@ def model_card(result: TrainResult, source: PixelSource, command: str | None = N
 
     spec = get_spec(result.config.model)
     t = result.test
-    lines = [f"# Model card: {spec.name}", "", f"- Network: {spec.summary}. Source: {spec.source}.",
-             f"- Input: {spec.input} of {result.mnf.n_components} "
-             + ("standardised bands" if result.config.features == "bands" else "MNF components")
-             + (f", {spec.patch_px} x {spec.patch_px} patches" if spec.input == "patch" else "")
-             + (f" (fitted once on the training pixels: {result.mnf.rule})" if result.config.features == "bands" else
-                f" (MNF fitted once on the training pixels: {result.mnf.rule}; regularisation "
-                f"{result.mnf.regularisation:g})") + ".",
-             f"- Labels: {', '.join(result.labels)} ({source.description.get('label', '')}).",
-             f"- Data: {source.description.get('data')}", f"- Split: {source.description.get('split')}",
-             f"- Training pixels (per-class capped draw): {result.pools}; seed {result.config.seed}; "
-             f"best epoch {result.fit.best_epoch} (validation AA {result.fit.best_val_aa:.4f}); "
-             f"training {result.fit.train_s:.1f} s + MNF {result.mnf_s:.1f} s + pixel gathering {result.pool_s:.1f} s.",
-             ]
+    lines = [
+        f"# Model card: {spec.name}",
+        "",
+        f"- Network: {spec.summary}. Source: {spec.source}.",
+        f"- Input: {spec.input} of {result.mnf.n_components} "
+        + ("standardised bands" if result.config.features == "bands" else "MNF components")
+        + (f", {spec.patch_px} x {spec.patch_px} patches" if spec.input == "patch" else "")
+        + (
+            f" (fitted once on the training pixels: {result.mnf.rule})"
+            if result.config.features == "bands"
+            else f" (MNF fitted once on the training pixels: {result.mnf.rule}; regularisation "
+            f"{result.mnf.regularisation:g})"
+        )
+        + ".",
+        f"- Labels: {', '.join(result.labels)} ({source.description.get('label', '')}).",
+        f"- Data: {source.description.get('data')}",
+        f"- Split: {source.description.get('split')}",
+        f"- Training pixels (per-class capped draw): {result.pools}; seed {result.config.seed}; "
+        f"best epoch {result.fit.best_epoch} (validation AA {result.fit.best_val_aa:.4f}); "
+        f"training {result.fit.train_s:.1f} s + MNF {result.mnf_s:.1f} s + pixel gathering {result.pool_s:.1f} s.",
+    ]
     if t:
-        lines.append(f"- Test split (every labelled pixel of the test images, {t['n']} pixels): OA {t['oa']:.4f} "
-                     f"(95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}, pixels treated as independent), "
-                     f"AA {t['aa']:.4f}, kappa {t['kappa']:.4f}.")
+        lines.append(
+            f"- Test split (every labelled pixel of the test images, {t['n']} pixels): OA {t['oa']:.4f} "
+            f"(95 % CI {t['oa_ci95'][0]:.4f}-{t['oa_ci95'][1]:.4f}, pixels treated as independent), "
+            f"AA {t['aa']:.4f}, kappa {t['kappa']:.4f}."
+        )
     if result.objects and "skipped" in result.objects:
         lines.append(f"- No object-level model: {result.objects['skipped']}")
     if result.object_model is not None and result.objects:
         o = result.objects
-        line = (f"- Object-level model (linear discriminant on a piece's mean MNF features, "
-                f"perception/object_model.py): fitted on {o['train_pieces']} training pieces")
+        line = (
+            f"- Object-level model (linear discriminant on a piece's mean MNF features, "
+            f"perception/object_model.py): fitted on {o['train_pieces']} training pieces"
+        )
         for split in ("validation", "test"):
             if split in o:
-                line += (f"; {split}: {o[split]['accuracy']:.4f} of {o[split]['pieces']} pieces right "
-                         f"({o[split]['confident_and_right']:.4f} right at confidence >= 0.6)")
+                line += (
+                    f"; {split}: {o[split]['accuracy']:.4f} of {o[split]['pieces']} pieces right "
+                    f"({o[split]['confident_and_right']:.4f} right at confidence >= 0.6)"
+                )
         lines.append(line + ".")
     if command:
         lines += ["", "Made by:", "", f"    {command}"]
@@ -636,8 +772,9 @@ def model_card(result: TrainResult, source: PixelSource, command: str | None = N
     return "\n".join(lines)
 
 
-def save_result(out: str | Path, result: TrainResult, source: PixelSource, command: str | None = None,
-                rank: int = 0) -> Path | None:
+def save_result(
+    out: str | Path, result: TrainResult, source: PixelSource, command: str | None = None, rank: int = 0
+) -> Path | None:
     """Write the model dir (rank 0 only; other ranks return None)."""
     if rank != 0:
         return None
@@ -645,17 +782,49 @@ def save_result(out: str | Path, result: TrainResult, source: PixelSource, comma
     from spectralgrasp.perception.models import get_spec
 
     spec = get_spec(result.config.model)
-    config = {"model": spec.name, "input": spec.input, "patch_px": spec.patch_px, "source": spec.source,
-              "wavelength_nm": [float(v) for v in result.mnf.wavelength_nm], "train": asdict(result.config),
-              "data": source.description.get("data"), "split": source.description.get("split"),
-              "pools": result.pools, "best_epoch": result.fit.best_epoch, "train_s": result.fit.train_s,
-              "history": result.fit.history,
-              "test": {k: v for k, v in (result.test or {}).items()}, "command": command}
+    config = {
+        "model": spec.name,
+        "input": spec.input,
+        "patch_px": spec.patch_px,
+        "source": spec.source,
+        "wavelength_nm": [float(v) for v in result.mnf.wavelength_nm],
+        "train": asdict(result.config),
+        "data": source.description.get("data"),
+        "split": source.description.get("split"),
+        "pools": result.pools,
+        "best_epoch": result.fit.best_epoch,
+        "train_s": result.fit.train_s,
+        "history": result.fit.history,
+        "test": {k: v for k, v in (result.test or {}).items()},
+        "command": command,
+    }
     if result.objects:
         config["objects"] = result.objects
-    return write_model_dir(out, config=config, labels=result.labels, mnf=result.mnf, model=result.model,
-                           card=model_card(result, source, command), object_model=result.object_model)
+    return write_model_dir(
+        out,
+        config=config,
+        labels=result.labels,
+        mnf=result.mnf,
+        model=result.model,
+        card=model_card(result, source, command),
+        object_model=result.object_model,
+    )
 
 
-__all__ = ["TrainConfig", "PixelPool", "FitResult", "TrainResult", "BalancedSampler", "fit_source_mnf",
-           "gather_pool", "fit_pieces_object_model", "make_optimizer", "fit", "evaluate", "train_model", "save_result", "model_card", "torch_run"]
+__all__ = [
+    "TrainConfig",
+    "PixelPool",
+    "FitResult",
+    "TrainResult",
+    "BalancedSampler",
+    "fit_source_mnf",
+    "gather_pool",
+    "fit_pieces_object_model",
+    "make_optimizer",
+    "fit",
+    "evaluate",
+    "train_model",
+    "save_result",
+    "model_card",
+    "torch_run",
+]

@@ -31,8 +31,12 @@ def _check_grid(pieces: PieceSet, wavelength_nm: np.ndarray, what: str) -> None:
 
     wl = np.asarray(wavelength_nm, np.float64)
     if grid_difference_nm(pieces.wavelength_nm, wl) > WAVELENGTH_TOL_NM:
-        raise FieldError(what, "wavelength_nm", f"the pieces have {pieces.wavelength_nm.size} bands on another grid "
-                         f"than the model's {wl.size}", "make the piece set with the camera the model reads")
+        raise FieldError(
+            what,
+            "wavelength_nm",
+            f"the pieces have {pieces.wavelength_nm.size} bands on another grid than the model's {wl.size}",
+            "make the piece set with the camera the model reads",
+        )
 
 
 def fit_pieces(pieces: PieceSet, labels: tuple[str, ...]):
@@ -42,8 +46,12 @@ def fit_pieces(pieces: PieceSet, labels: tuple[str, ...]):
     keep = np.isin(pieces.fibre, labels)
     p = pieces.select(keep)
     if len(p) == 0:
-        raise FieldError("pieces", "fibre", f"no piece of the model's labels {list(labels)}",
-                         "make the piece set with the model's fibres")
+        raise FieldError(
+            "pieces",
+            "fibre",
+            f"no piece of the model's labels {list(labels)}",
+            "make the piece set with the model's fibres",
+        )
     dyes = tuple(sorted(set(p.dye.tolist())))
     y = np.array([labels.index(f) for f in p.fibre])
     d = np.array([dyes.index(v) for v in p.dye])
@@ -62,9 +70,12 @@ def score(model, pieces: PieceSet, min_confidence: float) -> dict[str, Any]:
     sure = prob.max(1) >= min_confidence
 
     def figs(m: np.ndarray) -> dict[str, Any]:
-        return {"pieces": int(m.sum()), "accuracy": float(right[m].mean()),
-                "confident_and_right": float(np.mean(right[m] & sure[m])),
-                "confident_and_wrong": int(np.sum(~right[m] & sure[m]))}
+        return {
+            "pieces": int(m.sum()),
+            "accuracy": float(right[m].mean()),
+            "confident_and_right": float(np.mean(right[m] & sure[m])),
+            "confident_and_wrong": int(np.sum(~right[m] & sure[m])),
+        }
 
     out = figs(np.ones(len(p), bool))
     out["per_dye"] = {dye: figs(p.dye == dye) for dye in sorted(set(p.dye.tolist()))}
@@ -72,24 +83,35 @@ def score(model, pieces: PieceSet, min_confidence: float) -> dict[str, Any]:
 
 
 def _card_section(figures: dict[str, Any], command: str) -> str:
-    lines = [CARD_HEADING, "",
-             "A gate over dyes and a linear discriminant over fibres per dye, on the log of a piece's mean "
-             "reflectance (perception/object_model.py). It replaces any object model `train` fitted (an "
-             "'Object-level model' line above describes that one). Made by:", "", f"    {command}", "",
-             f"- Training pieces: {figures['train_pieces']} ({figures['train_source']})"]
+    lines = [
+        CARD_HEADING,
+        "",
+        "A gate over dyes and a linear discriminant over fibres per dye, on the log of a piece's mean "
+        "reflectance (perception/object_model.py). It replaces any object model `train` fitted (an "
+        "'Object-level model' line above describes that one). Made by:",
+        "",
+        f"    {command}",
+        "",
+        f"- Training pieces: {figures['train_pieces']} ({figures['train_source']})",
+    ]
     v = figures.get("validation")
     if v and v.get("pieces"):
-        lines.append(f"- Validation pieces (other physical samples): {v['pieces']} ({figures['validation_source']}); "
-                     f"right {v['accuracy']:.4f}, right and confident {v['confident_and_right']:.4f}, "
-                     f"confident and wrong {v['confident_and_wrong']}")
+        lines.append(
+            f"- Validation pieces (other physical samples): {v['pieces']} ({figures['validation_source']}); "
+            f"right {v['accuracy']:.4f}, right and confident {v['confident_and_right']:.4f}, "
+            f"confident and wrong {v['confident_and_wrong']}"
+        )
         for dye, f in v["per_dye"].items():
-            lines.append(f"  - {dye}: {f['pieces']} pieces, right {f['accuracy']:.4f}, confident and wrong "
-                         f"{f['confident_and_wrong']}")
+            lines.append(
+                f"  - {dye}: {f['pieces']} pieces, right {f['accuracy']:.4f}, confident and wrong "
+                f"{f['confident_and_wrong']}"
+            )
     return "\n".join(lines) + "\n"
 
 
-def train_objects(model_dir: str | Path, train: PieceSet, validation: PieceSet | None = None,
-                  command: str = "") -> dict[str, Any]:
+def train_objects(
+    model_dir: str | Path, train: PieceSet, validation: PieceSet | None = None, command: str = ""
+) -> dict[str, Any]:
     """Fit, score and write (module docstring). Returns the figures."""
     from spectralgrasp.perception.modeldir import ModelDir, object_model_config
     from spectralgrasp.perception.objects import ObjectConfig
@@ -100,8 +122,11 @@ def train_objects(model_dir: str | Path, train: PieceSet, validation: PieceSet |
     if validation is not None:
         _check_grid(validation, md.mnf.wavelength_nm, "validation pieces")
     model = fit_pieces(train, md.labels)
-    figures: dict[str, Any] = {"train_pieces": model.n_train_objects, "train_source": train.source,
-                               "dyes": list(model.gate.labels)}
+    figures: dict[str, Any] = {
+        "train_pieces": model.n_train_objects,
+        "train_source": train.source,
+        "dyes": list(model.gate.labels),
+    }
     if validation is not None:
         figures["validation"] = score(model, validation, ObjectConfig().min_confidence)
         figures["validation_source"] = validation.source

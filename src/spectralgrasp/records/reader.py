@@ -82,8 +82,12 @@ def read_record(path: str | os.PathLike) -> RunLog:
         except McapError as e:
             raise RecordFormatError(str(p), "magic", f"not an MCAP file ({e})", "give the .mcap a run wrote") from None
     if log.meta.get("format") != FORMAT:
-        raise RecordFormatError(str(p), "/run/meta", f"not a spectralgrasp run record (format {log.meta.get('format')!r})",
-                                "give the .mcap that `--record` wrote")
+        raise RecordFormatError(
+            str(p),
+            "/run/meta",
+            f"not a spectralgrasp run record (format {log.meta.get('format')!r})",
+            "give the .mcap that `--record` wrote",
+        )
     return log
 
 

@@ -89,19 +89,36 @@ def _downsample(path: np.ndarray | None, n: int = PATH_POINTS) -> list[list[floa
 
 def pick_payload(rec) -> dict[str, Any]:
     """A loop.PickRecord as the /pick message."""
-    return {"cycle": rec.cycle, "object_id": rec.object_id, "label": rec.label, "bin_name": rec.bin_name,
-            "suction_xy_mm": list(rec.suction_xy_mm) if rec.suction_xy_mm is not None else None,
-            "target_sample": rec.target_sample, "carried": list(rec.carried), "ok": bool(rec.ok),
-            "reason": rec.reason, "verified": rec.verified, "start_s": float(rec.start_s),
-            "duration_s": float(rec.duration_s), "tracking_error_mm": float(rec.tracking_error_mm),
-            "path_mm": _downsample(rec.path_mm)}
+    return {
+        "cycle": rec.cycle,
+        "object_id": rec.object_id,
+        "label": rec.label,
+        "bin_name": rec.bin_name,
+        "suction_xy_mm": list(rec.suction_xy_mm) if rec.suction_xy_mm is not None else None,
+        "target_sample": rec.target_sample,
+        "carried": list(rec.carried),
+        "ok": bool(rec.ok),
+        "reason": rec.reason,
+        "verified": rec.verified,
+        "start_s": float(rec.start_s),
+        "duration_s": float(rec.duration_s),
+        "tracking_error_mm": float(rec.tracking_error_mm),
+        "path_mm": _downsample(rec.path_mm),
+    }
 
 
 class RunRecorder:
     """Append a run's events to `path` (MCAP); see the module docstring."""
 
-    def __init__(self, path: str | os.PathLike, settings: dict[str, Any] | None = None, cell=None,
-                 bins: dict[str, str] | None = None, keep_cubes: bool = False, images: bool = True):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        settings: dict[str, Any] | None = None,
+        cell=None,
+        bins: dict[str, str] | None = None,
+        keep_cubes: bool = False,
+        images: bool = True,
+    ):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -119,8 +136,13 @@ class RunRecorder:
         self._last_ns = 0
         self.closed = False
         self.picks_synced = 0
-        meta = {"format": FORMAT, "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "settings": settings or {}, "bins": bins or {}, "pieces": []}
+        meta = {
+            "format": FORMAT,
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "settings": settings or {},
+            "bins": bins or {},
+            "pieces": [],
+        }
         if cell is not None:
             meta["pieces"] = [{"sample_id": p.sample_id, "fibre": p.fibre} for p in cell.scene0.pieces]
         self._write("/run/meta", meta, 0.0)
@@ -155,29 +177,72 @@ class RunRecorder:
         if cube is not None and getattr(cube, "x_mm", None) is not None:
             x, y = np.asarray(cube.x_mm, float), np.asarray(cube.y_mm, float)
             grid = [float(x[0]), float(x[-1]), int(x.size), float(y[0]), float(y[-1]), int(y.size)]
-        self._write("/scan", {"index": index, "clock_s": clock_s, "sweep_s": float(sweep_s), "cube_shape": shape,
-                              "wavelength_nm": wl, "pieces_in_view": n_view, "grid_mm": grid}, clock_s)
+        self._write(
+            "/scan",
+            {
+                "index": index,
+                "clock_s": clock_s,
+                "sweep_s": float(sweep_s),
+                "cube_shape": shape,
+                "wavelength_nm": wl,
+                "pieces_in_view": n_view,
+                "grid_mm": grid,
+            },
+            clock_s,
+        )
         if self.images and cube is not None:
             rgb = pseudo_rgb(cube)
             if rgb is not None:
                 t = _ns(clock_s)
-                self._write("/scan/image", {"timestamp": {"sec": t // 10**9, "nsec": t % 10**9},
-                                            "frame_id": "table", "format": "png",
-                                            "data": base64.b64encode(_png(rgb)).decode()}, clock_s)
+                self._write(
+                    "/scan/image",
+                    {
+                        "timestamp": {"sec": t // 10**9, "nsec": t % 10**9},
+                        "frame_id": "table",
+                        "format": "png",
+                        "data": base64.b64encode(_png(rgb)).decode(),
+                    },
+                    clock_s,
+                )
         if self.keep_cubes and cube is not None:  # the full cube, as float16 bands, on request only
-            self._write("/scan", {"index": index, "clock_s": clock_s, "sweep_s": float(sweep_s), "cube_shape": shape,
-                                  "cube_f16_b64": base64.b64encode(np.asarray(cube.reflectance, np.float16).tobytes()).decode()},
-                        clock_s)
+            self._write(
+                "/scan",
+                {
+                    "index": index,
+                    "clock_s": clock_s,
+                    "sweep_s": float(sweep_s),
+                    "cube_shape": shape,
+                    "cube_f16_b64": base64.b64encode(np.asarray(cube.reflectance, np.float16).tobytes()).decode(),
+                },
+                clock_s,
+            )
 
     def on_decision(self, cycle: int, clock_s: float, objects, decision) -> None:
-        objs = [{"object_id": o.object_id, "label": o.label,
-                 "centroid_mm": [float(v) for v in o.centroid_mm], "suction": len(o.suction),
-                 "reason": getattr(o, "reason", "")} for o in objects]
+        objs = [
+            {
+                "object_id": o.object_id,
+                "label": o.label,
+                "centroid_mm": [float(v) for v in o.centroid_mm],
+                "suction": len(o.suction),
+                "reason": getattr(o, "reason", ""),
+            }
+            for o in objects
+        ]
         xy = decision.suction_xy_mm
-        self._write("/decision", {"cycle": cycle, "clock_s": clock_s, "objects": objs, "object_id": decision.object_id,
-                                  "label": decision.label, "bin_name": decision.bin_name,
-                                  "suction_xy_mm": [float(v) for v in xy] if xy is not None else None,
-                                  "reason": decision.reason or ""}, clock_s)
+        self._write(
+            "/decision",
+            {
+                "cycle": cycle,
+                "clock_s": clock_s,
+                "objects": objs,
+                "object_id": decision.object_id,
+                "label": decision.label,
+                "bin_name": decision.bin_name,
+                "suction_xy_mm": [float(v) for v in xy] if xy is not None else None,
+                "reason": decision.reason or "",
+            },
+            clock_s,
+        )
 
     def on_pick(self, rec) -> None:
         self._write("/pick", pick_payload(rec), rec.start_s + rec.duration_s)
@@ -193,13 +258,33 @@ class RunRecorder:
         self.sync()
 
     def on_end(self, result) -> None:
-        pieces = [{"sample_id": p.sample_id, "fibre": p.fibre, "where": p.where, "success": p.success,
-                   "cause": p.cause, "detail": p.detail, "attempts": p.attempts} for p in result.pieces]
-        self._write("/run/end", {"stop_reason": result.stop_reason, "sim_time_s": result.sim_time_s,
-                                 "wall_time_s": result.wall_time_s, "scans": result.scans,
-                                 "n_success": result.n_success, "failures": result.failures(),
-                                 "accounted_for": result.accounted_for, "pieces": pieces,
-                                 "picks_per_hour": result.picks_per_hour}, result.sim_time_s)
+        pieces = [
+            {
+                "sample_id": p.sample_id,
+                "fibre": p.fibre,
+                "where": p.where,
+                "success": p.success,
+                "cause": p.cause,
+                "detail": p.detail,
+                "attempts": p.attempts,
+            }
+            for p in result.pieces
+        ]
+        self._write(
+            "/run/end",
+            {
+                "stop_reason": result.stop_reason,
+                "sim_time_s": result.sim_time_s,
+                "wall_time_s": result.wall_time_s,
+                "scans": result.scans,
+                "n_success": result.n_success,
+                "failures": result.failures(),
+                "accounted_for": result.accounted_for,
+                "pieces": pieces,
+                "picks_per_hour": result.picks_per_hour,
+            },
+            result.sim_time_s,
+        )
         self.sync()
 
     def close(self) -> None:

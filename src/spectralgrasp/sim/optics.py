@@ -65,8 +65,25 @@ class Hits:
 
 
 @numba.njit(parallel=True, cache=True)
-def _trace_kernel(theta, u, v, pupil, rot, cam_c, pitch_over_f, u0, k1, s_f, pupil_r, n_facets, apothem,
-                  half_length, table_point, table_normal, out):
+def _trace_kernel(
+    theta,
+    u,
+    v,
+    pupil,
+    rot,
+    cam_c,
+    pitch_over_f,
+    u0,
+    k1,
+    s_f,
+    pupil_r,
+    n_facets,
+    apothem,
+    half_length,
+    table_point,
+    table_normal,
+    out,
+):
     """Per ray: lens -> prism -> table, rig frame. out[i] = (table point xyz, facet point xyz,
     reflected direction xyz, unfolded path length, facet index or -1 for a miss)."""
     step = 2.0 * math.pi / n_facets
@@ -118,8 +135,11 @@ def _trace_kernel(theta, u, v, pupil, rot, cam_c, pitch_over_f, u0, k1, s_f, pup
         denom = rx * table_normal[0] + ry * table_normal[1] + rz * table_normal[2]
         if denom >= 0.0:
             continue
-        t2 = ((table_point[0] - hx) * table_normal[0] + (table_point[1] - hy) * table_normal[1]
-              + (table_point[2] - hz) * table_normal[2]) / denom
+        t2 = (
+            (table_point[0] - hx) * table_normal[0]
+            + (table_point[1] - hy) * table_normal[1]
+            + (table_point[2] - hz) * table_normal[2]
+        ) / denom
         if t2 <= 0.0:
             continue
         out[i, 0], out[i, 1], out[i, 2] = hx + t2 * rx, hy + t2 * ry, hz + t2 * rz
@@ -129,19 +149,41 @@ def _trace_kernel(theta, u, v, pupil, rot, cam_c, pitch_over_f, u0, k1, s_f, pup
         out[i, 10] = k_in
 
 
-def trace_rig(rig: AsBuiltRig, theta_rad: np.ndarray, u_px: np.ndarray, v_px: np.ndarray,
-              pupil_xy: np.ndarray | None = None, focus_mm: float | None = None) -> np.ndarray:
+def trace_rig(
+    rig: AsBuiltRig,
+    theta_rad: np.ndarray,
+    u_px: np.ndarray,
+    v_px: np.ndarray,
+    pupil_xy: np.ndarray | None = None,
+    focus_mm: float | None = None,
+) -> np.ndarray:
     """Rays through the as-built rig in the rig frame: (N, 11) array, see `_trace_kernel`."""
-    theta, u, v = (np.ascontiguousarray(a, dtype=np.float64).ravel()
-                   for a in np.broadcast_arrays(theta_rad, u_px, v_px))
+    theta, u, v = (
+        np.ascontiguousarray(a, dtype=np.float64).ravel() for a in np.broadcast_arrays(theta_rad, u_px, v_px)
+    )
     n = theta.size
     pupil = np.zeros((n, 2)) if pupil_xy is None else np.ascontiguousarray(pupil_xy, dtype=np.float64).reshape(n, 2)
     s_f = focus_distance_mm(rig) if focus_mm is None else focus_mm
     out = np.empty((n, 11))
-    _trace_kernel(theta, u, v, pupil, np.ascontiguousarray(rig.camera_rotation()), rig.camera_center_mm,
-                  rig.pixel_pitch_mm / rig.focal_length_mm, rig.optical_center_px, rig.lens.radial_k1, float(s_f),
-                  0.5 * rig.focal_length_mm / rig.lens.f_number, rig.facets, rig.apothem_mm,
-                  0.5 * rig.prism_length_mm, np.array([0.0, 0.0, rig.table_height_z_mm]), rig.table_normal(), out)
+    _trace_kernel(
+        theta,
+        u,
+        v,
+        pupil,
+        np.ascontiguousarray(rig.camera_rotation()),
+        rig.camera_center_mm,
+        rig.pixel_pitch_mm / rig.focal_length_mm,
+        rig.optical_center_px,
+        rig.lens.radial_k1,
+        float(s_f),
+        0.5 * rig.focal_length_mm / rig.lens.f_number,
+        rig.facets,
+        rig.apothem_mm,
+        0.5 * rig.prism_length_mm,
+        np.array([0.0, 0.0, rig.table_height_z_mm]),
+        rig.table_normal(),
+        out,
+    )
     return out
 
 
@@ -184,8 +226,9 @@ def sensor_tangents(rig: AsBuiltRig, u_px: np.ndarray, v_px: np.ndarray) -> tupl
     return tx * scale, ty * scale
 
 
-def trace(rig: AsBuiltRig, theta_rad: np.ndarray, u_px: np.ndarray, v_px: np.ndarray,
-          pupil_xy: np.ndarray | None = None) -> Hits:
+def trace(
+    rig: AsBuiltRig, theta_rad: np.ndarray, u_px: np.ndarray, v_px: np.ndarray, pupil_xy: np.ndarray | None = None
+) -> Hits:
     """Trace sub-rays to the table; points in the table frame.
 
     theta_rad: TRUE prism angle per ray (N,); u_px, v_px: sensor point per ray (u: column,
@@ -196,8 +239,7 @@ def trace(rig: AsBuiltRig, theta_rad: np.ndarray, u_px: np.ndarray, v_px: np.nda
     frame = table_frame(rig)
     hit = r[:, 10] >= 0
     q = r[:, 0:3] - frame.origin_mm
-    return Hits(x_mm=q @ frame.x_axis, y_mm=q @ frame.y_axis, hit=hit, path_mm=r[:, 9],
-                facet=r[:, 10].astype(np.int64))
+    return Hits(x_mm=q @ frame.x_axis, y_mm=q @ frame.y_axis, hit=hit, path_mm=r[:, 9], facet=r[:, 10].astype(np.int64))
 
 
 def relative_illumination(rig: AsBuiltRig, u_px: np.ndarray, v_px: np.ndarray) -> np.ndarray:
@@ -207,6 +249,7 @@ def relative_illumination(rig: AsBuiltRig, u_px: np.ndarray, v_px: np.ndarray) -
 
 
 # --- sub-ray sampling of a pixel's footprint ---------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Supersampling:
@@ -257,8 +300,20 @@ def draw_subrays(rig: AsBuiltRig, ss: Supersampling, frame_ids: np.ndarray, seed
     sigma = math.hypot(rig.lens.blur_sigma_px, sigma_diff_px)
     u, v, t = np.empty(shape), np.empty(shape), np.empty(shape)
     pupil = np.empty(shape + (2,))
-    _subray_kernel(ids, cam.width_px, ss.n_u, ss.n_t, float(cam.slit_width_px), float(sigma),
-                   np.uint64(seed & 0xFFFFFFFFFFFFFFFF), QUANTILE_TABLE, u, v, t, pupil)
+    _subray_kernel(
+        ids,
+        cam.width_px,
+        ss.n_u,
+        ss.n_t,
+        float(cam.slit_width_px),
+        float(sigma),
+        np.uint64(seed & 0xFFFFFFFFFFFFFFFF),
+        QUANTILE_TABLE,
+        u,
+        v,
+        t,
+        pupil,
+    )
     return SubRays(u_px=u, v_px=v, t_frac=t, pupil_xy=pupil)
 
 
@@ -292,8 +347,9 @@ def _subray_kernel(frame_ids, width, n_u, n_t, slit_px, sigma_px, seed, table, u
                     h[k] = splitmix64(state)
                 u_out[f, u, s] = u + (i_u + _uniform(h[0])) / n_u - 0.5 + sigma_px * normal_from_bits(h[1], table)
                 t_out[f, u, s] = (i_t + _uniform(h[2])) / n_t - 0.5
-                v_out[f, u, s] = ((perm[0, s] + _uniform(h[3])) / n_sub - 0.5) * slit_px \
-                    + sigma_px * normal_from_bits(h[4], table)
+                v_out[f, u, s] = ((perm[0, s] + _uniform(h[3])) / n_sub - 0.5) * slit_px + sigma_px * normal_from_bits(
+                    h[4], table
+                )
                 r = math.sqrt((perm[1, s] + _uniform(h[5])) / n_sub)  # uniform over the disc's area
                 phi = 2.0 * math.pi * (perm[2, s] + _uniform(h[6])) / n_sub
                 pupil_out[f, u, s, 0] = r * math.cos(phi)

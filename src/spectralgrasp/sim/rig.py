@@ -104,25 +104,57 @@ class CameraSpec:
 # Specim FX10 class (REFERENCE-DATA.md, "Cameras"): 448 rows over 400-1000 nm (1.34 nm/row), 5.5 nm
 # FWHM, 1024 px binned to 512 (pitch 2 x 5.5 um: CMV4000-class 5.5 um pixels, unverified for the FX10),
 # 12 bit; noise constants of the CMV4000 datasheet (full well 13.5 ke-, read 13 e-, dark 125 e-/s).
-VNIR = CameraSpec(name="VNIR (FX10 class)", n_bands=448, wavelength_min_nm=400.0, wavelength_max_nm=1000.0,
-                  fwhm_nm=5.5, width_px=512, pixel_pitch_um=11.0)
+VNIR = CameraSpec(
+    name="VNIR (FX10 class)",
+    n_bands=448,
+    wavelength_min_nm=400.0,
+    wavelength_max_nm=1000.0,
+    fwhm_nm=5.5,
+    width_px=512,
+    pixel_pitch_um=11.0,
+)
 
 # Specim FX17 class: 224 rows over 900-1700 nm, 640 px, 8 nm FWHM (unverified). InGaAs constants are
 # assumed (typical TE-cooled InGaAs line sensors): 15 um pitch, full well 200 ke-, read noise 150 e-,
 # dark current 2e5 e-/s.
-SWIR = CameraSpec(name="SWIR (FX17 class)", n_bands=224, wavelength_min_nm=900.0, wavelength_max_nm=1700.0,
-                  fwhm_nm=8.0, width_px=640, pixel_pitch_um=15.0, full_well_e=200_000.0, read_noise_e=150.0,
-                  dark_current_e_s=2.0e5, qe_model="ingaas", default_exposure_s=0.0015, unit_seed=17)
+SWIR = CameraSpec(
+    name="SWIR (FX17 class)",
+    n_bands=224,
+    wavelength_min_nm=900.0,
+    wavelength_max_nm=1700.0,
+    fwhm_nm=8.0,
+    width_px=640,
+    pixel_pitch_um=15.0,
+    full_well_e=200_000.0,
+    read_noise_e=150.0,
+    dark_current_e_s=2.0e5,
+    qe_model="ingaas",
+    default_exposure_s=0.0015,
+    unit_seed=17,
+)
 
 # For tests and quick runs: the VNIR sensor read out with summing binning, 8 columns x ~19 rows
 # (448 -> 24 bands, FWHM = band step; 512 -> 64 px, same sensor width so the same 38 deg lens) and
 # 120 frames per sweep. Summing n = 8 x 18.7 = 150 native elements: full well and light x n, read
 # noise x sqrt(n), dark current x n; the slit stays one native pixel wide (1/8 of a binned pixel).
 _N_BIN = 8 * 448 / 24
-QUICK = CameraSpec(name="QUICK (binned test camera)", n_bands=24, wavelength_min_nm=400.0, wavelength_max_nm=1000.0,
-                   fwhm_nm=26.0, width_px=64, pixel_pitch_um=88.0, slit_width_px=0.125, image_rows=120,
-                   full_well_e=13_500.0 * _N_BIN, read_noise_e=13.0 * math.sqrt(_N_BIN),
-                   dark_current_e_s=125.0 * _N_BIN, n_dead=1, n_hot=1, default_exposure_s=0.002)
+QUICK = CameraSpec(
+    name="QUICK (binned test camera)",
+    n_bands=24,
+    wavelength_min_nm=400.0,
+    wavelength_max_nm=1000.0,
+    fwhm_nm=26.0,
+    width_px=64,
+    pixel_pitch_um=88.0,
+    slit_width_px=0.125,
+    image_rows=120,
+    full_well_e=13_500.0 * _N_BIN,
+    read_noise_e=13.0 * math.sqrt(_N_BIN),
+    dark_current_e_s=125.0 * _N_BIN,
+    n_dead=1,
+    n_hot=1,
+    default_exposure_s=0.002,
+)
 
 
 @dataclass(frozen=True)
@@ -211,8 +243,13 @@ class AsBuiltRig:
 
     @property
     def camera_center_mm(self) -> np.ndarray:
-        return np.array([0.0, self.camera_distance_mm + self.camera_distance_error_mm,
-                         self.camera_axis_height_mm + self.camera_height_error_mm])
+        return np.array(
+            [
+                0.0,
+                self.camera_distance_mm + self.camera_distance_error_mm,
+                self.camera_axis_height_mm + self.camera_height_error_mm,
+            ]
+        )
 
     @property
     def table_height_z_mm(self) -> float:
@@ -258,17 +295,31 @@ class AsBuiltRig:
     def truth_dict(self) -> dict:
         """The as-built parameters, for evaluating a calibration (a calibration must not read this)."""
         d = {f: getattr(self, f) for f in _ERROR_FIELDS}
-        d.update(focal_length_mm=self.focal_length_mm, optical_center_px=self.optical_center_px,
-                 radial_k1=self.lens.radial_k1, f_number=self.lens.f_number,
-                 working_height_true_mm=self.working_height_mm + self.working_height_error_mm,
-                 camera_axis_height_true_mm=self.camera_axis_height_mm + self.camera_height_error_mm,
-                 camera_distance_true_mm=self.camera_distance_mm + self.camera_distance_error_mm)
+        d.update(
+            focal_length_mm=self.focal_length_mm,
+            optical_center_px=self.optical_center_px,
+            radial_k1=self.lens.radial_k1,
+            f_number=self.lens.f_number,
+            working_height_true_mm=self.working_height_mm + self.working_height_error_mm,
+            camera_axis_height_true_mm=self.camera_axis_height_mm + self.camera_height_error_mm,
+            camera_distance_true_mm=self.camera_distance_mm + self.camera_distance_error_mm,
+        )
         return d
 
 
-_ERROR_FIELDS = ("working_height_error_mm", "camera_height_error_mm", "camera_distance_error_mm",
-                 "encoder_zero_offset_rad", "optical_center_error_px", "focal_length_error_frac",
-                 "camera_pitch_rad", "camera_yaw_rad", "camera_roll_rad", "table_tilt_x_rad", "table_tilt_y_rad")
+_ERROR_FIELDS = (
+    "working_height_error_mm",
+    "camera_height_error_mm",
+    "camera_distance_error_mm",
+    "encoder_zero_offset_rad",
+    "optical_center_error_px",
+    "focal_length_error_frac",
+    "camera_pitch_rad",
+    "camera_yaw_rad",
+    "camera_roll_rad",
+    "table_tilt_x_rad",
+    "table_tilt_y_rad",
+)
 
 
 # Default assembly errors of `as_built()`. All assumed (no rig measurements exist): magnitudes a careful
@@ -321,8 +372,15 @@ def nominal_geometry(rig: AsBuiltRig) -> PrismGeometry:
     dx = l0 * rig.pixel_pitch_mm / rig.design_focal_length_mm
     cam = rig.camera
     return PrismGeometry(
-        facets=rig.facets, circumradius_mm=rig.circumradius_mm, camera_axis_height_mm=rig.camera_axis_height_mm,
-        camera_distance_mm=rig.camera_distance_mm, working_height_mm=rig.working_height_mm,
-        nadir_pixel_mm=dx, width_px=cam.width_px, optical_center_px=0.5 * (cam.width_px - 1),
-        rows=cam.image_rows, theta_offset_rad=0.0, radial_k1=0.0,
+        facets=rig.facets,
+        circumradius_mm=rig.circumradius_mm,
+        camera_axis_height_mm=rig.camera_axis_height_mm,
+        camera_distance_mm=rig.camera_distance_mm,
+        working_height_mm=rig.working_height_mm,
+        nadir_pixel_mm=dx,
+        width_px=cam.width_px,
+        optical_center_px=0.5 * (cam.width_px - 1),
+        rows=cam.image_rows,
+        theta_offset_rad=0.0,
+        radial_k1=0.0,
     )

@@ -56,16 +56,44 @@ from spectralgrasp.sim.rig import AsBuiltRig, CameraSpec
 
 # Quantum efficiency x fill factor. Si CMOS: 550 nm and 900 nm anchors from REFERENCE-DATA.md
 # (CMV4000 class); the other points shape a smooth curve through them (assumed).
-_QE_SI_CMOS = np.array([
-    (350.0, 0.10), (400.0, 0.30), (450.0, 0.46), (500.0, 0.56), (550.0, 0.60), (600.0, 0.58), (650.0, 0.52),
-    (700.0, 0.43), (750.0, 0.32), (800.0, 0.22), (850.0, 0.14), (900.0, 0.08), (950.0, 0.045), (1000.0, 0.02),
-    (1050.0, 0.008), (1100.0, 0.001),
-])
+_QE_SI_CMOS = np.array(
+    [
+        (350.0, 0.10),
+        (400.0, 0.30),
+        (450.0, 0.46),
+        (500.0, 0.56),
+        (550.0, 0.60),
+        (600.0, 0.58),
+        (650.0, 0.52),
+        (700.0, 0.43),
+        (750.0, 0.32),
+        (800.0, 0.22),
+        (850.0, 0.14),
+        (900.0, 0.08),
+        (950.0, 0.045),
+        (1000.0, 0.02),
+        (1050.0, 0.008),
+        (1100.0, 0.001),
+    ]
+)
 # InGaAs (assumed, typical of standard 0.9-1.7 um detectors).
-_QE_INGAAS = np.array([
-    (800.0, 0.0), (850.0, 0.05), (900.0, 0.35), (950.0, 0.68), (1000.0, 0.76), (1100.0, 0.80), (1300.0, 0.82),
-    (1500.0, 0.80), (1600.0, 0.72), (1650.0, 0.55), (1700.0, 0.20), (1750.0, 0.02), (1800.0, 0.0),
-])
+_QE_INGAAS = np.array(
+    [
+        (800.0, 0.0),
+        (850.0, 0.05),
+        (900.0, 0.35),
+        (950.0, 0.68),
+        (1000.0, 0.76),
+        (1100.0, 0.80),
+        (1300.0, 0.82),
+        (1500.0, 0.80),
+        (1600.0, 0.72),
+        (1650.0, 0.55),
+        (1700.0, 0.20),
+        (1750.0, 0.02),
+        (1800.0, 0.0),
+    ]
+)
 
 
 def quantum_efficiency(wavelength_nm: np.ndarray, model: str = "si_cmos") -> np.ndarray:
@@ -96,18 +124,26 @@ class SpectralResponse:
     render_wavelength_nm: np.ndarray  # float64 (nodes,)
 
 
-def spectral_response(rig: AsBuiltRig, illumination: Illumination, render_wl: np.ndarray,
-                      fine_step_nm: float = 0.1) -> SpectralResponse:
+def spectral_response(
+    rig: AsBuiltRig, illumination: Illumination, render_wl: np.ndarray, fine_step_nm: float = 0.1
+) -> SpectralResponse:
     """K_b and the SRF weights over the render grid (module docstring)."""
     cam = rig.camera
     wl_b = cam.wavelength_nm
     sigma = cam.fwhm_nm / (2.0 * math.sqrt(2.0 * math.log(2.0)))
     lam = np.arange(wl_b[0] - 5 * sigma, wl_b[-1] + 5 * sigma + fine_step_nm, fine_step_nm)
-    photon_w = (illumination.spectral_irradiance_w_m2_nm(lam) * quantum_efficiency(lam, cam.qe_model)
-                * lam * 1e-9 / (H_PLANCK * C_LIGHT))  # electrons / (s m^2 nm) per unit etendue factor
+    photon_w = (
+        illumination.spectral_irradiance_w_m2_nm(lam)
+        * quantum_efficiency(lam, cam.qe_model)
+        * lam
+        * 1e-9
+        / (H_PLANCK * C_LIGHT)
+    )  # electrons / (s m^2 nm) per unit etendue factor
     a_elem_m2 = (cam.pixel_pitch_um * 1e-6) ** 2 * cam.slit_width_px
     optics = rig.facet_reflectivity * cam.optics_transmission / (4.0 * rig.lens.f_number**2)
-    srf = (cam.band_step_nm / (sigma * math.sqrt(2 * math.pi))) * np.exp(-0.5 * ((lam[None, :] - wl_b[:, None]) / sigma) ** 2)
+    srf = (cam.band_step_nm / (sigma * math.sqrt(2 * math.pi))) * np.exp(
+        -0.5 * ((lam[None, :] - wl_b[:, None]) / sigma) ** 2
+    )
     resp = srf * photon_w[None, :]  # (bands, fine)
     k = resp.sum(axis=1) * fine_step_nm * a_elem_m2 * optics
     # Hat functions of the render nodes on the fine grid (flat beyond the end nodes).
@@ -150,7 +186,7 @@ class SensorModel:
         n_bad = min(camera.n_dead + camera.n_hot, stuck.size)
         bad = rng.choice(stuck.size, size=n_bad, replace=False)
         stuck.flat[bad[: min(camera.n_dead, n_bad)]] = 0
-        stuck.flat[bad[min(camera.n_dead, n_bad):]] = camera.saturation_dn
+        stuck.flat[bad[min(camera.n_dead, n_bad) :]] = camera.saturation_dn
         return cls(camera=camera, prnu=prnu, dsnu_dn=dsnu, stuck_dn=stuck)
 
     def expected_dark_dn(self) -> np.ndarray:
@@ -160,8 +196,16 @@ class SensorModel:
         out = c.black_level_dn + self.dsnu_dn + dark_e / c.gain_e_per_dn
         return np.where(self.stuck_dn >= 0, self.stuck_dn, out)
 
-    def expose(self, reflectance: np.ndarray, weights: np.ndarray, response: SpectralResponse, exposure_s: float,
-               noise_seed: int, frame_ids: np.ndarray, uniform: bool = False) -> np.ndarray:
+    def expose(
+        self,
+        reflectance: np.ndarray,
+        weights: np.ndarray,
+        response: SpectralResponse,
+        exposure_s: float,
+        noise_seed: int,
+        frame_ids: np.ndarray,
+        uniform: bool = False,
+    ) -> np.ndarray:
         """Frames (n, bands, width) uint16 from sub-ray reflectances and weights.
 
         reflectance: float32 (n * width * S, nodes) - sub-ray s of pixel u of frame f at row
@@ -176,19 +220,32 @@ class SensorModel:
         if n == 0:
             return out
         _expose_kernel(
-            np.ascontiguousarray(reflectance, dtype=np.float32), bool(uniform),
+            np.ascontiguousarray(reflectance, dtype=np.float32),
+            bool(uniform),
             np.ascontiguousarray(weights, dtype=np.float32),
-            response.node_index, response.node_weight,
+            response.node_index,
+            response.node_weight,
             (response.k_e_per_s * exposure_s).astype(np.float64),
-            self.prnu, self.dsnu_dn, self.stuck_dn,
-            float(c.dark_current_e_s * exposure_s), float(c.read_noise_e), float(c.gain_e_per_dn),
-            float(c.black_level_dn), float(c.full_well_e), int(c.saturation_dn),
-            np.uint64(noise_seed & 0xFFFFFFFFFFFFFFFF), np.ascontiguousarray(frame_ids, dtype=np.int64), QUANTILE_TABLE, out)
+            self.prnu,
+            self.dsnu_dn,
+            self.stuck_dn,
+            float(c.dark_current_e_s * exposure_s),
+            float(c.read_noise_e),
+            float(c.gain_e_per_dn),
+            float(c.black_level_dn),
+            float(c.full_well_e),
+            int(c.saturation_dn),
+            np.uint64(noise_seed & 0xFFFFFFFFFFFFFFFF),
+            np.ascontiguousarray(frame_ids, dtype=np.int64),
+            QUANTILE_TABLE,
+            out,
+        )
         return out
 
 
-def white_peak_fraction(rig: AsBuiltRig, illumination: Illumination, exposure_s: float,
-                        panel_reflectance: float = 0.99) -> float:
+def white_peak_fraction(
+    rig: AsBuiltRig, illumination: Illumination, exposure_s: float, panel_reflectance: float = 0.99
+) -> float:
     """Brightest band's signal at the table origin as a fraction of full well (exposure check)."""
     resp = spectral_response(rig, illumination, rig.camera.wavelength_nm)
     return float(resp.k_e_per_s.max() * exposure_s * panel_reflectance / rig.camera.full_well_e)
@@ -245,7 +302,9 @@ def normal_from_bits(h, table):
 
 
 @numba.njit(cache=True)
-def _noisy_row(out_row, band, kb, prnu_row, dsnu_row, dark_e, read2, full_well, inv_gain, black, sat_f, seed, row0, table):
+def _noisy_row(
+    out_row, band, kb, prnu_row, dsnu_row, dark_e, read2, full_well, inv_gain, black, sat_f, seed, row0, table
+):
     """One band of one frame: electrons -> noisy, clipped DN (branch-free, so it vectorises)."""
     golden = np.uint64(0x9E3779B97F4A7C15)
     for u in range(band.size):
@@ -257,8 +316,27 @@ def _noisy_row(out_row, band, kb, prnu_row, dsnu_row, dark_e, read2, full_well, 
 
 
 @numba.njit(parallel=True, cache=True, fastmath=False)
-def _expose_kernel(refl, uniform, weights, node_index, node_weight, k_e, prnu, dsnu, stuck, dark_e, read_e,
-                   gain, black, full_well, sat, seed, frame_ids, table, out):
+def _expose_kernel(
+    refl,
+    uniform,
+    weights,
+    node_index,
+    node_weight,
+    k_e,
+    prnu,
+    dsnu,
+    stuck,
+    dark_e,
+    read_e,
+    gain,
+    black,
+    full_well,
+    sat,
+    seed,
+    frame_ids,
+    table,
+    out,
+):
     n, width, n_sub = weights.shape
     n_bands = out.shape[1]
     n_nodes = refl.shape[1]
@@ -301,8 +379,22 @@ def _expose_kernel(refl, uniform, weights, node_index, node_weight, k_e, prnu, d
                     for u in range(width):
                         band[u] += wk * acc[ik, u]
             row0 = (fid * np.uint64(n_bands) + np.uint64(b)) * np.uint64(width)
-            _noisy_row(out[f, b], band, k_e[b], prnu[b], dsnu[b], dark_e, read2, full_well, inv_gain, black, sat_f,
-                       seed, row0, table)
+            _noisy_row(
+                out[f, b],
+                band,
+                k_e[b],
+                prnu[b],
+                dsnu[b],
+                dark_e,
+                read2,
+                full_well,
+                inv_gain,
+                black,
+                sat_f,
+                seed,
+                row0,
+                table,
+            )
             for u in range(width):
                 if stuck[b, u] >= 0:
                     out[f, b, u] = stuck[b, u]

@@ -124,9 +124,14 @@ class DotGrid(_TwoTone):
     @property
     def calibration_target(self) -> dict:
         """SPEC.md's calibration-target JSON."""
-        return {"kind": "dot_grid", "rows": int(self.rows), "cols": int(self.cols), "pitch_mm": float(self.pitch_mm),
-                "dot_diameter_mm": float(self.dot_diameter_mm),
-                "center_mm": [float(self.center_mm[0]), float(self.center_mm[1])]}
+        return {
+            "kind": "dot_grid",
+            "rows": int(self.rows),
+            "cols": int(self.cols),
+            "pitch_mm": float(self.pitch_mm),
+            "dot_diameter_mm": float(self.dot_diameter_mm),
+            "center_mm": [float(self.center_mm[0]), float(self.center_mm[1])],
+        }
 
     def dot_centers_mm(self) -> np.ndarray:
         """(rows * cols, 2) dot centres (x, y), row-major (row = y index)."""
@@ -158,8 +163,13 @@ class Checkerboard(_TwoTone):
 
     @property
     def calibration_target(self) -> dict:
-        return {"kind": "checkerboard", "rows": int(self.rows), "cols": int(self.cols),
-                "square_mm": float(self.square_mm), "center_mm": [float(self.center_mm[0]), float(self.center_mm[1])]}
+        return {
+            "kind": "checkerboard",
+            "rows": int(self.rows),
+            "cols": int(self.cols),
+            "square_mm": float(self.square_mm),
+            "center_mm": [float(self.center_mm[0]), float(self.center_mm[1])],
+        }
 
     def _mask(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         cx, cy = self.center_mm
@@ -195,8 +205,18 @@ class _RectSet:
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         out = np.zeros(x.shape, dtype=bool)
-        _rects_contain(np.ascontiguousarray(x, dtype=np.float64).ravel(), np.ascontiguousarray(y, dtype=np.float64).ravel(),
-                       self.x0, self.y0, self.cell, self.nx, self.ny, self.table, self.rects, out.ravel())
+        _rects_contain(
+            np.ascontiguousarray(x, dtype=np.float64).ravel(),
+            np.ascontiguousarray(y, dtype=np.float64).ravel(),
+            self.x0,
+            self.y0,
+            self.cell,
+            self.nx,
+            self.ny,
+            self.table,
+            self.rects,
+            out.ravel(),
+        )
         return out
 
 
@@ -262,7 +282,10 @@ class USAF1951(_TwoTone):
             w1 = ws[0]
             for e, w in enumerate(ws, start=1):
                 y_c = y - 2.5 * w
-                for orient, x_c in (("bars_along_y", x_left + 2.5 * w), ("bars_along_x", x_left + 5 * w + 2.5 * w1 + 2.5 * w)):
+                for orient, x_c in (
+                    ("bars_along_y", x_left + 2.5 * w),
+                    ("bars_along_x", x_left + 5 * w + 2.5 * w1 + 2.5 * w),
+                ):
                     for b in (-1, 0, 1):  # three bars of width w, one w apart
                         if orient == "bars_along_y":
                             xc = x_c + 2 * b * w
@@ -270,8 +293,16 @@ class USAF1951(_TwoTone):
                         else:
                             yc = y_c + 2 * b * w
                             rects.append((x_c - 2.5 * w, x_c + 2.5 * w, yc - 0.5 * w, yc + 0.5 * w))
-                    elements.append({"group": g, "element": e, "orientation": orient, "line_width_mm": w,
-                                     "lp_per_mm": 1.0 / (2 * w), "center_chart_mm": (x_c, y_c)})
+                    elements.append(
+                        {
+                            "group": g,
+                            "element": e,
+                            "orientation": orient,
+                            "line_width_mm": w,
+                            "lp_per_mm": 1.0 / (2 * w),
+                            "center_chart_mm": (x_c, y_c),
+                        }
+                    )
                 y -= 5 * w + 2.5 * w1 / 2
         gap = 6.0  # fiducials stand clear of the bars, so a window around one sees only it
         half_w = 0.5 * total_w + gap + self.fiducial_mm
@@ -290,7 +321,9 @@ class USAF1951(_TwoTone):
     def to_table(self, xy_chart: np.ndarray) -> np.ndarray:
         p = np.asarray(xy_chart, dtype=np.float64).reshape(-1, 2)
         c, s = math.cos(self.orientation_rad), math.sin(self.orientation_rad)
-        return np.stack([c * p[:, 0] - s * p[:, 1] + self.center_mm[0], s * p[:, 0] + c * p[:, 1] + self.center_mm[1]], axis=1)
+        return np.stack(
+            [c * p[:, 0] - s * p[:, 1] + self.center_mm[0], s * p[:, 0] + c * p[:, 1] + self.center_mm[1]], axis=1
+        )
 
     def _to_chart(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c, s = math.cos(self.orientation_rad), math.sin(self.orientation_rad)

@@ -27,8 +27,11 @@ BACKGROUNDS: dict[str, tuple[str, str]] = {
     "table": ("ppawof.002-", "grey painted surface, flat ~0.2 (asd, Santa Barbara urban spectra)"),
     "white_board": ("pprwmg.001-", "light painted surface ~0.5 (asd, Santa Barbara urban spectra)"),
     "wood": ("oldwood", "weathered wood (asd, Joint Fire Science Program)"),
-    "cardboard": ("crosscut", "cut wood, brown lignocellulose as a proxy for kraft board "
-                  "(asd, Joint Fire Science Program); earthlib has no cardboard"),
+    "cardboard": (
+        "crosscut",
+        "cut wood, brown lignocellulose as a proxy for kraft board "
+        "(asd, Joint Fire Science Program); earthlib has no cardboard",
+    ),
     "bin": ("fhznmg.001-", "grey metal surface ~0.15 (asd, Santa Barbara urban spectra)"),
 }
 SOIL_SOURCE = "icraf-isric-soil-database"  # soiling = median of earthlib's 4168 ICRAF-ISRIC soils

@@ -18,8 +18,16 @@ BLACKS = ("linen", "wool", "silk", "acetate")
 _COLOURS = {"linen": "tab:orange", "wool": "tab:red", "silk": "tab:purple", "acetate": "tab:green"}
 _DYE_COLOURS = {"black": "k", "white": "0.55", "blue": "tab:blue", "yellow": "gold"}
 # feature positions from REFERENCE-DATA.md, labelled on the plots
-_BANDS_NM = ((730, "H2O"), (920, "C-H"), (970, "H2O"), (1200, "C-H + H2O"), (1450, "H2O"),
-             (1490, "O-H cell."), (1515, "N-H"), (1660, "PET/C-H"))
+_BANDS_NM = (
+    (730, "H2O"),
+    (920, "C-H"),
+    (970, "H2O"),
+    (1200, "C-H + H2O"),
+    (1450, "H2O"),
+    (1490, "O-H cell."),
+    (1515, "N-H"),
+    (1660, "PET/C-H"),
+)
 
 
 def plot_spectra(out_dir: str | Path, n_samples: int = 40, seed: int = 0) -> list[Path]:
@@ -31,8 +39,9 @@ def plot_spectra(out_dir: str | Path, n_samples: int = 40, seed: int = 0) -> lis
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
     for fibre in BLACKS:
-        s = np.stack([mat.reflectance(fibre, "black", wl, mat.sample_variation(rng, "realistic"))
-                      for _ in range(n_samples)])
+        s = np.stack(
+            [mat.reflectance(fibre, "black", wl, mat.sample_variation(rng, "realistic")) for _ in range(n_samples)]
+        )
         mean, std = s.mean(0), s.std(0)
         for ax in axes:
             ax.plot(wl, mean, color=_COLOURS[fibre], label=f"{fibre} ({mat.dye_class_of(fibre)[0]})")
@@ -50,8 +59,9 @@ def plot_spectra(out_dir: str | Path, n_samples: int = 40, seed: int = 0) -> lis
                 ax.text(b, 0.97, name, rotation=90, fontsize=7, va="top", ha="right", color="0.4")
     axes[0].set_ylabel("reflectance factor")
     axes[0].legend(loc="center left", fontsize=8)
-    fig.suptitle(f"mean ± std over {n_samples} samples per fibre, sample_variation(rng, 'realistic'), "
-                 f"seed {seed}", fontsize=10)
+    fig.suptitle(
+        f"mean ± std over {n_samples} samples per fibre, sample_variation(rng, 'realistic'), seed {seed}", fontsize=10
+    )
     p_black = out / "spectra_black.png"
     with atomic_path(p_black) as tmp:
         fig.savefig(tmp, format="png", dpi=120)

@@ -37,16 +37,38 @@ from spectralgrasp.world.background import background_reflectance, spectralon_re
 from spectralgrasp.world.fibres import default_gloss, weave_contrast
 
 __all__ = [
-    "WAVELENGTH_NM", "FIBRES", "DYES", "CLASS_NAMES", "SampleVariation", "Difficulty", "DIFFICULTY",
-    "material_id", "reflectance", "sample_variation", "background_reflectance",
-    "spectralon_reflectance", "weave_contrast", "default_gloss", "dye_class_of", "fibre_props",
+    "WAVELENGTH_NM",
+    "FIBRES",
+    "DYES",
+    "CLASS_NAMES",
+    "SampleVariation",
+    "Difficulty",
+    "DIFFICULTY",
+    "material_id",
+    "reflectance",
+    "sample_variation",
+    "background_reflectance",
+    "spectralon_reflectance",
+    "weave_contrast",
+    "default_gloss",
+    "dye_class_of",
+    "fibre_props",
 ]
 
 WAVELENGTH_NM = np.arange(380.0, 1720.0 + 1e-9, 2.0)  # native grid of the library
 WL_MIN_NM, WL_MAX_NM = 380.0, 1720.0
 
-FIBRES = ("linen", "wool", "silk", "acetate", "polyester", "cotton", "lyocell",
-          "pes_viscose_50_50", "acetate_viscose_10_90")
+FIBRES = (
+    "linen",
+    "wool",
+    "silk",
+    "acetate",
+    "polyester",
+    "cotton",
+    "lyocell",
+    "pes_viscose_50_50",
+    "acetate_viscose_10_90",
+)
 DYES = ("black", "white", "blue", "yellow")
 CLASS_NAMES = tuple(f"{f}/{d}" for f in FIBRES for d in DYES)
 
@@ -142,8 +164,9 @@ def _as_wavelengths(wavelength_nm: np.ndarray) -> np.ndarray:
     if wl.ndim != 1 or wl.size == 0 or not np.all(np.isfinite(wl)):
         raise ValueError("wavelength_nm must be a non-empty 1-D array of finite values")
     if wl.min() < WL_MIN_NM or wl.max() > WL_MAX_NM:
-        raise ValueError(f"the material library covers {WL_MIN_NM:g}-{WL_MAX_NM:g} nm; "
-                         f"got {wl.min():g}-{wl.max():g} nm")
+        raise ValueError(
+            f"the material library covers {WL_MIN_NM:g}-{WL_MAX_NM:g} nm; got {wl.min():g}-{wl.max():g} nm"
+        )
     return wl
 
 
@@ -164,9 +187,16 @@ def _components(fibre: str, wl_key: bytes) -> tuple[_Component, ...]:
     wl = np.frombuffer(wl_key, dtype=float)
     aw = 2.0 * water.bound_water_alpha_per_cm(wl)
     return tuple(
-        _Component(phi, 2.0 * fibres.intrinsic_alpha_per_cm(p, wl), aw, fibres.scattering_per_cm(p),
-                   p.density_g_cm3, p.moisture_regain_pct, fibres.fresnel_normal(p.refractive_index),
-                   p.dye_class)
+        _Component(
+            phi,
+            2.0 * fibres.intrinsic_alpha_per_cm(p, wl),
+            aw,
+            fibres.scattering_per_cm(p),
+            p.density_g_cm3,
+            p.moisture_regain_pct,
+            fibres.fresnel_normal(p.refractive_index),
+            p.dye_class,
+        )
         for p, phi in fibres.volume_fractions(fibre)
     )
 
@@ -182,8 +212,9 @@ def _additive_terms(wl_key: bytes) -> tuple[np.ndarray, np.ndarray]:
     return dyes.brightener_gain(wl), background.soil_reflectance(wl)
 
 
-def reflectance(fibre: str, dye: str, wavelength_nm: np.ndarray,
-                variation: SampleVariation | None = None) -> np.ndarray:
+def reflectance(
+    fibre: str, dye: str, wavelength_nm: np.ndarray, variation: SampleVariation | None = None
+) -> np.ndarray:
     """Reflectance factor (n_wl,) float64 in [0, 1] of `fibre` dyed `dye` (model: module docstring)."""
     _check_names(fibre, dye)
     wl = _as_wavelengths(wavelength_nm)
@@ -191,8 +222,11 @@ def reflectance(fibre: str, dye: str, wavelength_nm: np.ndarray,
     key = np.ascontiguousarray(wl).tobytes()
     comps = _components(fibre, key)
     nominal_regain = fibres.nominal_regain_pct(fibre)
-    regain_scale = (v.moisture_regain_pct / nominal_regain if v.moisture_regain_pct is not None
-                    and nominal_regain > 0 else v.moisture_scale)
+    regain_scale = (
+        v.moisture_regain_pct / nominal_regain
+        if v.moisture_regain_pct is not None and nominal_regain > 0
+        else v.moisture_scale
+    )
     # A carbon-black override only concerns blacks; other colours keep their fibre's dye class.
     override = v.dye_class if (v.dye_class != dyes.CARBON_BLACK or dye == "black") else None
 

@@ -25,9 +25,7 @@ _WSS_LOBES = {
 CMF_RANGE_NM = (360.0, 830.0)  # CIE tabulation range; outside it the CMFs are taken as 0
 
 # IEC 61966-2-1 (sRGB), XYZ (D65-relative) -> linear RGB.
-XYZ_TO_LINEAR_SRGB = np.array(
-    [[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]]
-)
+XYZ_TO_LINEAR_SRGB = np.array([[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]])
 
 # CODATA 2018 exact SI constants for Planck's law.
 _H_J_S, _C_M_S, _KB_J_K = 6.62607015e-34, 299792458.0, 1.380649e-23
@@ -78,11 +76,11 @@ def spectra_to_linear_rgb_matrix(wavelength_nm: np.ndarray, illuminant: np.ndarr
     wl = np.asarray(wavelength_nm, float)
     e = np.asarray(illuminant, float)
     if wl.ndim != 1 or e.shape != wl.shape:
-        raise ValueError(f"wavelength_nm and illuminant must be 1-D of equal length; "
-                         f"got {wl.shape} and {e.shape}")
+        raise ValueError(f"wavelength_nm and illuminant must be 1-D of equal length; got {wl.shape} and {e.shape}")
     if wl.min() > 420.0 or wl.max() < 680.0:
-        raise ValueError(f"an RGB camera needs the visible range covered (at least 420-680 nm); "
-                         f"got {wl.min():g}-{wl.max():g} nm")
+        raise ValueError(
+            f"an RGB camera needs the visible range covered (at least 420-680 nm); got {wl.min():g}-{wl.max():g} nm"
+        )
     m_xyz = (_integration_weights(wl) * e)[:, None] * cie_xyz_cmf(wl)  # (n_wl, 3)
     m_rgb = m_xyz @ XYZ_TO_LINEAR_SRGB.T
     white = m_rgb.sum(axis=0)  # linear RGB of a perfect white under this illuminant
@@ -126,8 +124,13 @@ class RgbCameraConfig:
                 raise ValueError(f"{name} must be > 0")
 
 
-def render_rgb(reflectance_image: np.ndarray, wavelength_nm: np.ndarray, illuminant: np.ndarray,
-               rng: np.random.Generator, config: RgbCameraConfig | None = None) -> np.ndarray:
+def render_rgb(
+    reflectance_image: np.ndarray,
+    wavelength_nm: np.ndarray,
+    illuminant: np.ndarray,
+    rng: np.random.Generator,
+    config: RgbCameraConfig | None = None,
+) -> np.ndarray:
     """(H, W, n_wl) reflectance -> (H, W, 3) uint8 sRGB with shot, read and PRNU noise.
 
     Noise is added to the linear raw signal (as in a sensor); the sRGB curve is applied afterwards.

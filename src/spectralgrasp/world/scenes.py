@@ -83,7 +83,9 @@ class SceneConfig:
     def __post_init__(self) -> None:
         x0, x1, y0, y1 = self.area_mm
         if not (x1 > x0 and y1 > y0):
-            raise FieldError("SceneConfig", "area_mm", f"empty area {self.area_mm}", "give (x0, x1, y0, y1) with x1 > x0, y1 > y0")
+            raise FieldError(
+                "SceneConfig", "area_mm", f"empty area {self.area_mm}", "give (x0, x1, y0, y1) with x1 > x0, y1 > y0"
+            )
         for name in ("raster_mm", "piece_size_mm", "fabric_thickness_mm"):
             if not getattr(self, name) > 0:
                 raise FieldError("SceneConfig", name, f"must be > 0, got {getattr(self, name)}")
@@ -110,16 +112,28 @@ class PhysicalSample:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "sample_id": self.sample_id, "fibre": self.fibre, "dye": self.dye, "class_id": self.class_id,
-            "variation": dataclasses.asdict(self.variation), "outline_mm": self.outline_mm.tolist(),
-            "weave_pitch_mm": self.weave_pitch_mm, "texture_seed": self.texture_seed,
+            "sample_id": self.sample_id,
+            "fibre": self.fibre,
+            "dye": self.dye,
+            "class_id": self.class_id,
+            "variation": dataclasses.asdict(self.variation),
+            "outline_mm": self.outline_mm.tolist(),
+            "weave_pitch_mm": self.weave_pitch_mm,
+            "texture_seed": self.texture_seed,
         }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PhysicalSample":
-        return cls(d["sample_id"], d["fibre"], d["dye"], int(d["class_id"]),
-                   materials.SampleVariation(**d["variation"]), np.asarray(d["outline_mm"], dtype=np.float64),
-                   float(d["weave_pitch_mm"]), int(d["texture_seed"]))
+        return cls(
+            d["sample_id"],
+            d["fibre"],
+            d["dye"],
+            int(d["class_id"]),
+            materials.SampleVariation(**d["variation"]),
+            np.asarray(d["outline_mm"], dtype=np.float64),
+            float(d["weave_pitch_mm"]),
+            int(d["texture_seed"]),
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +198,7 @@ def _params_check(layout: str) -> None:
 
 
 # --- polygons ----------------------------------------------------------------------------------
+
 
 def polygon_area(p: np.ndarray) -> float:
     """Shoelace area (absolute) of a simple polygon (N, 2)."""
@@ -265,6 +280,7 @@ def _rotate(p: np.ndarray, yaw: float) -> np.ndarray:
 
 # --- physical samples ----------------------------------------------------------------------------
 
+
 def make_outline(rng: np.random.Generator, config: SceneConfig) -> np.ndarray:
     """A hand-cut ~square outline (N, 2), counter-clockwise, centred at the origin."""
     size = config.piece_size_mm * (1.0 + config.size_jitter_frac * rng.standard_normal())
@@ -282,33 +298,55 @@ def make_outline(rng: np.random.Generator, config: SceneConfig) -> np.ndarray:
     return pts + (config.edge_jitter_mm * e)[:, None] * normals
 
 
-def make_sample(rng: np.random.Generator, sample_id: str, fibre: str, dye: str,
-                difficulty: str | materials.Difficulty = "realistic",
-                config: SceneConfig | None = None) -> PhysicalSample:
+def make_sample(
+    rng: np.random.Generator,
+    sample_id: str,
+    fibre: str,
+    dye: str,
+    difficulty: str | materials.Difficulty = "realistic",
+    config: SceneConfig | None = None,
+) -> PhysicalSample:
     """Draw one physical sample (its variation, outline and texture)."""
     config = config or SceneConfig()
     variation = materials.sample_variation(rng, difficulty)
     outline = make_outline(rng, config)
     lo, hi = config.weave_pitch_mm
     pitch = float(lo + (hi - lo) * rng.random())
-    return PhysicalSample(sample_id, fibre, dye, materials.material_id(fibre, dye), variation, outline,
-                          pitch, int(rng.integers(0, 2**31 - 1)))
+    return PhysicalSample(
+        sample_id,
+        fibre,
+        dye,
+        materials.material_id(fibre, dye),
+        variation,
+        outline,
+        pitch,
+        int(rng.integers(0, 2**31 - 1)),
+    )
 
 
-def make_samples(seed: int | np.random.Generator, fibres: Sequence[str], dyes: Sequence[str], n_per_class: int,
-                 difficulty: str | materials.Difficulty = "realistic", config: SceneConfig | None = None,
-                 prefix: str = "S") -> list[PhysicalSample]:
+def make_samples(
+    seed: int | np.random.Generator,
+    fibres: Sequence[str],
+    dyes: Sequence[str],
+    n_per_class: int,
+    difficulty: str | materials.Difficulty = "realistic",
+    config: SceneConfig | None = None,
+    prefix: str = "S",
+) -> list[PhysicalSample]:
     """A pool of n_per_class physical samples of every (fibre, dye); ids '<prefix><class>-<k>'."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     out = []
     for f in fibres:
         for d in dyes:
             for k in range(n_per_class):
-                out.append(make_sample(rng, f"{prefix}{materials.material_id(f, d):02d}-{k:03d}", f, d, difficulty, config))
+                out.append(
+                    make_sample(rng, f"{prefix}{materials.material_id(f, d):02d}-{k:03d}", f, d, difficulty, config)
+                )
     return out
 
 
 # --- placement -----------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class _Fold:
@@ -354,8 +392,9 @@ def _placed_polys(front: np.ndarray, back: np.ndarray, x: float, y: float, yaw: 
     return [_rotate(p, yaw) + (x, y) for p in (front, back) if p.shape[0] >= 3]
 
 
-def _place(rng: np.random.Generator, layout: str, shapes: list[tuple[np.ndarray, np.ndarray]],
-           config: SceneConfig) -> list[tuple[float, float, float]]:
+def _place(
+    rng: np.random.Generator, layout: str, shapes: list[tuple[np.ndarray, np.ndarray]], config: SceneConfig
+) -> list[tuple[float, float, float]]:
     """Poses (x, y, yaw); a jammed random layout is started afresh (same generator: reproducible)."""
     for attempt in range(config.placement_restarts + 1):
         try:
@@ -366,8 +405,9 @@ def _place(rng: np.random.Generator, layout: str, shapes: list[tuple[np.ndarray,
     raise AssertionError("unreachable")
 
 
-def _place_once(rng: np.random.Generator, layout: str, shapes: list[tuple[np.ndarray, np.ndarray]],
-                config: SceneConfig) -> list[tuple[float, float, float]]:
+def _place_once(
+    rng: np.random.Generator, layout: str, shapes: list[tuple[np.ndarray, np.ndarray]], config: SceneConfig
+) -> list[tuple[float, float, float]]:
     """Poses (x, y, yaw) for each (front, back) shape; discrete keeps `min_gap_mm` between pieces.
 
     Discrete: random sequential placement, with candidate centres drawn only where a 1 mm free-space
@@ -382,8 +422,9 @@ def _place_once(rng: np.random.Generator, layout: str, shapes: list[tuple[np.nda
         lo, hi = config.cluster_count
         n_clusters = int(rng.integers(lo, hi + 1))
         margin = config.piece_size_mm
-        clusters = np.column_stack([rng.uniform(x0 + margin, x1 - margin, n_clusters),
-                                    rng.uniform(y0 + margin, y1 - margin, n_clusters)])
+        clusters = np.column_stack(
+            [rng.uniform(x0 + margin, x1 - margin, n_clusters), rng.uniform(y0 + margin, y1 - margin, n_clusters)]
+        )
     else:
         free = _FreeSpace(config.area_mm)
     for k, (front, back) in enumerate(shapes):
@@ -398,10 +439,16 @@ def _place_once(rng: np.random.Generator, layout: str, shapes: list[tuple[np.nda
                 x, y = xy
             elif poses and rng.random() < config.stack_probability:
                 bx, by, _ = poses[int(rng.integers(0, len(poses)))]
-                x, y = bx + config.stack_offset_mm * rng.standard_normal(), by + config.stack_offset_mm * rng.standard_normal()
+                x, y = (
+                    bx + config.stack_offset_mm * rng.standard_normal(),
+                    by + config.stack_offset_mm * rng.standard_normal(),
+                )
             else:
                 cx, cy = clusters[int(rng.integers(0, len(clusters)))]
-                x, y = cx + config.cluster_sigma_mm * rng.standard_normal(), cy + config.cluster_sigma_mm * rng.standard_normal()
+                x, y = (
+                    cx + config.cluster_sigma_mm * rng.standard_normal(),
+                    cy + config.cluster_sigma_mm * rng.standard_normal(),
+                )
             polys = _placed_polys(front, back, x, y, yaw)
             if not all(_inside_area(p, config.area_mm) for p in polys):
                 continue
@@ -414,10 +461,13 @@ def _place_once(rng: np.random.Generator, layout: str, shapes: list[tuple[np.nda
                 free.occupy(polys)
             break
         if len(poses) != k + 1:
-            raise FieldError("make_scene", "n_pieces",
-                             f"could not place piece {k + 1} of {len(shapes)} ({layout}, min_gap_mm={config.min_gap_mm}, "
-                             f"area_mm={config.area_mm}, {config.placement_restarts} restarts)",
-                             "use fewer pieces, a smaller min_gap_mm or a larger area_mm")
+            raise FieldError(
+                "make_scene",
+                "n_pieces",
+                f"could not place piece {k + 1} of {len(shapes)} ({layout}, min_gap_mm={config.min_gap_mm}, "
+                f"area_mm={config.area_mm}, {config.placement_restarts} restarts)",
+                "use fewer pieces, a smaller min_gap_mm or a larger area_mm",
+            )
     return poses
 
 
@@ -428,7 +478,9 @@ class _FreeSpace:
 
     def __init__(self, area_mm: tuple[float, float, float, float]):
         self.x0, x1, self.y0, y1 = area_mm
-        self.occ = np.zeros((int(math.ceil((y1 - self.y0) / self.res_mm)), int(math.ceil((x1 - self.x0) / self.res_mm))), bool)
+        self.occ = np.zeros(
+            (int(math.ceil((y1 - self.y0) / self.res_mm)), int(math.ceil((x1 - self.x0) / self.res_mm))), bool
+        )
         self._update()
 
     def _update(self) -> None:
@@ -442,7 +494,9 @@ class _FreeSpace:
         from skimage.draw import polygon as draw_polygon
 
         for p in polys:
-            rr, cc = draw_polygon((p[:, 1] - self.y0) / self.res_mm - 0.5, (p[:, 0] - self.x0) / self.res_mm - 0.5, self.occ.shape)
+            rr, cc = draw_polygon(
+                (p[:, 1] - self.y0) / self.res_mm - 0.5, (p[:, 0] - self.x0) / self.res_mm - 0.5, self.occ.shape
+            )
             self.occ[rr, cc] = True
         self._update()
 
@@ -467,11 +521,19 @@ def _clear_of(polys, centre, r, poses, placed, radii, gap) -> bool:
 
 # --- the scene -----------------------------------------------------------------------------------
 
+
 class TextileScene:
     """Textile pieces on a table: implements sim.scene.Scene and gives per-pixel ground truth."""
 
-    def __init__(self, pieces: list[TextilePiece], samples: dict[str, PhysicalSample], config: SceneConfig,
-                 wrinkles: np.ndarray, seed: int | None = None, layout: str = "discrete"):
+    def __init__(
+        self,
+        pieces: list[TextilePiece],
+        samples: dict[str, PhysicalSample],
+        config: SceneConfig,
+        wrinkles: np.ndarray,
+        seed: int | None = None,
+        layout: str = "discrete",
+    ):
         self.pieces = list(pieces)
         self.samples = dict(samples)
         self.config = config
@@ -553,7 +615,7 @@ class TextileScene:
                 row[texture.P_WEAVE] = materials.weave_contrast(p.fibre)
                 row[texture.P_WRINKLE] = self.config.wrinkle_amplitude
                 row[texture.P_SHEEN] = self.config.sheen_contrast
-                row[texture.P_WAVES:] = self._wrinkles[i].ravel()
+                row[texture.P_WAVES :] = self._wrinkles[i].ravel()
                 lattices[2 * i + side] = lat
         self._params = params
         self._lattices = lattices
@@ -610,8 +672,21 @@ class TextileScene:
         if len(self.pieces) == 0:
             out[:] = diffuse[-1]
             return out
-        texture.shade_points(x, y, self._surface, self._x0, self._y0, self._res, diffuse, gloss,
-                             self._params, self._lattices, self._light[0], self._light[1], out)
+        texture.shade_points(
+            x,
+            y,
+            self._surface,
+            self._x0,
+            self._y0,
+            self._res,
+            diffuse,
+            gloss,
+            self._params,
+            self._lattices,
+            self._light[0],
+            self._light[1],
+            out,
+        )
         return out
 
     # -- ground truth ---------------------------------------------------------------------------
@@ -634,8 +709,12 @@ class TextileScene:
         x = np.asarray(x_mm, dtype=np.float64)
         y = np.asarray(y_mm, dtype=np.float64)
         if x.ndim != 1 or y.ndim != 1:
-            raise FieldError("ground_truth", "x_mm/y_mm", f"expected 1-D grid axes, got {x.shape} and {y.shape}",
-                             "pass the cube's x_mm (W,) and y_mm (H,)")
+            raise FieldError(
+                "ground_truth",
+                "x_mm/y_mm",
+                f"expected 1-D grid axes, got {x.shape} and {y.shape}",
+                "pass the cube's x_mm (W,) and y_mm (H,)",
+            )
         ri, ci, okr, okc = self._cells(x, y)
         h, w = y.size, x.size
         surf = np.full((h, w), -1, dtype=np.int16)
@@ -664,16 +743,26 @@ class TextileScene:
         with np.errstate(invalid="ignore", divide="ignore"):
             vis_frac = np.where(self._full_area > 0, self._visible_area / np.maximum(self._full_area, 1e-12), 0.0)
         return GroundTruth(
-            x_mm=x.copy(), y_mm=y.copy(), class_id=class_id, instance_id=instance,
-            back_side=(surf >= 0) & (surf % 2 == 1), layer_count=count, instance_stack=stack,
-            visible_fraction=vis_frac, visible_area_mm2=self._visible_area.copy(), full_area_mm2=self._full_area.copy(),
-            instance_class=cls, instance_sample=tuple(p.sample_id for p in self.pieces),
+            x_mm=x.copy(),
+            y_mm=y.copy(),
+            class_id=class_id,
+            instance_id=instance,
+            back_side=(surf >= 0) & (surf % 2 == 1),
+            layer_count=count,
+            instance_stack=stack,
+            visible_fraction=vis_frac,
+            visible_area_mm2=self._visible_area.copy(),
+            full_area_mm2=self._full_area.copy(),
+            instance_class=cls,
+            instance_sample=tuple(p.sample_id for p in self.pieces),
         )
 
     def to_dict(self) -> dict[str, Any]:
         """Everything needed to describe the scene (JSON-ready): pieces, samples, config, seed."""
         return {
-            "seed": self.seed, "layout": self.layout, "config": dataclasses.asdict(self.config),
+            "seed": self.seed,
+            "layout": self.layout,
+            "config": dataclasses.asdict(self.config),
             "pieces": [p.to_dict() for p in self.pieces],
             "samples": [self.samples[k].to_dict() for k in sorted(self.samples)],
             "wrinkles": self._wrinkles.tolist(),
@@ -681,6 +770,7 @@ class TextileScene:
 
 
 # --- the generator -------------------------------------------------------------------------------
+
 
 def _draw_wrinkles(rng: np.random.Generator, n: int, config: SceneConfig) -> np.ndarray:
     lo, hi = config.wrinkle_wavelength_mm
@@ -728,7 +818,9 @@ def make_scene(
         dyes = tuple(dyes) if dyes is not None else materials.DYES
         for f in fibres:
             if f not in materials.FIBRES:
-                raise FieldError("make_scene", "fibres", f"unknown fibre {f!r}", f"choose from {list(materials.FIBRES)}")
+                raise FieldError(
+                    "make_scene", "fibres", f"unknown fibre {f!r}", f"choose from {list(materials.FIBRES)}"
+                )
         for d in dyes:
             if d not in materials.DYES:
                 raise FieldError("make_scene", "dyes", f"unknown dye {d!r}", f"choose from {list(materials.DYES)}")
@@ -738,13 +830,16 @@ def make_scene(
             raise FieldError("make_scene", "n_pieces", f"must be >= 0, got {n_pieces}")
         rng_s = np.random.default_rng(ss_samples)
         classes = _balanced_classes(rng_s, [(f, d) for f in fibres for d in dyes], n_pieces)
-        samples = [make_sample(rng_s, f"seed{seed}-{k:03d}", f, d, difficulty, config) for k, (f, d) in enumerate(classes)]
+        samples = [
+            make_sample(rng_s, f"seed{seed}-{k:03d}", f, d, difficulty, config) for k, (f, d) in enumerate(classes)
+        ]
     else:
         samples = list(samples)
         ids = [s.sample_id for s in samples]
         if len(set(ids)) != len(ids):
-            raise FieldError("make_scene", "samples", "a physical sample can lie only once in a scene",
-                             "pass distinct samples")
+            raise FieldError(
+                "make_scene", "samples", "a physical sample can lie only once in a scene", "pass distinct samples"
+            )
     rng = np.random.default_rng(ss_layout)
     folds = [_draw_fold(rng, s.outline_mm, config) for s in samples]
     shapes = [_fold_polygons(s.outline_mm, f) for s, f in zip(samples, folds)]
@@ -756,18 +851,40 @@ def make_scene(
         if fold is not None:
             tangent = np.array([-fold.normal[1], fold.normal[0]])
             line = _rotate(np.stack([fold.point - 10 * tangent, fold.point + 10 * tangent]), yaw) + (x, y)
-        pieces.append(TextilePiece(
-            instance_id=i, sample_id=s.sample_id, fibre=s.fibre, dye=s.dye, class_id=s.class_id,
-            variation=s.variation, x_mm=x, y_mm=y, z_mm=0.0, yaw_rad=yaw, layer=i,
-            footprint_mm=_rotate(s.outline_mm, yaw) + (x, y),
-            front_mm=_rotate(front, yaw) + (x, y),
-            back_mm=(_rotate(back, yaw) + (x, y)) if back.shape[0] else np.zeros((0, 2)),
-            fold_line_mm=line,
-        ))
+        pieces.append(
+            TextilePiece(
+                instance_id=i,
+                sample_id=s.sample_id,
+                fibre=s.fibre,
+                dye=s.dye,
+                class_id=s.class_id,
+                variation=s.variation,
+                x_mm=x,
+                y_mm=y,
+                z_mm=0.0,
+                yaw_rad=yaw,
+                layer=i,
+                footprint_mm=_rotate(s.outline_mm, yaw) + (x, y),
+                front_mm=_rotate(front, yaw) + (x, y),
+                back_mm=(_rotate(back, yaw) + (x, y)) if back.shape[0] else np.zeros((0, 2)),
+                fold_line_mm=line,
+            )
+        )
     return TextileScene(pieces, {s.sample_id: s for s in samples}, config, wrinkles, seed=seed, layout=layout)
 
 
 __all__ = [
-    "SceneConfig", "PhysicalSample", "TextilePiece", "GroundTruth", "TextileScene", "make_scene",
-    "make_sample", "make_samples", "make_outline", "polygon_area", "polygon_distance", "LAYOUTS", "PAPER_FIBRES",
+    "SceneConfig",
+    "PhysicalSample",
+    "TextilePiece",
+    "GroundTruth",
+    "TextileScene",
+    "make_scene",
+    "make_sample",
+    "make_samples",
+    "make_outline",
+    "polygon_area",
+    "polygon_distance",
+    "LAYOUTS",
+    "PAPER_FIBRES",
 ]

@@ -71,10 +71,24 @@ def objects_figure(run: CellRun, path: Path) -> str | None:
         if m.shape == run.pseudo_rgb.shape[:2] and m.any():
             ax.contour(x, y, m.astype(float), levels=[0.5], colors=["#ffd400"], linewidths=0.8)
         lab = o.label.split("/")[0] if o.label else "?"
-        ax.text(o.centroid_mm[0], o.centroid_mm[1] - 18, f"{lab} {o.confidence:.2f}", color="w", fontsize=6,
-                ha="center", bbox=dict(fc="k", alpha=0.5, lw=0, pad=0.5))
+        ax.text(
+            o.centroid_mm[0],
+            o.centroid_mm[1] - 18,
+            f"{lab} {o.confidence:.2f}",
+            color="w",
+            fontsize=6,
+            ha="center",
+            bbox=dict(fc="k", alpha=0.5, lw=0, pad=0.5),
+        )
         for k, s in enumerate(o.suction):
-            ax.plot(*s.xy_mm, "o", ms=4 if k == 0 else 2.5, mfc="#00e5ff" if s.footprint_fits else "#ff4d4d", mec="k", mew=0.4)
+            ax.plot(
+                *s.xy_mm,
+                "o",
+                ms=4 if k == 0 else 2.5,
+                mfc="#00e5ff" if s.footprint_fits else "#ff4d4d",
+                mec="k",
+                mew=0.4,
+            )
     d = run.decision
     if d is not None and d.suction_xy_mm is not None:
         ax.add_patch(plt.Circle(d.suction_xy_mm, 15.0, fill=False, ec="#00ff66", lw=1.5))
@@ -93,10 +107,19 @@ def path_figure(run: CellRun, path: Path) -> str:
     x0, x1, y0, y1 = lay.table_mm
     ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fc="#eeeeee", ec="#999999"))
     fx0, fx1, fy0, fy1 = lay.field_of_view_mm
-    ax.add_patch(plt.Rectangle((fx0, fy0), fx1 - fx0, fy1 - fy0, fill=False, ec="#3b5bdb", ls="--", label="PRISM field of view"))
+    ax.add_patch(
+        plt.Rectangle((fx0, fy0), fx1 - fx0, fy1 - fy0, fill=False, ec="#3b5bdb", ls="--", label="PRISM field of view")
+    )
     for b in lay.bins:
-        ax.add_patch(plt.Rectangle((b.centre_mm[0] - b.size_mm[0] / 2, b.centre_mm[1] - b.size_mm[1] / 2), *b.size_mm,
-                                   fill=False, ec="#2f9e44", lw=1.5))
+        ax.add_patch(
+            plt.Rectangle(
+                (b.centre_mm[0] - b.size_mm[0] / 2, b.centre_mm[1] - b.size_mm[1] / 2),
+                *b.size_mm,
+                fill=False,
+                ec="#2f9e44",
+                lw=1.5,
+            )
+        )
         ax.text(*b.centre_mm, b.name, ha="center", va="center", fontsize=7, color="#2f9e44")
     ax.plot(*lay.robot_base_mm[:2], "ks", ms=8, label="robot base")
     paths = [r.path_mm for r in run.result.picks if r.path_mm is not None and len(r.path_mm)]
@@ -119,8 +142,9 @@ def path_figure(run: CellRun, path: Path) -> str:
 def outcome_rows(result, bins: dict[str, str]) -> list[dict[str, Any]]:
     rows = {}
     for p in result.pieces:
-        r = rows.setdefault(p.fibre, {"material": p.fibre, "bin": bins.get(p.fibre, "-"), "pieces": 0, "in_bin": 0,
-                                      "causes": {}})
+        r = rows.setdefault(
+            p.fibre, {"material": p.fibre, "bin": bins.get(p.fibre, "-"), "pieces": 0, "in_bin": 0, "causes": {}}
+        )
         r["pieces"] += 1
         r["in_bin"] += int(p.success)
         if not p.success:
@@ -152,31 +176,55 @@ def write_report(folder: Path, run: CellRun) -> Path:
         figs.append(("pseudo-RGB of the first scan (corrected cube)", _png(folder / "pseudo_rgb.png", run.pseudo_rgb)))
     name = objects_figure(run, folder / "objects.png")
     if name:
-        figs.append(("segments (yellow), labels and confidence, suction points (cyan: cup fits), the first pick (green)", name))
+        figs.append(
+            ("segments (yellow), labels and confidence, suction points (cyan: cup fits), the first pick (green)", name)
+        )
     for k, (cap, img) in enumerate(run.renders.items()):
         figs.append((f"MuJoCo render: {cap}", _png(folder / f"render_{k}.png", img)))
     figs.append(("the arm's path", path_figure(run, folder / "arm_path.png")))
     n = len(res.pieces)
     ok = res.n_success
     fails = res.failures()
-    mat_rows = [(r["material"], r["bin"], r["pieces"], r["in_bin"], f"{100 * r['in_bin'] / max(1, r['pieces']):.0f} %",
-                 ", ".join(f"{k}: {v}" for k, v in sorted(r["causes"].items())) or "-") for r in outcome_rows(res, run.bins)]
-    piece_rows = [(p.sample_id, p.fibre, p.where, "yes" if p.success else "no", p.cause or "-", p.detail, p.attempts)
-                  for p in res.pieces]
-    pick_rows = [(r.cycle, r.label or "-", r.bin_name or "-", "-" if r.suction_xy_mm is None else f"({r.suction_xy_mm[0]:.0f}, {r.suction_xy_mm[1]:.0f})",
-                  r.target_sample or "-", ", ".join(r.carried) or "-", r.verified or ("not run: " + r.reason if not r.ok else "-"),
-                  f"{r.duration_s:.2f}", f"{r.tracking_error_mm:.2f}") for r in res.picks]
+    mat_rows = [
+        (
+            r["material"],
+            r["bin"],
+            r["pieces"],
+            r["in_bin"],
+            f"{100 * r['in_bin'] / max(1, r['pieces']):.0f} %",
+            ", ".join(f"{k}: {v}" for k, v in sorted(r["causes"].items())) or "-",
+        )
+        for r in outcome_rows(res, run.bins)
+    ]
+    piece_rows = [
+        (p.sample_id, p.fibre, p.where, "yes" if p.success else "no", p.cause or "-", p.detail, p.attempts)
+        for p in res.pieces
+    ]
+    pick_rows = [
+        (
+            r.cycle,
+            r.label or "-",
+            r.bin_name or "-",
+            "-" if r.suction_xy_mm is None else f"({r.suction_xy_mm[0]:.0f}, {r.suction_xy_mm[1]:.0f})",
+            r.target_sample or "-",
+            ", ".join(r.carried) or "-",
+            r.verified or ("not run: " + r.reason if not r.ok else "-"),
+            f"{r.duration_s:.2f}",
+            f"{r.tracking_error_mm:.2f}",
+        )
+        for r in res.picks
+    ]
     timing_rows = [(k, f"{v:.2f}") for k, v in run.timings_s.items()]
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(run.title)}</title><style>{CSS}</style></head><body>
 <h1>{html.escape(run.title)}</h1>
-<p><b class="{'ok' if ok == n else 'bad'}">{ok} of {n} pieces in their material's bin</b>; stopped: {html.escape(res.stop_reason)};
+<p><b class="{"ok" if ok == n else "bad"}">{ok} of {n} pieces in their material's bin</b>; stopped: {html.escape(res.stop_reason)};
 {len(res.picks)} picks, {res.scans} scans, {res.sim_time_s:.1f} s simulated ({res.picks_per_hour:.0f} picks per hour),
-every piece accounted for: {'yes' if res.accounted_for else 'NO'}.</p>
+every piece accounted for: {"yes" if res.accounted_for else "NO"}.</p>
 <p class="note">Perception: {html.escape(run.perception_name)}. Robot: {html.escape(run.executor_name)}.
-{' '.join(html.escape(s) for s in run.notes)}</p>
+{" ".join(html.escape(s) for s in run.notes)}</p>
 <h2>Outcome per material</h2>{_table(["material", "bin", "pieces", "in its bin", "success", "failures"], mat_rows)}
-<p>Failures: {html.escape(', '.join(f'{k} {v}' for k, v in fails.items()))}</p>
-<h2>Pictures</h2><div class="figs">{''.join(f'<figure><img src="{f}"><figcaption>{html.escape(c)}</figcaption></figure>' for c, f in figs)}</div>
+<p>Failures: {html.escape(", ".join(f"{k} {v}" for k, v in fails.items()))}</p>
+<h2>Pictures</h2><div class="figs">{"".join(f'<figure><img src="{f}"><figcaption>{html.escape(c)}</figcaption></figure>' for c, f in figs)}</div>
 <h2>Picks</h2>{_table(["#", "label", "bin", "suction point (mm)", "piece under the cup (truth)", "carried (truth)", "next scan", "time (s)", "tracking error (mm)"], pick_rows)}
 <h2>Every piece</h2>{_table(["piece", "material", "ended", "success", "cause", "detail", "picks at it"], piece_rows)}
 <h2>Timings (wall clock, this machine)</h2>{_table(["step", "s"], timing_rows)}
@@ -209,14 +257,25 @@ def _log_run(rr, rec, run: CellRun) -> None:
         rec.log(f"renders/{k}/caption", rr.TextDocument(cap), static=True)
     for b in run.layout.bins:
         c = np.array([*b.centre_mm, b.wall_height_mm / 2]) * 1e-3
-        rec.log(f"cell/bins/{b.name}", rr.Boxes3D(centers=[c], half_sizes=[[b.size_mm[0] / 2e3, b.size_mm[1] / 2e3, b.wall_height_mm / 2e3]],
-                                                 labels=[b.name]), static=True)
+        rec.log(
+            f"cell/bins/{b.name}",
+            rr.Boxes3D(
+                centers=[c],
+                half_sizes=[[b.size_mm[0] / 2e3, b.size_mm[1] / 2e3, b.wall_height_mm / 2e3]],
+                labels=[b.name],
+            ),
+            static=True,
+        )
     for r in run.result.picks:
         rec.set_time("pick", sequence=int(r.cycle))
         if r.path_mm is not None and len(r.path_mm):
             rec.log("cell/tool_path", rr.LineStrips3D([np.asarray(r.path_mm) * 1e-3]))
         if r.suction_xy_mm is not None:
-            rec.log("cell/pick_point", rr.Points3D([[r.suction_xy_mm[0] * 1e-3, r.suction_xy_mm[1] * 1e-3, 0.0]], radii=0.008,
-                                                   labels=[r.label or "?"]))
+            rec.log(
+                "cell/pick_point",
+                rr.Points3D(
+                    [[r.suction_xy_mm[0] * 1e-3, r.suction_xy_mm[1] * 1e-3, 0.0]], radii=0.008, labels=[r.label or "?"]
+                ),
+            )
         rec.log("pick/duration_s", rr.Scalars(float(r.duration_s)))
         rec.log("pick/tracking_error_mm", rr.Scalars(float(r.tracking_error_mm)))

@@ -17,7 +17,9 @@ def _pair(gap_mm: float):
     s = make_scene(seed=5, n_pieces=2, dyes=("black",), config=FLAT)
     a, b = s.pieces
     half = 26.0
-    return scene_with_poses(s, {a.sample_id: (-half - gap_mm / 2, 0.0, 0.0), b.sample_id: (half + gap_mm / 2, 0.0, 0.0)})
+    return scene_with_poses(
+        s, {a.sample_id: (-half - gap_mm / 2, 0.0, 0.0), b.sample_id: (half + gap_mm / 2, 0.0, 0.0)}
+    )
 
 
 def _stack():

@@ -19,8 +19,13 @@ runner = CliRunner()
 
 
 def _real(**robot):
-    return parse_config({"suction": {"kind": "modbus", "url": "rtu+tcp://127.0.0.1:5021"},
-                         "robot": {"kind": "tcp", "host": "127.0.0.1", "port": 5030, **robot}}, "hw.toml")
+    return parse_config(
+        {
+            "suction": {"kind": "modbus", "url": "rtu+tcp://127.0.0.1:5021"},
+            "robot": {"kind": "tcp", "host": "127.0.0.1", "port": 5030, **robot},
+        },
+        "hw.toml",
+    )
 
 
 def _enter(cfg, loopback=True):
@@ -29,8 +34,11 @@ def _enter(cfg, loopback=True):
 
 
 def test_a_real_arm_without_its_calibration_is_refused_naming_the_key_and_the_fix(tmp_path):
-    with pytest.raises(FieldError, match=r"hw.toml: field 'robot.calibration': missing: a real arm needs the "
-                                         r"camera-robot calibration.*spectralgrasp calibrate robot points.json -o robot.json"):
+    with pytest.raises(
+        FieldError,
+        match=r"hw.toml: field 'robot.calibration': missing: a real arm needs the "
+        r"camera-robot calibration.*spectralgrasp calibrate robot points.json -o robot.json",
+    ):
         _enter(_real())
     with pytest.raises(FieldError, match=r"field 'robot.calibration': .*nowhere.json cannot be used"):
         robot_calibration(_real(calibration=str(tmp_path / "nowhere.json")))
@@ -41,12 +49,17 @@ def test_a_real_arm_without_its_calibration_is_refused_naming_the_key_and_the_fi
 
 def test_what_hw_sort_cannot_drive_yet_is_refused_with_the_reason(tmp_path):
     cal = tmp_path / "robot.json"
-    assert runner.invoke(app, ["calibrate", "robot", str(DOCS / "hardware.loopback-marks.json"), "-o", str(cal)]).exit_code == 0
+    assert (
+        runner.invoke(app, ["calibrate", "robot", str(DOCS / "hardware.loopback-marks.json"), "-o", str(cal)]).exit_code
+        == 0
+    )
     with pytest.raises(FieldError, match="field 'robot.kind'.*run with --loopback"):
         _enter(_real(calibration=str(cal)), loopback=False)
     with pytest.raises(FieldError, match="field 'robot.host'.*loopback"):
         _enter(_real(calibration=str(cal), host="192.168.10.40"))
-    mixed = parse_config({"robot": {"kind": "tcp", "host": "127.0.0.1", "port": 5030, "calibration": str(cal)}}, "hw.toml")
+    mixed = parse_config(
+        {"robot": {"kind": "tcp", "host": "127.0.0.1", "port": 5030, "calibration": str(cal)}}, "hw.toml"
+    )
     with pytest.raises(FieldError, match="field 'suction.kind': a real robot with the simulated suction"):
         _enter(mixed)
     with pytest.raises(FieldError, match="field 'camera.kind': hw sort scans the simulated world"):
@@ -61,14 +74,22 @@ def _free_port() -> int:
 
 def test_hw_sort_drives_the_configured_drivers_against_the_loopback_rig(tmp_path):
     cal = tmp_path / "robot.json"
-    assert runner.invoke(app, ["calibrate", "robot", str(DOCS / "hardware.loopback-marks.json"), "-o", str(cal)]).exit_code == 0
+    assert (
+        runner.invoke(app, ["calibrate", "robot", str(DOCS / "hardware.loopback-marks.json"), "-o", str(cal)]).exit_code
+        == 0
+    )
     text = (DOCS / "hardware.loopback-cell.toml").read_text()
     cfg = tmp_path / "cell.toml"
-    cfg.write_text(text.replace("5021", str(_free_port())).replace("5030", str(_free_port()))
-                   .replace('"../out/robot.loopback.json"', '"robot.json"'))  # relative to the TOML's folder
+    cfg.write_text(
+        text.replace("5021", str(_free_port()))
+        .replace("5030", str(_free_port()))
+        .replace('"../out/robot.loopback.json"', '"robot.json"')
+    )  # relative to the TOML's folder
     out = tmp_path / "sort.json"
-    res = runner.invoke(app, ["hw", "sort", str(cfg), "--loopback", "--pieces", "2", "--seed", "1",
-                              "--time-scale", "4", "--json", str(out)])
+    res = runner.invoke(
+        app,
+        ["hw", "sort", str(cfg), "--loopback", "--pieces", "2", "--seed", "1", "--time-scale", "4", "--json", str(out)],
+    )
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
     assert d["devices"].startswith("TcpRobot (SGARM/1, 127.0.0.1:") and "ModbusSuctionCup (rtu+tcp://" in d["devices"]

@@ -28,13 +28,21 @@ def _scene(n, seed=11):
 def _sort(rig, max_resumes=3, max_cycles=None):
     feed = ScanFeed()
     safety = Safety(rig.cell, limits=SafetyLimits(**{**rig.cell.limits.__dict__, "max_resumes": max_resumes}))
-    res = run_sorting(rig.cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0), rig.executor, BINS, feed=feed,
-                      config=LoopConfig(max_cycles=max_cycles), safety=safety)
+    res = run_sorting(
+        rig.cell,
+        OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0),
+        rig.executor,
+        BINS,
+        feed=feed,
+        config=LoopConfig(max_cycles=max_cycles),
+        safety=safety,
+    )
     return res, safety
 
 
 def _when(cond, action, timeout_s=60.0):
     """Run `action` once `cond()` holds (polled from a thread): a fault injected mid-motion."""
+
     def watch():
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -42,6 +50,7 @@ def _when(cond, action, timeout_s=60.0):
                 action()
                 return
             time.sleep(0.001)
+
     th = threading.Thread(target=watch, daemon=True)
     th.start()
     return th
@@ -57,9 +66,13 @@ def test_the_rig_controller_is_the_mz04_arm_behind_sgarm1():
         np.testing.assert_allclose(r.v_max_rad_s, JOINT_SPEED_LIMITS_RAD_S, atol=1e-8)
         obs = r.get_observation()
         # the state's tool point is the MuJoCo arm's, and the planner's kinematics agree with it
-        np.testing.assert_allclose(obs.tool_xyz_mm, forward_tool_mm(obs.joint_positions_rad, tool_length_mm=rig.raw.tool_length_mm), atol=0.5)
+        np.testing.assert_allclose(
+            obs.tool_xyz_mm, forward_tool_mm(obs.joint_positions_rad, tool_length_mm=rig.raw.tool_length_mm), atol=0.5
+        )
         np.testing.assert_allclose(rig.raw.layout.base_to_table(obs.tool_xyz_mm), rig.world.cup_face_mm(), atol=0.01)
-        assert obs.timestamp_s == pytest.approx(rig.world.time_s, abs=0.05)  # the controller's clock is the simulation's
+        assert obs.timestamp_s == pytest.approx(
+            rig.world.time_s, abs=0.05
+        )  # the controller's clock is the simulation's
         q = obs.joint_positions_rad.copy()
         q[0] = 3.2  # J1 beyond +-170 deg: the controller refuses it, whatever the client sends
         r.send_action(RobotAction(q))
@@ -143,8 +156,10 @@ def test_a_blocked_joint_is_caught_through_the_wire_and_ends_safe():
     f = safety.faults[0]
     # caught by the tracking check on the way (the tool lags its set-point by 25 mm) or, where the
     # lag stays smaller, by the goal check at the end of the motion
-    assert (f["cause"], f["error"].split(": ")[1][:18]) in (("device error", "the arm does not r"),
-                                                           ("device timeout", "goal not reached")), f
+    assert (f["cause"], f["error"].split(": ")[1][:18]) in (
+        ("device error", "the arm does not r"),
+        ("device timeout", "goal not reached"),
+    ), f
     assert f["during"] == "pick 0" and f["safe"] and not f["resumed"], f
     assert any(s.startswith("cup off (valve read back off)") for s in f["steps"]) and not valve_on
     # the move to the safe pose either gets there (little J2 needed) or is stopped the same way

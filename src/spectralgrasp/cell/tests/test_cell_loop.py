@@ -74,7 +74,9 @@ def test_misclassified_piece_goes_to_the_wrong_bin_and_is_counted_so():
     wrong = next(f for f in BINS if f != bad.fibre)
 
     def mislabel(o, sc):
-        return dataclasses.replace(o, label=f"{wrong}/black") if sc.pieces[o.object_id].sample_id == bad.sample_id else o
+        return (
+            dataclasses.replace(o, label=f"{wrong}/black") if sc.pieces[o.object_id].sample_id == bad.sample_id else o
+        )
 
     res = _run(cell, Wrapped(feed, mislabel), feed)
     out = {p.sample_id: p for p in res.pieces}
@@ -111,7 +113,9 @@ def test_a_double_pick_is_counted_for_the_ply_carried_along():
     from spectralgrasp.cell.sim_cell import scene_with_poses
     from spectralgrasp.world.scenes import SceneConfig
 
-    s = make_scene(seed=6, n_pieces=2, fibres=("wool", "silk"), dyes=("black",), config=SceneConfig(fold_probability=0.0))
+    s = make_scene(
+        seed=6, n_pieces=2, fibres=("wool", "silk"), dyes=("black",), config=SceneConfig(fold_probability=0.0)
+    )
     low, top = s.pieces
     assert low.fibre != top.fibre
     scene = scene_with_poses(s, {low.sample_id: (0.0, 0.0, 0.0), top.sample_id: (4.0, 3.0, 0.3)})

@@ -18,13 +18,28 @@ def test_report_page_and_recording(tmp_path):
     bins = fibre_bins(CellLayout())
     before = cell.render("top", 160, 120)
     feed = ScanFeed()
-    res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0), KinematicToolExecutor(cell.layout),
-                      bins, feed=feed)
+    res = run_sorting(
+        cell,
+        OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0),
+        KinematicToolExecutor(cell.layout),
+        bins,
+        feed=feed,
+    )
     x, y = rgb_grid(2.0)
     objs = ground_truth_objects(scene, x, y, 15.0)
-    run = CellRun("test run", res, cell.layout, bins, "oracle", "kinematic", pseudo_rgb=np.full((y.size, x.size, 3), 90, np.uint8),
-                  grid_mm=(x, y), objects=objs, renders={"before": before, "after": cell.render("top", 160, 120)},
-                  timings_s={"sort": 1.0})
+    run = CellRun(
+        "test run",
+        res,
+        cell.layout,
+        bins,
+        "oracle",
+        "kinematic",
+        pseudo_rgb=np.full((y.size, x.size, 3), 90, np.uint8),
+        grid_mm=(x, y),
+        objects=objs,
+        renders={"before": before, "after": cell.render("top", 160, 120)},
+        timings_s={"sort": 1.0},
+    )
     page = write_report(tmp_path / "r", run)
     text = page.read_text()
     assert "2 of 2 pieces in their material" in text and "Outcome per material" in text

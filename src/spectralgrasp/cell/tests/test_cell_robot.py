@@ -77,12 +77,23 @@ def test_sorting_experiment_command_with_the_arm(tmp_path):
     from spectralgrasp.cli.main import app
 
     out = tmp_path / "s.json"
-    res = CliRunner().invoke(app, ["experiment", "sorting", "--scenario", "discrete", "--perception", "oracle",
-                                   "--quick", "--json", str(out)])
+    res = CliRunner().invoke(
+        app,
+        ["experiment", "sorting", "--scenario", "discrete", "--perception", "oracle", "--quick", "--json", str(out)],
+    )
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
-    for k in ("scenario", "sensor", "pieces", "trials", "overall", "per_material", "picks_per_hour", "failures",
-              "accounted_for"):
+    for k in (
+        "scenario",
+        "sensor",
+        "pieces",
+        "trials",
+        "overall",
+        "per_material",
+        "picks_per_hour",
+        "failures",
+        "accounted_for",
+    ):
         assert k in d
     assert set(d["failures"]) == {"misclassified", "missed", "double_pick", "dropped", "unreachable", "abstained"}
     assert d["accounted_for"] is True and d["pieces"] == 13

@@ -99,7 +99,9 @@ def test_modbus_timeout_resumes_and_sorts_everything():
 
 
 def test_modbus_exception_stops_safe_when_resumes_are_used_up():
-    err = DeviceError("modbus relay serial:///dev/ttyUSB0", "exception response 4 (slave device failure) to write coil 0")
+    err = DeviceError(
+        "modbus relay serial:///dev/ttyUSB0", "exception response 4 (slave device failure) to write coil 0"
+    )
     res, cell, safety, dev = _run_with_suction({1: err}, safety_kw={"limits": SafetyLimits(max_resumes=0)})
     f = assert_safe(res, safety, cell, "device error")
     assert not f["resumed"] and res.stop_reason.startswith("fault (device error) during pick 0")
@@ -109,14 +111,17 @@ def test_modbus_exception_stops_safe_when_resumes_are_used_up():
 def test_modbus_disconnect_reconnects_for_the_safe_state():
     lost = DeviceError("modbus relay rtu+tcp://127.0.0.1:5020", "connection lost")
     # the pick's cup-off at the bin fails, then the safe state's first release fails too
-    res, cell, safety, dev = _run_with_suction({2: lost, 3: DeviceError("modbus relay", "not connected")},
-                                               safety_kw={"limits": SafetyLimits(max_resumes=0)})
+    res, cell, safety, dev = _run_with_suction(
+        {2: lost, 3: DeviceError("modbus relay", "not connected")}, safety_kw={"limits": SafetyLimits(max_resumes=0)}
+    )
     f = assert_safe(res, safety, cell, "device error")
     assert "after reconnecting" in " ".join(f["steps"]) and dev.reconnects >= 1
 
 
 def test_a_hung_relay_call_times_out():
-    res, cell, safety, dev = _run_with_suction({1: 1.5}, safety_kw={"limits": SafetyLimits(max_resumes=0, suction_timeout_s=0.2)})
+    res, cell, safety, dev = _run_with_suction(
+        {1: 1.5}, safety_kw={"limits": SafetyLimits(max_resumes=0, suction_timeout_s=0.2)}
+    )
     f = assert_safe(res, safety, cell, "device timeout")
     assert "did not return within 0.2 s" in f["error"]
 
@@ -142,10 +147,13 @@ class FaultyScanner(GridScanner):
         return super().__call__(scene)
 
 
-@pytest.mark.parametrize("error,cause", [
-    (DeviceTimeout("line camera arv://fake", "no frame within 1 s (frame 412 onwards dropped)"), "device timeout"),
-    (StreamError("sweep 2: encoder glitch, angle jumped 0.8 rad between two samples 1 ms apart"), "scan stream"),
-])
+@pytest.mark.parametrize(
+    "error,cause",
+    [
+        (DeviceTimeout("line camera arv://fake", "no frame within 1 s (frame 412 onwards dropped)"), "device timeout"),
+        (StreamError("sweep 2: encoder glitch, angle jumped 0.8 rad between two samples 1 ms apart"), "scan stream"),
+    ],
+)
 def test_scan_faults_stop_safe_and_leave_every_piece_accounted(error, cause):
     sc = FaultyScanner({2: error})  # the scan after the first pick
     res, cell, safety = tiny_run(3, scanner=sc, safety_kw={"limits": SafetyLimits(max_resumes=0)})
@@ -173,6 +181,7 @@ def _drop_in_transit(raw):
             for i in list(raw.held):
                 raw.data.eq_active[raw._weld[i]] = 0
             raw.held.clear()
+
     raw.control_step = control_step
 
 
@@ -204,8 +213,15 @@ def test_workspace_limit_refuses_the_move_and_ends_safe():
         cell = GuardedCell(raw, workspace=ws)
         feed = ScanFeed()
         safety = Safety(cell)  # resumes allowed: a workspace fault is still not resumed
-        res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0), KinematicToolExecutor(raw.layout),
-                          BINS, feed=feed, config=LoopConfig(), safety=safety)
+        res = run_sorting(
+            cell,
+            OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0),
+            KinematicToolExecutor(raw.layout),
+            BINS,
+            feed=feed,
+            config=LoopConfig(),
+            safety=safety,
+        )
         return res, cell, safety
 
     res, cell, safety = run()
@@ -233,10 +249,13 @@ def test_estop_holds_the_arm_then_an_operator_resumes():
         n["k"] += 1
         if n["k"] == 400:
             safety.estop("operator pressed the software e-stop")
+
     raw.control_step = control_step
     feed = ScanFeed()
     perceiver = OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0)
-    res = run_sorting(cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety)
+    res = run_sorting(
+        cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety
+    )
     f = assert_safe(res, safety, cell, "e-stop", parked=False)
     assert not f["resumed"] and "arm held where it stopped (e-stop engaged)" in f["steps"]
     assert res.stop_reason.startswith("fault (e-stop)")
@@ -244,7 +263,9 @@ def test_estop_holds_the_arm_then_an_operator_resumes():
     assert np.allclose(raw.cup_face_mm(), held_at, atol=0.5)  # nothing moved after the stop
     # the operator clears the e-stop and runs the loop again on the same cell
     safety.clear_estop()
-    res2 = run_sorting(cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety)
+    res2 = run_sorting(
+        cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety
+    )
     assert res2.accounted_for and res2.n_success >= 2 and res2.stop_reason == "table empty"
 
 
@@ -264,8 +285,15 @@ def _arm_run(n=2, seed=11, inject=None, max_resumes=0):
         inject(raw, ex)
     safety = Safety(cell, limits=SafetyLimits(max_resumes=max_resumes))
     feed = ScanFeed()
-    res = run_sorting(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0), ex, BINS, feed=feed,
-                      config=LoopConfig(max_cycles=3), safety=safety)
+    res = run_sorting(
+        cell,
+        OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0),
+        ex,
+        BINS,
+        feed=feed,
+        config=LoopConfig(max_cycles=3),
+        safety=safety,
+    )
     return res, cell, safety
 
 
@@ -295,6 +323,7 @@ def test_ik_failure_after_the_arm_moved_ends_safe():
         def failing(*a, **k):  # no joint solution once a piece is on the cup (the place motion)
             r = solve(*a, **k)
             return dataclasses.replace(r, ok=False, reason="J5 at its limit (injected)") if raw.held else r
+
         ex.ik.solve = failing
 
     res, cell, safety = _arm_run(inject=inject)

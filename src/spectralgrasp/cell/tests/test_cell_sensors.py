@@ -47,8 +47,9 @@ def test_perception_drives_the_loop_on_rgb_renders():
     bins = fibre_bins(CellLayout())
     cell = SimCell(scene)
     cell.settle(0.2)
-    res = run_sorting(cell, PerceptionPerceiver(clf, bins), KinematicToolExecutor(cell.layout), bins,
-                      scanner=scanner, feed=ScanFeed())
+    res = run_sorting(
+        cell, PerceptionPerceiver(clf, bins), KinematicToolExecutor(cell.layout), bins, scanner=scanner, feed=ScanFeed()
+    )
     assert res.accounted_for and len(res.pieces) == 3 and res.scans >= 2
     assert res.n_success >= 1  # real perception picked and placed at least one piece by its label
 
@@ -70,10 +71,21 @@ def test_hsi_scanner_records_references_once_and_reports_sweep_time():
 def _obj(oid, mask, label="wool", covered_by=(), suction=()):
     from spectralgrasp.perception.types import DetectedObject
 
-    return DetectedObject(object_id=oid, label=label, confidence=0.9 if label else 0.3, class_scores={},
-                          mask=mask, area_mm2=float(mask.sum()), centroid_mm=(0.0, 0.0), axes_rad=0.0,
-                          axis_lengths_mm=(1.0, 1.0), bbox_mm=(0, 0, 1, 1), covered=bool(covered_by),
-                          suction=suction, covered_by=tuple(covered_by))
+    return DetectedObject(
+        object_id=oid,
+        label=label,
+        confidence=0.9 if label else 0.3,
+        class_scores={},
+        mask=mask,
+        area_mm2=float(mask.sum()),
+        centroid_mm=(0.0, 0.0),
+        axes_rad=0.0,
+        axis_lengths_mm=(1.0, 1.0),
+        bbox_mm=(0, 0, 1, 1),
+        covered=bool(covered_by),
+        suction=suction,
+        covered_by=tuple(covered_by),
+    )
 
 
 def _perception(objects, labels):
@@ -82,7 +94,9 @@ def _perception(objects, labels):
     from spectralgrasp.perception.types import PickDecision
 
     grid = Grid(np.arange(labels.shape[1], dtype=float), np.arange(labels.shape[0], dtype=float))  # 1 mm pixels
-    return Perception(tuple(objects), PickDecision(None, None, None, None, "nothing to pick: all left"), labels, grid, {})
+    return Perception(
+        tuple(objects), PickDecision(None, None, None, None, "nothing to pick: all left"), labels, grid, {}
+    )
 
 
 def test_last_resort_tries_a_covered_piece_clear_of_its_cover_then_a_partial_footprint():
@@ -103,8 +117,12 @@ def test_last_resort_tries_a_covered_piece_clear_of_its_cover_then_a_partial_foo
     abstained = np.zeros_like(labels, bool)
     perc = PerceptionPerceiver(classifier=None, bins=bins, cup_radius_mm=15.0, last_resort=True)
     fit = (SuctionCandidate(xy_mm=(95.0, 30.0), score=17.0, clearance_mm=17.0, footprint_fits=True),)
-    objs = [_obj(1, narrow, "silk"), _obj(2, tiny), _obj(3, under, covered_by=(9,), suction=fit),
-            _obj(4, abstained, None)]
+    objs = [
+        _obj(1, narrow, "silk"),
+        _obj(2, tiny),
+        _obj(3, under, covered_by=(9,), suction=fit),
+        _obj(4, abstained, None),
+    ]
     d = perc._last_resort(_perception(objs, labels), ())
     assert d.object_id == 3 and d.suction_xy_mm == (95.0, 30.0) and d.bin_name == "bin_wool"
     assert "under another piece" in d.reason

@@ -115,6 +115,7 @@ def test_experiments_quick(tmp_path, name):
 
 # --- the CLI's plain helpers (mutation testing reaches these; the typer commands it skips) --------
 
+
 def test_bands_option_parses_start_stop_and_all():
     import typer
 
@@ -149,12 +150,32 @@ def test_projection_model_is_the_calibration_or_the_named_model_on_the_scan_geom
 
 def test_calibrate_with_a_bad_target_file_names_it(tmp_path):
     _ok(["scan", "--sim", "--target", "dot-grid", "--quick", "-o", tmp_path / "t.h5"])
-    res = runner.invoke(app, ["calibrate", "geometry", str(tmp_path / "t.h5"), "-o", str(tmp_path / "c.json"),
-                              "--target", str(tmp_path / "none.json")])
+    res = runner.invoke(
+        app,
+        [
+            "calibrate",
+            "geometry",
+            str(tmp_path / "t.h5"),
+            "-o",
+            str(tmp_path / "c.json"),
+            "--target",
+            str(tmp_path / "none.json"),
+        ],
+    )
     assert res.exit_code == 2 and "none.json: cannot read the target file" in " ".join(res.output.split())
     (tmp_path / "bad.json").write_text("{rows: 3")
-    res = runner.invoke(app, ["calibrate", "geometry", str(tmp_path / "t.h5"), "-o", str(tmp_path / "c.json"),
-                              "--target", str(tmp_path / "bad.json")])
+    res = runner.invoke(
+        app,
+        [
+            "calibrate",
+            "geometry",
+            str(tmp_path / "t.h5"),
+            "-o",
+            str(tmp_path / "c.json"),
+            "--target",
+            str(tmp_path / "bad.json"),
+        ],
+    )
     text = " ".join(res.output.split())  # the console wraps long lines
     assert res.exit_code == 2 and "field 'target': not valid JSON" in text and '"kind": "dot_grid"' in text
     assert not (tmp_path / "c.json").exists()
@@ -177,12 +198,15 @@ def test_experiment_prints_the_summary_and_what_it_wrote(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "spectralgrasp.experiments.resolution", types.SimpleNamespace(run=run))
     out = _ok(["experiment", "resolution", "--json", tmp_path / "r.json"])
     assert calls == [(tmp_path / "r.json", False)]
-    assert json.loads(out[:out.index("}") + 1]) == {"figure": 1.5} and "detail" not in out
+    assert json.loads(out[: out.index("}") + 1]) == {"figure": 1.5} and "detail" not in out
     assert f"wrote {tmp_path / 'r.json'} and {tmp_path / 'r.png'}" in out
     res = runner.invoke(app, ["experiment", "resolution", "--quick", "--json", str(tmp_path / "r.json")])
     assert res.exit_code == 2 and "no quick version" in " ".join(res.output.split())
     # no summary: the whole result, and values JSON cannot hold as text
-    monkeypatch.setitem(sys.modules, "spectralgrasp.experiments.resolution",
-                        types.SimpleNamespace(run=lambda path, quick: {"figure": 2.5, "file": tmp_path}))
+    monkeypatch.setitem(
+        sys.modules,
+        "spectralgrasp.experiments.resolution",
+        types.SimpleNamespace(run=lambda path, quick: {"figure": 2.5, "file": tmp_path}),
+    )
     out = _ok(["experiment", "resolution", "--json", tmp_path / "r.json"])
-    assert json.loads(out[:out.index("}") + 1]) == {"figure": 2.5, "file": str(tmp_path)}
+    assert json.loads(out[: out.index("}") + 1]) == {"figure": 2.5, "file": str(tmp_path)}

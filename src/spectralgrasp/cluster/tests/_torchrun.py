@@ -30,6 +30,7 @@ def clean_env() -> dict[str, str]:
 
 def run_torchrun(args: list[str], outputs: list[Path], timeout: float) -> subprocess.CompletedProcess:
     """`torchrun` on 2 processes with `args`; `outputs` (files or folders) are removed before a retry."""
+
     def run():
         return subprocess.run(TORCHRUN + args, env=clean_env(), capture_output=True, text=True, timeout=timeout)
 

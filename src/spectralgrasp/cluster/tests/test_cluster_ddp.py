@@ -12,7 +12,7 @@ import pytest
 from spectralgrasp.cluster import ddp
 from spectralgrasp.cluster.tests._torchrun import run_torchrun
 
-SCRIPT = textwrap.dedent('''
+SCRIPT = textwrap.dedent("""
     import json, os, sys
     import torch
     from spectralgrasp.cluster import ddp
@@ -45,7 +45,7 @@ SCRIPT = textwrap.dedent('''
     if ctx.is_writer:
         open(os.path.join(out, "written_by_rank0"), "w").close()
     ddp.shutdown(ctx)
-''')
+""")
 
 
 def test_without_torchrun_every_helper_is_a_no_op(monkeypatch):
@@ -87,7 +87,7 @@ def test_two_gloo_processes_keep_identical_replicas_and_split_the_data(tmp_path)
     assert all(x["mean_rank"] == 0.5 for x in ranks)
     # per epoch, the two ranks see disjoint halves that together are the whole dataset
     for epoch in range(2):
-        halves = [set(x["seen"][epoch * 10:(epoch + 1) * 10]) for x in ranks]
+        halves = [set(x["seen"][epoch * 10 : (epoch + 1) * 10]) for x in ranks]
         assert not halves[0] & halves[1] and halves[0] | halves[1] == set(range(20))
     assert ranks[0]["seen"][:10] != ranks[0]["seen"][10:]  # set_epoch reshuffles
     assert (tmp_path / "written_by_rank0").exists()

@@ -28,7 +28,10 @@ def test_only_corrected_cubes_are_found_and_results_mirror_the_folder(tmp_path):
         h5.attrs["format"] = "spectralgrasp.labels"
     _cube(tmp_path / "b" / ("old" + SUFFIX))  # an earlier run's output beside the cubes is skipped
     assert find_cubes(tmp_path) == [tmp_path / "a.h5", tmp_path / "b" / "cube.h5"]
-    assert output_path(tmp_path / "b" / "cube.h5", tmp_path, tmp_path / "out") == tmp_path / "out" / "b" / "cube.classes.h5"
+    assert (
+        output_path(tmp_path / "b" / "cube.h5", tmp_path, tmp_path / "out")
+        == tmp_path / "out" / "b" / "cube.classes.h5"
+    )
 
 
 def test_a_folder_without_cubes_is_an_error_naming_it(tmp_path):

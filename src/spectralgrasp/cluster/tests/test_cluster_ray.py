@@ -56,8 +56,22 @@ def test_cli_ray_dataset_is_byte_identical_to_in_process(ray_cluster, in_process
 
     single, manifest = in_process
     out = tmp_path / "ds"
-    r = CliRunner().invoke(app, ["dataset", "make", "--out", str(out), "--scenes", str(N_SCENES), "--seed", str(SEED),
-                                 "--quick", "--ray", ray_cluster])
+    r = CliRunner().invoke(
+        app,
+        [
+            "dataset",
+            "make",
+            "--out",
+            str(out),
+            "--scenes",
+            str(N_SCENES),
+            "--seed",
+            str(SEED),
+            "--quick",
+            "--ray",
+            ray_cluster,
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert f"wrote {out}: {N_SCENES} scenes on Ray" in r.output
     assert read_manifest(out) == manifest
@@ -100,8 +114,15 @@ def test_crashed_worker_is_retried(ray_cluster, in_process, tmp_path):
 
     out = tmp_path / "ds"
     seen = []
-    m = make_dataset_ray(out, N_SCENES, SEED, quick=True, address=ray_cluster, generate=crashes_once_on_scene_2,
-                         progress=lambda done, total, sid: seen.append((done, total, sid)))
+    m = make_dataset_ray(
+        out,
+        N_SCENES,
+        SEED,
+        quick=True,
+        address=ray_cluster,
+        generate=crashes_once_on_scene_2,
+        progress=lambda done, total, sid: seen.append((done, total, sid)),
+    )
     assert marker.exists() and m == manifest
     _assert_same_dataset(single, out)
     assert [d for d, _, _ in seen] == [1, 2, 3] and {t for _, t, _ in seen} == {3}
@@ -123,8 +144,11 @@ def test_classify_batch_on_ray_is_identical_to_in_process(ray_cluster, in_proces
     assert r.exit_code == 0, r.output
     assert f"classify-batch: {N_SCENES} cubes, ray" in r.output and "wrote 3 probabilities files" in r.output
     on_ray = json.loads((tmp_path / "ray" / "summary.json").read_text())
-    assert [c["cube"] for c in on_ray["cubes"]] == [c["cube"] for c in local["cubes"]] == \
-        [s["files"]["cube"] for s in manifest["scenes"]]
+    assert (
+        [c["cube"] for c in on_ray["cubes"]]
+        == [c["cube"] for c in local["cubes"]]
+        == [s["files"]["cube"] for s in manifest["scenes"]]
+    )
     for row in local["cubes"]:
         rel = Path(row["cube"]).with_name("cube.classes.h5")
         assert (tmp_path / "ray" / rel).read_bytes() == (tmp_path / "local" / rel).read_bytes(), rel

@@ -27,7 +27,9 @@ def test_task_writes_the_scene_the_in_process_builder_writes(tmp_path, fake_imag
     build = tmp_path / "build"
     build.mkdir()
     entry, refs, info = _task(plan, 1, build)
-    assert refs == "refs" and info["node"] and info["cpu_s"] > 0  # no references given: the task hands back the ones it recorded
+    assert (
+        refs == "refs" and info["node"] and info["cpu_s"] > 0
+    )  # no references given: the task hands back the ones it recorded
     rec, _ = dmake.generate_scene(plan, 1, rgb=True)
     expected = dmake.write_scene(tmp_path / "direct" / rec.scene_id, rec, plan.sample_split, 11)
     assert entry == expected
@@ -57,8 +59,7 @@ def test_task_failure_leaves_no_scene_and_a_retry_replaces_a_stale_one(tmp_path,
     monkeypatch.setattr(dmake, "image_scene", fake_image)
     _task(plan, 0, build)
     assert (build / "scene_0000" / "cube.h5").read_bytes() != b"half of an earlier attempt"
-    assert sorted(p.name for p in (build / "scene_0000").iterdir()) == ["cube.h5", "labels.h5", "rgb.png",
-                                                                         "scene.json"]
+    assert sorted(p.name for p in (build / "scene_0000").iterdir()) == ["cube.h5", "labels.h5", "rgb.png", "scene.json"]
 
 
 def test_a_scene_the_driver_cannot_see_names_the_node_and_the_fix(tmp_path):

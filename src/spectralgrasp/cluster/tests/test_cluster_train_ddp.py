@@ -42,8 +42,11 @@ def tiny_dataset(tmp_path_factory):
 
 def _train(torchrun: bool, out: Path) -> dict:
     args = [SPECTRALGRASP, "train", "--data", str(out.parent.parent / "ds"), "-o", str(out), "--quick"]
-    r = (run_torchrun(args, [out], timeout=600) if torchrun
-         else subprocess.run(args, env=clean_env(), capture_output=True, text=True, timeout=600))
+    r = (
+        run_torchrun(args, [out], timeout=600)
+        if torchrun
+        else subprocess.run(args, env=clean_env(), capture_output=True, text=True, timeout=600)
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     return {"stdout": r.stdout, "config": json.loads((out / "config.json").read_text())}
 

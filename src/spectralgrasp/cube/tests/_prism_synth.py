@@ -61,10 +61,20 @@ def dot_grid_reflectance(target: dict, fg: float = 0.8, bg: float = 0.05, edge_m
     return f
 
 
-def make_scan(reflectance, g_true: PrismGeometry | None = None, g_nominal: PrismGeometry | None = None,
-              n_bands: int = 6, n_frames: int | None = None, supersample: int = 3, noise_dn: float = 0.0,
-              seed: int = 0, dark_dn: float = 100.0, white_dn: float = 3100.0, run_in_steps: float = 2.0,
-              target: dict | None = None) -> RawScan:
+def make_scan(
+    reflectance,
+    g_true: PrismGeometry | None = None,
+    g_nominal: PrismGeometry | None = None,
+    n_bands: int = 6,
+    n_frames: int | None = None,
+    supersample: int = 3,
+    noise_dn: float = 0.0,
+    seed: int = 0,
+    dark_dn: float = 100.0,
+    white_dn: float = 3100.0,
+    run_in_steps: float = 2.0,
+    target: dict | None = None,
+) -> RawScan:
     """Render a raw scan: raw = dark + R (white - dark) (+ Gaussian noise), uint16.
 
     Each (frame, pixel) averages supersample^2 rays over its pixel width and angle step.
@@ -91,6 +101,13 @@ def make_scan(reflectance, g_true: PrismGeometry | None = None, g_nominal: Prism
     frames = np.clip(np.rint(raw), 0, 65535).astype(np.uint16)
     dark = np.full((4, n_bands, w), dark_dn, dtype=np.uint16)
     white = np.full((4, n_bands, w), white_dn, dtype=np.uint16)
-    return RawScan(frames=frames, motor_angle_rad=theta, timestamp_s=np.linspace(0.0, 2.0, theta.size),
-                   wavelength_nm=np.linspace(450.0, 900.0, n_bands), dark=dark, white=white,
-                   geometry=g_nominal, target=target)
+    return RawScan(
+        frames=frames,
+        motor_angle_rad=theta,
+        timestamp_s=np.linspace(0.0, 2.0, theta.size),
+        wavelength_nm=np.linspace(450.0, 900.0, n_bands),
+        dark=dark,
+        white=white,
+        geometry=g_nominal,
+        target=target,
+    )

@@ -36,11 +36,17 @@ def _scan() -> RawScan:
     n, b, w = 20, 4, 16
     lo, hi = G.theta_range_rad
     rng = np.random.default_rng(0)
-    return RawScan(frames=rng.integers(100, 4000, (n, b, w), dtype=np.uint16),
-                   motor_angle_rad=np.linspace(hi, lo, n), timestamp_s=np.linspace(0, 2, n),
-                   wavelength_nm=np.linspace(400, 1000, b), dark=np.full((2, b, w), 100, np.uint16),
-                   white=np.full((2, b, w), 3000, np.uint16), geometry=G, frame_id=np.arange(n),
-                   metadata={"camera": "test"})
+    return RawScan(
+        frames=rng.integers(100, 4000, (n, b, w), dtype=np.uint16),
+        motor_angle_rad=np.linspace(hi, lo, n),
+        timestamp_s=np.linspace(0, 2, n),
+        wavelength_nm=np.linspace(400, 1000, b),
+        dark=np.full((2, b, w), 100, np.uint16),
+        white=np.full((2, b, w), 3000, np.uint16),
+        geometry=G,
+        frame_id=np.arange(n),
+        metadata={"camera": "test"},
+    )
 
 
 def _cube() -> Cube:
@@ -49,8 +55,15 @@ def _cube() -> Cube:
     valid = rng.random((h, w)) > 0.2
     refl = rng.random((h, w, b)).astype(np.float32)
     refl[~valid] = np.nan
-    return Cube(refl, np.arange(w) * 0.5, np.arange(h) * 0.5, np.array([500.0, 600.0, 700.0]), valid,
-                masks={"gap": ~valid}, attrs={"source_scan": "s.h5"})
+    return Cube(
+        refl,
+        np.arange(w) * 0.5,
+        np.arange(h) * 0.5,
+        np.array([500.0, 600.0, 700.0]),
+        valid,
+        masks={"gap": ~valid},
+        attrs={"source_scan": "s.h5"},
+    )
 
 
 _DIR = Path(tempfile.mkdtemp(prefix="sg-bad-input-"))  # module-wide: hypothesis examples share the two files
@@ -63,15 +76,24 @@ SCAN_BYTES, CUBE_BYTES = SCAN_FILE.read_bytes(), CUBE_FILE.read_bytes()
 
 def _same_scan(a: RawScan, b: RawScan) -> bool:
     arrays = ("frames", "motor_angle_rad", "timestamp_s", "wavelength_nm", "dark", "white", "frame_id")
-    return (all(np.array_equal(getattr(a, f), getattr(b, f)) for f in arrays) and a.geometry == b.geometry
-            and a.metadata == b.metadata and a.saturation_dn == b.saturation_dn and a.target == b.target)
+    return (
+        all(np.array_equal(getattr(a, f), getattr(b, f)) for f in arrays)
+        and a.geometry == b.geometry
+        and a.metadata == b.metadata
+        and a.saturation_dn == b.saturation_dn
+        and a.target == b.target
+    )
 
 
 def _same_cube(a: Cube, b: Cube) -> bool:
     arrays = ("x_mm", "y_mm", "wavelength_nm", "valid")
-    return (all(np.array_equal(getattr(a, f), getattr(b, f)) for f in arrays)
-            and np.array_equal(a.reflectance, b.reflectance, equal_nan=True) and a.attrs == b.attrs
-            and a.masks.keys() == b.masks.keys() and all(np.array_equal(a.masks[k], b.masks[k]) for k in a.masks))
+    return (
+        all(np.array_equal(getattr(a, f), getattr(b, f)) for f in arrays)
+        and np.array_equal(a.reflectance, b.reflectance, equal_nan=True)
+        and a.attrs == b.attrs
+        and a.masks.keys() == b.masks.keys()
+        and all(np.array_equal(a.masks[k], b.masks[k]) for k in a.masks)
+    )
 
 
 def _flipped(data: bytes, flips: list[tuple[int, int]]) -> Path:
@@ -88,6 +110,7 @@ FLIPS = st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 7)), min_size=1
 
 
 # --- checksums -------------------------------------------------------------------------------------
+
 
 def _first_chunk_offset(path: Path, name: str) -> int:
     with h5py.File(path) as h5:
@@ -125,17 +148,33 @@ def _write_like_before(path: Path, obj, datasets: dict[str, np.ndarray], attrs: 
 def test_older_files_without_checksums_still_read(tmp_path):
     s = _scan()
     old = tmp_path / "old_scan.h5"
-    _write_like_before(old, s, {n: getattr(s, n) for n in ("frames", "motor_angle_rad", "timestamp_s",
-                                                           "wavelength_nm", "dark", "white", "frame_id")},
-                       {**s.geometry.to_dict(), "saturation_dn": 4095, "metadata": json.dumps(s.metadata)})
+    _write_like_before(
+        old,
+        s,
+        {
+            n: getattr(s, n)
+            for n in ("frames", "motor_angle_rad", "timestamp_s", "wavelength_nm", "dark", "white", "frame_id")
+        },
+        {**s.geometry.to_dict(), "saturation_dn": 4095, "metadata": json.dumps(s.metadata)},
+    )
     with h5py.File(old) as h5:
         assert h5["frames"].fletcher32 is False
     assert _same_scan(read_scan(old), s)
     c = _cube()
     old_cube = tmp_path / "old_cube.h5"
-    _write_like_before(old_cube, c, {"reflectance": c.reflectance, "x_mm": c.x_mm, "y_mm": c.y_mm,
-                                     "wavelength_nm": c.wavelength_nm, "valid": c.valid, "masks/gap": c.masks["gap"]},
-                       {"provenance": json.dumps(c.attrs)})
+    _write_like_before(
+        old_cube,
+        c,
+        {
+            "reflectance": c.reflectance,
+            "x_mm": c.x_mm,
+            "y_mm": c.y_mm,
+            "wavelength_nm": c.wavelength_nm,
+            "valid": c.valid,
+            "masks/gap": c.masks["gap"],
+        },
+        {"provenance": json.dumps(c.attrs)},
+    )
     assert _same_cube(read_cube(old_cube), c)
     with h5py.File(SCAN_FILE) as h5:  # and new files do carry them
         assert all(h5[n].fletcher32 for n in h5)
@@ -171,8 +210,10 @@ def test_any_bit_flip_in_a_cube_is_refused_or_harmless(flips):
 @settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10**6), st.integers(0, 7))
 def test_every_single_bit_flip_is_refused_or_harmless_at_length(pos, bit):
-    for data, reader, err, same, ref in ((SCAN_BYTES, read_scan, ScanFormatError, _same_scan, _scan()),
-                                         (CUBE_BYTES, read_cube, CubeFormatError, _same_cube, _cube())):
+    for data, reader, err, same, ref in (
+        (SCAN_BYTES, read_scan, ScanFormatError, _same_scan, _scan()),
+        (CUBE_BYTES, read_cube, CubeFormatError, _same_cube, _cube()),
+    ):
         path = _flipped(data, [(pos, bit)])
         try:
             obj = reader(path)
@@ -198,15 +239,20 @@ def test_arbitrary_bytes_are_not_a_scan_or_a_cube(data):
 # --- attributes and datasets -----------------------------------------------------------------------
 
 ATTR_VALUES = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**63, 2**63 - 1), st.booleans(),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(2**63), 2**63 - 1),
+    st.booleans(),
     st.text(st.characters(exclude_characters="\0", exclude_categories=["Cs"]), max_size=20),  # HDF5 text is UTF-8
     st.binary(max_size=20).map(lambda b: b.replace(b"\0", b"")),
-    st.lists(st.floats(allow_nan=False, width=32), min_size=0, max_size=4).map(np.array))
+    st.lists(st.floats(allow_nan=False, width=32), min_size=0, max_size=4).map(np.array),
+)
 
 
 @FUZZ
-@given(st.sampled_from(sorted(PLAUSIBLE_RANGES) + ["optical_center_px", "saturation_dn", "metadata", "target"]),
-       ATTR_VALUES)
+@given(
+    st.sampled_from(sorted(PLAUSIBLE_RANGES) + ["optical_center_px", "saturation_dn", "metadata", "target"]),
+    ATTR_VALUES,
+)
 def test_any_attribute_value_reads_valid_or_is_a_scan_format_error(name, value):
     path = _flipped(SCAN_BYTES, [])
     try:
@@ -222,13 +268,16 @@ def test_any_attribute_value_reads_valid_or_is_a_scan_format_error(name, value):
         path.unlink()
 
 
-@pytest.mark.parametrize("name, value, shown", [
-    ("working_height_mm", 1e12, "1000000000000.0 mm is not physically plausible (plausible: 10 .. 10000 mm)"),
-    ("nadir_pixel_mm", 1e-9, "plausible: 0.0001 .. 100 mm"),
-    ("facets", 1000, "plausible: 3 .. 64"),
-    ("theta_offset_rad", 3.0, "plausible: -0.5 .. 0.5 rad"),
-    ("camera_distance_mm", float("nan"), "nan mm is not physically plausible"),
-])
+@pytest.mark.parametrize(
+    "name, value, shown",
+    [
+        ("working_height_mm", 1e12, "1000000000000.0 mm is not physically plausible (plausible: 10 .. 10000 mm)"),
+        ("nadir_pixel_mm", 1e-9, "plausible: 0.0001 .. 100 mm"),
+        ("facets", 1000, "plausible: 3 .. 64"),
+        ("theta_offset_rad", 3.0, "plausible: -0.5 .. 0.5 rad"),
+        ("camera_distance_mm", float("nan"), "nan mm is not physically plausible"),
+    ],
+)
 def test_physically_impossible_rig_attributes_are_refused_with_the_range(tmp_path, name, value, shown):
     path = tmp_path / "s.h5"
     path.write_bytes(SCAN_BYTES)
@@ -239,15 +288,35 @@ def test_physically_impossible_rig_attributes_are_refused_with_the_range(tmp_pat
 
 
 DATASET_VALUES = st.one_of(
-    st.integers(0, 3).flatmap(lambda nd: st.tuples(*[st.integers(0, 5)] * nd)).flatmap(
+    st.integers(0, 3)
+    .flatmap(lambda nd: st.tuples(*[st.integers(0, 5)] * nd))
+    .flatmap(
         lambda shape: st.sampled_from([np.uint16, np.float64, np.int8, np.bool_, np.float32]).map(
-            lambda dt: np.zeros(shape, dtype=dt))),
-    st.floats(), st.text(max_size=5).map(lambda t: np.bytes_(t.encode())))
+            lambda dt: np.zeros(shape, dtype=dt)
+        )
+    ),
+    st.floats(),
+    st.text(max_size=5).map(lambda t: np.bytes_(t.encode())),
+)
 
 
 @FUZZ
-@given(st.sampled_from(["frames", "motor_angle_rad", "timestamp_s", "wavelength_nm", "dark", "white", "frame_id",
-                        "white_motor_angle_rad", "white_reflectance"]), DATASET_VALUES)
+@given(
+    st.sampled_from(
+        [
+            "frames",
+            "motor_angle_rad",
+            "timestamp_s",
+            "wavelength_nm",
+            "dark",
+            "white",
+            "frame_id",
+            "white_motor_angle_rad",
+            "white_reflectance",
+        ]
+    ),
+    DATASET_VALUES,
+)
 def test_any_dataset_replaced_reads_valid_or_is_a_scan_format_error(name, value):
     path = _flipped(SCAN_BYTES, [])
     try:
@@ -264,9 +333,12 @@ def test_any_dataset_replaced_reads_valid_or_is_a_scan_format_error(name, value)
 
 
 @FUZZ
-@given(st.sampled_from(["reflectance", "x_mm", "y_mm", "wavelength_nm", "valid", "masks/gap", "masks"]),
-       # no lone surrogates ("Cs"): HDF5 stores UTF-8, so no file can hold them (h5py refuses to write one)
-       DATASET_VALUES, st.text(st.characters(exclude_characters="\0", exclude_categories=["Cs"]), max_size=30))
+@given(
+    st.sampled_from(["reflectance", "x_mm", "y_mm", "wavelength_nm", "valid", "masks/gap", "masks"]),
+    # no lone surrogates ("Cs"): HDF5 stores UTF-8, so no file can hold them (h5py refuses to write one)
+    DATASET_VALUES,
+    st.text(st.characters(exclude_characters="\0", exclude_categories=["Cs"]), max_size=30),
+)
 def test_any_cube_dataset_or_provenance_reads_valid_or_is_a_cube_format_error(name, value, provenance):
     path = _flipped(CUBE_BYTES, [])
     try:
@@ -289,10 +361,29 @@ ENVI_TEXT = st.text(st.characters(codec="ascii", exclude_categories=["Cs"]), max
 
 
 @FUZZ
-@given(st.lists(st.tuples(st.sampled_from(["samples", "lines", "bands", "data type", "interleave", "byte order",
-                                           "header offset", "wavelength", "map info", "file type"]),
-                          ENVI_TEXT.filter(lambda t: "\n" not in t and "=" not in t)), max_size=8),
-       ENVI_TEXT)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(
+                [
+                    "samples",
+                    "lines",
+                    "bands",
+                    "data type",
+                    "interleave",
+                    "byte order",
+                    "header offset",
+                    "wavelength",
+                    "map info",
+                    "file type",
+                ]
+            ),
+            ENVI_TEXT.filter(lambda t: "\n" not in t and "=" not in t),
+        ),
+        max_size=8,
+    ),
+    ENVI_TEXT,
+)
 def test_any_envi_header_reads_valid_or_is_a_typed_error(lines, tail):
     from spectralgrasp.datasets.loaders import load_envi
 
@@ -308,8 +399,22 @@ def test_any_envi_header_reads_valid_or_is_a_typed_error(lines, tail):
 
 
 @FUZZ
-@given(st.sampled_from(["samples", "lines", "bands", "data type", "interleave", "header offset", "byte order",
-                        "wavelength", "map info"]), ENVI_TEXT.filter(lambda t: "\n" not in t))
+@given(
+    st.sampled_from(
+        [
+            "samples",
+            "lines",
+            "bands",
+            "data type",
+            "interleave",
+            "header offset",
+            "byte order",
+            "wavelength",
+            "map info",
+        ]
+    ),
+    ENVI_TEXT.filter(lambda t: "\n" not in t),
+)
 def test_any_value_in_an_exported_envi_header_reads_valid_or_is_a_typed_error(key, value):
     from spectralgrasp.datasets.loaders import load_envi
 
@@ -330,8 +435,9 @@ def test_an_envi_header_with_an_empty_axis_is_a_typed_error_naming_it(key, tmp_p
     from spectralgrasp.datasets.loaders import load_envi
 
     hdr, _ = export_envi(_cube(), tmp_path / "c.hdr")
-    hdr.write_text("\n".join(ln if not ln.startswith(key + " ") else f"{key} = 0"
-                             for ln in hdr.read_text().splitlines()) + "\n")
+    hdr.write_text(
+        "\n".join(ln if not ln.startswith(key + " ") else f"{key} = 0" for ln in hdr.read_text().splitlines()) + "\n"
+    )
     for read in (import_envi, lambda p: load_envi(p, labels=np.zeros((6, 5), np.int64))):
         with pytest.raises(CubeFormatError, match=key):
             read(hdr)
@@ -339,20 +445,43 @@ def test_an_envi_header_with_an_empty_axis_is_a_typed_error_naming_it(key, tmp_p
 
 # --- calibration and target JSON -------------------------------------------------------------------
 
-JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=8),
-                    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
-                    max_leaves=12)
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
 
 
 def _calibration_doc() -> dict:
-    return {"format": "spectralgrasp.geometry_calibration", "format_version": 1, "model_name": "exact",
-            "geometry": G.to_dict(), "nominal_geometry": G.to_dict(),
-            "target": {"kind": "dot_grid", "rows": 3, "cols": 3, "pitch_mm": 10.0, "dot_diameter_mm": 4.0,
-                       "center_mm": [0.0, 0.0]},
-            "fit": {"parameters": ["working_height_mm"], "priors_sigma": {}, "uncertainty": {},
-                    "rms_residual_px": 0.1, "rms_residual_mm": 0.05, "max_residual_px": 0.3, "n_points": 9,
-                    "n_detected": 9, "n_rejected": 0, "grid_pixel_mm": [0.5, 0.5], "residual_px_percentiles": {}},
-            "points": [[0, 0, 0, 0, 0, 0]]}
+    return {
+        "format": "spectralgrasp.geometry_calibration",
+        "format_version": 1,
+        "model_name": "exact",
+        "geometry": G.to_dict(),
+        "nominal_geometry": G.to_dict(),
+        "target": {
+            "kind": "dot_grid",
+            "rows": 3,
+            "cols": 3,
+            "pitch_mm": 10.0,
+            "dot_diameter_mm": 4.0,
+            "center_mm": [0.0, 0.0],
+        },
+        "fit": {
+            "parameters": ["working_height_mm"],
+            "priors_sigma": {},
+            "uncertainty": {},
+            "rms_residual_px": 0.1,
+            "rms_residual_mm": 0.05,
+            "max_residual_px": 0.3,
+            "n_points": 9,
+            "n_detected": 9,
+            "n_rejected": 0,
+            "grid_pixel_mm": [0.5, 0.5],
+            "residual_px_percentiles": {},
+        },
+        "points": [[0, 0, 0, 0, 0, 0]],
+    }
 
 
 def _paths(doc, prefix=()):

@@ -45,8 +45,15 @@ def _scan(jitter=0.2, seed=0) -> RawScan:
         frames[:, b, u] = 0  # a dead element reads nothing useful
     for arr in (frames, dark, white):
         arr[:, HOT[0], HOT[1]] = SAT
-    return RawScan(frames=frames, motor_angle_rad=theta, timestamp_s=np.linspace(0, 2, n + 2),
-                   wavelength_nm=np.linspace(450, 900, N_BANDS), dark=dark, white=white, geometry=G)
+    return RawScan(
+        frames=frames,
+        motor_angle_rad=theta,
+        timestamp_s=np.linspace(0, 2, n + 2),
+        wavelength_nm=np.linspace(450, 900, N_BANDS),
+        dark=dark,
+        white=white,
+        geometry=G,
+    )
 
 
 def _bad_columns() -> np.ndarray:
@@ -57,6 +64,7 @@ def _bad_columns() -> np.ndarray:
 
 
 # --- the replacement table --------------------------------------------------------------------
+
 
 @settings(max_examples=60, deadline=None)
 @given(bands=st.integers(1, 5), width=st.integers(1, 30), p=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
@@ -83,12 +91,13 @@ def test_replacement_table_matches_a_brute_force_search(bands, width, p, seed):
                 state[u] |= COLUMN_REPAIRED
             assert (rep.lo_px[b, u], rep.hi_px[b, u]) == exp[:2]
             assert rep.w[b, u] == pytest.approx(exp[2], abs=1e-7)
-        np.testing.assert_array_equal(rep.cols[rep.band_start[b]:rep.band_start[b + 1]], np.flatnonzero(dead[b]))
+        np.testing.assert_array_equal(rep.cols[rep.band_start[b] : rep.band_start[b + 1]], np.flatnonzero(dead[b]))
     np.testing.assert_array_equal(rep.column_state, state)
     assert rep.n_replaced == dead.sum()
 
 
 # --- reconstruction ---------------------------------------------------------------------------
+
 
 def test_dead_and_hot_elements_are_replaced_on_the_motor_angle_grid():
     scan = _scan()
@@ -167,8 +176,15 @@ def test_a_whole_dead_band_stays_nan_and_invalid():
 def test_streaming_equals_batch_with_dead_elements():
     scan = _scan(jitter=0.3)
     keep = np.setdiff1d(np.arange(scan.n_frames), np.r_[40:44])  # and a gap
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
-                scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     stream = StreamingReconstructor(G, s.wavelength_nm, s.dark, s.white, saturation_dn=s.saturation_dn, capacity=300)
     for k in range(s.n_frames):
         stream.push(s.frames[k], float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
@@ -184,6 +200,7 @@ def test_streaming_equals_batch_with_dead_elements():
 
 
 # --- through the simulator ----------------------------------------------------------------------
+
 
 class _Gradient:
     """A grey ramp along x (the slit): smooth, so the replacement should recover it."""

@@ -29,8 +29,14 @@ def _vertex_heights(g: PrismGeometry, theta: np.ndarray) -> np.ndarray:
 
 
 @settings(max_examples=80, deadline=None)
-@given(n=st.integers(5, 14), r=st.floats(40.0, 120.0), z_frac=st.floats(-0.9, 0.2),
-       offset=st.floats(-0.03, 0.03), margin=st.floats(0.0, 5.0), seed=st.integers(0, 2**31 - 1))
+@given(
+    n=st.integers(5, 14),
+    r=st.floats(40.0, 120.0),
+    z_frac=st.floats(-0.9, 0.2),
+    offset=st.floats(-0.03, 0.03),
+    margin=st.floats(0.0, 5.0),
+    seed=st.integers(0, 2**31 - 1),
+)
 def test_on_facet_agrees_with_the_rotated_polygon(n, r, z_frac, offset, margin, seed):
     g = PrismGeometry(facets=n, circumradius_mm=r, camera_axis_height_mm=z_frac * r, theta_offset_rad=offset)
     lo, hi = g.theta_range_rad
@@ -60,8 +66,9 @@ def test_the_nominal_sweep_lies_on_one_facet_and_ends_at_its_vertices():
     assert not model.on_facet(beyond).any()
     assert not model.on_facet(np.array([np.nan])).any()
     # the chord's ends are the vertices: half a chord from the facet centre
-    np.testing.assert_allclose(np.abs(model.facet_offset_mm(np.array([lo, hi]))),
-                               g.circumradius_mm * math.sin(math.pi / g.facets), rtol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(model.facet_offset_mm(np.array([lo, hi]))), g.circumradius_mm * math.sin(math.pi / g.facets), rtol=1e-12
+    )
     shape = (3, 4)
     assert PaperModel(g).on_facet(np.zeros(shape)).shape == shape
     with pytest.raises(ValueError, match="margin_mm"):
@@ -74,9 +81,15 @@ def _linear_scan(g: PrismGeometry, n_bands: int = 3) -> RawScan:
     theta = np.linspace(hi + step, lo - step, g.rows + 2)
     r = 0.3 + 0.4 * (theta[:, None, None] - lo) / (hi - lo) + 0.1 * np.arange(g.width_px)[None, None, :] / g.width_px
     frames = np.rint(100 + r * 3000 * np.ones((1, n_bands, 1))).astype(np.uint16)
-    return RawScan(frames=frames, motor_angle_rad=theta, timestamp_s=np.linspace(0, 2, theta.size),
-                   wavelength_nm=np.linspace(500, 800, n_bands), dark=np.full((2, n_bands, g.width_px), 100, np.uint16),
-                   white=np.full((2, n_bands, g.width_px), 3100, np.uint16), geometry=g)
+    return RawScan(
+        frames=frames,
+        motor_angle_rad=theta,
+        timestamp_s=np.linspace(0, 2, theta.size),
+        wavelength_nm=np.linspace(500, 800, n_bands),
+        dark=np.full((2, n_bands, g.width_px), 100, np.uint16),
+        white=np.full((2, n_bands, g.width_px), 3100, np.uint16),
+        geometry=g,
+    )
 
 
 def test_rows_off_the_facet_are_masked_in_the_cube_and_the_raw_image():
@@ -116,8 +129,15 @@ def test_an_off_facet_row_beyond_the_sweep_is_masked_for_both_reasons():
     assert off.any()
     # drop the frames that cover the off-facet rows (and two steps more): those rows are gaps too
     keep = scan.motor_angle_rad < theta[off].min() - 2 * g.theta_step_rad
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
-                scan.dark, scan.white, geometry=g)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=g,
+    )
     cube = reconstruct(s, model=model)
     assert cube.masks["off_facet"][off].all() and cube.masks["gap"][off].all()
     assert not cube.masks["off_facet"][~off].any()
@@ -137,6 +157,7 @@ def test_the_raw_image_applies_the_facet_margin():
 
 
 # --- through the simulator (the as-built rig) ----------------------------------------------------
+
 
 class _FarEnd:
     """Grey 0.2 everywhere but a bright 0.8 band at the far (+y) end of the table."""
@@ -159,9 +180,15 @@ def _true_geometry(rig) -> PrismGeometry:
     y_m = (a - z_cam * math.sin(-math.pi / 4)) / math.cos(-math.pi / 4)  # nadir reflection point
     l0 = t["camera_distance_true_mm"] - y_m + h  # unfolded nadir ray
     return dataclasses.replace(
-        nominal_geometry(rig), camera_axis_height_mm=z_cam, camera_distance_mm=t["camera_distance_true_mm"],
-        working_height_mm=h, optical_center_px=t["optical_center_px"], theta_offset_rad=t["encoder_zero_offset_rad"],
-        radial_k1=t["radial_k1"], nadir_pixel_mm=l0 * rig.pixel_pitch_mm / t["focal_length_mm"])
+        nominal_geometry(rig),
+        camera_axis_height_mm=z_cam,
+        camera_distance_mm=t["camera_distance_true_mm"],
+        working_height_mm=h,
+        optical_center_px=t["optical_center_px"],
+        theta_offset_rad=t["encoder_zero_offset_rad"],
+        radial_k1=t["radial_k1"],
+        nadir_pixel_mm=l0 * rig.pixel_pitch_mm / t["focal_length_mm"],
+    )
 
 
 @pytest.fixture(scope="module")
@@ -182,8 +209,9 @@ def test_as_built_off_facet_rows_are_where_the_simulator_hits_the_next_facet(hig
     cube = reconstruct(scan, model=model)
     theta = model.theta_for_y(cube.y_mm)
     # the simulator's own ray trace: which facet does the principal ray meet at these angles?
-    hits = optics.trace(rig, theta + rig.encoder_zero_offset_rad, np.full(theta.size, rig.optical_center_px),
-                        np.zeros(theta.size))
+    hits = optics.trace(
+        rig, theta + rig.encoder_zero_offset_rad, np.full(theta.size, rig.optical_center_px), np.zeros(theta.size)
+    )
     next_facet = hits.facet != 0
     assert next_facet.sum() >= 5 and next_facet[0]  # the sweep's start (smallest y) crosses the vertex
     np.testing.assert_array_equal(cube.masks["off_facet"][:, 0], next_facet)

@@ -26,10 +26,15 @@ from _prism_synth import dot_grid_reflectance, make_scan  # noqa: E402
 W = 96
 NOMINAL = PrismGeometry(width_px=W, rows=160, nadir_pixel_mm=0.6067 * 512 / W, optical_center_px=(W - 1) / 2)
 # An as-built rig: the errors the calibration has to find (magnitudes like sim/rig.py's defaults).
-TRUE = dataclasses.replace(NOMINAL, working_height_mm=349.5, theta_offset_rad=math.radians(0.12),
-                           optical_center_px=NOMINAL.optical_center_px + 1.4 * W / 512,
-                           nadir_pixel_mm=NOMINAL.nadir_pixel_mm * 1.005,
-                           camera_axis_height_mm=NOMINAL.camera_axis_height_mm + 0.3, radial_k1=-0.08)
+TRUE = dataclasses.replace(
+    NOMINAL,
+    working_height_mm=349.5,
+    theta_offset_rad=math.radians(0.12),
+    optical_center_px=NOMINAL.optical_center_px + 1.4 * W / 512,
+    nadir_pixel_mm=NOMINAL.nadir_pixel_mm * 1.005,
+    camera_axis_height_mm=NOMINAL.camera_axis_height_mm + 0.3,
+    radial_k1=-0.08,
+)
 TARGET = {"kind": "dot_grid", "rows": 15, "cols": 9, "pitch_mm": 32.0, "dot_diameter_mm": 12.0, "center_mm": [0.0, 0.0]}
 
 
@@ -88,19 +93,22 @@ def test_calibration_json_round_trip(cal, tmp_path):
     assert [f.name for f in tmp_path.iterdir()] == ["cal.json"]  # atomic: no temporary left
 
 
-@pytest.mark.parametrize("edit, pattern", [
-    (lambda d: d.update(extra=1), "unknown key.*extra"),
-    (lambda d: d.pop("geometry"), "'geometry' missing"),
-    (lambda d: d.update(format="something"), "'format'"),
-    (lambda d: d.update(format_version=99), "format_version"),
-    (lambda d: d.update(model_name="poly"), "model_name"),
-    (lambda d: d["geometry"].update(focal_mm=8.0), "geometry.*unknown.*focal_mm"),
-    (lambda d: d["geometry"].update(working_height_mm=-3.0), "geometry.*working_height_mm"),
-    (lambda d: d["fit"].update(rms_residual_px="low"), "fit.rms_residual_px"),
-    (lambda d: d.update(target={"kind": "checkerboard"}), "target.*kind.*checkerboard"),
-    (lambda d: d.update(target={"kind": "dot_grid", "rows": 3}), "target.*'cols' missing"),
-    (lambda d: d.update(points=[[1, 2, 3]]), "points"),
-])
+@pytest.mark.parametrize(
+    "edit, pattern",
+    [
+        (lambda d: d.update(extra=1), "unknown key.*extra"),
+        (lambda d: d.pop("geometry"), "'geometry' missing"),
+        (lambda d: d.update(format="something"), "'format'"),
+        (lambda d: d.update(format_version=99), "format_version"),
+        (lambda d: d.update(model_name="poly"), "model_name"),
+        (lambda d: d["geometry"].update(focal_mm=8.0), "geometry.*unknown.*focal_mm"),
+        (lambda d: d["geometry"].update(working_height_mm=-3.0), "geometry.*working_height_mm"),
+        (lambda d: d["fit"].update(rms_residual_px="low"), "fit.rms_residual_px"),
+        (lambda d: d.update(target={"kind": "checkerboard"}), "target.*kind.*checkerboard"),
+        (lambda d: d.update(target={"kind": "dot_grid", "rows": 3}), "target.*'cols' missing"),
+        (lambda d: d.update(points=[[1, 2, 3]]), "points"),
+    ],
+)
 def test_malformed_calibration_files(cal, tmp_path, edit, pattern):
     d = cal.to_dict()
     edit(d)
@@ -121,16 +129,19 @@ def test_unreadable_calibration_files(tmp_path):
         load_calibration(tmp_path / "b.json")
 
 
-@pytest.mark.parametrize("edit, pattern", [
-    (lambda d: d.pop("pitch_mm"), "'pitch_mm' missing"),
-    (lambda d: d.update(kind="checkerboard"), "'kind'.*checkerboard"),
-    (lambda d: d.update(rows=0), "'rows'"),
-    (lambda d: d.update(cols=2.5), "'cols'"),
-    (lambda d: d.update(pitch_mm=-1), "'pitch_mm'"),
-    (lambda d: d.update(dot_diameter_mm=40.0), "'dot_diameter_mm'.*smaller"),
-    (lambda d: d.update(center_mm=[1.0]), "'center_mm'"),
-    (lambda d: d.update(colour="white"), "unknown key.*colour"),
-])
+@pytest.mark.parametrize(
+    "edit, pattern",
+    [
+        (lambda d: d.pop("pitch_mm"), "'pitch_mm' missing"),
+        (lambda d: d.update(kind="checkerboard"), "'kind'.*checkerboard"),
+        (lambda d: d.update(rows=0), "'rows'"),
+        (lambda d: d.update(cols=2.5), "'cols'"),
+        (lambda d: d.update(pitch_mm=-1), "'pitch_mm'"),
+        (lambda d: d.update(dot_diameter_mm=40.0), "'dot_diameter_mm'.*smaller"),
+        (lambda d: d.update(center_mm=[1.0]), "'center_mm'"),
+        (lambda d: d.update(colour="white"), "unknown key.*colour"),
+    ],
+)
 def test_bad_target_json_names_the_key(cal_scan, edit, pattern):
     t = dict(TARGET)
     edit(t)
@@ -161,7 +172,9 @@ def test_wrong_target_position_is_caught(cal_scan):
 
 
 def test_fewer_parameters_can_be_fitted(cal_scan, cal):
-    opts = CalibrationOptions(parameters=("working_height_mm", "theta_offset_rad", "optical_center_px", "nadir_pixel_mm"))
+    opts = CalibrationOptions(
+        parameters=("working_height_mm", "theta_offset_rad", "optical_center_px", "nadir_pixel_mm")
+    )
     c = calibrate_geometry(cal_scan, options=opts)
     assert c.geometry.radial_k1 == 0.0 and c.parameters == opts.parameters
     # without the lens distortion term the fit is visibly worse than the full one

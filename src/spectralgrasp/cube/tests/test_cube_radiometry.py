@@ -53,7 +53,7 @@ def test_reflectance_is_clipped():
 def test_dead_hot_and_saturated_white_elements():
     dark, white = _refs()
     white[:, 1, 3] = dark[:, 1, 3]  # no response
-    white[:, 2, 7] = (dark[:, 2, 7] + 400)  # 14 % of the row median: below the 20 % threshold
+    white[:, 2, 7] = dark[:, 2, 7] + 400  # 14 % of the row median: below the 20 % threshold
     dark[:, 0, 9] = 2000  # hot: half the dynamic range in darkness
     white[:, 3, 11] = 4095  # the white itself saturated: gain unknown
     cal = calibrate_radiometry(dark, white, 4095)
@@ -65,8 +65,12 @@ def test_dead_hot_and_saturated_white_elements():
     r = cal.reflectance(np.full((4, 32), 1500, np.uint16))
     np.testing.assert_array_equal(np.isnan(r), expect)
     # thresholds are options
-    loose = dead_elements(dark.mean(0).astype(np.float32), white.mean(0, keepdims=True).astype(np.float32), 4095,
-                          RadiometryOptions(dead_fraction=0.1))
+    loose = dead_elements(
+        dark.mean(0).astype(np.float32),
+        white.mean(0, keepdims=True).astype(np.float32),
+        4095,
+        RadiometryOptions(dead_fraction=0.1),
+    )
     assert not loose[2, 7] and loose[1, 3]
 
 
@@ -111,11 +115,16 @@ def test_bad_reference_shapes():
 
 # --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
 
+
 def _sweep_refs(angles, bands=3, width=6):
     """A white sweep whose level differs per bin, per band and per pixel (so a mixed-up index shows)."""
     n = len(angles)
-    level = 1000.0 + 150.0 * np.arange(n)[:, None, None] + 40.0 * np.arange(bands)[None, :, None] \
+    level = (
+        1000.0
+        + 150.0 * np.arange(n)[:, None, None]
+        + 40.0 * np.arange(bands)[None, :, None]
         + 7.0 * np.arange(width)[None, None, :]
+    )
     dark = np.full((2, bands, width), 100, np.uint16) + np.arange(bands, dtype=np.uint16)[None, :, None]
     return dark, (100 + level).astype(np.uint16)
 
@@ -125,8 +134,12 @@ def test_calibration_arrays_have_the_documented_dtypes():
     # doubles the memory), float64 angles, float32 gain and reflectance (the kernel's types).
     dark, white = _refs()
     angles = np.linspace(0.2, 0.6, white.shape[0]).astype(np.float32)
-    for kw in ({}, {"white_motor_angle_rad": angles}, {"white_motor_angle_rad": np.r_[angles[:3], angles[:2]]},
-               {"white_reflectance": np.full(4, 0.99, np.float64)}):
+    for kw in (
+        {},
+        {"white_motor_angle_rad": angles},
+        {"white_motor_angle_rad": np.r_[angles[:3], angles[:2]]},
+        {"white_reflectance": np.full(4, 0.99, np.float64)},
+    ):
         cal = calibrate_radiometry(dark, white, 4095, **kw)
         assert cal.dark_dn.dtype == np.float32 and cal.white_dn.dtype == np.float32
         assert cal.white_reflectance.dtype == np.float32
@@ -254,8 +267,9 @@ def test_dead_thresholds_are_relative_to_each_rows_own_signal_and_dark_level():
     # calibrate_radiometry and calibration_from_scan pass their options on
     cal = calibrate_radiometry(dark.astype(np.uint16), white.astype(np.uint16), sat, options=opts)
     np.testing.assert_array_equal(cal.dead, expect)
-    strict = calibrate_radiometry(dark.astype(np.uint16), white.astype(np.uint16), sat,
-                                  options=RadiometryOptions(dead_fraction=0.26))
+    strict = calibrate_radiometry(
+        dark.astype(np.uint16), white.astype(np.uint16), sat, options=RadiometryOptions(dead_fraction=0.26)
+    )
     assert strict.dead[0, 1] and not cal.dead[0, 1]
 
 
@@ -269,9 +283,17 @@ def test_calibration_from_scan_uses_the_scans_references_and_the_options():
     white = np.full((2, 3, 8), 2100, np.uint16)
     white[:, 1, 4] = 100 + 450  # 22.5 % of the signal: dead at dead_fraction 0.25, kept at 0.2
     rho = np.array([0.9, 0.8, 0.7])
-    scan = RawScan(frames=np.full((4, 3, 8), 1000, np.uint16), motor_angle_rad=np.linspace(0.3, 0.4, 4),
-                   timestamp_s=np.linspace(0, 1, 4), wavelength_nm=np.array([500.0, 600, 700]), dark=dark,
-                   white=white, geometry=g, saturation_dn=4000, white_reflectance=rho)
+    scan = RawScan(
+        frames=np.full((4, 3, 8), 1000, np.uint16),
+        motor_angle_rad=np.linspace(0.3, 0.4, 4),
+        timestamp_s=np.linspace(0, 1, 4),
+        wavelength_nm=np.array([500.0, 600, 700]),
+        dark=dark,
+        white=white,
+        geometry=g,
+        saturation_dn=4000,
+        white_reflectance=rho,
+    )
     cal = calibration_from_scan(scan)
     assert cal.saturation_dn == 4000 and not cal.dead.any()
     np.testing.assert_allclose(cal.white_reflectance, rho, rtol=1e-6)

@@ -38,10 +38,15 @@ def _linear_scan(g=G, n_bands=5, jitter=0.0, seed=0, frames_per_row=1.0) -> RawS
     u = np.arange(g.width_px)
     r = _linear_r(theta[:, None, None], u[None, None, :], np.arange(n_bands)[None, :, None], g)
     frames = np.rint(DARK + r * (WHITE - DARK)).astype(np.uint16)
-    return RawScan(frames=frames, motor_angle_rad=theta, timestamp_s=np.linspace(0, 2, n + 2),
-                   wavelength_nm=np.linspace(450, 900, n_bands),
-                   dark=np.full((3, n_bands, g.width_px), DARK, np.uint16),
-                   white=np.full((3, n_bands, g.width_px), WHITE, np.uint16), geometry=g)
+    return RawScan(
+        frames=frames,
+        motor_angle_rad=theta,
+        timestamp_s=np.linspace(0, 2, n + 2),
+        wavelength_nm=np.linspace(450, 900, n_bands),
+        dark=np.full((3, n_bands, g.width_px), DARK, np.uint16),
+        white=np.full((3, n_bands, g.width_px), WHITE, np.uint16),
+        geometry=g,
+    )
 
 
 def _linear_r(theta, u, b, g=G):
@@ -110,8 +115,15 @@ def test_frames_out_of_order_and_duplicated_give_the_same_cube():
     n = scan.n_frames
     dup = rng.choice(n, n // 20, replace=False)  # 5 % delivered twice
     order = rng.permutation(np.r_[np.arange(n), dup])
-    shuffled = RawScan(scan.frames[order], scan.motor_angle_rad[order], scan.timestamp_s[order],
-                       scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    shuffled = RawScan(
+        scan.frames[order],
+        scan.motor_angle_rad[order],
+        scan.timestamp_s[order],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     out = reconstruct(shuffled)
     np.testing.assert_array_equal(out.reflectance, ref.reflectance)
     np.testing.assert_array_equal(out.valid, ref.valid)
@@ -131,8 +143,15 @@ def test_random_drops_duplicates_and_permutations(seed, drop_frac, dup_frac):
         return
     dup = rng.choice(kept, int(dup_frac * kept.size))
     order = rng.permutation(np.r_[kept, dup])
-    s = RawScan(scan.frames[order], scan.motor_angle_rad[order], scan.timestamp_s[order],
-                scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[order],
+        scan.motor_angle_rad[order],
+        scan.timestamp_s[order],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     model = ExactModel(G)
     cube = reconstruct(s, model=model)
     # which rows should be gaps: those whose bracketing kept frames are > 2.5 steps apart
@@ -158,8 +177,15 @@ def test_five_percent_dropped_in_bursts_are_marked_as_gaps():
     n = scan.n_frames
     drop = np.r_[20:23, 61:63]  # a burst of 3 and one of 2 frames (~5 %)
     keep = np.setdiff1d(np.arange(n), drop)
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep],
-                scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     raw = assemble_raw(s)
     gap_rows = np.flatnonzero(raw.masks["gap"].all(axis=1))
     # the burst of 3 leaves a 4-step hole: the rows strictly inside it are gaps;
@@ -171,16 +197,30 @@ def test_five_percent_dropped_in_bursts_are_marked_as_gaps():
     assert np.isnan(raw.reflectance[gap_rows]).all()
     assert raw.valid[np.setdiff1d(np.arange(G.rows), gap_rows)].all()
     # a single dropped frame is bridged (spacing 2 <= 2.5 steps)
-    s1 = RawScan(np.delete(scan.frames, 40, 0), np.delete(a, 40), np.delete(scan.timestamp_s, 40),
-                 scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s1 = RawScan(
+        np.delete(scan.frames, 40, 0),
+        np.delete(a, 40),
+        np.delete(scan.timestamp_s, 40),
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     assert assemble_raw(s1).valid.all()
 
 
 def test_gap_tolerance_is_a_parameter():
     scan = _linear_scan()
     keep = np.setdiff1d(np.arange(scan.n_frames), [40])
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep],
-                scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     strict = assemble_raw(s, options=ReconstructOptions(gap_tolerance_steps=1.5))
     assert strict.masks["gap"].any() and not assemble_raw(s).masks["gap"].any()
 
@@ -197,8 +237,16 @@ def test_reflectance_is_clipped_to_0_2():
     f = scan.frames.copy()
     f[:, :, :10] = 20  # below dark: negative reflectance -> 0
     f[:, :, -10:] = 3100 + 3000 * 3  # reflectance 4 -> 2
-    s = RawScan(f, scan.motor_angle_rad, scan.timestamp_s, scan.wavelength_nm, scan.dark, scan.white,
-                geometry=G, saturation_dn=65535)
+    s = RawScan(
+        f,
+        scan.motor_angle_rad,
+        scan.timestamp_s,
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+        saturation_dn=65535,
+    )
     raw = assemble_raw(s)
     assert np.nanmin(raw.reflectance) == 0.0 and np.nanmax(raw.reflectance) == 2.0
     assert (raw.reflectance[:, :10] == 0).all() and (raw.reflectance[:, -10:] == 2).all()
@@ -237,8 +285,15 @@ def test_saturated_and_dead_pixels_are_flagged():
 def test_valid_pixels_are_finite_and_invalid_ones_all_nan():
     scan = _linear_scan()
     keep = np.setdiff1d(np.arange(scan.n_frames), np.r_[50:55])
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep],
-                scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     cube = reconstruct(s)
     assert (~cube.valid).any()
     assert np.isfinite(cube.reflectance[cube.valid]).all()
@@ -256,8 +311,16 @@ def test_per_angle_white_removes_the_lamp_falloff():
     frames = np.rint(DARK + 0.5 * 3000 * light(theta)[:, None, None] * np.ones((1, bands, w))).astype(np.uint16)
     wa = np.linspace(hi, lo, 25)
     white = np.rint(DARK + 3000 * light(wa)[:, None, None] * np.ones((1, bands, w))).astype(np.uint16)
-    s = RawScan(frames, theta, np.linspace(0, 2, n), np.linspace(500, 800, bands),
-                np.full((2, bands, w), DARK, np.uint16), white, geometry=g, white_motor_angle_rad=wa)
+    s = RawScan(
+        frames,
+        theta,
+        np.linspace(0, 2, n),
+        np.linspace(500, 800, bands),
+        np.full((2, bands, w), DARK, np.uint16),
+        white,
+        geometry=g,
+        white_motor_angle_rad=wa,
+    )
     cube = reconstruct(s)
     np.testing.assert_allclose(cube.reflectance, 0.5, atol=2e-3)
     # without the angles the white is averaged and the falloff stays in the image
@@ -281,8 +344,15 @@ def test_streaming_equals_batch():
     f[10, 3, 4] = 4095
     scan.frames = f
     keep = np.setdiff1d(np.arange(scan.n_frames), np.r_[33:37])
-    s = RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep],
-                scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[keep],
+        scan.motor_angle_rad[keep],
+        scan.timestamp_s[keep],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     st_ = StreamingReconstructor(G, s.wavelength_nm, s.dark, s.white, saturation_dn=s.saturation_dn, capacity=300)
     for k in range(s.n_frames):
         st_.push(s.frames[k], float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
@@ -313,8 +383,9 @@ def test_streaming_rejects_bad_frames():
 
 def test_bad_streams_raise():
     scan = _linear_scan()
-    s = RawScan(scan.frames[:3], np.full(3, 0.5), scan.timestamp_s[:3], scan.wavelength_nm,
-                scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[:3], np.full(3, 0.5), scan.timestamp_s[:3], scan.wavelength_nm, scan.dark, scan.white, geometry=G
+    )
     with pytest.raises(StreamError, match="same motor angle"):
         reconstruct(s)
     with pytest.raises(ValueError, match="no band"):
@@ -324,7 +395,14 @@ def test_bad_streams_raise():
 def test_dot_positions_are_recovered_through_an_independent_ray_trace():
     """A dot grid rendered by a 3-D vector ray trace comes back at its known table positions."""
     g = PrismGeometry(width_px=96, rows=160, nadir_pixel_mm=0.6067 * 512 / 96, optical_center_px=47.5)
-    tgt = {"kind": "dot_grid", "rows": 9, "cols": 5, "pitch_mm": 48.0, "dot_diameter_mm": 18.0, "center_mm": [4.0, -7.0]}
+    tgt = {
+        "kind": "dot_grid",
+        "rows": 9,
+        "cols": 5,
+        "pitch_mm": 48.0,
+        "dot_diameter_mm": 18.0,
+        "center_mm": [4.0, -7.0],
+    }
     scan = make_scan(dot_grid_reflectance(tgt), g_true=g, g_nominal=g, n_bands=3, target=tgt)
     cube = reconstruct(scan)
     dots = detect_dots(band_mean(cube.reflectance), min_area_px=20)
@@ -351,6 +429,7 @@ def test_dot_positions_are_recovered_through_an_independent_ray_trace():
 
 # --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
 
+
 def _with_bands_that_differ(scan: RawScan) -> RawScan:
     """The same frames with a dark, a white level and a dead element that differ from band to
     band, so that a band subset calibrated with another band's references shows."""
@@ -358,8 +437,9 @@ def _with_bands_that_differ(scan: RawScan) -> RawScan:
     dark = (scan.dark.astype(np.int64) + 7 * b[None, :, None]).astype(np.uint16)
     white = (scan.white.astype(np.int64) + 150 * b[None, :, None]).astype(np.uint16)
     white[:, 2, 11] = dark[:, 2, 11]  # dead in band 2 only
-    return RawScan(scan.frames, scan.motor_angle_rad, scan.timestamp_s, scan.wavelength_nm, dark, white,
-                   geometry=scan.geometry)
+    return RawScan(
+        scan.frames, scan.motor_angle_rad, scan.timestamp_s, scan.wavelength_nm, dark, white, geometry=scan.geometry
+    )
 
 
 def test_order_frames_sorts_drops_repeats_and_refuses_what_is_not_a_sweep():
@@ -408,7 +488,9 @@ def test_bracket_rows_on_a_hand_made_sweep():
     np.testing.assert_allclose(w[:-1], exp[:, 2], atol=1e-6)
     np.testing.assert_array_equal(flag, np.r_[exp[:, 3], FLAG_OUTSIDE])  # NaN: off the facet
     # a row at the first frame is that frame even when the next one is a gap away
-    f_lo, f_hi, w, flag = bracket_rows(np.array([5.0]), FrameOrder(np.array([2, 0, 1]), s * np.array([10.0, 13, 14]), s, 0))
+    f_lo, f_hi, w, flag = bracket_rows(
+        np.array([5.0]), FrameOrder(np.array([2, 0, 1]), s * np.array([10.0, 13, 14]), s, 0)
+    )
     assert (f_lo[0], f_hi[0], w[0], flag[0]) == (2, 2, 0.0, 0)
 
 
@@ -429,15 +511,30 @@ def test_attrs_describe_the_run():
     keep = np.setdiff1d(np.arange(n), np.r_[40:44])  # a hole of 5 steps: gap rows
     order = np.r_[keep, keep[:3]]  # and three frames delivered twice
     wl32 = scan.wavelength_nm.astype(np.float32)
-    s = RawScan(scan.frames[order], scan.motor_angle_rad[order], scan.timestamp_s[order], wl32, scan.dark,
-                scan.white, geometry=G)
+    s = RawScan(
+        scan.frames[order],
+        scan.motor_angle_rad[order],
+        scan.timestamp_s[order],
+        wl32,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     model = ExactModel(G)
     cube = reconstruct(s, model=model, bands=slice(0, 5, 2))
     gap_rows = int(cube.masks["gap"].any(axis=1).sum())
     assert gap_rows > 0
     step = max(G.theta_step_rad, float(np.median(np.diff(np.sort(scan.motor_angle_rad[keep])))))
-    expect = {"projection_model": model.name, "bands": [0, 5], "frames_used": keep.size, "duplicates_dropped": 3,
-              "gap_rows": gap_rows, "off_facet_rows": 0, "replaced_elements": 0, "white": "static"}
+    expect = {
+        "projection_model": model.name,
+        "bands": [0, 5],
+        "frames_used": keep.size,
+        "duplicates_dropped": 3,
+        "gap_rows": gap_rows,
+        "off_facet_rows": 0,
+        "replaced_elements": 0,
+        "white": "static",
+    }
     for k, v in expect.items():
         assert cube.attrs[k] == v, k
     assert cube.attrs["angle_step_rad"] == pytest.approx(step, rel=1e-12)
@@ -458,10 +555,12 @@ def test_the_given_calibration_and_options_are_used():
 
     scan = _linear_scan()
     half = calibrate_radiometry(scan.dark, scan.white, scan.saturation_dn, white_reflectance=np.full(5, 0.5))
-    np.testing.assert_allclose(reconstruct(scan, calibration=half).reflectance, 0.5 * reconstruct(scan).reflectance,
-                               rtol=1e-6)
-    np.testing.assert_allclose(assemble_raw(scan, calibration=half).reflectance,
-                               0.5 * assemble_raw(scan).reflectance, rtol=1e-6)
+    np.testing.assert_allclose(
+        reconstruct(scan, calibration=half).reflectance, 0.5 * reconstruct(scan).reflectance, rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        assemble_raw(scan, calibration=half).reflectance, 0.5 * assemble_raw(scan).reflectance, rtol=1e-6
+    )
     # options.radiometry: an element at 30 % of the white signal is dead only above dead_fraction 0.3
     white = scan.white.copy()
     white[:, 1, 9] = DARK + 0.3 * (WHITE - DARK)
@@ -472,8 +571,15 @@ def test_the_given_calibration_and_options_are_used():
     assert reconstruct(scan, options=strict).masks["repaired"].any()
     # the duplicate tolerance: frames 0.3 step after others are repeats at 0.5, not at the default 0.05
     extra = np.arange(10, 20)
-    s = RawScan(np.r_[scan.frames, scan.frames[extra]], np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
-                np.r_[scan.timestamp_s, scan.timestamp_s[extra]], scan.wavelength_nm, scan.dark, scan.white, geometry=G)
+    s = RawScan(
+        np.r_[scan.frames, scan.frames[extra]],
+        np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
+        np.r_[scan.timestamp_s, scan.timestamp_s[extra]],
+        scan.wavelength_nm,
+        scan.dark,
+        scan.white,
+        geometry=G,
+    )
     assert reconstruct(s).attrs["duplicates_dropped"] == 0
     assert reconstruct(s, options=ReconstructOptions(duplicate_tolerance_steps=0.5)).attrs["duplicates_dropped"] == 10
 
@@ -497,14 +603,27 @@ def test_errors_name_the_caller_and_the_problem():
     with pytest.raises(ValueError, match="increasing wavelength order"):
         reconstruct(scan, bands=slice(4, 1, -1))
     g1 = PrismGeometry(width_px=1, rows=10)
-    one = RawScan(np.full((4, 2, 1), 1000, np.uint16), np.linspace(0.7, 0.2, 4), np.arange(4.0), np.array([500.0, 600.0]),
-                  np.full((1, 2, 1), 100, np.uint16), np.full((1, 2, 1), 3100, np.uint16), geometry=g1)
+    one = RawScan(
+        np.full((4, 2, 1), 1000, np.uint16),
+        np.linspace(0.7, 0.2, 4),
+        np.arange(4.0),
+        np.array([500.0, 600.0]),
+        np.full((1, 2, 1), 100, np.uint16),
+        np.full((1, 2, 1), 3100, np.uint16),
+        geometry=g1,
+    )
     with pytest.raises(StreamError, match="1 pixel wide; interpolation along the slit needs at least 2"):
         assemble_raw(one)
     g2 = PrismGeometry(width_px=2, rows=10)  # two pixels are enough
-    two = RawScan(np.full((12, 2, 2), 1600, np.uint16), np.linspace(*g2.theta_range_rad, 12)[::-1], np.arange(12.0),
-                  np.array([500.0, 600.0]), np.full((1, 2, 2), 100, np.uint16), np.full((1, 2, 2), 3100, np.uint16),
-                  geometry=g2)
+    two = RawScan(
+        np.full((12, 2, 2), 1600, np.uint16),
+        np.linspace(*g2.theta_range_rad, 12)[::-1],
+        np.arange(12.0),
+        np.array([500.0, 600.0]),
+        np.full((1, 2, 2), 100, np.uint16),
+        np.full((1, 2, 2), 3100, np.uint16),
+        geometry=g2,
+    )
     np.testing.assert_allclose(assemble_raw(two).reflectance, 0.5, atol=1e-6)
 
 
@@ -517,10 +636,18 @@ def _sweep_scan(saturation_dn=4000) -> RawScan:
     white = np.concatenate([scan.white, scan.white - 200]).astype(np.uint16)
     white[:, 1, 9] = DARK + 0.3 * (WHITE - DARK)
     extra = np.arange(50, 56)
-    return RawScan(np.r_[f, f[extra]], np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
-                   np.r_[scan.timestamp_s, scan.timestamp_s[extra]], scan.wavelength_nm, scan.dark, white, geometry=G,
-                   saturation_dn=saturation_dn, white_motor_angle_rad=np.linspace(*G.theta_range_rad, 6),
-                   white_reflectance=np.linspace(0.9, 0.99, 5))
+    return RawScan(
+        np.r_[f, f[extra]],
+        np.r_[scan.motor_angle_rad, scan.motor_angle_rad[extra] + 0.3 * G.theta_step_rad],
+        np.r_[scan.timestamp_s, scan.timestamp_s[extra]],
+        scan.wavelength_nm,
+        scan.dark,
+        white,
+        geometry=G,
+        saturation_dn=saturation_dn,
+        white_motor_angle_rad=np.linspace(*G.theta_range_rad, 6),
+        white_reflectance=np.linspace(0.9, 0.99, 5),
+    )
 
 
 def test_the_stream_keeps_the_white_sweep_panel_saturation_and_options():
@@ -530,9 +657,17 @@ def test_the_stream_keeps_the_white_sweep_panel_saturation_and_options():
 
     s = _sweep_scan()
     opts = ReconstructOptions(duplicate_tolerance_steps=0.5, radiometry=RadiometryOptions(dead_fraction=0.4))
-    st_ = StreamingReconstructor(G, s.wavelength_nm, s.dark, s.white, saturation_dn=s.saturation_dn,
-                                 white_motor_angle_rad=s.white_motor_angle_rad, white_reflectance=s.white_reflectance,
-                                 capacity=300, options=opts)
+    st_ = StreamingReconstructor(
+        G,
+        s.wavelength_nm,
+        s.dark,
+        s.white,
+        saturation_dn=s.saturation_dn,
+        white_motor_angle_rad=s.white_motor_angle_rad,
+        white_reflectance=s.white_reflectance,
+        capacity=300,
+        options=opts,
+    )
     for k in range(s.n_frames):
         st_.push(s.frames[k], float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
     assert_same(st_.to_scan(), s)
@@ -565,12 +700,21 @@ def test_stream_defaults_capacity_saturation_and_reuse():
         st_.push(f[0], 0.4, 0.0)
     # reset: the next sweep starts empty and reuses the buffer
     st_.reset()
-    keep = np.r_[0:30, 60:scan.n_frames]
+    keep = np.r_[0:30, 60 : scan.n_frames]
     for k in keep:
         st_.push(scan.frames[k], float(scan.motor_angle_rad[k]), float(scan.timestamp_s[k]))
     assert st_.n_frames == st_.to_scan().n_frames == keep.size
-    batch = reconstruct(RawScan(scan.frames[keep], scan.motor_angle_rad[keep], scan.timestamp_s[keep], scan.wavelength_nm,
-                                scan.dark, scan.white, geometry=G))
+    batch = reconstruct(
+        RawScan(
+            scan.frames[keep],
+            scan.motor_angle_rad[keep],
+            scan.timestamp_s[keep],
+            scan.wavelength_nm,
+            scan.dark,
+            scan.white,
+            geometry=G,
+        )
+    )
     np.testing.assert_array_equal(st_.finalize().reflectance, batch.reflectance)
     # two frames are enough to finalize (most rows are then gaps)
     st_.reset()

@@ -16,10 +16,15 @@ G = PrismGeometry(width_px=16, rows=20)
 def _scan(n=20, b=4, w=16) -> RawScan:
     lo, hi = G.theta_range_rad
     rng = np.random.default_rng(0)
-    return RawScan(frames=rng.integers(100, 4000, (n, b, w), dtype=np.uint16),
-                   motor_angle_rad=np.linspace(hi, lo, n), timestamp_s=np.linspace(0, 2, n),
-                   wavelength_nm=np.linspace(400, 1000, b),
-                   dark=np.full((2, b, w), 100, np.uint16), white=np.full((2, b, w), 3000, np.uint16), geometry=G)
+    return RawScan(
+        frames=rng.integers(100, 4000, (n, b, w), dtype=np.uint16),
+        motor_angle_rad=np.linspace(hi, lo, n),
+        timestamp_s=np.linspace(0, 2, n),
+        wavelength_nm=np.linspace(400, 1000, b),
+        dark=np.full((2, b, w), 100, np.uint16),
+        white=np.full((2, b, w), 3000, np.uint16),
+        geometry=G,
+    )
 
 
 @pytest.fixture
@@ -124,19 +129,22 @@ def test_missing_dataset_is_named(good, name):
         read_scan(good)
 
 
-@pytest.mark.parametrize("name, value, pattern", [
-    ("frames", np.zeros((20, 16), np.uint16), "frames.*3-D"),
-    ("frames", np.zeros((20, 4, 16), np.float32), "frames.*uint16"),
-    ("frames", np.zeros((20, 4, 12), np.uint16), "dark.*expected shape .n_refs, 4, 12"),  # refs no longer fit
-    ("motor_angle_rad", np.linspace(0.7, 0.2, 19), "motor_angle_rad.*shape"),
-    ("motor_angle_rad", np.arange(20, dtype=np.int64), "motor_angle_rad.*float"),
-    ("timestamp_s", np.zeros((20, 2)), "timestamp_s.*shape"),
-    ("wavelength_nm", np.linspace(400, 1000, 5), "wavelength_nm.*shape"),
-    ("wavelength_nm", np.linspace(1000, 400, 4), "wavelength_nm.*increasing"),
-    ("dark", np.zeros((2, 4, 15), np.uint16), "dark.*shape"),
-    ("white", np.zeros((2, 4, 16), np.float64), "white.*uint16"),
-    ("white", np.zeros((0, 4, 16), np.uint16), "white.*no reference"),
-])
+@pytest.mark.parametrize(
+    "name, value, pattern",
+    [
+        ("frames", np.zeros((20, 16), np.uint16), "frames.*3-D"),
+        ("frames", np.zeros((20, 4, 16), np.float32), "frames.*uint16"),
+        ("frames", np.zeros((20, 4, 12), np.uint16), "dark.*expected shape .n_refs, 4, 12"),  # refs no longer fit
+        ("motor_angle_rad", np.linspace(0.7, 0.2, 19), "motor_angle_rad.*shape"),
+        ("motor_angle_rad", np.arange(20, dtype=np.int64), "motor_angle_rad.*float"),
+        ("timestamp_s", np.zeros((20, 2)), "timestamp_s.*shape"),
+        ("wavelength_nm", np.linspace(400, 1000, 5), "wavelength_nm.*shape"),
+        ("wavelength_nm", np.linspace(1000, 400, 4), "wavelength_nm.*increasing"),
+        ("dark", np.zeros((2, 4, 15), np.uint16), "dark.*shape"),
+        ("white", np.zeros((2, 4, 16), np.float64), "white.*uint16"),
+        ("white", np.zeros((0, 4, 16), np.uint16), "white.*no reference"),
+    ],
+)
 def test_wrong_shapes_and_dtypes_are_named(good, name, value, pattern):
     _edit(good, name, value)
     with pytest.raises(ScanFormatError, match=pattern):
@@ -223,6 +231,7 @@ def test_a_validation_error_read_from_a_file_names_the_file(good):
 
 # --- RawScan.validate: each rule, at its boundary ---------------------------------------------
 
+
 def _invalid(scan, field, problem, fix=None):
     with pytest.raises(ScanFormatError) as info:
         scan.validate()
@@ -239,8 +248,15 @@ def test_validate_accepts_the_smallest_valid_scan():
     """2 frames, 1 band, 1 pixel, 1 reference frame each: the minimum the rules allow."""
     g = PrismGeometry(width_px=1, rows=20)
     lo, hi = g.theta_range_rad
-    RawScan(np.zeros((2, 1, 1), np.uint16), np.array([hi, lo]), np.array([0.0, 1.0]), np.array([500.0]),
-            np.zeros((1, 1, 1), np.uint16), np.ones((1, 1, 1), np.uint16), geometry=g).validate()
+    RawScan(
+        np.zeros((2, 1, 1), np.uint16),
+        np.array([hi, lo]),
+        np.array([0.0, 1.0]),
+        np.array([500.0]),
+        np.zeros((1, 1, 1), np.uint16),
+        np.ones((1, 1, 1), np.uint16),
+        geometry=g,
+    ).validate()
     s = _scan()
     s.wavelength_nm = 400 + 0.5 * np.arange(4)  # bands 0.5 nm apart are fine
     s.validate()
@@ -270,15 +286,19 @@ def test_validate_names_each_broken_rule():
     _invalid(broken(dark=np.zeros((2, 4, 16), np.int16)), "dark", "uint16")
     _invalid(broken(white_motor_angle_rad=np.linspace(0.7, 0.2, 3)), "white_motor_angle_rad", "expected 2 finite")
     _invalid(broken(white_motor_angle_rad=np.array([0.5, np.nan])), "white_motor_angle_rad", "expected 2 finite")
-    for wr in (np.full(3, 0.9), np.array([0.9, np.nan, 0.9, 0.9]), np.array([0.9, 0.0, 0.9, 0.9]),
-               np.array([0.9, -0.1, 0.9, 0.9])):
+    for wr in (
+        np.full(3, 0.9),
+        np.array([0.9, np.nan, 0.9, 0.9]),
+        np.array([0.9, 0.0, 0.9, 0.9]),
+        np.array([0.9, -0.1, 0.9, 0.9]),
+    ):
         _invalid(broken(white_reflectance=wr), "white_reflectance", "expected 4 positive finite")
     _invalid(broken(frame_id=np.arange(19)), "frame_id", "expected 20 integers")
     _invalid(broken(frame_id=np.arange(20.0)), "frame_id", "expected 20 integers")
     _invalid(broken(saturation_dn=0), "saturation_dn", "1..65535")
-    _invalid(broken(geometry=PrismGeometry(width_px=17, rows=20)), "width_px", "17 pixels but frames have 16",
-             fix="width_px")
-
+    _invalid(
+        broken(geometry=PrismGeometry(width_px=17, rows=20)), "width_px", "17 pixels but frames have 16", fix="width_px"
+    )
 
 
 def test_write_scan_refuses_an_invalid_scan_naming_itself(tmp_path):
@@ -342,6 +362,7 @@ def test_saturation_ceiling_is_a_uint16_value():
 
 
 # --- the new reader's checks, from the mutation run (docs/mutation.md) --------------------------
+
 
 def _flip_in(path, name, offset=2):
     """Flip one bit of the first stored chunk of dataset `name` (under its Fletcher-32 checksum)."""

@@ -33,8 +33,9 @@ def test_flat_panel_comes_back_at_its_reflectance(panel_scan):
     # frames themselves (no resampling). Bilinear resampling averages neighbours, so it may only
     # lower the scatter (by at most 2x for independent noise).
     cal = calibration_from_scan(panel_scan)
-    frames = np.stack([cal.reflectance(panel_scan.frames[k], panel_scan.motor_angle_rad[k])
-                       for k in range(panel_scan.n_frames)])
+    frames = np.stack(
+        [cal.reflectance(panel_scan.frames[k], panel_scan.motor_angle_rad[k]) for k in range(panel_scan.n_frames)]
+    )
     raw_std = np.nanstd(frames, axis=(0, 2))
     cube_std = r.std(axis=0)
     assert np.all(cube_std <= 1.05 * raw_std) and np.all(cube_std >= 0.45 * raw_std)
@@ -53,8 +54,9 @@ def test_flagged_pixels_are_nan_never_zero(panel_scan):
 
 
 def test_dropped_and_duplicated_frames_from_the_simulator(panel_scan):
-    s = sim_prism.simulate_scan(targets.FlatPanel(reflectance=0.5), seed=4, quick=True,
-                                drop_rate=0.05, duplicate_rate=0.05)
+    s = sim_prism.simulate_scan(
+        targets.FlatPanel(reflectance=0.5), seed=4, quick=True, drop_rate=0.05, duplicate_rate=0.05
+    )
     cube = reconstruct(s)
     assert cube.attrs["duplicates_dropped"] > 0
     ok = cube.valid
@@ -80,8 +82,15 @@ def test_streaming_buffer_holds_each_pushed_frame_and_finalize_uses_the_given_re
     calibrates with the dark/white given to the constructor (its own calibration object, not the
     scan's): the cube equals batch reconstruction of the same scan."""
     s = panel_scan
-    st = StreamingReconstructor(s.geometry, s.wavelength_nm, s.dark, s.white, s.saturation_dn,
-                                white_motor_angle_rad=s.white_motor_angle_rad, white_reflectance=s.white_reflectance)
+    st = StreamingReconstructor(
+        s.geometry,
+        s.wavelength_nm,
+        s.dark,
+        s.white,
+        s.saturation_dn,
+        white_motor_angle_rad=s.white_motor_angle_rad,
+        white_reflectance=s.white_reflectance,
+    )
     buffer = st._frames
     frame = np.empty_like(s.frames[0])
     for k in range(s.n_frames):
@@ -89,9 +98,9 @@ def test_streaming_buffer_holds_each_pushed_frame_and_finalize_uses_the_given_re
         st.push(frame, float(s.motor_angle_rad[k]), float(s.timestamp_s[k]))
         frame[...] = 0  # the caller reuses its frame memory: the buffer must hold a copy
     assert st._frames is buffer and st.n_frames == s.n_frames  # no reallocation while streaming
-    np.testing.assert_array_equal(buffer[:s.n_frames], s.frames)
-    np.testing.assert_array_equal(st._angle[:s.n_frames], s.motor_angle_rad)
-    np.testing.assert_array_equal(st._time[:s.n_frames], s.timestamp_s)
+    np.testing.assert_array_equal(buffer[: s.n_frames], s.frames)
+    np.testing.assert_array_equal(st._angle[: s.n_frames], s.motor_angle_rad)
+    np.testing.assert_array_equal(st._time[: s.n_frames], s.timestamp_s)
     view = st.to_scan()
     assert np.shares_memory(view.frames, buffer) and view.n_frames == s.n_frames
     stream = st.finalize(bands=slice(2, 20))
@@ -115,8 +124,10 @@ def test_calibration_on_a_simulated_dot_grid(tmp_path):
     truth = scan.metadata["sim_truth"]
     # the well-determined parameters approach the as-built truth
     assert abs(cal.geometry.optical_center_px - truth["optical_center_px"]) < 0.3
-    assert abs(cal.geometry.optical_center_px - truth["optical_center_px"]) < \
-        abs(scan.geometry.optical_center_px - truth["optical_center_px"]) / 3
+    assert (
+        abs(cal.geometry.optical_center_px - truth["optical_center_px"])
+        < abs(scan.geometry.optical_center_px - truth["optical_center_px"]) / 3
+    )
     cal.save(tmp_path / "cal.json")
     assert load_calibration(tmp_path / "cal.json").geometry == cal.geometry
 
@@ -127,8 +138,9 @@ def test_gaps_are_where_the_camera_counter_skipped():
     tolerance of 2.5 angle steps), and nowhere else."""
     from spectralgrasp.cube.reconstruct import assemble_raw
 
-    s = sim_prism.simulate_scan(targets.FlatPanel(reflectance=0.5), seed=11, quick=True,
-                                drop_rate=0.08, duplicate_rate=0.03)
+    s = sim_prism.simulate_scan(
+        targets.FlatPanel(reflectance=0.5), seed=11, quick=True, drop_rate=0.08, duplicate_rate=0.03
+    )
     ids, first = np.unique(s.frame_id, return_index=True)  # duplicates share their id
     angle = s.motor_angle_rad[first]
     missing = np.setdiff1d(np.arange(ids[0], ids[-1] + 1), ids)

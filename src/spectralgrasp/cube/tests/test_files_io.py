@@ -19,9 +19,19 @@ from _same import assert_same  # noqa: E402
 def _scan(n=20, b=6, w=16, seed=0) -> RawScan:
     rng = np.random.default_rng(seed)
     # Every geometry field off its default, so a reader that fell back to a default would differ.
-    g = PrismGeometry(facets=10, circumradius_mm=51.5, camera_axis_height_mm=-36.0, camera_distance_mm=152.0,
-                      working_height_mm=351.0, nadir_pixel_mm=0.61, width_px=w, optical_center_px=w / 2 - 0.3,
-                      rows=n, theta_offset_rad=1e-3, radial_k1=-0.02)
+    g = PrismGeometry(
+        facets=10,
+        circumradius_mm=51.5,
+        camera_axis_height_mm=-36.0,
+        camera_distance_mm=152.0,
+        working_height_mm=351.0,
+        nadir_pixel_mm=0.61,
+        width_px=w,
+        optical_center_px=w / 2 - 0.3,
+        rows=n,
+        theta_offset_rad=1e-3,
+        radial_k1=-0.02,
+    )
     assert all(getattr(g, f.name) != f.default for f in dataclasses.fields(g) if f.name != "facets")
     lo, hi = g.theta_range_rad
     return RawScan(
@@ -36,7 +46,14 @@ def _scan(n=20, b=6, w=16, seed=0) -> RawScan:
         white_motor_angle_rad=np.linspace(hi, lo, 4),
         white_reflectance=np.linspace(0.95, 0.98, b),
         frame_id=np.arange(n, dtype=np.int64) * 2 + 7,
-        target={"kind": "dot_grid", "rows": 2, "cols": 3, "pitch_mm": 10.0, "dot_diameter_mm": 3.0, "center_mm": [0, 0]},
+        target={
+            "kind": "dot_grid",
+            "rows": 2,
+            "cols": 3,
+            "pitch_mm": 10.0,
+            "dot_diameter_mm": 3.0,
+            "center_mm": [0, 0],
+        },
         metadata={"camera": "test"},
     )
 
@@ -85,8 +102,15 @@ def _cube(h=8, w=10, b=5) -> Cube:
     valid = np.ones((h, w), bool)
     valid[0, :3] = False
     refl[~valid] = np.nan
-    return Cube(refl, np.linspace(-5, 5, w), np.linspace(-3, 4, h), np.linspace(450, 900, b), valid,
-                masks={"gap": ~valid}, attrs={"model": "exact"})
+    return Cube(
+        refl,
+        np.linspace(-5, 5, w),
+        np.linspace(-3, 4, h),
+        np.linspace(450, 900, b),
+        valid,
+        masks={"gap": ~valid},
+        attrs={"model": "exact"},
+    )
 
 
 def test_cube_round_trip_keeps_every_field(tmp_path):
@@ -101,7 +125,7 @@ def test_cube_round_trip_keeps_every_field(tmp_path):
 
 def test_cube_rejects_non_uniform_grid():
     c = _cube()
-    c.x_mm = c.x_mm ** 3
+    c.x_mm = c.x_mm**3
     with pytest.raises(CubeFormatError, match="x_mm"):
         c.validate()
 
@@ -148,6 +172,7 @@ def test_written_files_get_the_usual_permissions(tmp_path):
 
 
 # --- corrected-cube file: the rules and the details the README documents -----------------------
+
 
 def _cube_error(path, field, problem, fix=False) -> CubeFormatError:
     import re
@@ -251,10 +276,16 @@ def test_cube_validate_names_each_broken_rule():
 def test_cube_validate_edge_grids():
     """A one-pixel row or a one-band cube is valid (no spacing to check), as is a two-point
     axis of any spacing, and a uniform grid whose spacing has float rounding."""
-    Cube(np.zeros((1, 1, 1), np.float32), np.array([0.0]), np.array([0.0]), np.array([500.0]),
-         np.ones((1, 1), bool)).validate()
-    Cube(np.zeros((2, 2, 1), np.float32), np.array([0.0, 7.0]), np.array([-1.0, 0.5]), np.array([500.0]),
-         np.ones((2, 2), bool)).validate()
+    Cube(
+        np.zeros((1, 1, 1), np.float32), np.array([0.0]), np.array([0.0]), np.array([500.0]), np.ones((1, 1), bool)
+    ).validate()
+    Cube(
+        np.zeros((2, 2, 1), np.float32),
+        np.array([0.0, 7.0]),
+        np.array([-1.0, 0.5]),
+        np.array([500.0]),
+        np.ones((2, 2), bool),
+    ).validate()
     x = 0.1 * np.arange(400) - 20.0 + 1e-12 * np.sin(np.arange(400))
     Cube(np.zeros((1, 400, 1), np.float32), x, np.array([0.0]), np.array([500.0]), np.ones((1, 400), bool)).validate()
 
@@ -332,9 +363,11 @@ def test_cube_errors_name_the_step_or_the_file(tmp_path):
 
     bad = _cube()
     bad.x_mm = bad.x_mm[:-1]
-    for step, call in (("write_cube", lambda: write_cube(tmp_path / "c.h5", bad)),
-                       ("export_envi", lambda: export_envi(bad, tmp_path / "c.hdr")),
-                       ("cube", bad.validate)):
+    for step, call in (
+        ("write_cube", lambda: write_cube(tmp_path / "c.h5", bad)),
+        ("export_envi", lambda: export_envi(bad, tmp_path / "c.hdr")),
+        ("cube", bad.validate),
+    ):
         with pytest.raises(CubeFormatError) as info:
             call()
         assert (info.value.source, info.value.field) == (step, "x_mm")
@@ -361,8 +394,13 @@ def test_pseudo_rgb_draws_the_other_channels_when_one_band_has_no_valid_value():
 
 def test_pseudo_rgb_stretches_from_the_minimum_to_the_maximum():
     v = np.arange(100, dtype=np.float32) / 99  # 100 distinct values: any other percentile moves the ends
-    c = Cube(np.repeat(v[None, :, None], 3, axis=2), np.arange(100.0), np.array([0.0]),
-             np.array([460.0, 550.0, 640.0]), np.ones((1, 100), bool))
+    c = Cube(
+        np.repeat(v[None, :, None], 3, axis=2),
+        np.arange(100.0),
+        np.array([0.0]),
+        np.array([460.0, 550.0, 640.0]),
+        np.ones((1, 100), bool),
+    )
     img = pseudo_rgb(c, gamma=1.0)
     np.testing.assert_array_equal(img[0, :, 0], (v * 255 + 0.5).astype(np.uint8))
 
@@ -372,8 +410,15 @@ def test_envi_import_of_a_foreign_float64_cube_and_its_errors(tmp_path):
 
     c = _cube()
     data = np.nan_to_num(c.reflectance).astype(np.float64)
-    envi.save_image(str(tmp_path / "f.hdr"), data, dtype=np.float64, interleave="bsq", force=True, ext=".img",
-                    metadata={"wavelength": [str(w) for w in c.wavelength_nm]})
+    envi.save_image(
+        str(tmp_path / "f.hdr"),
+        data,
+        dtype=np.float64,
+        interleave="bsq",
+        force=True,
+        ext=".img",
+        metadata={"wavelength": [str(w) for w in c.wavelength_nm]},
+    )
     r = import_envi(tmp_path / "f.hdr")
     assert r.reflectance.dtype == np.float32 and r.valid.all()
     np.testing.assert_allclose(r.reflectance, data.astype(np.float32))
@@ -410,6 +455,7 @@ def test_envi_import_of_an_invalid_cube_names_the_header(tmp_path):
 
 
 # --- the new readers' error paths, from the mutation run (docs/mutation.md) ---------------------
+
 
 def _flip_in(path, name, offset=2):
     """Flip one bit of the first stored chunk of dataset `name` (under its Fletcher-32 checksum)."""

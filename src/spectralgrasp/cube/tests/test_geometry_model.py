@@ -85,8 +85,12 @@ def test_paper_and_exact_agree_at_nadir_and_differ_by_the_sliding_mirror_point()
 
 
 @settings(max_examples=60, deadline=None)
-@given(frac=st.floats(0.02, 0.98), u=st.floats(0.0, 511.0), k1=st.sampled_from([0.0, 0.05, -0.08]),
-       name=st.sampled_from(["paper", "exact"]))
+@given(
+    frac=st.floats(0.02, 0.98),
+    u=st.floats(0.0, 511.0),
+    k1=st.sampled_from([0.0, 0.05, -0.08]),
+    name=st.sampled_from(["paper", "exact"]),
+)
 def test_inverses_round_trip(frac, u, k1, name):
     m = make_model(PrismGeometry(radial_k1=k1), name)
     lo, hi = m.geometry.theta_range_rad

@@ -38,8 +38,10 @@ def test_indian_pines_layout_in_two_files(tmp_path):
 
 def test_heuristic_keys_one_file_with_wavelengths(tmp_path):
     wl_um = np.linspace(0.4, 1.0, B)
-    scipy.io.savemat(tmp_path / "scene.mat", {"data": _cube().astype(np.float64), "map": _gt().astype(np.float64),
-                                              "wavelength": wl_um})
+    scipy.io.savemat(
+        tmp_path / "scene.mat",
+        {"data": _cube().astype(np.float64), "map": _gt().astype(np.float64), "wavelength": wl_um},
+    )
     lc = load_mat(tmp_path / "scene.mat")
     assert (lc.cube_key, lc.labels_key) == ("data", "map")
     np.testing.assert_allclose(lc.wavelength_nm, wl_um * 1000)
@@ -107,8 +109,9 @@ def _write_envi(tmp_path, cube, wl_um=None):
     meta = {}
     if wl_um is not None:
         meta = {"wavelength": [f"{w}" for w in wl_um], "wavelength units": "Micrometers"}
-    envi.save_image(str(tmp_path / "cube.hdr"), cube, dtype=np.float32, interleave="bil", metadata=meta, ext=".img",
-                    force=True)
+    envi.save_image(
+        str(tmp_path / "cube.hdr"), cube, dtype=np.float32, interleave="bil", metadata=meta, ext=".img", force=True
+    )
     return tmp_path / "cube.hdr"
 
 
@@ -118,8 +121,9 @@ def test_envi_cube_and_classification(tmp_path):
     cube, gt = _cube().astype(np.float32), _gt() % 4
     wl = np.linspace(0.45, 0.95, B)
     hdr = _write_envi(tmp_path, cube, wl)
-    envi.save_classification(str(tmp_path / "classes.hdr"), gt, class_names=["none", "a", "b", "c"], ext=".img",
-                             force=True)
+    envi.save_classification(
+        str(tmp_path / "classes.hdr"), gt, class_names=["none", "a", "b", "c"], ext=".img", force=True
+    )
     lc = load_envi(hdr, tmp_path / "classes.hdr")
     np.testing.assert_array_equal(lc.cube, cube)
     np.testing.assert_array_equal(lc.labels, gt)

@@ -52,7 +52,9 @@ def test_dataset_folder_manifest_and_split(tmp_path, fake_imager):
     assert set(lab.instances["split"]) == {s0["split"]}
     assert list(lab.instances["sample_id"]) == s0["sample_ids"]
     assert np.all((lab.instances["visible_fraction"] >= 0) & (lab.instances["visible_fraction"] <= 1))
-    assert lab.class_names[int(lab.instances["class_id"][0])] == f"{lab.instances['fibre'][0]}/{lab.instances['dye'][0]}"
+    assert (
+        lab.class_names[int(lab.instances["class_id"][0])] == f"{lab.instances['fibre'][0]}/{lab.instances['dye'][0]}"
+    )
     lc = load_scene(out / s0["id"])
     assert lc.background == -1 and lc.labels.shape == cube.valid.shape
     assert np.all(lc.labels[~cube.valid] == -1)
@@ -118,15 +120,32 @@ def test_dataset_make_cli_takes_the_sample_counts_and_can_skip_rgb(tmp_path, fak
     from spectralgrasp.cli.main import app
 
     out = tmp_path / "ds"
-    r = CliRunner().invoke(app, ["dataset", "make", "--out", str(out), "--scenes", "3", "--seed", "2",
-                                 "--samples-per-class", "2,1,1", "--no-rgb"])
+    r = CliRunner().invoke(
+        app,
+        [
+            "dataset",
+            "make",
+            "--out",
+            str(out),
+            "--scenes",
+            "3",
+            "--seed",
+            "2",
+            "--samples-per-class",
+            "2,1,1",
+            "--no-rgb",
+        ],
+    )
     assert r.exit_code == 0, r.output
     m = read_manifest(out)
     assert m["parameters"]["samples_per_class"] == {"train": 2, "validation": 1, "test": 1}
     n_classes = len(m["classes_used"])
     splits = list(m["sample_split"].values())
-    assert (splits.count("train"), splits.count("validation"), splits.count("test")) == (2 * n_classes, n_classes,
-                                                                                         n_classes)
+    assert (splits.count("train"), splits.count("validation"), splits.count("test")) == (
+        2 * n_classes,
+        n_classes,
+        n_classes,
+    )
     assert not any("rgb" in s["files"] for s in m["scenes"])
     # the default is the library's, and a malformed count names the option
     r = CliRunner().invoke(app, ["dataset", "make", "--help"])

@@ -28,8 +28,15 @@ def test_measure_pieces_averages_each_interior_and_names_its_sample():
 
 
 def _set(n=4):
-    return PieceSet(np.full((n, WL.size), 0.2), np.full(n, 500), np.array(["linen"] * n), np.array(["black"] * n),
-                    np.array([f"s{i}" for i in range(n)]), WL, "test")
+    return PieceSet(
+        np.full((n, WL.size), 0.2),
+        np.full(n, 500),
+        np.array(["linen"] * n),
+        np.array(["black"] * n),
+        np.array([f"s{i}" for i in range(n)]),
+        WL,
+        "test",
+    )
 
 
 def test_piece_set_round_trips_and_bad_files_name_the_field(tmp_path):
@@ -56,7 +63,9 @@ def test_simulated_pieces_are_new_samples_of_every_fibre_and_dye(monkeypatch):
     from spectralgrasp.datasets import make
     from spectralgrasp.perception.tests.conftest import fake_image
 
-    monkeypatch.setattr(make, "image_scene", lambda scene, seed, references=None: fake_image(scene, seed, shape=(400, 250)))
+    monkeypatch.setattr(
+        make, "image_scene", lambda scene, seed, references=None: fake_image(scene, seed, shape=(400, 250))
+    )
     p = simulate_pieces(2, seed=5, dyes=("black", "white"))
     assert len(p) == 32  # 16 pieces a scene (discrete: every one whole in view)
     assert set(p.dye.tolist()) == {"black", "white"}

@@ -29,10 +29,14 @@ EXAMPLE = Path(__file__).resolve().parents[4] / "docs" / "hardware.example.toml"
 
 # --- configuration -------------------------------------------------------------------------------
 
-TOML_SCALAR = (st.booleans() | st.integers(-2**63, 2**63 - 1) | st.floats() | st.text(max_size=12)
-               | st.dates() | st.datetimes())
-TOML_VALUE = st.recursive(TOML_SCALAR, lambda inner: st.lists(inner, max_size=4)
-                          | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
+TOML_SCALAR = (
+    st.booleans() | st.integers(-(2**63), 2**63 - 1) | st.floats() | st.text(max_size=12) | st.dates() | st.datetimes()
+)
+TOML_VALUE = st.recursive(
+    TOML_SCALAR,
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+    max_leaves=8,
+)
 KEYS = sorted({"kind", *(k for keys in SCHEMA.values() for k in keys), *PRISM_KEYS})
 KINDS = sorted({k for _, k in SCHEMA})
 
@@ -48,9 +52,14 @@ def _check(doc) -> None:
 
 
 @FUZZ
-@given(st.dictionaries(st.sampled_from(SECTIONS + (PRISM,)) | st.text(max_size=8),
-                       st.dictionaries(st.sampled_from(KEYS) | st.text(max_size=8),
-                                       st.sampled_from(KINDS) | TOML_VALUE, max_size=6) | TOML_VALUE, max_size=4))
+@given(
+    st.dictionaries(
+        st.sampled_from(SECTIONS + (PRISM,)) | st.text(max_size=8),
+        st.dictionaries(st.sampled_from(KEYS) | st.text(max_size=8), st.sampled_from(KINDS) | TOML_VALUE, max_size=6)
+        | TOML_VALUE,
+        max_size=4,
+    )
+)
 def test_any_toml_document_is_a_configuration_or_a_field_error(doc):
     _check(doc)
 
@@ -101,15 +110,23 @@ def test_any_modbus_url_parses_or_is_a_field_error(url):
 
 # --- SGSERVO/1, what the driver reads -----------------------------------------------------------
 
-_NUM = st.one_of(st.floats().map(repr), st.integers().map(str), st.sampled_from(["nan", "inf", "-inf", "1e999", "", "x"]))
+_NUM = st.one_of(
+    st.floats().map(repr), st.integers().map(str), st.sampled_from(["nan", "inf", "-inf", "1e999", "", "x"])
+)
 _LINE = st.one_of(
     st.binary(max_size=60),
-    st.tuples(st.sampled_from(["OK PONG", "OK STREAM ON", "OK STATUS", "OK TIME", "OK MOVE", "ENC", "ERR", "OK"]),
-              st.lists(_NUM, max_size=4)).map(lambda t: " ".join([t[0], *t[1]]).encode()),
+    st.tuples(
+        st.sampled_from(["OK PONG", "OK STREAM ON", "OK STATUS", "OK TIME", "OK MOVE", "ENC", "ERR", "OK"]),
+        st.lists(_NUM, max_size=4),
+    ).map(lambda t: " ".join([t[0], *t[1]]).encode()),
 )
 _REPLY = st.lists(_LINE, max_size=3).map(lambda lines: b"".join(ln + b"\n" for ln in lines))
-_GOOD = {b"PING": b"OK PONG SGSERVO/1\n", b"STREAM": b"OK STREAM ON 1000\n",
-         b"STATUS": b"OK STATUS 0 1.0 0.5\n", b"TIME": b"OK TIME 1.0\n"}
+_GOOD = {
+    b"PING": b"OK PONG SGSERVO/1\n",
+    b"STREAM": b"OK STREAM ON 1000\n",
+    b"STATUS": b"OK STATUS 0 1.0 0.5\n",
+    b"TIME": b"OK TIME 1.0\n",
+}
 
 
 class _ScriptedController:
@@ -171,19 +188,26 @@ def test_any_controller_reply_is_a_result_or_a_device_error(script):
 
 
 _ARM_STATE = b"STATE 1.0 " + b"0.1 " * 12 + b"100 200 300 0\n"
-_ARM_GOOD = {b"PING": b"OK PONG SGARM/1 6\n", b"INFO": b"OK INFO X 1\n",
-             b"LIMITS": b"OK LIMITS " + b"-3 " * 6 + b"3 " * 6 + b"1 " * 5 + b"1\n",
-             b"STREAM": b"OK STREAM ON 100\n" + _ARM_STATE, b"FAULT": b"OK FAULT 0\n" + _ARM_STATE}
+_ARM_GOOD = {
+    b"PING": b"OK PONG SGARM/1 6\n",
+    b"INFO": b"OK INFO X 1\n",
+    b"LIMITS": b"OK LIMITS " + b"-3 " * 6 + b"3 " * 6 + b"1 " * 5 + b"1\n",
+    b"STREAM": b"OK STREAM ON 100\n" + _ARM_STATE,
+    b"FAULT": b"OK FAULT 0\n" + _ARM_STATE,
+}
 _ARM_LINE = st.one_of(
     st.binary(max_size=60),
-    st.tuples(st.sampled_from(["OK PONG SGARM/1", "OK INFO", "OK LIMITS", "OK STREAM ON", "OK FAULT", "STATE", "ERR"]),
-              st.lists(_NUM, max_size=18)).map(lambda t: " ".join([t[0], *t[1]]).encode()),
+    st.tuples(
+        st.sampled_from(["OK PONG SGARM/1", "OK INFO", "OK LIMITS", "OK STREAM ON", "OK FAULT", "STATE", "ERR"]),
+        st.lists(_NUM, max_size=18),
+    ).map(lambda t: " ".join([t[0], *t[1]]).encode()),
 )
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # each can wait 0.05 s
-@given(st.lists(st.lists(_ARM_LINE, max_size=3).map(lambda ls: b"".join(ln + b"\n" for ln in ls)),
-                min_size=1, max_size=5))
+@given(
+    st.lists(st.lists(_ARM_LINE, max_size=3).map(lambda ls: b"".join(ln + b"\n" for ln in ls)), min_size=1, max_size=5)
+)
 def test_any_arm_controller_reply_is_a_result_or_a_device_error(script):
     from spectralgrasp.devices.robot_tcp import TcpRobot
 
@@ -203,6 +227,7 @@ def test_any_arm_controller_reply_is_a_result_or_a_device_error(script):
 
 # --- SGSERVO/1, what the controller reads --------------------------------------------------------
 
+
 class _Conn:
     streaming = False
 
@@ -214,9 +239,13 @@ def controller():
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.binary(max_size=80) | st.tuples(st.sampled_from(["PING", "MOVE", "SWEEP", "STREAM", "STATUS", "TIME",
-                                                            "STOP", "move"]), st.lists(_NUM, max_size=3)).map(
-    lambda t: " ".join([t[0], *t[1]]).encode()))
+@given(
+    st.binary(max_size=80)
+    | st.tuples(
+        st.sampled_from(["PING", "MOVE", "SWEEP", "STREAM", "STATUS", "TIME", "STOP", "move"]),
+        st.lists(_NUM, max_size=3),
+    ).map(lambda t: " ".join([t[0], *t[1]]).encode())
+)
 def test_the_fake_controller_answers_any_line_with_one_protocol_reply(controller, raw):
     reply = controller.handle(raw, _Conn())
     assert "\n" not in reply and reply.isascii()

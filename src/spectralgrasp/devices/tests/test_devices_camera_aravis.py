@@ -39,8 +39,9 @@ needs_aravis = pytest.mark.skipif(WHY is not None, reason=f"Aravis unavailable: 
 @pytest.fixture(scope="module")
 def fake_camera():
     """One fake GigE camera on 127.0.0.1 (its control port 3956 is fixed: one at a time)."""
-    proc = subprocess.Popen([FAKE, "-i", "127.0.0.1", "-s", "SGTEST"], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [FAKE, "-i", "127.0.0.1", "-s", "SGTEST"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     Aravis = aravis_module()
     deadline = time.monotonic() + 10
     while True:

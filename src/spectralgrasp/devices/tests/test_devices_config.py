@@ -41,35 +41,49 @@ CAM = {"kind": "aravis", "region": [0, 0, 64, 16], "wavelength_range_nm": [400.0
 SERVO = {"kind": "tcp", "host": "h", "port": 5020}
 
 
-@pytest.mark.parametrize("doc, key, text", [
-    ({"camra": {}}, "camra", "did you mean 'camera'"),
-    ({"suction": {"kind": "modbuss"}}, "suction.kind", "did you mean 'modbus'"),
-    ({"suction": {"kind": "modbus"}}, "suction.url", "missing.*add url = "),
-    ({"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "coill": 1}}, "suction.coill", "did you mean 'coil'"),
-    ({"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "coil": True}}, "suction.coil", "bool, expected an integer"),
-    ({"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "device_id": 0}}, "suction.device_id", "1..247"),
-    ({"suction": {"kind": "modbus", "url": "http://h"}}, "suction.url", "scheme"),
-    ({"suction": {"kind": "sim", "url": "rtu+tcp://h:1"}}, "suction.url", "belongs to another kind"),
-    ({"suction": 3}, "suction", "expected a table"),
-    ({"camera": CAM, "servo": {**SERVO, "port": 70000}}, "servo.port", "TCP port"),
-    ({"camera": CAM, "servo": {**SERVO, "timeout_s": "1"}}, "servo.timeout_s", "str, expected"),
-    ({"camera": CAM, "servo": {"kind": "tcp", "port": 1}}, "servo.host", "missing"),
-    ({"camera": CAM}, "camera.kind", "simulated servo needs the simulated camera"),
-    ({"servo": SERVO}, "servo.kind", "simulated camera needs the simulated servo"),
-    ({"camera": {**CAM, "wavelength_nm": [1.0, 2.0]}, "servo": SERVO}, "camera.wavelength_nm", "exactly one"),
-    ({"camera": {"kind": "aravis"}, "servo": SERVO}, "camera.wavelength_nm", "GenICam does not report"),
-    ({"camera": {"kind": "aravis", "wavelength_range_nm": [400, 900]}, "servo": SERVO}, "camera.region", "number of"),
-    ({"camera": {"kind": "aravis", "region": [0, 0, 4, 3], "wavelength_nm": [1.0, 2.0]}, "servo": SERVO},
-     "camera.wavelength_nm", "2 wavelengths for a region 3 rows"),
-    ({"camera": {**CAM, "region": [0, 0, -4, 3]}, "servo": SERVO}, "camera.region", "non-negative"),
-    ({"camera": {**CAM, "wavelength_range_nm": [900, 400]}, "servo": SERVO}, "camera.wavelength_range_nm", "first"),
-    ({"camera": {**CAM, "pixel_format": "RGB8"}, "servo": SERVO}, "camera.pixel_format", "Mono12"),
-    ({"camera": {"kind": "sim", "seed": -1}}, "camera.seed", "0.."),
-    ({"prism": {"working_height_mm": 1e12}}, "prism.working_height_mm", "in \\(0, 10000\\]"),
-    ({"prism": {"white_mode": "dynamic"}}, "prism.white_mode", "'static', 'sweep'"),
-    ({"prism": {"heigth_mm": 3}}, "prism.heigth_mm", "unknown key in \\[prism\\]"),
-    ({"prism": 5}, "prism", "expected a table"),
-])
+@pytest.mark.parametrize(
+    "doc, key, text",
+    [
+        ({"camra": {}}, "camra", "did you mean 'camera'"),
+        ({"suction": {"kind": "modbuss"}}, "suction.kind", "did you mean 'modbus'"),
+        ({"suction": {"kind": "modbus"}}, "suction.url", "missing.*add url = "),
+        ({"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "coill": 1}}, "suction.coill", "did you mean 'coil'"),
+        (
+            {"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "coil": True}},
+            "suction.coil",
+            "bool, expected an integer",
+        ),
+        ({"suction": {"kind": "modbus", "url": "rtu+tcp://h:1", "device_id": 0}}, "suction.device_id", "1..247"),
+        ({"suction": {"kind": "modbus", "url": "http://h"}}, "suction.url", "scheme"),
+        ({"suction": {"kind": "sim", "url": "rtu+tcp://h:1"}}, "suction.url", "belongs to another kind"),
+        ({"suction": 3}, "suction", "expected a table"),
+        ({"camera": CAM, "servo": {**SERVO, "port": 70000}}, "servo.port", "TCP port"),
+        ({"camera": CAM, "servo": {**SERVO, "timeout_s": "1"}}, "servo.timeout_s", "str, expected"),
+        ({"camera": CAM, "servo": {"kind": "tcp", "port": 1}}, "servo.host", "missing"),
+        ({"camera": CAM}, "camera.kind", "simulated servo needs the simulated camera"),
+        ({"servo": SERVO}, "servo.kind", "simulated camera needs the simulated servo"),
+        ({"camera": {**CAM, "wavelength_nm": [1.0, 2.0]}, "servo": SERVO}, "camera.wavelength_nm", "exactly one"),
+        ({"camera": {"kind": "aravis"}, "servo": SERVO}, "camera.wavelength_nm", "GenICam does not report"),
+        (
+            {"camera": {"kind": "aravis", "wavelength_range_nm": [400, 900]}, "servo": SERVO},
+            "camera.region",
+            "number of",
+        ),
+        (
+            {"camera": {"kind": "aravis", "region": [0, 0, 4, 3], "wavelength_nm": [1.0, 2.0]}, "servo": SERVO},
+            "camera.wavelength_nm",
+            "2 wavelengths for a region 3 rows",
+        ),
+        ({"camera": {**CAM, "region": [0, 0, -4, 3]}, "servo": SERVO}, "camera.region", "non-negative"),
+        ({"camera": {**CAM, "wavelength_range_nm": [900, 400]}, "servo": SERVO}, "camera.wavelength_range_nm", "first"),
+        ({"camera": {**CAM, "pixel_format": "RGB8"}, "servo": SERVO}, "camera.pixel_format", "Mono12"),
+        ({"camera": {"kind": "sim", "seed": -1}}, "camera.seed", "0.."),
+        ({"prism": {"working_height_mm": 1e12}}, "prism.working_height_mm", "in \\(0, 10000\\]"),
+        ({"prism": {"white_mode": "dynamic"}}, "prism.white_mode", "'static', 'sweep'"),
+        ({"prism": {"heigth_mm": 3}}, "prism.heigth_mm", "unknown key in \\[prism\\]"),
+        ({"prism": 5}, "prism", "expected a table"),
+    ],
+)
 def test_each_mistake_names_its_key_and_the_fix(doc, key, text):
     with pytest.raises(FieldError, match=text) as e:
         parse_config(doc, "hw.toml")
@@ -81,7 +95,7 @@ def test_file_errors(tmp_path):
     with pytest.raises(FieldError, match="does not exist"):
         load_config(tmp_path / "nope.toml")
     bad = tmp_path / "bad.toml"
-    bad.write_text('[suction]\nkind = modbus\n')
+    bad.write_text("[suction]\nkind = modbus\n")
     with pytest.raises(FieldError, match="not valid TOML.*line 2"):
         load_config(bad)
     bad.write_bytes(b"\xff\xfe[camera]")
@@ -141,11 +155,13 @@ port = {arm.port}
 
 def test_hw_check_unreachable_devices_say_why_and_exit_1(tmp_path):
     cfg = tmp_path / "hw.toml"
-    cfg.write_text('[camera]\nkind = "aravis"\ndevice = "192.0.2.1"\nregion = [0, 0, 8, 2]\n'
-                   'wavelength_nm = [500.0, 600.0]\n'
-                   '[servo]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\ntimeout_s = 0.2\n'
-                   '[suction]\nkind = "modbus"\nurl = "rtu+tcp://127.0.0.1:9"\ntimeout_s = 0.2\n'
-                   '[robot]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\n')
+    cfg.write_text(
+        '[camera]\nkind = "aravis"\ndevice = "192.0.2.1"\nregion = [0, 0, 8, 2]\n'
+        "wavelength_nm = [500.0, 600.0]\n"
+        '[servo]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\ntimeout_s = 0.2\n'
+        '[suction]\nkind = "modbus"\nurl = "rtu+tcp://127.0.0.1:9"\ntimeout_s = 0.2\n'
+        '[robot]\nkind = "tcp"\nhost = "127.0.0.1"\nport = 9\n'
+    )
     out = tmp_path / "report.json"
     res = runner.invoke(app, ["hw", "check", str(cfg), "--json", str(out)])
     assert res.exit_code == 1 and "NO" in res.output

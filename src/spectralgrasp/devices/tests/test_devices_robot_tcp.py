@@ -16,8 +16,9 @@ from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 
 HOME = np.array(FakeArmConfig().q_start_rad)
 GOAL = HOME + np.array([0.3, -0.2, 0.25, 0.1, -0.1, 0.4])
-NARROW = FakeArmConfig(q_min_rad=(-1.0,) * 6, q_max_rad=(1.0, 0.0, 2.0, 0.0, 0.0, 1.0),
-                       q_start_rad=(0.0, -0.5, 0.5, -0.5, -0.5, 0.0))
+NARROW = FakeArmConfig(
+    q_min_rad=(-1.0,) * 6, q_max_rad=(1.0, 0.0, 2.0, 0.0, 0.0, 1.0), q_start_rad=(0.0, -0.5, 0.5, -0.5, -0.5, 0.0)
+)
 
 
 @pytest.fixture

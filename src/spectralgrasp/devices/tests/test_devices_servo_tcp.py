@@ -252,8 +252,11 @@ def test_fake_server_is_loopback_only_and_bounded_in_time():
 
 
 def test_fake_server_runs_from_the_command_line():
-    proc = subprocess.Popen([sys.executable, "-m", "spectralgrasp.devices.fake_servo_server", "--port", "0",
-                             "--lifetime-s", "20"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spectralgrasp.devices.fake_servo_server", "--port", "0", "--lifetime-s", "20"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         port = int(line.split("127.0.0.1:")[1].split()[0])

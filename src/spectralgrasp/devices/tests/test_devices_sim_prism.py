@@ -111,8 +111,16 @@ def test_default_geometry_matches_prism_geometry_defaults():
     g = nominal_geometry(as_built())
     d = PrismGeometry()
     assert g.nadir_pixel_mm == pytest.approx(d.nadir_pixel_mm, rel=2e-4)
-    for f in ("facets", "circumradius_mm", "camera_axis_height_mm", "camera_distance_mm", "working_height_mm",
-              "width_px", "optical_center_px", "rows"):
+    for f in (
+        "facets",
+        "circumradius_mm",
+        "camera_axis_height_mm",
+        "camera_distance_mm",
+        "working_height_mm",
+        "width_px",
+        "optical_center_px",
+        "rows",
+    ):
         assert getattr(g, f) == getattr(d, f), f
 
 
@@ -127,7 +135,8 @@ def test_working_height_moves_the_table(quick_scan):
     s = simulate_scan(FlatPanel(0.5), seed=1, quick=True, working_height_mm=450.0)
     assert s.geometry.working_height_mm == 450.0
     assert s.geometry.nadir_pixel_mm == pytest.approx(
-        quick_scan.geometry.nadir_pixel_mm * (103.0 + 450.0) / (103.0 + 348.0), rel=2e-3)
+        quick_scan.geometry.nadir_pixel_mm * (103.0 + 450.0) / (103.0 + 348.0), rel=2e-3
+    )
 
 
 def _run_camera(p, n):
@@ -204,8 +213,13 @@ def test_camera_and_stage_refuse_bad_settings():
 
 def test_acquire_scan_with_a_static_white_reference():
     p = SimulatedPrism(FlatPanel(0.3), camera=QUICK, seed=9)
-    scan = acquire_scan(p.camera, p.servo, p.stage, p.geometry,
-                        AcquisitionConfig(white_mode="static", n_white=8, exposure_s=QUICK.default_exposure_s))
+    scan = acquire_scan(
+        p.camera,
+        p.servo,
+        p.stage,
+        p.geometry,
+        AcquisitionConfig(white_mode="static", n_white=8, exposure_s=QUICK.default_exposure_s),
+    )
     assert scan.white.shape == (8, QUICK.n_bands, QUICK.width_px)
     ok = p.camera.sensor.stuck_dn < 0
     # A 0.3 panel reads ~0.3 of the white reference above the dark level (at the same angle, nadir).

@@ -19,9 +19,24 @@ from spectralgrasp.errors import DeviceError, DeviceTimeout, FieldError
 @contextmanager
 def relay(fault: str = "none", device_id: int = 1):
     """Start the fake relay board process; yield its rtu+tcp URL."""
-    proc = subprocess.Popen([sys.executable, "-m", "spectralgrasp.devices.fake_modbus_relay", "--port", "0",
-                             "--fault", fault, "--device-id", str(device_id), "--lifetime-s", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "spectralgrasp.devices.fake_modbus_relay",
+            "--port",
+            "0",
+            "--fault",
+            fault,
+            "--device-id",
+            str(device_id),
+            "--lifetime-s",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         assert line.startswith("listening on 127.0.0.1:"), line
@@ -114,20 +129,36 @@ def test_nobody_listening_and_not_connected():
 def test_urls():
     ln = parse_modbus_url("serial:///dev/ttyUSB0?baudrate=38400&parity=E")
     assert (ln.transport, ln.address, ln.baudrate, ln.parity, ln.stopbits, ln.bytesize) == (
-        "serial", "/dev/ttyUSB0", 38400, "E", 1, 8)
+        "serial",
+        "/dev/ttyUSB0",
+        38400,
+        "E",
+        1,
+        8,
+    )
     assert parse_modbus_url("serial:///dev/ttyUSB1").baudrate == 38400  # the release's default
     assert parse_modbus_url("serial:///dev/ttyS0?parity=n&stopbits=2").parity == "N"
     ln = parse_modbus_url("rtu+tcp://10.0.0.5:4001")
     assert (ln.transport, ln.address, ln.tcp_port) == ("rtu+tcp", "10.0.0.5", 4001)
     assert parse_modbus_url("tcp://relay.local").tcp_port == 502
-    for bad, what in [("http://x:1", "scheme"), ("serial://dev/ttyUSB0", "three slashes"),
-                      ("serial:///dev/ttyUSB0?baud=9600", "unknown serial option"),
-                      ("serial:///dev/ttyUSB0?parity=X", "parity"), ("serial:///dev/x?baudrate=fast", "baudrate"),
-                      ("rtu+tcp://:502", "no host"), ("rtu+tcp://h:99999", "valid URL"), ("tcp://h:1/x", "no path")]:
+    for bad, what in [
+        ("http://x:1", "scheme"),
+        ("serial://dev/ttyUSB0", "three slashes"),
+        ("serial:///dev/ttyUSB0?baud=9600", "unknown serial option"),
+        ("serial:///dev/ttyUSB0?parity=X", "parity"),
+        ("serial:///dev/x?baudrate=fast", "baudrate"),
+        ("rtu+tcp://:502", "no host"),
+        ("rtu+tcp://h:99999", "valid URL"),
+        ("tcp://h:1/x", "no path"),
+    ]:
         with pytest.raises(FieldError, match=what):
             parse_modbus_url(bad)
-    for kw, field in [({"device_id": 300}, "device_id"), ({"coil": -1}, "coil"), ({"timeout_s": 0}, "timeout_s"),
-                      ({"retries": -1}, "retries")]:
+    for kw, field in [
+        ({"device_id": 300}, "device_id"),
+        ({"coil": -1}, "coil"),
+        ({"timeout_s": 0}, "timeout_s"),
+        ({"retries": -1}, "retries"),
+    ]:
         with pytest.raises(FieldError, match=field):
             ModbusSuctionCup("tcp://h:1", **kw)
 
@@ -191,8 +222,22 @@ def null_modem():
 def test_serial_rtu_over_a_null_modem():
     # RTU on a tty end to end (framing, CRC, inter-frame timing); 8N1 because pseudo-terminals refuse parity.
     with null_modem() as (tty_client, tty_board):
-        proc = subprocess.Popen([sys.executable, "-m", "spectralgrasp.devices.fake_modbus_relay", "--serial", tty_board,
-                                 "--parity", "N", "--lifetime-s", "60"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "spectralgrasp.devices.fake_modbus_relay",
+                "--serial",
+                tty_board,
+                "--parity",
+                "N",
+                "--lifetime-s",
+                "60",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
         try:
             assert proc.stdout.readline().startswith(f"listening on {tty_board}")
             with ModbusSuctionCup(f"serial://{tty_client}?baudrate=38400&parity=N", timeout_s=0.5) as cup:

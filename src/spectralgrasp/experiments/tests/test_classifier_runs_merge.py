@@ -16,24 +16,58 @@ spec.loader.exec_module(merge_tool)
 
 
 def _model(oa: float, new_oa: float | None = None) -> dict:
-    m = {"oa": oa, "aa": oa - 0.01, "kappa": 0.5, "sample_counts": {"S1": [int(oa * 100), 100]}, "train_s": 1.0,
-         "infer_s_per_image": 0.2, "pixels_per_s": 1e6, "params": 10, "best_epoch": 0}
+    m = {
+        "oa": oa,
+        "aa": oa - 0.01,
+        "kappa": 0.5,
+        "sample_counts": {"S1": [int(oa * 100), 100]},
+        "train_s": 1.0,
+        "infer_s_per_image": 0.2,
+        "pixels_per_s": 1e6,
+        "params": 10,
+        "best_epoch": 0,
+    }
     if new_oa is not None:
-        m["new_samples"] = {"oa": new_oa, "aa": new_oa, "kappa": 0.4, "oa_ci95": [0, 1], "oa_ci95_by_sample": [0, 1],
-                            "n_samples": 3, "sample_counts": {"N1": [int(new_oa * 100), 100]}}
+        m["new_samples"] = {
+            "oa": new_oa,
+            "aa": new_oa,
+            "kappa": 0.4,
+            "oa_ci95": [0, 1],
+            "oa_ci95_by_sample": [0, 1],
+            "n_samples": 3,
+            "sample_counts": {"N1": [int(new_oa * 100), 100]},
+        }
     return m
 
 
 def _runs():
-    head = {"experiment": "classifiers", "data": {"path": "/d"}, "split": {"kind": "by sample"}, "labels": ["a", "b"],
-            "seed": 3, "quick": False, "image": {"shape": [8, 8, 4]}, "mnf": {"n_components": 4, "rule": "r"}}
-    base = {**head, "models": {"ours": _model(0.80), "hu2015": _model(0.90), "li2017": _model(0.85)},
-            "summary": {"best_model": "hu2015"}}
-    update = {**copy.deepcopy(head), "models": {"ours": _model(0.92, 0.95), "li2017": _model(0.85, 0.93)},
-              "summary": {"new_samples": {"paths": ["/n7", "/n8"]}}}
-    base_new = {**copy.deepcopy(head), "split": {"kind": "new samples", "datasets": ["/n7", "/n8"]},
-                "models": {n: {k: v for k, v in _model(o).items()} for n, o in
-                           (("ours", 0.90), ("hu2015", 0.91), ("li2017", 0.93))}}
+    head = {
+        "experiment": "classifiers",
+        "data": {"path": "/d"},
+        "split": {"kind": "by sample"},
+        "labels": ["a", "b"],
+        "seed": 3,
+        "quick": False,
+        "image": {"shape": [8, 8, 4]},
+        "mnf": {"n_components": 4, "rule": "r"},
+    }
+    base = {
+        **head,
+        "models": {"ours": _model(0.80), "hu2015": _model(0.90), "li2017": _model(0.85)},
+        "summary": {"best_model": "hu2015"},
+    }
+    update = {
+        **copy.deepcopy(head),
+        "models": {"ours": _model(0.92, 0.95), "li2017": _model(0.85, 0.93)},
+        "summary": {"new_samples": {"paths": ["/n7", "/n8"]}},
+    }
+    base_new = {
+        **copy.deepcopy(head),
+        "split": {"kind": "new samples", "datasets": ["/n7", "/n8"]},
+        "models": {
+            n: {k: v for k, v in _model(o).items()} for n, o in (("ours", 0.90), ("hu2015", 0.91), ("li2017", 0.93))
+        },
+    }
     base_new["models"]["li2017"]["sample_counts"] = {"N1": [93, 100]}
     base_new["models"]["li2017"].update(kappa=0.4, oa_ci95=[0, 1], oa_ci95_by_sample=[0, 1], n_samples=3, aa=0.93)
     return update, base, base_new
@@ -51,13 +85,16 @@ def test_merge_takes_the_changed_models_from_the_update_and_the_rest_from_the_ba
     assert new["merged_from"]["hu2015"] == "bn.json" and new["split"]["datasets"] == ["/n7", "/n8"]
 
 
-@pytest.mark.parametrize("spoil,match", [
-    (lambda u, b: u.update(seed=4), "`seed`"),
-    (lambda u, b: u["mnf"].update(n_components=5), "mnf.n_components"),
-    (lambda u, b: u["models"]["li2017"].update(oa=0.86), "li2017 gives another `oa`"),
-    (lambda u, b: u["models"].pop("li2017"), "no unchanged model in both"),
-    (lambda u, b: u["models"].pop("ours"), "no \\['ours'\\], named as changed"),
-])
+@pytest.mark.parametrize(
+    "spoil,match",
+    [
+        (lambda u, b: u.update(seed=4), "`seed`"),
+        (lambda u, b: u["mnf"].update(n_components=5), "mnf.n_components"),
+        (lambda u, b: u["models"]["li2017"].update(oa=0.86), "li2017 gives another `oa`"),
+        (lambda u, b: u["models"].pop("li2017"), "no unchanged model in both"),
+        (lambda u, b: u["models"].pop("ours"), "no \\['ours'\\], named as changed"),
+    ],
+)
 def test_runs_that_are_not_the_same_comparison_are_refused(spoil, match):
     update, base, _ = _runs()
     spoil(update, base)

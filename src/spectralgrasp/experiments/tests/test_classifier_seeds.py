@@ -16,9 +16,11 @@ from spectralgrasp.experiments.classifier_seeds import combine
 runner = CliRunner()
 
 # correct pixels per test sample (each of 100 labelled pixels) for three seeds
-OK = {"ours": [(90, 80, 70), (95, 85, 60), (92, 81, 71)],
-      "mei2019": [(91, 84, 73), (90, 80, 70), (93, 86, 69)],
-      "li2017": [(60, 50, 40), (61, 52, 41), (59, 55, 45)]}
+OK = {
+    "ours": [(90, 80, 70), (95, 85, 60), (92, 81, 71)],
+    "mei2019": [(91, 84, 73), (90, 80, 70), (93, 86, 69)],
+    "li2017": [(60, 50, 40), (61, 52, 41), (59, 55, 45)],
+}
 INFER_S = {"ours": 0.2, "mei2019": 25.0, "li2017": 3.0}
 
 
@@ -27,11 +29,25 @@ def _run(run_seed: int, i: int, **over) -> dict:
     for n, per_seed in OK.items():
         ok = per_seed[i]
         counts = {f"S{k}": [c, 100] for k, c in enumerate(ok)}
-        models[n] = {"oa": sum(ok) / 300, "aa": sum(ok) / 300 - 0.01, "kappa": 0.5, "best_epoch": i + 1,
-                     "train_s": 10.0 + i, "infer_s_per_image": INFER_S[n] * (1 + 0.1 * i), "params": 100,
-                     "sample_counts": counts}
-    r = {"experiment": "classifiers", "quick": False, "seed": run_seed, "labels": ["a", "b"],
-         "data": {"kind": "dataset", "path": "/d"}, "split": {"kind": "by physical sample"}, "models": models}
+        models[n] = {
+            "oa": sum(ok) / 300,
+            "aa": sum(ok) / 300 - 0.01,
+            "kappa": 0.5,
+            "best_epoch": i + 1,
+            "train_s": 10.0 + i,
+            "infer_s_per_image": INFER_S[n] * (1 + 0.1 * i),
+            "params": 100,
+            "sample_counts": counts,
+        }
+    r = {
+        "experiment": "classifiers",
+        "quick": False,
+        "seed": run_seed,
+        "labels": ["a", "b"],
+        "data": {"kind": "dataset", "path": "/d"},
+        "split": {"kind": "by physical sample"},
+        "models": models,
+    }
     r.update(over)
     return r
 
@@ -75,7 +91,8 @@ def test_inference_ratios_per_seed_in_each_models_default_runtime():
         runs.append((f"s{s}.json", r))
     s = combine(runs)["summary"]
     assert s["li2017_over_ours_inference_time_default_runtimes_by_seed"] == pytest.approx(
-        {"0": 3.0 / 0.1, "1": 3.3 / 0.11})
+        {"0": 3.0 / 0.1, "1": 3.3 / 0.11}
+    )
     assert s["li2017_over_ours_inference_time_by_seed"] == pytest.approx({"0": 3.0 / 0.2, "1": 3.3 / 0.22})
 
 
@@ -90,9 +107,15 @@ def test_repeated_random_splits_have_no_interval_over_samples():
     assert res["summary"]["ours_minus_best_other"]["oa_ci95_by_sample"] is None
 
 
-@pytest.mark.parametrize("field,over", [("data", {"data": {"kind": "dataset", "path": "/other"}}),
-                                        ("split", {"split": {"kind": "random:0.1"}}),
-                                        ("quick", {"quick": True}), ("seed", {"seed": 0})])
+@pytest.mark.parametrize(
+    "field,over",
+    [
+        ("data", {"data": {"kind": "dataset", "path": "/other"}}),
+        ("split", {"split": {"kind": "random:0.1"}}),
+        ("quick", {"quick": True}),
+        ("seed", {"seed": 0}),
+    ],
+)
 def test_runs_of_other_comparisons_or_the_same_seed_are_refused(field, over):
     with pytest.raises(FieldError) as e:
         combine([("a.json", _run(0, 0)), ("b.json", _run(1, 1, **over))])
@@ -127,6 +150,8 @@ def test_command_writes_json_and_figure_and_names_a_bad_file(tmp_path):
     assert json.loads(out.read_text())["summary"]["seeds"] == [0, 1]
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (tmp_path / "bad.json").write_text('{"experiment": "sorting", "models": {}}')
-    res = runner.invoke(app, ["experiment", "classifiers-seeds", paths[0], str(tmp_path / "bad.json"),
-                              "--json", str(tmp_path / "x.json")])
+    res = runner.invoke(
+        app,
+        ["experiment", "classifiers-seeds", paths[0], str(tmp_path / "bad.json"), "--json", str(tmp_path / "x.json")],
+    )
     assert res.exit_code == 2 and "experiment" in res.output and not (tmp_path / "x.json").exists()

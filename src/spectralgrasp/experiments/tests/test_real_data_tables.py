@@ -16,8 +16,18 @@ spec.loader.exec_module(tables)
 
 
 def _run(tmp_path: Path, seed: int, oa: dict[str, float]) -> Path:
-    models = {n: {"oa": v, "aa": v - 0.05, "kappa": v - 0.1, "oa_ci95": [v - 0.01, v + 0.01], "train_s": 10.0,
-                  "infer_s_per_image": 0.1, "features": "30 MNF components"} for n, v in oa.items()}
+    models = {
+        n: {
+            "oa": v,
+            "aa": v - 0.05,
+            "kappa": v - 0.1,
+            "oa_ci95": [v - 0.01, v + 0.01],
+            "train_s": 10.0,
+            "infer_s_per_image": 0.1,
+            "features": "30 MNF components",
+        }
+        for n, v in oa.items()
+    }
     doc = {"experiment": "classifiers", "seed": seed, "models": models, "machine": {"git_commit": "abc"}}
     p = tmp_path / f"seed{seed}.json"
     p.write_text(json.dumps(doc))
@@ -25,8 +35,10 @@ def _run(tmp_path: Path, seed: int, oa: dict[str, float]) -> Path:
 
 
 def test_table_reports_seeds_means_and_the_networks_below_the_svm(tmp_path):
-    runs = [_run(tmp_path, 0, {"ours": 0.60, "li2017": 0.90, "svm": 0.80}),
-            _run(tmp_path, 1, {"ours": 0.70, "li2017": 0.78, "svm": 0.80})]
+    runs = [
+        _run(tmp_path, 0, {"ours": 0.60, "li2017": 0.90, "svm": 0.80}),
+        _run(tmp_path, 1, {"ours": 0.70, "li2017": 0.78, "svm": 0.80}),
+    ]
     out = tables.table(runs)
     assert "| ours | 30 MNF components | 60.00 / 70.00 | **65.00 ± 7.07** |" in out
     assert "| li2017 | 30 MNF components | 90.00 / 78.00 | **84.00 ± 8.49** |" in out

@@ -30,8 +30,18 @@ def test_json_and_png_are_written(result):
     assert [p["lp_per_mm"] for p in on_disk["paper"]] == [4.0, 3.56, 2.24, 1.78, 1.41]
     assert [p["min_resolvable_mm"] for p in on_disk["paper"]] == [0.13, 0.14, 0.22, 0.28, 0.35]
     for h in on_disk["heights"]:
-        for key in ("working_height_mm", "lp_per_mm_x", "lp_per_mm_y", "lp_per_mm", "min_resolvable_mm", "group",
-                    "element", "paper_lp_per_mm", "nadir_pixel_mm", "elements"):
+        for key in (
+            "working_height_mm",
+            "lp_per_mm_x",
+            "lp_per_mm_y",
+            "lp_per_mm",
+            "min_resolvable_mm",
+            "group",
+            "element",
+            "paper_lp_per_mm",
+            "nadir_pixel_mm",
+            "elements",
+        ):
             assert key in h
 
 

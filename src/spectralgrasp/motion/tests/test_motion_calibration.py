@@ -76,7 +76,7 @@ def test_save_and_load_round_trip(tmp_path):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2 ** 32 - 1), st.integers(4, 20))
+@given(st.integers(0, 2**32 - 1), st.integers(4, 20))
 def test_noise_free_pairs_give_the_transform_exactly(seed, n):
     rng = np.random.default_rng(seed)
     R = Rotation.random(random_state=seed).as_matrix()

@@ -49,12 +49,15 @@ def test_warm_start_gives_a_continuous_joint_path():
         q = r.q
 
 
-@pytest.mark.parametrize("target, words", [
-    ([560.0, 0.0, -250.0], "beyond reach"),
-    ([700.0, 0.0, 0.0], "x = 700.0 mm is outside the workspace"),
-    ([0.0, 30.0, 100.0], "from the J1 axis"),
-    ([float("nan"), 0.0, 0.0], "not a finite"),
-])
+@pytest.mark.parametrize(
+    "target, words",
+    [
+        ([560.0, 0.0, -250.0], "beyond reach"),
+        ([700.0, 0.0, 0.0], "x = 700.0 mm is outside the workspace"),
+        ([0.0, 30.0, 100.0], "from the J1 axis"),
+        ([float("nan"), 0.0, 0.0], "not a finite"),
+    ],
+)
 def test_unreachable_target_is_skipped_with_a_reason(target, words):
     r = solve_ik(target, 0.0, tool_length_mm=TOOL_MM)
     assert not r.ok and words in r.reason

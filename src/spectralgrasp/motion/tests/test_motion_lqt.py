@@ -9,8 +9,10 @@ from hypothesis import strategies as st
 from spectralgrasp.motion.lqt import LQTWeights, discrete_model, track_waypoints
 from spectralgrasp.motion.timing import CartesianLimits, check_cartesian, segment_times_s
 
-PICK = np.array([[300, 0, 150], [350, 60, 90], [350, 60, 13], [350, 60, 90], [220, -250, 150],
-                 [220, -250, 100], [220, -250, 160]], float)
+PICK = np.array(
+    [[300, 0, 150], [350, 60, 90], [350, 60, 13], [350, 60, 90], [220, -250, 150], [220, -250, 100], [220, -250, 160]],
+    float,
+)
 
 
 def _times(W, limits):
@@ -42,7 +44,7 @@ def test_one_segment_is_the_minimum_jerk_quintic():
     W = np.array([[0.0, 0.0, 0.0], [100.0, -40.0, 20.0]])
     res = track_waypoints(W, [0.0, 0.6])
     s = res.t_s / 0.6
-    quintic = W[0] + (W[1] - W[0]) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)[:, None]
+    quintic = W[0] + (W[1] - W[0]) * (10 * s**3 - 15 * s**4 + 6 * s**5)[:, None]
     assert np.abs(res.p_mm - quintic).max() < 0.05
 
 
@@ -73,8 +75,9 @@ def _brute_force(W, steps, stops, weights, dt):
         rows.extend(np.sqrt(weights.jerk_s5_per_mm2 * dt) * np.eye(n))
         rhs.extend(np.zeros(n))
         U[:, axis] = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
-    X = np.einsum("kcn,na->kca", Gam, U) + np.einsum("kcd,da->kca", Phi, np.stack(
-        [W[0], np.zeros(W.shape[1]), np.zeros(W.shape[1])]))
+    X = np.einsum("kcn,na->kca", Gam, U) + np.einsum(
+        "kcd,da->kca", Phi, np.stack([W[0], np.zeros(W.shape[1]), np.zeros(W.shape[1])])
+    )
     return U, X
 
 
@@ -92,7 +95,7 @@ def test_lqt_equals_least_squares(stops):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(0, 2 ** 32 - 1))
+@given(st.integers(0, 2**32 - 1))
 def test_lqt_equals_least_squares_on_random_problems(seed):
     rng = np.random.default_rng(seed)
     m = int(rng.integers(2, 5))

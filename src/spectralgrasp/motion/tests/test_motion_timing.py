@@ -20,9 +20,9 @@ LIMITS = CartesianLimits(velocity_mm_s=1000.0, acceleration_mm_s2=5000.0, jerk_m
 def _quintic_peaks(d, T, n=20001):
     # Sampled (not closed-form) peaks of the minimum-jerk profile d (10s^3 - 15s^4 + 6s^5), s = t/T.
     s = np.linspace(0, 1, n)
-    v = d / T * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4)
-    a = d / T ** 2 * (60 * s - 180 * s ** 2 + 120 * s ** 3)
-    j = d / T ** 3 * (60 - 360 * s + 360 * s ** 2)
+    v = d / T * (30 * s**2 - 60 * s**3 + 30 * s**4)
+    a = d / T**2 * (60 * s - 180 * s**2 + 120 * s**3)
+    j = d / T**3 * (60 - 360 * s + 360 * s**2)
     return np.abs(v).max(), np.abs(a).max(), np.abs(j).max()
 
 
@@ -69,15 +69,17 @@ def test_stretch_factor_brings_a_path_within_limits():
     T = 0.2  # far too fast for 200 mm
     n = round(T / dt)
     s = np.arange(n + 1) / n
-    p = W[0] + (W[1] - W[0]) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    p = W[0] + (W[1] - W[0]) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+
     def report(T):
         n = round(T / dt)
         s = np.arange(n + 1) / n
-        v = (W[1] - W[0]) / T * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4)
-        a = (W[1] - W[0]) / T ** 2 * (60 * s - 180 * s ** 2 + 120 * s ** 3)
-        j = (W[1] - W[0]) / T ** 3 * (60 - 360 * s + 360 * s ** 2)
+        v = (W[1] - W[0]) / T * (30 * s**2 - 60 * s**3 + 30 * s**4)
+        a = (W[1] - W[0]) / T**2 * (60 * s - 180 * s**2 + 120 * s**3)
+        j = (W[1] - W[0]) / T**3 * (60 - 360 * s + 360 * s**2)
         pad = np.zeros((n + 1, 2))
         return check_cartesian(np.c_[v, pad], np.c_[a, pad], np.c_[j, pad][:-1], LIMITS, dt)
+
     rep = report(T)
     assert not rep.ok and p[-1] == pytest.approx(200.0)
     c = rep.stretch()

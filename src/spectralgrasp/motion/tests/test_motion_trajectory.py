@@ -56,9 +56,9 @@ def test_pick_passes_its_waypoints_and_fires_the_cup_at_the_grip_and_release(pic
     k_on = round(on.time_s * pick.rate_hz)
     assert np.linalg.norm(pick.xyz_mm[k_on] - plan.waypoints_mm[plan.labels.index("grip")]) < 0.05
     # The cup holds still over the piece for the grip dwell, then leaves straight up.
-    hold = pick.xyz_mm[k_on:k_on + round(0.3 * pick.rate_hz)]
+    hold = pick.xyz_mm[k_on : k_on + round(0.3 * pick.rate_hz)]
     assert np.ptp(hold, axis=0).max() < 0.05
-    lift = pick.xyz_mm[k_on:round(pick.waypoint_times_s[plan.labels.index("lift")] * pick.rate_hz)]
+    lift = pick.xyz_mm[k_on : round(pick.waypoint_times_s[plan.labels.index("lift")] * pick.rate_hz)]
     assert np.abs(lift[:, :2] - PICK[:2]).max() < 0.1
 
 
@@ -149,7 +149,7 @@ def test_a_segment_can_have_its_own_slower_limits():
     traj = plan_trajectory(W, segment_limits=[None, slow, None])
     k0, k1 = np.rint(traj.waypoint_times_s[1:3] * traj.rate_hz).astype(int)
     speed = np.linalg.norm(np.gradient(traj.xyz_mm, 0.01, axis=0), axis=1)
-    assert speed[k0:k1 + 1].max() <= 20.0 * 1.01  # the gentle final descent
+    assert speed[k0 : k1 + 1].max() <= 20.0 * 1.01  # the gentle final descent
     assert speed[:k0].max() > 200.0  # the approach above it is fast
     assert traj.waypoint_times_s[2] - traj.waypoint_times_s[1] > 35.0 / 20.0
 

@@ -61,8 +61,12 @@ def build_model(name: str, n_features: int, n_classes: int, seed: int = 0):
 
     spec = get_spec(name)
     if n_features < MIN_FEATURES:
-        raise FieldError("models", "n_components", f"{name} needs at least {MIN_FEATURES} input features, got "
-                         f"{n_features}", f"keep at least {MIN_FEATURES} MNF components (--components)")
+        raise FieldError(
+            "models",
+            "n_components",
+            f"{name} needs at least {MIN_FEATURES} input features, got {n_features}",
+            f"keep at least {MIN_FEATURES} MNF components (--components)",
+        )
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return spec.build(n_features, n_classes)

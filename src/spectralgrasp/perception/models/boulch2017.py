@@ -27,9 +27,15 @@ class Boulch2017(Standardised):
         self.standardise = InputStandardise(n_features)
         length = n_features // 2 // 2
         self.encoder = nn.Sequential(
-            nn.Conv1d(1, 16, 3, padding=1), nn.ReLU(), nn.MaxPool1d(2),
-            nn.Conv1d(16, 32, 3, padding=1), nn.ReLU(), nn.MaxPool1d(2),
-            nn.Flatten(), nn.Linear(32 * length, code), nn.ReLU(),
+            nn.Conv1d(1, 16, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool1d(2),
+            nn.Conv1d(16, 32, 3, padding=1),
+            nn.ReLU(),
+            nn.MaxPool1d(2),
+            nn.Flatten(),
+            nn.Linear(32 * length, code),
+            nn.ReLU(),
         )
         self.decoder = nn.Sequential(nn.Linear(code, 64), nn.ReLU(), nn.Linear(64, n_features))
         self.head = nn.Linear(code, n_classes)
@@ -42,5 +48,11 @@ class Boulch2017(Standardised):
         return RECONSTRUCTION_WEIGHT * nn.functional.mse_loss(self.decoder(self.encoder(z.unsqueeze(1))), z)
 
 
-SPEC = ModelSpec("boulch2017", "spectrum", 1, "Boulch, Audebert & Le Saux 2017, GRETSI (1-D semi-supervised autoencoder)",
-                 Boulch2017, "1-D conv autoencoder + classifier on the code, reconstruction + cross entropy")
+SPEC = ModelSpec(
+    "boulch2017",
+    "spectrum",
+    1,
+    "Boulch, Audebert & Le Saux 2017, GRETSI (1-D semi-supervised autoencoder)",
+    Boulch2017,
+    "1-D conv autoencoder + classifier on the code, reconstruction + cross entropy",
+)

@@ -36,5 +36,11 @@ class Hu2015(Standardised):
         return self.out(torch.tanh(self.fc(h)))
 
 
-SPEC = ModelSpec("hu2015", "spectrum", 1, "Hu et al. 2015, J. Sensors 258619 (1-D CNN)", Hu2015,
-                 "1-D CNN: 20 kernels of ceil(n/9), max-pool ceil(k1/5), 100 tanh units")
+SPEC = ModelSpec(
+    "hu2015",
+    "spectrum",
+    1,
+    "Hu et al. 2015, J. Sensors 258619 (1-D CNN)",
+    Hu2015,
+    "1-D CNN: 20 kernels of ceil(n/9), max-pool ceil(k1/5), 100 tanh units",
+)

@@ -37,5 +37,11 @@ class Li2017(Standardised):
         return self.fc(h.flatten(1))
 
 
-SPEC = ModelSpec("li2017", "patch", PATCH_PX, "Li, Zhang & Shen 2017, Remote Sensing 9(1) 67 (3-D CNN)", Li2017,
-                 "3-D CNN on 5 x 5 patches: 2 kernels 3x3x7, 4 kernels 3x3x3, fully connected")
+SPEC = ModelSpec(
+    "li2017",
+    "patch",
+    PATCH_PX,
+    "Li, Zhang & Shen 2017, Remote Sensing 9(1) 67 (3-D CNN)",
+    Li2017,
+    "3-D CNN on 5 x 5 patches: 2 kernels 3x3x7, 4 kernels 3x3x3, fully connected",
+)

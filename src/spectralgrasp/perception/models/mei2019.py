@@ -28,12 +28,17 @@ class Mei2019(Standardised):
         self.n_features = n_features
         self.standardise = InputStandardise(n_features)
         self.encoder = nn.Sequential(
-            nn.Conv3d(1, 8, (7, 3, 3), padding=(3, 1, 1)), nn.ReLU(), nn.MaxPool3d((2, 1, 1)),
-            nn.Conv3d(8, 16, (3, 3, 3), padding=(1, 1, 1)), nn.ReLU(), nn.MaxPool3d((2, 1, 1)),
+            nn.Conv3d(1, 8, (7, 3, 3), padding=(3, 1, 1)),
+            nn.ReLU(),
+            nn.MaxPool3d((2, 1, 1)),
+            nn.Conv3d(8, 16, (3, 3, 3), padding=(1, 1, 1)),
+            nn.ReLU(),
+            nn.MaxPool3d((2, 1, 1)),
         )
         length = n_features // 2 // 2
         self.decoder = nn.Sequential(
-            nn.ConvTranspose3d(16, 8, (2, 1, 1), stride=(2, 1, 1)), nn.ReLU(),
+            nn.ConvTranspose3d(16, 8, (2, 1, 1), stride=(2, 1, 1)),
+            nn.ReLU(),
             nn.ConvTranspose3d(8, 1, (2, 1, 1), stride=(2, 1, 1)),
         )
         self.decoded_length = length * 4
@@ -50,5 +55,11 @@ class Mei2019(Standardised):
         return nn.functional.mse_loss(rec, self.standardise(x)[:, : self.decoded_length])
 
 
-SPEC = ModelSpec("mei2019", "patch", PATCH_PX, "Mei et al. 2019, IEEE TGRS 57(9) 6808 (3-D conv autoencoder)",
-                 Mei2019, "3-D conv autoencoder on 5 x 5 patches, pre-trained, then encoder + linear classifier")
+SPEC = ModelSpec(
+    "mei2019",
+    "patch",
+    PATCH_PX,
+    "Mei et al. 2019, IEEE TGRS 57(9) 6808 (3-D conv autoencoder)",
+    Mei2019,
+    "3-D conv autoencoder on 5 x 5 patches, pre-trained, then encoder + linear classifier",
+)

@@ -26,8 +26,9 @@ KERNEL = 3
 
 
 class OursNet(nn.Module):
-    def __init__(self, n_features: int, n_classes: int, channels=CHANNELS, kernel: int = KERNEL,
-                 standardise: bool = True):
+    def __init__(
+        self, n_features: int, n_classes: int, channels=CHANNELS, kernel: int = KERNEL, standardise: bool = True
+    ):
         super().__init__()
         self.standardise = nn.BatchNorm1d(n_features, affine=False) if standardise else None
         layers: list[nn.Module] = []
@@ -154,5 +155,12 @@ def inference_module(net: OursNet, n_features: int) -> nn.Module:
     return OursFolded(OursDense(net.eval(), n_features)).eval()
 
 
-SPEC = ModelSpec("ours", "spectrum", 1, "this paper (SpectralGrasp), Conv1d-MaxPool1d-ReLU-BatchNorm stack + Linear",
-                 OursNet, "1-D CNN on standardised input, 2 blocks (8, 16 channels), < 1 k parameters", inference_module)
+SPEC = ModelSpec(
+    "ours",
+    "spectrum",
+    1,
+    "this paper (SpectralGrasp), Conv1d-MaxPool1d-ReLU-BatchNorm stack + Linear",
+    OursNet,
+    "1-D CNN on standardised input, 2 blocks (8, 16 channels), < 1 k parameters",
+    inference_module,
+)

@@ -108,8 +108,16 @@ class OursKernel:
     arrays: tuple[np.ndarray, ...]  # s0, t0, w1, b1, s1, t1, w2, b2, s2, t2, w_head, b_head (float32, contiguous)
 
     # OursNet's state_dict keys: features.{0,4} the convolutions, features.{3,7} the BatchNorms
-    KEYS = ("features.0.weight", "features.0.bias", "features.3.running_var", "features.4.weight",
-            "features.4.bias", "features.7.running_var", "head.weight", "head.bias")
+    KEYS = (
+        "features.0.weight",
+        "features.0.bias",
+        "features.3.running_var",
+        "features.4.weight",
+        "features.4.bias",
+        "features.7.running_var",
+        "head.weight",
+        "head.bias",
+    )
 
     @classmethod
     def supports(cls, state: dict[str, np.ndarray], n_features: int) -> bool:
@@ -118,8 +126,14 @@ class OursKernel:
             return False
         w1, w2, wh = state["features.0.weight"], state["features.4.weight"], state["head.weight"]
         std = state.get("standardise.running_mean")
-        return ((std is None or std.shape == (n_features,)) and w1.ndim == 3 and w1.shape[1:] == (1, 3) and w2.ndim == 3 and w2.shape[1:] == (w1.shape[0], 3)
-                and wh.shape[1] == w2.shape[0] * ((n_features // 2) // 2))
+        return (
+            (std is None or std.shape == (n_features,))
+            and w1.ndim == 3
+            and w1.shape[1:] == (1, 3)
+            and w2.ndim == 3
+            and w2.shape[1:] == (w1.shape[0], 3)
+            and wh.shape[1] == w2.shape[0] * ((n_features // 2) // 2)
+        )
 
     @classmethod
     def from_state(cls, state: dict[str, np.ndarray], n_features: int) -> "OursKernel":
@@ -130,8 +144,20 @@ class OursKernel:
             s0, t0 = np.ones(n_features, np.float32), np.zeros(n_features, np.float32)
         s1, t1 = _affine(s, "features.3")
         s2, t2 = _affine(s, "features.7")
-        arrays = (s0, t0, s["features.0.weight"][:, 0, :], s["features.0.bias"], s1, t1, s["features.4.weight"],
-                  s["features.4.bias"], s2, t2, s["head.weight"], s["head.bias"])
+        arrays = (
+            s0,
+            t0,
+            s["features.0.weight"][:, 0, :],
+            s["features.0.bias"],
+            s1,
+            t1,
+            s["features.4.weight"],
+            s["features.4.bias"],
+            s2,
+            t2,
+            s["head.weight"],
+            s["head.bias"],
+        )
         return cls(n_features, tuple(np.ascontiguousarray(a, np.float32) for a in arrays))
 
     def __call__(self, features: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ def spectrum(name: str, wl: np.ndarray = WL) -> np.ndarray:
 
 def disk(shape, centre_rc, radius_px) -> np.ndarray:
     r, c = np.ogrid[: shape[0], : shape[1]]
-    return (r - centre_rc[0]) ** 2 + (c - centre_rc[1]) ** 2 <= radius_px ** 2
+    return (r - centre_rc[0]) ** 2 + (c - centre_rc[1]) ** 2 <= radius_px**2
 
 
 def rect(shape, r0, r1, c0, c1) -> np.ndarray:
@@ -32,8 +32,9 @@ def rect(shape, r0, r1, c0, c1) -> np.ndarray:
     return m
 
 
-def make_cube(shape, pieces, seed: int = 0, noise: float = 0.004, wl: np.ndarray = WL,
-              brightness: dict[int, float] | None = None) -> tuple[Cube, np.ndarray]:
+def make_cube(
+    shape, pieces, seed: int = 0, noise: float = 0.004, wl: np.ndarray = WL, brightness: dict[int, float] | None = None
+) -> tuple[Cube, np.ndarray]:
     """pieces: list of (mask, material name), later ones on top -> (cube, instance image, -1 table)."""
     from scipy.ndimage import uniform_filter
 

@@ -30,8 +30,9 @@ def _fake_dataset(out, n_scenes: int, seed: int, samples_per_class: tuple[int, i
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(make, "image_scene", fake_image)
-        make.make_dataset(out, n_scenes=n_scenes, seed=seed, layout="discrete", rgb=False,
-                          samples_per_class=samples_per_class)
+        make.make_dataset(
+            out, n_scenes=n_scenes, seed=seed, layout="discrete", rgb=False, samples_per_class=samples_per_class
+        )
     return out
 
 

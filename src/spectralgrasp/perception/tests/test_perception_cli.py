@@ -16,8 +16,21 @@ runner = CliRunner()
 def test_classify_command_writes_probabilities_and_png(tiny_model, tiny_dataset, tmp_path):
     scene = read_manifest(tiny_dataset)["splits"]["test"][0]
     out, png = tmp_path / "labels.h5", tmp_path / "labels.png"
-    res = runner.invoke(app, ["classify", str(tiny_dataset / scene / "cube.h5"), "--model", str(tiny_model[0]),
-                              "-o", str(out), "--png", str(png), "--threads", "1"])
+    res = runner.invoke(
+        app,
+        [
+            "classify",
+            str(tiny_dataset / scene / "cube.h5"),
+            "--model",
+            str(tiny_model[0]),
+            "-o",
+            str(out),
+            "--png",
+            str(png),
+            "--threads",
+            "1",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "pixels classified" in res.output and png.stat().st_size > 0
     with h5py.File(out) as h5:
@@ -43,8 +56,9 @@ def test_experiment_classifiers_quick_runs_the_five_networks_and_the_classical_r
     import json
 
     out = tmp_path / "classifiers.json"
-    res = runner.invoke(app, ["experiment", "classifiers", "--quick", "--data", str(tiny_dataset), "--json", str(out),
-                              "--threads", "1"])
+    res = runner.invoke(
+        app, ["experiment", "classifiers", "--quick", "--data", str(tiny_dataset), "--json", str(out), "--threads", "1"]
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
     assert set(doc["models"]) == {"ours", "hu2015", "li2017", "mei2019", "boulch2017", "svm", "rf"}
@@ -69,13 +83,28 @@ def test_experiment_classifiers_quick_runs_the_five_networks_and_the_classical_r
 def test_train_keeps_the_mnf_components_asked_for(tiny_dataset, tmp_path):
     import json
 
-    res = runner.invoke(app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "m"), "--quick",
-                              "--epochs", "1", "--components", "5"])
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            "--data",
+            str(tiny_dataset),
+            "-o",
+            str(tmp_path / "m"),
+            "--quick",
+            "--epochs",
+            "1",
+            "--components",
+            "5",
+        ],
+    )
     assert res.exit_code == 0, res.output
     cfg = json.loads((tmp_path / "m" / "config.json").read_text())
     assert cfg["n_features"] == 5 and cfg["train"]["n_components"] == 5
     for bad in ("0", "1.5", "abc", "-3"):
-        res = runner.invoke(app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "bad"), "--components", bad])
+        res = runner.invoke(
+            app, ["train", "--data", str(tiny_dataset), "-o", str(tmp_path / "bad"), "--components", bad]
+        )
         assert res.exit_code != 0 and "--components" in res.output, bad
         assert not (tmp_path / "bad").exists()
 
@@ -85,8 +114,9 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     from spectralgrasp.experiments.classifiers import run
 
     other = tiny_dataset_other_samples
-    doc = run(tmp_path / "c.json", data=tiny_dataset, models=["ours", "hu2015"], quick=True, threads=1,
-              new_samples=[other])
+    doc = run(
+        tmp_path / "c.json", data=tiny_dataset, models=["ours", "hu2015"], quick=True, threads=1, new_samples=[other]
+    )
     for m in doc["models"].values():
         ns = m["new_samples"]
         assert 0.0 <= ns["oa"] <= 1.0 and ns["n_samples"] == len(ns["sample_counts"]) > 0
@@ -100,11 +130,15 @@ def test_experiment_scores_new_samples_and_refuses_shared_ones(tiny_dataset, tin
     assert lo <= hi
     assert summary["per_dataset"][str(other)]["best_model"] == summary["best_model"]
     # the figure is redrawn from the saved run, with the new samples' column; a file of another kind is refused
-    res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "c.json"), "-o", str(tmp_path / "f.png")])
+    res = runner.invoke(
+        app, ["experiment", "classifiers-plot", str(tmp_path / "c.json"), "-o", str(tmp_path / "f.png")]
+    )
     assert res.exit_code == 0, res.output
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (tmp_path / "other.json").write_text('{"experiment": "sorting", "models": {}}')
-    res = runner.invoke(app, ["experiment", "classifiers-plot", str(tmp_path / "other.json"), "-o", str(tmp_path / "g.png")])
+    res = runner.invoke(
+        app, ["experiment", "classifiers-plot", str(tmp_path / "other.json"), "-o", str(tmp_path / "g.png")]
+    )
     assert res.exit_code != 0 and "experiment" in res.output and not (tmp_path / "g.png").exists()
     with pytest.raises(FieldError) as e:  # the training data itself is not new
         run(tmp_path / "d.json", data=tiny_dataset, models=["ours"], quick=True, threads=1, new_samples=[tiny_dataset])

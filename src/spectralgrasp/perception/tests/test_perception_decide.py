@@ -14,8 +14,22 @@ M = np.zeros((4, 4), bool)
 
 def _obj(i, label, conf=0.9, covered_by=(), fits=True, xy=(0.0, 0.0), clearance=20.0, reason=""):
     s = (SuctionCandidate(xy, clearance, clearance, True),) if fits else ()
-    return DetectedObject(i, label, conf, {}, M, 2500.0, xy, 0.0, (50.0, 50.0), (0, 0, 1, 1), bool(covered_by),
-                          suction=s, reason=reason, covered_by=tuple(covered_by))
+    return DetectedObject(
+        i,
+        label,
+        conf,
+        {},
+        M,
+        2500.0,
+        xy,
+        0.0,
+        (50.0, 50.0),
+        (0, 0, 1, 1),
+        bool(covered_by),
+        suction=s,
+        reason=reason,
+        covered_by=tuple(covered_by),
+    )
 
 
 def test_order_and_reasons():
@@ -40,8 +54,9 @@ def test_order_and_reasons():
 
 def test_bins_from_configuration_reject_bin_and_reach():
     objs = [_obj(1, "wool/black", xy=(300.0, 0.0)), _obj(2, "cotton/white", 0.99), _obj(3, "silk/black", 0.6)]
-    cfg = DecisionConfig.from_dict({"bins": {"wool/black": "B1", "silk/black": "B2"},
-                                    "reachable_mm": [-200, -200, 200, 200]})
+    cfg = DecisionConfig.from_dict(
+        {"bins": {"wool/black": "B1", "silk/black": "B2"}, "reachable_mm": [-200, -200, 200, 200]}
+    )
     d = decide(objs, cfg)
     assert d.object_id == 3 and d.bin_name == "B2"
     why = dict(d.skipped)

@@ -31,8 +31,9 @@ def _fresh_scene_oa(quick: bool, objects: list | None = None) -> float:
     clf = load_classifier(n_bands=cube.reflectance.shape[2], threads=1)
     probs = clf.predict_proba(cube)
     cls = rec.ground_truth.class_id
-    fibre = np.array([clf.labels.index(n.split("/")[0]) if n.split("/")[0] in clf.labels else -1
-                      for n in materials.CLASS_NAMES])
+    fibre = np.array(
+        [clf.labels.index(n.split("/")[0]) if n.split("/")[0] in clf.labels else -1 for n in materials.CLASS_NAMES]
+    )
     lab = cube.valid & (cls >= 0)
     truth = fibre[cls[lab]]
     pred = probs.label_image()[lab]

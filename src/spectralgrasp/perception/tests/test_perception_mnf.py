@@ -49,8 +49,9 @@ def test_mnf_survives_singular_noise_where_spectral_python_fails():
     keep = [i for i in range(cube.shape[2]) if i not in (3, 7)]
     folded = t.matrix.copy()
     folded[6] += folded[7]
-    spy = spectral.mnf(spectral.calc_stats(cube[..., keep]),
-                       spectral.noise_from_diffs(cube[..., keep], direction="right"))
+    spy = spectral.mnf(
+        spectral.calc_stats(cube[..., keep]), spectral.noise_from_diffs(cube[..., keep], direction="right")
+    )
     angles_deg = np.degrees(scipy.linalg.subspace_angles(spy.get_reduction_transform(num=5)._A.T, folded[keep]))
     assert angles_deg.max() < 2.0, angles_deg
 

@@ -30,8 +30,16 @@ def test_model_overfits_tiny_problem_and_onnx_matches_torch(name, tmp_path):
     torch.set_num_threads(1)
     spec = get_spec(name)
     pool = _problem(spec.input, spec.patch_px)
-    cfg = TrainConfig(model=name, epochs=15, patience=15, steps_per_epoch=10, batch_size=64, lr=5e-3,
-                      pretrain_epochs=2, weight_decay=0.0)
+    cfg = TrainConfig(
+        model=name,
+        epochs=15,
+        patience=15,
+        steps_per_epoch=10,
+        batch_size=64,
+        lr=5e-3,
+        pretrain_epochs=2,
+        weight_decay=0.0,
+    )
     model = build_model(name, K, C, seed=0)
     res = fit(model, pool, pool, PixelPool(pool.x[:0], pool.y[:0]), cfg, C)
     with torch.inference_mode():
@@ -64,7 +72,9 @@ def test_same_seed_same_initial_weights_and_training(name):
 
 
 @pytest.mark.parametrize("standardise", [True, False])
-@pytest.mark.parametrize("n_features,channels", [(14, (8, 16)), (13, (8, 16)), (30, (8, 16)), (9, (4,)), (12, (3, 5, 6))])
+@pytest.mark.parametrize(
+    "n_features,channels", [(14, (8, 16)), (13, (8, 16)), (30, (8, 16)), (9, (4,)), (12, (3, 5, 6))]
+)
 def test_ours_inference_forms_equal_the_trained_net(n_features, channels, standardise):
     """OursDense (convolutions as dense matrices, the input standardisation inside the first) and
     OursFolded (max-pool as a max of two GEMMs, BatchNorm folded into the next layer) give the
@@ -119,8 +129,9 @@ def test_ours_compiled_kernel_equals_the_trained_net(n_features, standardise):
         want = torch.softmax(net(x), 1).numpy()
     got = OursKernel.from_state(state, n_features)(x.numpy())
     np.testing.assert_allclose(got, want, atol=2e-5)
-    assert not OursKernel.supports({k: v.numpy() for k, v in OursNet(n_features, 4, channels=(4, 8, 8)).state_dict().items()},
-                                   n_features)
+    assert not OursKernel.supports(
+        {k: v.numpy() for k, v in OursNet(n_features, 4, channels=(4, 8, 8)).state_dict().items()}, n_features
+    )
     assert not OursKernel.supports(state, n_features + 4)  # head sized for another input length
 
 

@@ -105,7 +105,9 @@ def test_objects_decide_black_cloth_from_the_mean_where_pixel_votes_fail():
     grid = Grid(np.arange(w) * 0.6, np.arange(h) * 0.6)
     cfg = ObjectConfig(split_min_fraction=1.0)  # no heap splitting in this test
     votes, _ = detect_objects(labels, PixelProbabilities(probs, fg, LABELS), grid, cfg)
-    means, _ = detect_objects(labels, PixelProbabilities(probs, fg, LABELS, features=feats, object_model=model), grid, cfg)
+    means, _ = detect_objects(
+        labels, PixelProbabilities(probs, fg, LABELS, features=feats, object_model=model), grid, cfg
+    )
     for o in votes:
         assert o.label is None or o.confidence < 0.6  # averaged votes: not sure
     assert [o.label for o in means] == ["linen", "wool"]
@@ -198,5 +200,7 @@ def test_objects_take_the_log_reflectance_model_s_mean_from_the_cube_itself():
     probs[fg] = (0.1, 0.8, 0.1)  # the pixels vote wool
     grid = Grid(np.arange(w) * 0.6, np.arange(h) * 0.6)
     cfg = ObjectConfig(split_min_fraction=1.0)
-    objs, _ = detect_objects(labels, PixelProbabilities(probs, fg, LABELS, object_model=model, spectra=spectra), grid, cfg)
+    objs, _ = detect_objects(
+        labels, PixelProbabilities(probs, fg, LABELS, object_model=model, spectra=spectra), grid, cfg
+    )
     assert [o.label for o in objs] == ["silk", "linen"]

@@ -45,13 +45,15 @@ def test_low_confidence_abstains_with_reason():
     p = np.zeros(SHAPE + (3,), np.float32)
     p[...] = (0.45, 0.35, 0.20)
     m = labels > 0
-    objs, _ = detect_objects(labels, PixelProbabilities(np.where(m[..., None], p, np.nan), m, LABELS), GRID,
-                             ObjectConfig(min_confidence=0.6))
+    objs, _ = detect_objects(
+        labels, PixelProbabilities(np.where(m[..., None], p, np.nan), m, LABELS), GRID, ObjectConfig(min_confidence=0.6)
+    )
     assert objs[0].label is None
     assert "abstained" in objs[0].reason and "0.45" in objs[0].reason
     # the same object is labelled when the threshold allows it
-    objs, _ = detect_objects(labels, PixelProbabilities(np.where(m[..., None], p, np.nan), m, LABELS), GRID,
-                             ObjectConfig(min_confidence=0.4))
+    objs, _ = detect_objects(
+        labels, PixelProbabilities(np.where(m[..., None], p, np.nan), m, LABELS), GRID, ObjectConfig(min_confidence=0.4)
+    )
     assert objs[0].label == "a"
 
 

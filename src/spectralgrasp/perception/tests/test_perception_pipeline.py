@@ -18,8 +18,11 @@ NAMES = ("wool/black", "silk/black", "linen/white")
 
 
 def _scene(seed=0):
-    pieces = [(rect(SHAPE, 20, 100, 20, 100), "wool/black"), (rect(SHAPE, 110, 190, 130, 220), "silk/black"),
-              (rect(SHAPE, 60, 140, 80, 160), "linen/white")]  # the white one on the black ones
+    pieces = [
+        (rect(SHAPE, 20, 100, 20, 100), "wool/black"),
+        (rect(SHAPE, 110, 190, 130, 220), "silk/black"),
+        (rect(SHAPE, 60, 140, 80, 160), "linen/white"),
+    ]  # the white one on the black ones
     return make_cube(SHAPE, pieces, seed=seed)
 
 

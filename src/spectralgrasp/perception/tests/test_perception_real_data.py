@@ -34,6 +34,7 @@ def _fields(seed: int = 0, h: int = 60, w: int = 60, b: int = 40, noise: float =
 
 # --- the public scene ------------------------------------------------------------------------------
 
+
 def test_indian_pines_from_the_locked_environment():
     """The locked environment ships the scene (tensorly's wheel): the hashes match and the classes
     have the published pixel counts."""
@@ -59,6 +60,7 @@ def test_public_scene_refuses_a_damaged_file_and_an_unknown_name(tmp_path):
 
 
 # --- MNF on a sparse split -------------------------------------------------------------------------
+
 
 def test_mnf_noise_from_unlabelled_pairs_when_labelled_pairs_are_few():
     """10 % of the pixels drawn at random leave almost no same-class neighbour pair: the noise
@@ -110,11 +112,14 @@ def test_bands_features_are_the_standardised_bands():
 
 # --- the published models' input standardisation ----------------------------------------------------
 
-@pytest.mark.parametrize("name,shape", [("hu2015", (64, 12)), ("li2017", (64, 12, 5, 5)),
-                                        ("mei2019", (64, 12, 5, 5)), ("boulch2017", (64, 12))])
+
+@pytest.mark.parametrize(
+    "name,shape",
+    [("hu2015", (64, 12)), ("li2017", (64, 12, 5, 5)), ("mei2019", (64, 12, 5, 5)), ("boulch2017", (64, 12))],
+)
 def test_published_models_standardise_their_input(name, shape):
     rng = np.random.default_rng(0)
-    x = (rng.normal(0, 1, shape) * np.geomspace(1, 300, 12).reshape((1, 12) + (1,) * (len(shape) - 2)) + 50)
+    x = rng.normal(0, 1, shape) * np.geomspace(1, 300, 12).reshape((1, 12) + (1,) * (len(shape) - 2)) + 50
     x = x.astype(np.float32)
     model = build_model(name, 12, 3)
     before = model(torch.from_numpy(x)).detach()
@@ -146,6 +151,7 @@ def test_too_few_features_is_a_clear_error():
 
 # --- the training recipe ----------------------------------------------------------------------------
 
+
 def test_early_stopping_waits_for_the_step_floor():
     rng = np.random.default_rng(0)
     x = rng.normal(0, 1, (60, 8)).astype(np.float32)
@@ -170,20 +176,36 @@ def test_cosine_schedule_decays_the_rate(monkeypatch):
     monkeypatch.setattr(torch.optim.Adam, "step", step)
     x = np.random.default_rng(1).normal(0, 1, (40, 8)).astype(np.float32)
     pool = PixelPool(x, np.repeat(np.arange(2), 20))
-    fit(build_model("ours", 8, 2), pool, pool, PixelPool(x[:0], pool.y[:0]),
-        TrainConfig(model="ours", epochs=4, patience=10, steps_per_epoch=10, batch_size=8, lr=1e-2,
-                    lr_schedule="cosine", min_steps=0), 2)
+    fit(
+        build_model("ours", 8, 2),
+        pool,
+        pool,
+        PixelPool(x[:0], pool.y[:0]),
+        TrainConfig(
+            model="ours",
+            epochs=4,
+            patience=10,
+            steps_per_epoch=10,
+            batch_size=8,
+            lr=1e-2,
+            lr_schedule="cosine",
+            min_steps=0,
+        ),
+        2,
+    )
     assert seen[0] == pytest.approx(1e-2) and seen[-1] < 1e-3 and len(seen) == 40
 
 
-@pytest.mark.parametrize("field,value", [("lr_schedule", "step"), ("features", "pca"), ("min_steps", -1),
-                                         ("patience", 0)])
+@pytest.mark.parametrize(
+    "field,value", [("lr_schedule", "step"), ("features", "pca"), ("min_steps", -1), ("patience", 0)]
+)
 def test_train_config_refuses_bad_values(field, value):
     with pytest.raises(FieldError, match=field):
         TrainConfig(**{field: value})
 
 
 # --- classical references ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", ["svm", "rf"])
 def test_classical_models_are_tuned_and_fitted(name):
@@ -229,6 +251,7 @@ def test_experiment_runs_networks_and_classical_references(tmp_path):
 
 # --- the user's workflow: a labelled file in, a model, a classified cube out ------------------------
 
+
 def test_train_then_classify_an_envi_or_mat_cube(tmp_path):
     """`train --data X.mat` then `classify X.mat` (and the same cube as .npy): a user's own labelled
     scene end to end, the labels written for every valid pixel."""
@@ -242,20 +265,34 @@ def test_train_then_classify_an_envi_or_mat_cube(tmp_path):
     scipy.io.savemat(tmp_path / "Fields.mat", {"fields": lc.cube})
     scipy.io.savemat(tmp_path / "Fields_gt.mat", {"fields_gt": lc.labels})
     np.save(tmp_path / "fields.npy", lc.cube)
-    r = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "Fields.mat"), "--split", "per-class:40",
-                                 "--quick", "-o", str(tmp_path / "model")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--data",
+            str(tmp_path / "Fields.mat"),
+            "--split",
+            "per-class:40",
+            "--quick",
+            "-o",
+            str(tmp_path / "model"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     for cube in ("Fields.mat", "fields.npy"):
         out = tmp_path / f"{cube}.labels.h5"
-        r = CliRunner().invoke(app, ["classify", str(tmp_path / cube), "--model", str(tmp_path / "model"),
-                                     "-o", str(out)])
+        r = CliRunner().invoke(
+            app, ["classify", str(tmp_path / cube), "--model", str(tmp_path / "model"), "-o", str(out)]
+        )
         assert r.exit_code == 0, r.output
         probs = read_probabilities(out)
         assert probs.mask.all() and probs.probabilities.shape == (60, 60, 4)
         right = probs.label_image()[lc.labels > 0] == lc.labels[lc.labels > 0] - 1
         assert right.mean() > 0.9
-    r = CliRunner().invoke(app, ["classify", str(tmp_path / "Fields_gt.txt"), "--model", str(tmp_path / "model"),
-                                 "-o", str(tmp_path / "x.h5")])
+    r = CliRunner().invoke(
+        app,
+        ["classify", str(tmp_path / "Fields_gt.txt"), "--model", str(tmp_path / "model"), "-o", str(tmp_path / "x.h5")],
+    )
     assert r.exit_code != 0
 
 
@@ -267,7 +304,14 @@ def test_early_stopping_keeps_a_validated_epoch_whatever_the_score(select_on):
     y = np.repeat(np.arange(3), 20)
     x[:, 0] += y * 0.5
     pool = PixelPool(x, y)
-    res = fit(build_model("ours", 8, 3), pool, pool, PixelPool(x[:0], y[:0]),
-              TrainConfig(model="ours", epochs=4, patience=4, steps_per_epoch=3, batch_size=16, min_steps=0,
-                          select_on=select_on), 3)
+    res = fit(
+        build_model("ours", 8, 3),
+        pool,
+        pool,
+        PixelPool(x[:0], y[:0]),
+        TrainConfig(
+            model="ours", epochs=4, patience=4, steps_per_epoch=3, batch_size=16, min_steps=0, select_on=select_on
+        ),
+        3,
+    )
     assert 0 <= res.best_epoch < 4 and all("val_nll" in h for h in res.history if h["phase"] == "train")

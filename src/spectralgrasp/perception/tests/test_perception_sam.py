@@ -24,13 +24,19 @@ def _tiny_sam():
     img, patch, dim = 128, 16, 256
     emb = img // patch
     sam = Sam(
-        image_encoder=ImageEncoderViT(img_size=img, patch_size=patch, embed_dim=32, depth=1, num_heads=2,
-                                      out_chans=dim, global_attn_indexes=(0,)),
-        prompt_encoder=PromptEncoder(embed_dim=dim, image_embedding_size=(emb, emb), input_image_size=(img, img),
-                                     mask_in_chans=8),
-        mask_decoder=MaskDecoder(num_multimask_outputs=3, transformer=TwoWayTransformer(depth=1, embedding_dim=dim,
-                                 mlp_dim=64, num_heads=2), transformer_dim=dim, iou_head_depth=1,
-                                 iou_head_hidden_dim=16),
+        image_encoder=ImageEncoderViT(
+            img_size=img, patch_size=patch, embed_dim=32, depth=1, num_heads=2, out_chans=dim, global_attn_indexes=(0,)
+        ),
+        prompt_encoder=PromptEncoder(
+            embed_dim=dim, image_embedding_size=(emb, emb), input_image_size=(img, img), mask_in_chans=8
+        ),
+        mask_decoder=MaskDecoder(
+            num_multimask_outputs=3,
+            transformer=TwoWayTransformer(depth=1, embedding_dim=dim, mlp_dim=64, num_heads=2),
+            transformer_dim=dim,
+            iou_head_depth=1,
+            iou_head_hidden_dim=16,
+        ),
     )
     assert sa.sam_model_registry  # the registry the CLI uses for real checkpoints exists
     return sam.eval()

@@ -37,8 +37,23 @@ def test_perceive_writes_objects_and_overlay(tmp_path):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(json.dumps({"decision": {"bins": {"wool/blue": "bin A", "acetate/yellow": "bin B"}}}))
     out, png = tmp_path / "objects.json", tmp_path / "overlay.png"
-    res = runner.invoke(app, ["perceive", str(cube), "--model", str(model), "-o", str(out), "--png", str(png),
-                              "--config", str(cfg), "--cup-diameter-mm", "25"])
+    res = runner.invoke(
+        app,
+        [
+            "perceive",
+            str(cube),
+            "--model",
+            str(model),
+            "-o",
+            str(out),
+            "--png",
+            str(png),
+            "--config",
+            str(cfg),
+            "--cup-diameter-mm",
+            "25",
+        ],
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads(out.read_text())
     assert doc["format"] == "spectralgrasp.objects"
@@ -91,8 +106,18 @@ def test_recognition_experiment_is_a_command(monkeypatch, tmp_path):
         return {"summary": {"discrete_hsi_object_accuracy": 1.0}}
 
     monkeypatch.setattr(recognition, "run", fake_run)
-    res = runner.invoke(app, ["experiment", "recognition", "--json", str(tmp_path / "r.json"), "--quick",
-                              "--save-models", str(tmp_path / "m")])
+    res = runner.invoke(
+        app,
+        [
+            "experiment",
+            "recognition",
+            "--json",
+            str(tmp_path / "r.json"),
+            "--quick",
+            "--save-models",
+            str(tmp_path / "m"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert seen == {"quick": True, "model_dir": None, "save_models": tmp_path / "m"}
     assert "discrete_hsi_object_accuracy" in res.output

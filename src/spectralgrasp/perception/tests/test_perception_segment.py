@@ -134,8 +134,15 @@ def test_coarse_to_fine_segmentation_agrees_with_the_full_resolution_one():
     from spectralgrasp.perception.segment import SpectralSegmenterConfig
 
     shape = (91, 101)  # odd: the last blocks are part edge
-    cube, inst = make_cube(shape, [(rect(shape, 10, 40, 10, 45), "wool/black"), (rect(shape, 10, 40, 46, 80), "linen/white"),
-                                   (rect(shape, 50, 75, 20, 60), "silk/blue")], seed=3)
+    cube, inst = make_cube(
+        shape,
+        [
+            (rect(shape, 10, 40, 10, 45), "wool/black"),
+            (rect(shape, 10, 40, 46, 80), "linen/white"),
+            (rect(shape, 50, 75, 20, 60), "silk/blue"),
+        ],
+        seed=3,
+    )
     full = SpectralSegmenter().segment(cube)
     coarse = SpectralSegmenter(SpectralSegmenterConfig(downsample=2)).segment(cube)
     assert coarse.labels.shape == full.labels.shape and coarse.labels.max() == full.labels.max() == 3
@@ -143,8 +150,15 @@ def test_coarse_to_fine_segmentation_agrees_with_the_full_resolution_one():
     for k in range(3):
         t = inst == k
         assert max(iou(coarse.labels == j, t) for j in range(1, 4)) > 0.9
-        assert max(iou(coarse.labels == j, full.labels == i) for j in range(1, 4) for i in range(1, 4)
-                   if iou(full.labels == i, t) > 0.5) > 0.9
+        assert (
+            max(
+                iou(coarse.labels == j, full.labels == i)
+                for j in range(1, 4)
+                for i in range(1, 4)
+                if iou(full.labels == i, t) > 0.5
+            )
+            > 0.9
+        )
     with pytest.raises(FieldError, match="downsample"):
         SpectralSegmenterConfig(downsample=0)
 

@@ -53,7 +53,7 @@ def test_covariance_accumulator_blockwise_float32_matches_float64():
     x = 0.5 + rng.normal(0, 1e-3, (5000, 6)) @ rng.normal(size=(6, 6))  # tiny variance on a large mean
     acc = CovarianceAccumulator(6)
     for s in range(0, 5000, 700):
-        acc.add(x[s:s + 700])
+        acc.add(x[s : s + 700])
     mean, cov = acc.mean_cov()
     np.testing.assert_allclose(mean, x.mean(0), rtol=1e-6)
     np.testing.assert_allclose(cov, np.cov(x.T), rtol=1e-3, atol=1e-12)

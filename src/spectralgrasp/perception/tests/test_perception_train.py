@@ -179,8 +179,11 @@ def test_same_seed_same_weights(tiny_dataset):
     cfg = TrainConfig.quick(model="ours", epochs=2, steps_per_epoch=10, max_train_per_class=300)
     a = train_model(src, cfg, evaluate_test=False).model.state_dict()
     b = train_model(src, cfg, evaluate_test=False).model.state_dict()
-    c = train_model(src, TrainConfig.quick(model="ours", epochs=2, steps_per_epoch=10, max_train_per_class=300,
-                                           seed=1), evaluate_test=False).model.state_dict()
+    c = train_model(
+        src,
+        TrainConfig.quick(model="ours", epochs=2, steps_per_epoch=10, max_train_per_class=300, seed=1),
+        evaluate_test=False,
+    ).model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a if a[k].dtype.is_floating_point)
 

@@ -23,8 +23,15 @@ def _pieces(labels, dyes=("black", "white"), n=6, seed=0, wl=WL) -> PieceSet:
                 fib.append(f)
                 dye.append(d)
     k = len(rows)
-    return PieceSet(np.array(rows), np.full(k, 900), np.array(fib), np.array(dye),
-                    np.array([f"q{seed}-{i}" for i in range(k)]), np.asarray(wl, float), f"synthetic seed {seed}")
+    return PieceSet(
+        np.array(rows),
+        np.full(k, 900),
+        np.array(fib),
+        np.array(dye),
+        np.array([f"q{seed}-{i}" for i in range(k)]),
+        np.asarray(wl, float),
+        f"synthetic seed {seed}",
+    )
 
 
 def test_train_objects_replaces_the_object_model_and_keeps_the_network(tiny_model, tmp_path):
@@ -50,7 +57,9 @@ def test_train_objects_replaces_the_object_model_and_keeps_the_network(tiny_mode
 
     old_cfg = json.loads((src / "config.json").read_text())
     assert "objects" not in loaded.config
-    assert loaded.config["object_model"].get("replaced") == ({"objects": old_cfg["objects"]} if "objects" in old_cfg else None)
+    assert loaded.config["object_model"].get("replaced") == (
+        {"objects": old_cfg["objects"]} if "objects" in old_cfg else None
+    )
     train_objects(md, _pieces(labels, seed=2))  # again: the card's section is replaced, not repeated
     assert (md / "README.md").read_text().count(CARD_HEADING) == 1
     assert not [p for p in md.iterdir() if p.name.startswith(".")]  # no temporary left behind
@@ -78,8 +87,11 @@ def test_train_objects_refuses_pieces_of_another_camera_and_names_it(tiny_model,
         train_objects(md, _pieces(labels, wl=np.linspace(400.0, 1000.0, 30)))
     with pytest.raises(FieldError, match="no piece of the model's labels"):
         train_objects(md, _pieces(("cotton", "polyester")))
-    assert (md / "objects.npz").read_bytes() == (src / "objects.npz").read_bytes() if (src / "objects.npz").exists() \
+    assert (
+        (md / "objects.npz").read_bytes() == (src / "objects.npz").read_bytes()
+        if (src / "objects.npz").exists()
         else not (md / "objects.npz").exists()
+    )
 
 
 def test_dataset_pieces_reads_the_labelled_pieces_of_a_split(tiny_dataset):
@@ -108,8 +120,9 @@ def test_cli_dataset_pieces_and_train_objects(tiny_model, tmp_path):
     shutil.copytree(src, md)
     labels = ModelDir.load(md).labels
     write_pieces(tmp_path / "tr.npz", _pieces(labels))
-    r = CliRunner().invoke(app, ["train-objects", str(md), "--pieces", str(tmp_path / "tr.npz"),
-                                 "--validation", str(tmp_path / "tr.npz")])
+    r = CliRunner().invoke(
+        app, ["train-objects", str(md), "--pieces", str(tmp_path / "tr.npz"), "--validation", str(tmp_path / "tr.npz")]
+    )
     assert r.exit_code == 0, r.output
     assert "validation" in r.output and "black 1.0000" in r.output
     r = CliRunner().invoke(app, ["dataset", "pieces", "-o", str(tmp_path / "x.npz")])

@@ -32,8 +32,13 @@ class GridScanner:
         gt = scene.ground_truth(self.x, self.y)
         c = np.asarray(gt.class_id, float)
         refl = np.stack([(c >= 0) * 0.2 + (c % 3 == k) * 0.5 for k in range(3)], -1).astype(np.float32)
-        return SimpleNamespace(reflectance=refl, x_mm=self.x, y_mm=self.y, wavelength_nm=np.array([640.0, 550.0, 460.0]),
-                               valid=np.ones(refl.shape[:2], bool)), 2.4
+        return SimpleNamespace(
+            reflectance=refl,
+            x_mm=self.x,
+            y_mm=self.y,
+            wavelength_nm=np.array([640.0, 550.0, 460.0]),
+            valid=np.ones(refl.shape[:2], bool),
+        ), 2.4
 
 
 def tiny_run(n=3, seed=11, record_path=None, scanner=None, suction=None, cell_hook=None, safety_kw=None, **loop_kw):
@@ -47,13 +52,31 @@ def tiny_run(n=3, seed=11, record_path=None, scanner=None, suction=None, cell_ho
     if record_path is not None:
         from spectralgrasp.records.writer import RunRecorder
 
-        recorder = RunRecorder(record_path, settings={"perception": "oracle (ground truth)", "executor": "kinematic cup, no arm",
-                                                      "pieces": n, "seed": seed}, cell=raw, bins=BINS)
+        recorder = RunRecorder(
+            record_path,
+            settings={
+                "perception": "oracle (ground truth)",
+                "executor": "kinematic cup, no arm",
+                "pieces": n,
+                "seed": seed,
+            },
+            cell=raw,
+            bins=BINS,
+        )
     feed = ScanFeed()
     perceiver = OraclePerceiver(lambda: feed.scene, BINS, grid_mm=4.0 if scanner is None else 1.0)
     safety = Safety(cell, scanner, **(safety_kw or {}))
-    res = run_sorting(cell, perceiver, KinematicToolExecutor(raw.layout), BINS, scanner=scanner, feed=feed,
-                      config=LoopConfig(**loop_kw), recorder=recorder, safety=safety)
+    res = run_sorting(
+        cell,
+        perceiver,
+        KinematicToolExecutor(raw.layout),
+        BINS,
+        scanner=scanner,
+        feed=feed,
+        config=LoopConfig(**loop_kw),
+        recorder=recorder,
+        safety=safety,
+    )
     if recorder is not None:
         recorder.close()
     return res, cell, safety

@@ -29,6 +29,7 @@ def main(path: str, stall_at: int) -> None:
                 if state["picks"] == stall_at and state["steps"] > 30:
                     print("MID_PICK", flush=True)
                     time.sleep(600)
+
         raw.control_step = control_step
         off = raw.set_suction
 
@@ -37,6 +38,7 @@ def main(path: str, stall_at: int) -> None:
                 state["picks"] += 1
                 state["steps"] = 0
             off(on)
+
         raw.set_suction = set_suction
 
     tiny_run(5, seed=3, record_path=path, scanner=GridScanner(), cell_hook=hook)

@@ -26,8 +26,9 @@ def test_record_reads_back_every_pick_scan_and_outcome(finished):
     path, res = finished
     log = read_record(path)
     assert log.complete and not log.cut_short
-    assert [(p["cycle"], p["target_sample"], p["verified"]) for p in log.picks] == \
-        [(r.cycle, r.target_sample, r.verified) for r in res.picks]
+    assert [(p["cycle"], p["target_sample"], p["verified"]) for p in log.picks] == [
+        (r.cycle, r.target_sample, r.verified) for r in res.picks
+    ]
     assert len(log.scans) == res.scans and len(log.images) == res.scans  # a pseudo-RGB per scan
     assert log.end["n_success"] == res.n_success and log.end["accounted_for"]
     assert {p["sample_id"] for p in log.end["pieces"]} == {p.sample_id for p in res.pieces}
@@ -61,10 +62,11 @@ def test_a_file_cut_anywhere_keeps_every_whole_pick(finished, tmp_path):
             continue
         assert not refused  # once refused, every shorter cut is refused too
         assert not log.complete and log.cut_short
+
         def strip(picks):  # 'verified' is appended by the next scan: it may be cut off on its own
             return [{k: v for k, v in p.items() if k != "verified"} for p in picks]
 
-        assert strip(log.picks) == strip(full.picks[:len(log.picks)])  # a prefix, never a torn pick
+        assert strip(log.picks) == strip(full.picks[: len(log.picks)])  # a prefix, never a torn pick
         assert n_prev is None or len(log.picks) <= n_prev
         n_prev = len(log.picks)
     assert n_prev == 0 and refused > 0
@@ -78,9 +80,24 @@ def test_nan_fields_are_written_as_null(tmp_path):
     from spectralgrasp.records.writer import RunRecorder
 
     with RunRecorder(tmp_path / "n.mcap") as rec:
-        rec.on_pick(SimpleNamespace(cycle=0, object_id=1, label="silk/black", bin_name="silk", suction_xy_mm=(1.0, 2.0),
-                                    target_sample="s", carried=(), ok=False, reason="", verified="", start_s=0.0,
-                                    duration_s=0.5, tracking_error_mm=float("nan"), path_mm=np.full((3, 3), np.inf)))
+        rec.on_pick(
+            SimpleNamespace(
+                cycle=0,
+                object_id=1,
+                label="silk/black",
+                bin_name="silk",
+                suction_xy_mm=(1.0, 2.0),
+                target_sample="s",
+                carried=(),
+                ok=False,
+                reason="",
+                verified="",
+                start_s=0.0,
+                duration_s=0.5,
+                tracking_error_mm=float("nan"),
+                path_mm=np.full((3, 3), np.inf),
+            )
+        )
     pick = read_record(tmp_path / "n.mcap").picks[0]
     assert pick["tracking_error_mm"] is None and pick["path_mm"][0] == [None, None, None]
 
@@ -106,8 +123,12 @@ def test_replay_rebuilds_the_report(finished, tmp_path):
 def test_kill_9_mid_pick_loses_at_most_that_pick(tmp_path):
     path = tmp_path / "crash.mcap"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-    child = subprocess.Popen([sys.executable, "-m", "spectralgrasp.records.tests._crash_child", str(path), "3"],
-                             stdout=subprocess.PIPE, text=True, env=env)
+    child = subprocess.Popen(
+        [sys.executable, "-m", "spectralgrasp.records.tests._crash_child", str(path), "3"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     logged = []
     t0 = time.time()
     try:

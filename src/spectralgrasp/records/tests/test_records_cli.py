@@ -25,7 +25,9 @@ def test_soak_counts_faults_and_accounts_for_every_piece():
     from spectralgrasp.experiments.soak import SoakSetup, run
 
     r = run(SoakSetup(picks=4, batch_size=2, warmup_batches=1, fault_every=3))
-    assert r["picks"] >= 4 and not r["crashes"] and not r["batches_not_accounted_for"] and not r["records_not_read_back"]
+    assert (
+        r["picks"] >= 4 and not r["crashes"] and not r["batches_not_accounted_for"] and not r["records_not_read_back"]
+    )
     assert r["faults_injected"] >= 1 and r["faults_resumed"] == r["faults_injected"] == r["faults_handled"]
     assert r["pieces"] == 2 * r["batches"] and r["rss_growth_pct"] is not None
 

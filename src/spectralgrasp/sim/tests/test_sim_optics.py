@@ -61,14 +61,22 @@ def test_sweep_covers_plus_minus_36_degrees():
 
 
 @settings(max_examples=40, deadline=None)
-@given(theta=st.floats(LO + 0.01, HI - 0.01), u=st.floats(0, 511), v=st.floats(-0.5, 0.5),
-       px=st.floats(-0.7, 0.7), py=st.floats(-0.7, 0.7))
+@given(
+    theta=st.floats(LO + 0.01, HI - 0.01),
+    u=st.floats(0, 511),
+    v=st.floats(-0.5, 0.5),
+    px=st.floats(-0.7, 0.7),
+    py=st.floats(-0.7, 0.7),
+)
 def test_reflection_obeys_angle_of_incidence_equals_reflection(theta, u, v, px, py):
     r = optics.trace_rig(BUILT, np.array([theta]), np.array([u]), np.array([v]), np.array([[px, py]]))[0]
     assert r[10] >= 0
     cam = BUILT.camera_rotation()
-    origin = BUILT.camera_center_mm + cam[:, 0] * px * 0.5 * BUILT.focal_length_mm / BUILT.lens.f_number \
+    origin = (
+        BUILT.camera_center_mm
+        + cam[:, 0] * px * 0.5 * BUILT.focal_length_mm / BUILT.lens.f_number
         + cam[:, 1] * py * 0.5 * BUILT.focal_length_mm / BUILT.lens.f_number
+    )
     d_in = r[3:6] - origin
     d_in /= np.linalg.norm(d_in)
     d_out = r[6:9]
@@ -122,8 +130,10 @@ def test_footprint_grows_towards_the_sweep_ends():
 def test_defocus_blur_follows_the_thin_lens_circle():
     rig = dataclasses.replace(BUILT, lens=Lens(radial_k1=0.0, f_number=2.0))
     frame = optics.table_frame(rig)
-    ring = np.stack([np.cos(np.linspace(0, 2 * np.pi, 64, endpoint=False)),
-                     np.sin(np.linspace(0, 2 * np.pi, 64, endpoint=False))], axis=1)
+    ring = np.stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 64, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 64, endpoint=False))],
+        axis=1,
+    )
     spreads = []
     for theta in (frame.theta_nadir_rad, HI - 0.06):  # (closer to the end, part of the pupil sees the next facet)
         h = optics.trace(rig, np.full(64, theta), rig.optical_center_px, 0.0, ring)

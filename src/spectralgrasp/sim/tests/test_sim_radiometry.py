@@ -56,8 +56,9 @@ def test_normal_deviates_have_unit_variance_and_real_tails():
     def draw(n, seed):
         out = np.empty(n)
         for i in range(n):
-            out[i] = normal_from_bits(splitmix64(np.uint64(seed) ^ np.uint64(i) * np.uint64(0x9E3779B97F4A7C15)),
-                                      QUANTILE_TABLE)
+            out[i] = normal_from_bits(
+                splitmix64(np.uint64(seed) ^ np.uint64(i) * np.uint64(0x9E3779B97F4A7C15)), QUANTILE_TABLE
+            )
         return out
 
     z = draw(2_000_000, 11)
@@ -68,8 +69,13 @@ def test_normal_deviates_have_unit_variance_and_real_tails():
 
 
 def _static_frames(camera, stage_kind, n, seed=0, scene=None, exposure_s=None):
-    prism = SimulatedPrism(scene if scene is not None else FlatPanel(0.5), rig=AsBuiltRig(camera=camera),
-                           seed=seed, drop_rate=0.0, duplicate_rate=0.0)
+    prism = SimulatedPrism(
+        scene if scene is not None else FlatPanel(0.5),
+        rig=AsBuiltRig(camera=camera),
+        seed=seed,
+        drop_rate=0.0,
+        duplicate_rate=0.0,
+    )
     prism.servo.move_to(math.radians(27.0))
     prism.stage.prepare(stage_kind)
     cam = prism.camera
@@ -115,8 +121,9 @@ def test_overexposure_saturates_at_the_dn_ceiling():
 
 
 def test_shot_noise_variance_equals_signal_in_electrons():
-    cam = dataclasses.replace(VNIR, n_bands=40, width_px=96, full_width_px=512, n_dead=0, n_hot=0,
-                              default_exposure_s=None)
+    cam = dataclasses.replace(
+        VNIR, n_bands=40, width_px=96, full_width_px=512, n_dead=0, n_hot=0, default_exposure_s=None
+    )
     prism, frames = _static_frames(cam, "scene", 64, scene=FlatPanel(0.9))
     g = cam.gain_e_per_dn
     dark = prism.camera.sensor.expected_dark_dn()

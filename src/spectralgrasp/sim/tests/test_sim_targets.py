@@ -25,8 +25,14 @@ WL = np.array([450.0, 550.0, 700.0, 900.0])
 def test_dot_grid_target_json_matches_the_spec():
     t = make_target("dot-grid")
     d = t.calibration_target
-    assert d == {"kind": "dot_grid", "rows": 13, "cols": 9, "pitch_mm": 35.0, "dot_diameter_mm": 12.0,
-                 "center_mm": [0.0, 5.0]}
+    assert d == {
+        "kind": "dot_grid",
+        "rows": 13,
+        "cols": 9,
+        "pitch_mm": 35.0,
+        "dot_diameter_mm": 12.0,
+        "center_mm": [0.0, 5.0],
+    }
     assert json.loads(json.dumps(d)) == d
     assert isinstance(d["rows"], int) and isinstance(d["pitch_mm"], float)
     # The grid lies inside the default metric grid (x +-155, y -248..258) with the dots whole.

@@ -41,13 +41,13 @@ def test_colours(fibre):
 
 @pytest.mark.parametrize("fibre", ["linen", "wool", "silk", "acetate", "cotton"])
 def test_water_bands_deepen_with_moisture(fibre):
-    dry, wet = (mat.reflectance(fibre, "black", WL, mat.SampleVariation(moisture_regain_pct=p))
-                for p in (2, 20))
+    dry, wet = (mat.reflectance(fibre, "black", WL, mat.SampleVariation(moisture_regain_pct=p)) for p in (2, 20))
     assert at(wet, 970) < at(dry, 970)
     assert at(wet, 1450) < at(dry, 1450)
     # and moisture_scale does the same through the ASTM default
     assert at(mat.reflectance(fibre, "white", WL, mat.SampleVariation(moisture_scale=1.5)), 1450) < at(
-        mat.reflectance(fibre, "white", WL), 1450)
+        mat.reflectance(fibre, "white", WL), 1450
+    )
 
 
 def test_black_nir_edges_follow_dye_class():
@@ -142,8 +142,7 @@ def _ncm_accuracy(difficulty, seed=0, n_fit=8, n_test=60, wl=VNIR):
     rng = np.random.default_rng(seed)
 
     def draw(n):
-        x = [mat.reflectance(f, "black", wl, mat.sample_variation(rng, difficulty))
-             for f in BLACKS for _ in range(n)]
+        x = [mat.reflectance(f, "black", wl, mat.sample_variation(rng, difficulty)) for f in BLACKS for _ in range(n)]
         return np.array(x), np.repeat(BLACKS, n)
 
     means = fit_class_means(*draw(n_fit))
@@ -169,7 +168,10 @@ def test_ncm_blacks_vnir_realistic_regression():
     assert acc > 0.80  # measured 0.842
 
 
-@pytest.mark.xfail(strict=True, reason="finding: VNIR realistic NCM accuracy is ~0.84, not 1.0 "
-                   "(NIR-edge recipe spread vs class spacing); docs/materials.md")
+@pytest.mark.xfail(
+    strict=True,
+    reason="finding: VNIR realistic NCM accuracy is ~0.84, not 1.0 "
+    "(NIR-edge recipe spread vs class spacing); docs/materials.md",
+)
 def test_ncm_blacks_vnir_realistic_is_perfect():
     assert _ncm_accuracy("realistic") == 1.0

@@ -100,7 +100,9 @@ def test_cluttered_top_most_labels(cluttered):
     got = gt.instance_id.ravel()
     assert np.all(got[~near_edge] == expected[~near_edge])
     cls = np.array([p.class_id for p in pieces])
-    np.testing.assert_array_equal(gt.class_id.ravel()[~near_edge], np.where(expected >= 0, cls[expected], -1)[~near_edge])
+    np.testing.assert_array_equal(
+        gt.class_id.ravel()[~near_edge], np.where(expected >= 0, cls[expected], -1)[~near_edge]
+    )
     # A point inside two pieces of different classes, far from every edge: the upper one wins, in
     # the labels and in the spectrum.
     spectra = cluttered.surface_spectra(WL)
@@ -112,7 +114,7 @@ def test_cluttered_top_most_labels(cluttered):
         if gt.back_side.ravel()[k] or cls[top] == cls[below]:
             continue
         assert top == expected[k] and cluttered.pieces[top].layer > cluttered.pieces[below].layer
-        r = cluttered.reflectance_at(pts[k:k + 1, 0], pts[k:k + 1, 1], WL)[0].astype(float)
+        r = cluttered.reflectance_at(pts[k : k + 1, 0], pts[k : k + 1, 1], WL)[0].astype(float)
 
         def angle(a, b):
             return np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
@@ -199,7 +201,10 @@ def test_folded_corner_shows_the_back():
     for p in scene.pieces:
         # the folded corner is gone from the front and lies on the piece (area conserved)
         from spectralgrasp.world.scenes import polygon_area
-        np.testing.assert_allclose(polygon_area(p.front_mm) + polygon_area(p.back_mm), polygon_area(p.footprint_mm), rtol=1e-9)
+
+        np.testing.assert_allclose(
+            polygon_area(p.front_mm) + polygon_area(p.back_mm), polygon_area(p.footprint_mm), rtol=1e-9
+        )
         assert gt.visible_fraction[p.instance_id] == pytest.approx(1.0)
 
 
@@ -245,6 +250,7 @@ def test_errors():
 
 # --- the contract, from the mutation run's survivors (docs/mutation.md) -------------------------
 
+
 def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=None, variation=None):
     """A scene of hand-placed square-ish pieces: polys[i] is piece i's front (layer i), backs[i]
     its folded flap or None. No generator involved, so every label and height is known exactly."""
@@ -259,10 +265,28 @@ def _hand_scene(polys, config=None, fibre="linen", dye="blue", backs=None, yaws=
         back = np.zeros((0, 2)) if back is None else np.asarray(back, dtype=np.float64)
         sid = f"H{i}"
         var = variation or materials.SampleVariation()
-        samples[sid] = PhysicalSample(sid, fibre, dye, materials.material_id(fibre, dye), var, front - front.mean(0),
-                                      0.5, 100 + i)
-        pieces.append(TextilePiece(i, sid, fibre, dye, materials.material_id(fibre, dye), var, float(front[:, 0].mean()),
-                                   float(front[:, 1].mean()), 0.0, yaw, i, front, front, back, None))
+        samples[sid] = PhysicalSample(
+            sid, fibre, dye, materials.material_id(fibre, dye), var, front - front.mean(0), 0.5, 100 + i
+        )
+        pieces.append(
+            TextilePiece(
+                i,
+                sid,
+                fibre,
+                dye,
+                materials.material_id(fibre, dye),
+                var,
+                float(front[:, 0].mean()),
+                float(front[:, 1].mean()),
+                0.0,
+                yaw,
+                i,
+                front,
+                front,
+                back,
+                None,
+            )
+        )
     wrinkles = np.zeros((len(polys), 3, 4))
     return TextileScene(pieces, samples, config, wrinkles, seed=None, layout="cluttered")
 
@@ -282,8 +306,9 @@ def test_rasterise_stacks_labels_heights_and_areas_of_hand_placed_pieces():
     diag = np.arange(xs.size)
     np.testing.assert_array_equal(gt.instance_id[diag, diag], [0, 1, 2, 1, -1])
     np.testing.assert_array_equal(gt.layer_count[diag, diag], [1, 2, 3, 1, 0])
-    np.testing.assert_array_equal(gt.instance_stack[diag, diag], [[0, -1, -1], [1, 0, -1], [2, 1, 0], [1, -1, -1],
-                                                                  [-1, -1, -1]])
+    np.testing.assert_array_equal(
+        gt.instance_stack[diag, diag], [[0, -1, -1], [1, 0, -1], [2, 1, 0], [1, -1, -1], [-1, -1, -1]]
+    )
     cls = materials.material_id("linen", "blue")
     np.testing.assert_array_equal(gt.class_id[diag, diag], [cls, cls, cls, cls, -1])
     np.testing.assert_allclose(gt.full_area_mm2, [400, 400, 100])
@@ -322,7 +347,9 @@ def test_a_folded_flap_shows_the_back_two_plies_up():
     np.testing.assert_array_equal(np.diag(gt.instance_id), [0, 0, -1, 1])
     # piece 1 lies on the front of piece 0 (one ply), not on the flap
     assert scene.pieces[1].z_mm == pytest.approx(t)
-    np.testing.assert_allclose(gt.full_area_mm2[0], 400 - 50, rtol=1e-2)  # the flap lies over the front (raster: the diagonal edge)
+    np.testing.assert_allclose(
+        gt.full_area_mm2[0], 400 - 50, rtol=1e-2
+    )  # the flap lies over the front (raster: the diagonal edge)
 
 
 def test_labels_at_the_edges_of_the_raster():
@@ -345,7 +372,9 @@ def test_reflectance_at_the_table_points_and_integer_coordinates():
     scene = make_scene(seed=4, fibres=("linen",), dyes=("yellow",), n_pieces=2)
     c = np.rint(scene.pieces[0].front_mm.mean(0)).astype(int)
     xi, yi = np.array([c[0], c[0] + 1]), np.array([c[1], c[1] - 1])
-    np.testing.assert_array_equal(scene.reflectance_at(xi, yi, WL), scene.reflectance_at(xi.astype(float), yi.astype(float), WL))
+    np.testing.assert_array_equal(
+        scene.reflectance_at(xi, yi, WL), scene.reflectance_at(xi.astype(float), yi.astype(float), WL)
+    )
     with pytest.raises(FieldError, match=r"^reflectance_at: field 'y_mm': shape \(3,\) differs from x_mm \(2,\)"):
         scene.reflectance_at(np.zeros(2), np.zeros(3), WL)
 
@@ -355,8 +384,16 @@ def test_wrinkle_shading_follows_a_unit_light_direction():
     with the lamp on the opposite side (R+ - R-) / (R+ + R-) = a slope: nonzero, at most a."""
     a = SceneConfig().wrinkle_amplitude
     for az in (0.0, np.pi / 2):
-        sides = [make_scene(seed=4, fibres=("linen",), dyes=("yellow",), n_pieces=1,
-                            config=SceneConfig(light_azimuth_rad=az + k * np.pi)) for k in (0, 1)]
+        sides = [
+            make_scene(
+                seed=4,
+                fibres=("linen",),
+                dyes=("yellow",),
+                n_pieces=1,
+                config=SceneConfig(light_azimuth_rad=az + k * np.pi),
+            )
+            for k in (0, 1)
+        ]
         p = sides[0].pieces[0]
         pts = p.front_mm.mean(0) + np.random.default_rng(0).uniform(-12, 12, (600, 2))
         pts = pts[MplPath(p.front_mm).contains_points(pts)]
@@ -367,8 +404,9 @@ def test_wrinkle_shading_follows_a_unit_light_direction():
 
 
 def test_surface_spectra_are_each_pieces_front_spectrum():
-    scene = make_scene(seed=8, fibres=("linen", "silk"), dyes=("white", "yellow"), n_pieces=4,
-                       config=SceneConfig(fold_probability=1.0))
+    scene = make_scene(
+        seed=8, fibres=("linen", "silk"), dyes=("white", "yellow"), n_pieces=4, config=SceneConfig(fold_probability=1.0)
+    )
     spectra = scene.surface_spectra(WL)
     assert spectra.shape == (4, WL.size) and spectra.dtype == np.float64
     for i, p in enumerate(scene.pieces):
@@ -420,7 +458,9 @@ def test_scene_description_rebuilds_the_same_scene():
             np.testing.assert_array_equal(getattr(got, f.name), getattr(want, f.name), err_msg=f.name)
     again = TextileScene(pieces, samples, cfg, np.asarray(d["wrinkles"]), seed=d["seed"], layout=d["layout"])
     pts = np.random.default_rng(2).uniform(-140, 140, (3000, 2))
-    np.testing.assert_array_equal(again.reflectance_at(pts[:, 0], pts[:, 1], WL), scene.reflectance_at(pts[:, 0], pts[:, 1], WL))
+    np.testing.assert_array_equal(
+        again.reflectance_at(pts[:, 0], pts[:, 1], WL), scene.reflectance_at(pts[:, 0], pts[:, 1], WL)
+    )
     ga, gb = again.ground_truth(GRID.x_mm, GRID.y_mm), scene.ground_truth(GRID.x_mm, GRID.y_mm)
     for f in dataclasses.fields(gb):
         np.testing.assert_array_equal(getattr(ga, f.name), getattr(gb, f.name), err_msg=f.name)
@@ -430,10 +470,15 @@ def test_sample_pools_are_named_seeded_and_configured():
     pool = make_samples(7, ("silk", "wool"), ("black", "blue"), n_per_class=2)
     assert len(pool) == 8
     ids = [s.sample_id for s in pool]
-    assert ids[:2] == [f"S{materials.material_id('silk', 'black'):02d}-000", f"S{materials.material_id('silk', 'black'):02d}-001"]
+    assert ids[:2] == [
+        f"S{materials.material_id('silk', 'black'):02d}-000",
+        f"S{materials.material_id('silk', 'black'):02d}-001",
+    ]
     assert all(s.class_id == materials.material_id(s.fibre, s.dye) for s in pool)
     again = make_samples(7, ("silk", "wool"), ("black", "blue"), n_per_class=2)
-    assert all(np.array_equal(a.outline_mm, b.outline_mm) and a.texture_seed == b.texture_seed for a, b in zip(pool, again))
+    assert all(
+        np.array_equal(a.outline_mm, b.outline_mm) and a.texture_seed == b.texture_seed for a, b in zip(pool, again)
+    )
     gen = make_samples(np.random.default_rng(7), ("silk", "wool"), ("black", "blue"), n_per_class=2)
     assert all(np.array_equal(a.outline_mm, b.outline_mm) for a, b in zip(pool, gen))
     small = make_samples(7, ("silk",), ("black",), 3, config=SceneConfig(piece_size_mm=20.0), prefix="T")
@@ -473,8 +518,9 @@ def test_polygon_distance_and_inside_tests():
     assert polygon_distance(small, dot) == pytest.approx(0.3)
     # slanted edges: the crossing of the ray with an edge is interpolated along it
     wedge = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 2.0]])  # hypotenuse x = 4 - 2 y
-    np.testing.assert_array_equal(points_in_polygon(np.array([[2.9, 0.5], [3.1, 0.5], [1.0, 1.4], [1.4, 1.4]]), wedge),
-                                  [True, False, True, False])
+    np.testing.assert_array_equal(
+        points_in_polygon(np.array([[2.9, 0.5], [3.1, 0.5], [1.0, 1.4], [1.4, 1.4]]), wedge), [True, False, True, False]
+    )
     assert polygon_distance(sq, np.array([[3.0, 0.0], [4.0, 0.0], [3.0, 1.0]])) == pytest.approx(2.0)  # a triangle
     # even-odd rule on a concave L, either orientation
     ell = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
@@ -520,34 +566,49 @@ def test_generated_folds_cut_a_corner_of_the_planned_depth():
         assert _inside_any([p.footprint_mm], mirrored.mean(0, keepdims=True)).all()
         assert not _inside_any([p.front_mm], mirrored.mean(0, keepdims=True)).any()
     # the fold draw does not depend on the probability: fewer folds are a subset of more folds
-    folded = [{p.sample_id for p in make_scene(seed=22, layout="cluttered", n_pieces=10,
-                                                config=SceneConfig(fold_probability=q)).pieces if p.folded}
-              for q in (0.3, 0.7)]
+    folded = [
+        {
+            p.sample_id
+            for p in make_scene(seed=22, layout="cluttered", n_pieces=10, config=SceneConfig(fold_probability=q)).pieces
+            if p.folded
+        }
+        for q in (0.3, 0.7)
+    ]
     assert folded[0] < folded[1]
 
 
 def test_outline_is_a_square_of_the_configured_size_traced_counter_clockwise():
     from spectralgrasp.world.scenes import make_outline, polygon_area
 
-    exact = SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0, edge_jitter_mm=0.0, piece_size_mm=40.0,
-                        edge_points_per_side=5)
+    exact = SceneConfig(
+        size_jitter_frac=0.0, aspect_jitter_frac=0.0, edge_jitter_mm=0.0, piece_size_mm=40.0, edge_points_per_side=5
+    )
     p = make_outline(np.random.default_rng(0), exact)
     assert p.shape == (20, 2)
     np.testing.assert_allclose(p[::5], [[-20, -20], [20, -20], [20, 20], [-20, 20]])  # corners at k * side
     np.testing.assert_allclose(p[:6, 0], [-20, -12, -4, 4, 12, 20])  # evenly along the first side
     assert polygon_area(p) == pytest.approx(1600.0)
     assert float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))) > 0
-    rough = make_outline(np.random.default_rng(1), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0,
-                                                                edge_jitter_mm=1.0, piece_size_mm=40.0))
+    rough = make_outline(
+        np.random.default_rng(1),
+        SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0, edge_jitter_mm=1.0, piece_size_mm=40.0),
+    )
     dev = np.abs(np.abs(rough) - 20.0).min(axis=1)  # distance from the ideal square's nearest side line
     assert 0.2 < dev.max() < 4.0 and dev.mean() < 1.5
     # every side wanders by about edge_jitter_mm along its own normal (not twice that, not along the side)
-    fine = make_outline(np.random.default_rng(2), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.0,
-                                                               edge_jitter_mm=1.0, piece_size_mm=40.0,
-                                                               edge_points_per_side=60))
+    fine = make_outline(
+        np.random.default_rng(2),
+        SceneConfig(
+            size_jitter_frac=0.0,
+            aspect_jitter_frac=0.0,
+            edge_jitter_mm=1.0,
+            piece_size_mm=40.0,
+            edge_points_per_side=60,
+        ),
+    )
     devs = []
     for k, (axis, sign) in enumerate([(1, -1), (0, 1), (1, 1), (0, -1)]):
-        side = fine[60 * k + 1:60 * (k + 1)]  # without the corner
+        side = fine[60 * k + 1 : 60 * (k + 1)]  # without the corner
         assert 0.6 < np.std(side[:, axis] - sign * 20.0) < 1.5, k
         devs.append(side[:, axis] - sign * 20.0)
     # smoothed (a 3-tap average): neighbouring points wander together (correlation 2/3), no zig-zag
@@ -555,16 +616,24 @@ def test_outline_is_a_square_of_the_configured_size_traced_counter_clockwise():
     assert np.corrcoef(pairs)[0, 1] > 0.45
     # aspect jitter changes the shape, not the area: w h = size^2
     for seed in range(5):
-        a = make_outline(np.random.default_rng(seed), SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.2,
-                                                                 edge_jitter_mm=0.0, piece_size_mm=40.0))
+        a = make_outline(
+            np.random.default_rng(seed),
+            SceneConfig(size_jitter_frac=0.0, aspect_jitter_frac=0.2, edge_jitter_mm=0.0, piece_size_mm=40.0),
+        )
         assert polygon_area(a) == pytest.approx(1600.0)
 
 
 def test_scene_config_refuses_each_bad_field():
-    for kw, field in [({"area_mm": (10.0, 0.0, 0.0, 10.0)}, "area_mm"), ({"area_mm": (0.0, 10.0, 5.0, 5.0)}, "area_mm"),
-                      ({"raster_mm": 0.0}, "raster_mm"), ({"piece_size_mm": -1.0}, "piece_size_mm"),
-                      ({"fabric_thickness_mm": 0.0}, "fabric_thickness_mm"), ({"fold_probability": 1.5}, "fold_probability"),
-                      ({"fold_probability": -0.1}, "fold_probability"), ({"edge_points_per_side": 0}, "edge_points_per_side")]:
+    for kw, field in [
+        ({"area_mm": (10.0, 0.0, 0.0, 10.0)}, "area_mm"),
+        ({"area_mm": (0.0, 10.0, 5.0, 5.0)}, "area_mm"),
+        ({"raster_mm": 0.0}, "raster_mm"),
+        ({"piece_size_mm": -1.0}, "piece_size_mm"),
+        ({"fabric_thickness_mm": 0.0}, "fabric_thickness_mm"),
+        ({"fold_probability": 1.5}, "fold_probability"),
+        ({"fold_probability": -0.1}, "fold_probability"),
+        ({"edge_points_per_side": 0}, "edge_points_per_side"),
+    ]:
         with pytest.raises(FieldError, match=rf"^SceneConfig: field '{field}'"):
             SceneConfig(**kw)
     SceneConfig(fold_probability=0.0, min_gap_mm=0.0, edge_points_per_side=1)  # the bounds themselves are fine
@@ -605,17 +674,34 @@ def test_cluttered_pieces_gather_in_piles_and_stack_where_told():
     scene = make_scene(seed=41, layout="cluttered", n_pieces=10, config=cfg)
     xy = np.array([(p.x_mm, p.y_mm) for p in scene.pieces])
     assert np.hypot(*(xy - xy.mean(0)).T).max() < 45.0  # one pile of sigma 10 mm
-    spread = make_scene(seed=41, layout="cluttered", n_pieces=10,
-                        config=SceneConfig(cluster_count=(4, 4), cluster_sigma_mm=10.0, stack_probability=0.0))
+    spread = make_scene(
+        seed=41,
+        layout="cluttered",
+        n_pieces=10,
+        config=SceneConfig(cluster_count=(4, 4), cluster_sigma_mm=10.0, stack_probability=0.0),
+    )
     xy4 = np.array([(p.x_mm, p.y_mm) for p in spread.pieces])
     assert np.hypot(*(xy4 - xy4.mean(0)).T).max() > 45.0  # four piles spread over the table
     for seed in range(12):  # pile centres lie a piece size inside the area, so the pile fits in it
-        one = make_scene(seed=seed, layout="cluttered", n_pieces=3, config=SceneConfig(
-            area_mm=(-100.0, 100.0, -100.0, 100.0), cluster_count=(1, 1), cluster_sigma_mm=3.0, stack_probability=0.0))
+        one = make_scene(
+            seed=seed,
+            layout="cluttered",
+            n_pieces=3,
+            config=SceneConfig(
+                area_mm=(-100.0, 100.0, -100.0, 100.0),
+                cluster_count=(1, 1),
+                cluster_sigma_mm=3.0,
+                stack_probability=0.0,
+            ),
+        )
         c = np.array([(p.x_mm, p.y_mm) for p in one.pieces]).mean(0)
         assert np.all(np.abs(c) <= 50.0 + 6.0), c
-    stacked = make_scene(seed=42, layout="cluttered", n_pieces=10,
-                         config=SceneConfig(stack_probability=1.0, stack_offset_mm=2.0, cluster_sigma_mm=80.0))
+    stacked = make_scene(
+        seed=42,
+        layout="cluttered",
+        n_pieces=10,
+        config=SceneConfig(stack_probability=1.0, stack_offset_mm=2.0, cluster_sigma_mm=80.0),
+    )
     xy = np.array([(p.x_mm, p.y_mm) for p in stacked.pieces])
     for k in range(1, len(xy)):  # each dropped onto an earlier piece, within a few offsets of its centre
         assert np.hypot(*(xy[:k] - xy[k]).T).min() < 10.0
@@ -630,13 +716,18 @@ def test_a_flap_shows_the_back_spectrum_with_the_fronts_texture():
     pts = np.array([[12.0, 12.0], [13.0, 11.5], [11.5, 14.0]])  # on the flap
     other = _square(-35, -35, 10)  # a second piece elsewhere: each surface must keep its own piece's texture
     plain = _hand_scene([_square(0, 0, 20), other])
-    same = _hand_scene([front, other], backs=[flap, None], config=SceneConfig(
-        area_mm=(-40.0, 40.0, -40.0, 40.0), back_dye_load_factor=1.0, back_gloss_factor=1.0))
+    same = _hand_scene(
+        [front, other],
+        backs=[flap, None],
+        config=SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0), back_dye_load_factor=1.0, back_gloss_factor=1.0),
+    )
     dyed = _hand_scene([front, other], backs=[flap, None])
     r0, r1, r2 = (s.reflectance_at(pts[:, 0], pts[:, 1], WL).astype(float) for s in (plain, same, dyed))
     np.testing.assert_allclose(r1, r0, rtol=1e-6)
     v = materials.SampleVariation()
-    ratio = materials.reflectance("linen", "blue", WL, dataclasses.replace(v, dye_load=0.85)) / materials.reflectance("linen", "blue", WL, v)
+    ratio = materials.reflectance("linen", "blue", WL, dataclasses.replace(v, dye_load=0.85)) / materials.reflectance(
+        "linen", "blue", WL, v
+    )
     np.testing.assert_allclose(r2 / r0, np.broadcast_to(ratio, r0.shape), rtol=1e-5)
     assert np.mean(ratio) > 1.0  # less dye: lighter
 
@@ -669,13 +760,24 @@ def test_wrinkles_are_drawn_in_the_configured_wavelength_range():
 
 def test_errors_name_the_field_the_problem_and_the_fix():
     cases = [
-        (lambda: make_scene(layout="heap"), r"^make_scene: field 'layout': unknown layout 'heap' \(fix: choose one of \['discrete', 'cluttered'\]\)$"),
+        (
+            lambda: make_scene(layout="heap"),
+            r"^make_scene: field 'layout': unknown layout 'heap' \(fix: choose one of \['discrete', 'cluttered'\]\)$",
+        ),
         (lambda: make_scene(dyes=("mauve",)), r"^make_scene: field 'dyes': unknown dye 'mauve' \(fix: choose from \["),
-        (lambda: make_scene(fibres=("kevlar",)), r"^make_scene: field 'fibres': unknown fibre 'kevlar' \(fix: choose from \["),
+        (
+            lambda: make_scene(fibres=("kevlar",)),
+            r"^make_scene: field 'fibres': unknown fibre 'kevlar' \(fix: choose from \[",
+        ),
         (lambda: make_scene(n_pieces=-1), r"^make_scene: field 'n_pieces': must be >= 0, got -1$"),
-        (lambda: make_scene(seed=0).ground_truth(np.zeros((2, 2)), np.zeros(3)),
-         r"^ground_truth: field 'x_mm/y_mm': expected 1-D grid axes, got \(2, 2\) and \(3,\) \(fix: pass the cube's x_mm"),
-        (lambda: SceneConfig(area_mm=(10.0, 0.0, 0.0, 10.0)), r"^SceneConfig: field 'area_mm': empty area \(10.0, 0.0, 0.0, 10.0\) \(fix: give \(x0, x1, y0, y1\)"),
+        (
+            lambda: make_scene(seed=0).ground_truth(np.zeros((2, 2)), np.zeros(3)),
+            r"^ground_truth: field 'x_mm/y_mm': expected 1-D grid axes, got \(2, 2\) and \(3,\) \(fix: pass the cube's x_mm",
+        ),
+        (
+            lambda: SceneConfig(area_mm=(10.0, 0.0, 0.0, 10.0)),
+            r"^SceneConfig: field 'area_mm': empty area \(10.0, 0.0, 0.0, 10.0\) \(fix: give \(x0, x1, y0, y1\)",
+        ),
         (lambda: SceneConfig(raster_mm=0.0), r"^SceneConfig: field 'raster_mm': must be > 0, got 0.0$"),
         (lambda: SceneConfig(min_gap_mm=-1.0), r"^SceneConfig: field 'min_gap_mm': must be >= 0, got -1.0$"),
         (lambda: SceneConfig(fold_probability=2.0), r"^SceneConfig: field 'fold_probability': must be in \[0, 1\]$"),
@@ -686,8 +788,11 @@ def test_errors_name_the_field_the_problem_and_the_fix():
             make()
     # a piece that cannot be placed is named, with what to change
     tight = SceneConfig(area_mm=(-40.0, 40.0, -40.0, 40.0), placement_restarts=0, max_placement_attempts=50)
-    with pytest.raises(FieldError, match=r"^make_scene: field 'n_pieces': could not place piece 2 of 2 \(discrete.*"
-                                         r"\(fix: use fewer pieces, a smaller min_gap_mm or a larger area_mm\)$"):
+    with pytest.raises(
+        FieldError,
+        match=r"^make_scene: field 'n_pieces': could not place piece 2 of 2 \(discrete.*"
+        r"\(fix: use fewer pieces, a smaller min_gap_mm or a larger area_mm\)$",
+    ):
         make_scene(seed=0, n_pieces=2, config=tight)
 
 
@@ -705,7 +810,9 @@ def test_free_space_candidates_keep_their_clearance():
     shifted = block + (20.0, 0.0)
     assert not points_in_polygon(pts, shifted).any()
     assert _point_segment_distance(pts, shifted).min() >= 12.0 - 1.5  # a 1 mm map
-    assert np.all((pts[:, 0] >= -50 + 10.5) & (pts[:, 0] <= 50 - 10.5) & (pts[:, 1] >= -30 + 10.5) & (pts[:, 1] <= 30 - 10.5))
+    assert np.all(
+        (pts[:, 0] >= -50 + 10.5) & (pts[:, 0] <= 50 - 10.5) & (pts[:, 1] >= -30 + 10.5) & (pts[:, 1] <= 30 - 10.5)
+    )
     assert np.ptp(pts[:, 0]) > 40 and np.ptp(pts[:, 1]) > 3  # all the free room, not one spot
     assert free.candidate(rng, 40.0) is None  # nowhere 40 mm from everything
 
