@@ -18,7 +18,7 @@ workspace", Fig. "Textile experiment"):
   reachable ring.
 * Four bins, 130 x 130 mm, 80 mm walls, two at each end of the scan strip, just outside the field
   of view and 380-490 mm from the base axis: short transits that never pass over the base column.
-* The PRISM housing hangs at the rig's working height (348 mm, sim.rig.as_built) above nadir.
+* The PRISM housing hangs at the rig's working height (cube.geometry.WORKING_HEIGHT_MM, 348 mm) above nadir.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from spectralgrasp.cube.geometry import WORKING_HEIGHT_MM
 from spectralgrasp.errors import FieldError
 
 
@@ -63,7 +64,7 @@ class CellLayout:
     field_of_view_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)  # corrected grid
     robot_base_mm: tuple[float, float, float] = (-280.0, 0.0, 0.0)  # base frame origin, table frame
     robot_base_yaw_rad: float = 0.0  # base x axis along table +x
-    prism_height_mm: float = 348.0  # sim.rig.as_built working height
+    prism_height_mm: float = WORKING_HEIGHT_MM  # the rig's working height (cube.geometry)
     prism_housing_size_mm: tuple[float, float, float] = (140.0, 100.0, 110.0)  # visual only: the arm may pass over it
     bins: tuple[Bin, ...] = field(default_factory=_default_bins)
     transit_height_mm: float = (

@@ -48,6 +48,9 @@ _R_MM = 73.5  # prism circumradius, SPEC.md
 # Nadir footprint of one pixel: a 38 deg lens (REFERENCE-DATA.md: FX10 standard lens, unverified)
 # over 512 binned pixels, at the unfolded nadir ray length of the reference rig (451.1 mm):
 # 2 * 451.1 * tan(19 deg) / 512.
+# h of the reference configuration: the paper's release, optical axis to table (SPEC.md, docs/reference-data.md).
+# The nominal geometry, the simulated rig and the cell's layout all default to it.
+WORKING_HEIGHT_MM = 348.0
 _NADIR_PIXEL_MM = 0.6067
 
 
@@ -62,8 +65,8 @@ class PrismGeometry:
     # Horizontal distance from the lens' projection centre to the prism axis (assumed: the lens
     # sits ~80 mm in front of the facets, a compact mount; not given by the paper).
     camera_distance_mm: float = 150.0
-    # h: from the optical axis (where it meets the facets) down to the table (release: 348 mm).
-    working_height_mm: float = 348.0
+    # h: from the optical axis (where it meets the facets) down to the table.
+    working_height_mm: float = WORKING_HEIGHT_MM
     nadir_pixel_mm: float = _NADIR_PIXEL_MM  # dx: one pixel's footprint along x at gamma = 0
     width_px: int = 512  # spatial pixels per frame (after binning)
     optical_center_px: float = 255.5  # column u that sees x = 0

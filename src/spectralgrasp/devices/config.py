@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
+from spectralgrasp.cube.geometry import WORKING_HEIGHT_MM
 from spectralgrasp.errors import FieldError
 
 SECTIONS = ("camera", "servo", "suction", "robot")
@@ -173,7 +174,7 @@ PRISM_KEYS: dict[str, _Key] = {
     "circumradius_mm": _Key(_NUM, None, _positive(2000.0), "73.5"),
     "camera_axis_height_mm": _Key(_NUM, None, _finite, "-51.97"),
     "camera_distance_mm": _Key(_NUM, None, _positive(10000.0), "150.0"),
-    "working_height_mm": _Key(_NUM, None, _positive(10000.0), "348.0"),
+    "working_height_mm": _Key(_NUM, None, _positive(10000.0), f"{WORKING_HEIGHT_MM}"),
     "nadir_pixel_mm": _Key(_NUM, None, _positive(100.0), "0.6067"),
     "optical_center_px": _Key(_NUM, None, _finite, "319.5 (default: the middle column)"),
     "rows": _Key((int,), None, _int_range(2, 1_000_000), "871"),

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spectralgrasp.cube.geometry import PrismGeometry  # only to WRITE the nominal geometry
+from spectralgrasp.cube.geometry import WORKING_HEIGHT_MM, PrismGeometry  # only to WRITE the nominal geometry
 from spectralgrasp.errors import FieldError
 
 _R_MM = 73.5  # prism circumradius (SPEC.md, reference configuration)
@@ -186,7 +186,7 @@ class AsBuiltRig:
     prism_length_mm: float = 120.0  # along x (assumed; the slit fan needs ~70 mm at the facets)
     camera_distance_mm: float = 150.0  # projection centre to prism axis, horizontal (PrismGeometry default)
     camera_axis_height_mm: float = -math.sqrt(2.0) / 2.0 * _R_MM  # SPEC: -(sqrt 2 / 2) r
-    working_height_mm: float = 348.0  # optical axis to table (SPEC: release's H = 348 mm)
+    working_height_mm: float = WORKING_HEIGHT_MM  # optical axis to table (the release's H)
     design_fov_deg: float = 38.0  # lens FOV across the sensor (REFERENCE-DATA: 38 deg, unverified)
     camera: CameraSpec = VNIR
     lens: Lens = Lens()
@@ -342,7 +342,9 @@ DEFAULT_ERRORS = {
 DEFAULT_RADIAL_K1 = -0.08
 
 
-def as_built(seed: int | None = None, camera: CameraSpec = VNIR, working_height_mm: float = 348.0) -> AsBuiltRig:
+def as_built(
+    seed: int | None = None, camera: CameraSpec = VNIR, working_height_mm: float = WORKING_HEIGHT_MM
+) -> AsBuiltRig:
     """The default as-built rig.
 
     seed None: the documented fixed errors `DEFAULT_ERRORS`. With a seed: each error drawn
