@@ -4,7 +4,7 @@
 UV_VERSION := 0.13.13
 UV := $(shell command -v uv 2>/dev/null)
 
-.PHONY: demo test test-fast setup mutants mutants-check mutation-report
+.PHONY: demo test test-fast lint setup mutants mutants-check mutation-report
 
 setup:
 ifeq ($(UV),)
@@ -21,6 +21,14 @@ test: setup
 
 test-fast: setup
 	uv run --frozen pytest -q -m "not slow"
+
+# The house rules (docs/developing.md): lint and format (ruff), types (mypy), and the layers of the
+# data flow with no import cycles (import-linter; contracts in pyproject.toml). CI runs it first.
+lint: setup
+	uv run --frozen ruff check src tools
+	uv run --frozen ruff format --check src tools
+	uv run --frozen lint-imports
+	uv run --frozen mypy
 
 # Mutation testing (docs/mutation.md), not part of `make test`: `make mutants` runs every module in
 # pyproject's [tool.mutmut] only_mutate, `make mutants MODULE=cube/scanfile.py` one of them.

@@ -6,7 +6,7 @@ a stable levitation gap (Li & Kagawa 2014, J. Eng. Mech. 140(9); REFERENCE-DATA.
 has a screen net on its outlet, so a lifted textile rests against the net and is carried with it.
 
 Model, evaluated on `n_samples` points spread evenly over the cup's disc (radius `radius_mm`, 30 mm
-diameter: REFERENCE-DATA.md, assumed) every control period:
+diameter by default: devices.cup) every control period:
 
 * At each point the pieces whose (thin, rigid, possibly tilted) plate covers the point are ordered by
   height. The top one gets the full suction pressure; each ply below gets it reduced by the ply
@@ -36,12 +36,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.world.scenes import points_in_polygon
 
 
 @dataclass(frozen=True)
 class CupParams:
-    radius_mm: float = 15.0  # REFERENCE-DATA.md: 30 mm diameter assumed for ~50 mm pieces
+    diameter_mm: float = CUP_DIAMETER_MM  # devices.cup: 30 mm assumed for ~50 mm pieces
     pressure_pa: float = 1000.0  # assumed: suction pressure at the levitation gap
     full_gap_mm: float = 1.0  # h0: pressure is full up to this gap
     decay_mm: float = 2.0  # assumed e-folding length of the lift with the gap
@@ -51,6 +52,10 @@ class CupParams:
     hold_area_fraction: float = 0.3  # ... and is held if at least this much of the disc pulls on it
     n_rings: int = 6  # sample points: concentric rings (1, 6, 12, ... points)
     body_height_mm: float = 40.0  # cup body (collision cylinder) above the face
+
+    @property
+    def radius_mm(self) -> float:
+        return self.diameter_mm / 2
 
     def sample_points(self) -> np.ndarray:
         """(n, 2) points of the disc in the cup frame (mm), each standing for an equal area."""

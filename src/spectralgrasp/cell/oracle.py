@@ -22,6 +22,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.perception.types import DetectedObject, PickDecision, SuctionCandidate
 from spectralgrasp.world import materials
 from spectralgrasp.world.scenes import TextileScene
@@ -104,18 +105,19 @@ def ground_truth_objects(
     return objects
 
 
-EXCLUSION_RADIUS_MM = 15.0  # a pick point this close to a spot whose retries are used up is that spot
-
-
 def decide(
     objects: Sequence[DetectedObject],
     bins: dict[str, str],
     cup_radius_mm: float,
     min_clearance_frac: float = 0.6,
     excluded_xy_mm: Sequence[tuple[float, float]] = (),
-    exclusion_radius_mm: float = EXCLUSION_RADIUS_MM,
+    exclusion_radius_mm: float | None = None,
 ) -> PickDecision:
-    """Next pick: uncovered, labelled, footprint fits, largest clearance first (see the module)."""
+    """Next pick: uncovered, labelled, footprint fits, largest clearance first (see the module).
+    A suction point closer than `exclusion_radius_mm` (default: the cup's radius: the cup would land
+    on the same cloth) to a spot in `excluded_xy_mm`, whose retries are used up, is that spot."""
+    if exclusion_radius_mm is None:
+        exclusion_radius_mm = cup_radius_mm
     skipped: list[tuple[int, str]] = []
     ok: list[tuple[float, DetectedObject]] = []
     fallback: list[tuple[float, DetectedObject]] = []
@@ -173,7 +175,7 @@ class OraclePerceiver:
 
     scene_source: Callable[[], TextileScene]
     bins: dict[str, str]
-    cup_radius_mm: float = 15.0
+    cup_radius_mm: float = CUP_DIAMETER_MM / 2
     grid_mm: float = 1.0
     field_of_view_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)
     name: str = "oracle (ground truth)"

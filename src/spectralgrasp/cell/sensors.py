@@ -37,8 +37,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from spectralgrasp.cell.oracle import EXCLUSION_RADIUS_MM, fibre_of
 from spectralgrasp.cell.oracle import decide as fallback_decide
+from spectralgrasp.cell.oracle import fibre_of
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
+from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
+from spectralgrasp.perception.suction import SuctionConfig
 
 
 def binned_vnir():
@@ -138,7 +142,7 @@ class PerceptionPerceiver:
 
     classifier: Any
     bins: dict[str, str]  # fibre -> bin
-    cup_radius_mm: float = 15.0
+    cup_radius_mm: float = CUP_DIAMETER_MM / 2  # the cell's cup (SimCell.cup_params.radius_mm)
     segmenter: Any = None
     config: Any = None
     name: str = "perception"
@@ -147,17 +151,28 @@ class PerceptionPerceiver:
     last_resort: bool = True  # module docstring
     last_resort_clearance_frac: float = 0.6  # as cell.oracle.decide's partial footprints
 
-    def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):
-        from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
+    def __post_init__(self) -> None:
+        # one cup: perception places suction points for the cup the cell carries
+        d = 2 * self.cup_radius_mm
+        if self.config is None:
+            self.config = PerceptionConfig(suction=SuctionConfig(cup_diameter_mm=d))
+        elif self.config.suction.cup_diameter_mm != d:
+            raise FieldError(
+                "PerceptionPerceiver",
+                "config.suction.cup_diameter_mm",
+                f"{self.config.suction.cup_diameter_mm:g} mm, but the cell's cup is {d:g} mm across",
+                "leave config.suction out, or give it the cell's cup (cell.cup_params.diameter_mm)",
+            )
 
+    def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):
         t = time.perf_counter()
-        p = perceive(cube, self.classifier, self.segmenter, self.config or PerceptionConfig())
+        p = perceive(cube, self.classifier, self.segmenter, self.config)
         self.timings_s["perceive_s"] = self.timings_s.get("perceive_s", 0.0) + time.perf_counter() - t
         self.last = p
         objects = list(p.objects)
         d = p.decision
         clash = d.suction_xy_mm is not None and any(
-            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < EXCLUSION_RADIUS_MM**2
+            (d.suction_xy_mm[0] - x) ** 2 + (d.suction_xy_mm[1] - y) ** 2 < self.cup_radius_mm**2
             for x, y in excluded_xy_mm
         )
         if not clash:
@@ -190,7 +205,7 @@ class PerceptionPerceiver:
                 if point is None or point[1] < need:
                     continue
                 (xy, cl), kind, rank = point, "partial footprint", 1
-            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < EXCLUSION_RADIUS_MM**2 for x, y in excluded_xy_mm):
+            if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < self.cup_radius_mm**2 for x, y in excluded_xy_mm):
                 continue
             tries.append((rank, -cl, o, xy, kind))
         if not tries:

@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from spectralgrasp.cli.common import _fail, console, experiment_app, hw_app
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import SpectralGraspError
 
 
@@ -37,6 +38,9 @@ def experiment_sorting(
         "best piece left (under another but clear of it, or a partial cup footprint) "
         "instead of stopping.",
     ),
+    cup_diameter_mm: float = typer.Option(
+        CUP_DIAMETER_MM, help="The cup's diameter: the cell's force model, perception's suction points and the decider."
+    ),
 ) -> None:
     """The paper's sorting experiment in the simulated cell: success per material, failures by cause."""
     from spectralgrasp.experiments.sorting import SortingSetup, run_and_write
@@ -54,6 +58,7 @@ def experiment_sorting(
             executor=executor,
             quick=quick,
             last_resort=last_resort,
+            cup_diameter_mm=cup_diameter_mm,
         )
         result = run_and_write(setup, json_path, compare or [], progress=lambda s: console.print(s))
     except (SpectralGraspError, OSError) as e:

@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from spectralgrasp.cli.common import _fail, app, console, experiment_app
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError, SpectralGraspError
 
 
@@ -100,7 +101,9 @@ def perceive(
     config: Optional[Path] = typer.Option(
         None, help="JSON: decision (bins, reject_bin, reachable_mm), suction, objects."
     ),
-    cup_diameter_mm: Optional[float] = typer.Option(None, help="Suction cup diameter (default 30 mm)."),
+    cup_diameter_mm: Optional[float] = typer.Option(
+        None, help=f"Suction cup diameter (default {CUP_DIAMETER_MM:g} mm, devices.cup)."
+    ),
     suction: Optional[str] = typer.Option(None, help="Suction point method: clearance (default) or centroid (paper)."),
     min_confidence: Optional[float] = typer.Option(None, help="Abstain below this object confidence (default 0.6)."),
     png: Optional[Path] = typer.Option(None, help="Also write an overlay PNG over the pseudo-RGB."),

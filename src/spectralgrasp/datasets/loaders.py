@@ -123,7 +123,8 @@ class LabeledCube:
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        return tuple(self.cube.shape)  # type: ignore[return-value]
+        h, w, b = self.cube.shape
+        return h, w, b
 
     def labelled(self) -> np.ndarray:
         """bool (H, W): pixels that carry a class."""

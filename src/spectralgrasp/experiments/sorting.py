@@ -46,6 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
 from spectralgrasp.util_io import atomic_path, write_json
 
@@ -74,6 +75,7 @@ class SortingSetup:
     train_scenes: int = 4
     quick: bool = False
     last_resort: bool = True  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
+    cup_diameter_mm: float = CUP_DIAMETER_MM  # the cell's cup; perception and the decider take it from the cell
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -91,6 +93,13 @@ class SortingSetup:
                 )
         if self.pieces < 1 or self.trials < 1 or self.batch_size < 1:
             raise FieldError("experiment sorting", "pieces/trials/batch_size", "must be >= 1")
+        if not 0 < self.cup_diameter_mm < 200:  # a cup wider than the pieces' bins is a typo
+            raise FieldError(
+                "experiment sorting",
+                "cup_diameter_mm",
+                f"must be in (0, 200) mm, got {self.cup_diameter_mm}",
+                "give the cup's outer diameter in millimetres (default 30)",
+            )
 
 
 def _fibres():
@@ -176,30 +185,37 @@ def make_executor(kind: str, cell):
     return ArmExecutor(cell)
 
 
-def make_cell(scene, executor: str):
+def make_cell(scene, executor: str, cup_diameter_mm: float = CUP_DIAMETER_MM):
+    from spectralgrasp.cell.cup import CupParams
+
+    cup = CupParams(diameter_mm=cup_diameter_mm)
     if executor == "kinematic":
         from spectralgrasp.cell.sim_cell import SimCell
 
-        return SimCell(scene)
+        return SimCell(scene, cup=cup)
     from spectralgrasp.cell.sim_robot import arm_cell
 
-    return arm_cell(scene)
+    return arm_cell(scene, cup=cup)
+
+
+def make_perceiver(setup: SortingSetup, cell, classifier, bins: dict[str, str], feed):
+    """The loop's perceiver for `setup`, sized for the cup `cell` carries."""
+    from spectralgrasp.cell.oracle import OraclePerceiver
+    from spectralgrasp.cell.sensors import PerceptionPerceiver
+
+    if setup.perception == "oracle":
+        return OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
+    return PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm, last_resort=setup.last_resort)
 
 
 def run_batch(scene, setup: SortingSetup, scanner, classifier, bins: dict[str, str], loop_config=None):
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
-    from spectralgrasp.cell.oracle import OraclePerceiver
-    from spectralgrasp.cell.sensors import PerceptionPerceiver
 
-    cell = make_cell(scene, setup.executor)
+    cell = make_cell(scene, setup.executor, setup.cup_diameter_mm)
     cell.settle(0.5)
     feed = ScanFeed()
-    if setup.perception == "oracle":
-        perceiver = OraclePerceiver(lambda: feed.scene, bins, cell.cup_params.radius_mm)
-        scan = None
-    else:
-        perceiver = PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm, last_resort=setup.last_resort)
-        scan = scanner
+    perceiver = make_perceiver(setup, cell, classifier, bins, feed)
+    scan = None if setup.perception == "oracle" else scanner
     result = run_sorting(
         cell,
         perceiver,
@@ -330,6 +346,7 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         "seed": setup.seed,
         "quick": setup.quick,
         "last_resort": setup.last_resort,
+        "cup_diameter_mm": setup.cup_diameter_mm,
         "sim_time_s": round(sim_s, 2),
         "wall_time_s": round(time.perf_counter() - t_wall, 1),
         "paper": PAPER_NOTE,

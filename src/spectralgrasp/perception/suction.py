@@ -26,6 +26,7 @@ from typing import Callable, Literal, Union
 
 import numpy as np
 
+from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.objects import Grid
 from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
@@ -38,7 +39,7 @@ Cover = Union[np.ndarray, Callable[[int, int, int, int], np.ndarray], None]
 
 @dataclass(frozen=True)
 class SuctionConfig:
-    cup_diameter_mm: float = 30.0  # REFERENCE-DATA.md: assumed (unverified), a parameter
+    cup_diameter_mm: float = CUP_DIAMETER_MM  # devices.cup: assumed (unverified), a parameter
     margin_mm: float = 1.0  # the footprint must clear every edge by this (mask edge uncertainty ~1 px)
     cover_margin_mm: float = 5.0  # extra distance kept from pieces lying on the target
     method: Method = "clearance"

@@ -136,15 +136,15 @@ def test_last_resort_tries_a_covered_piece_clear_of_its_cover_then_a_partial_foo
 
 
 def test_the_loop_gets_a_last_resort_pick_unless_turned_off(monkeypatch):
+    from spectralgrasp.cell import sensors
     from spectralgrasp.cell.sensors import PerceptionPerceiver
-    from spectralgrasp.perception import pipeline
 
     labels = np.zeros((40, 60), np.int32)
     narrow = np.zeros_like(labels, bool)
     narrow[5:27, 5:55] = True
     labels[narrow] = 1
     p = _perception([_obj(1, narrow)], labels)
-    monkeypatch.setattr(pipeline, "perceive", lambda *a, **k: p)
+    monkeypatch.setattr(sensors, "perceive", lambda *a, **k: p)
     bins = {"wool": "bin_wool"}
     _, d = PerceptionPerceiver(None, bins, last_resort=False)(cube=None)
     assert d.object_id is None  # turned off: stop, as the decider says

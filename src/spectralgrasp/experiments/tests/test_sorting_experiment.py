@@ -1,5 +1,6 @@
 """The sorting experiment's set-up and figure (the runs themselves are in the slow cell tests)."""
 
+import numpy as np
 import pytest
 
 from spectralgrasp.errors import FieldError
@@ -63,3 +64,61 @@ def test_sorting_plot_command_redraws_saved_runs_and_refuses_other_files(tmp_pat
         app, ["experiment", "sorting-plot", str(tmp_path / "bad.json"), "-o", str(tmp_path / "x.png")]
     )
     assert r.exit_code != 0 and "per_material" in r.output and not (tmp_path / "x.png").exists()
+
+
+def test_one_cup_diameter_reaches_the_cell_perception_and_the_decider():
+    """The cup is given once (SortingSetup.cup_diameter_mm); the cell's force model and collision
+    body, the perceivers' suction points and the decider's footprint all follow it."""
+    import dataclasses
+
+    from spectralgrasp.cell.cup import CupParams
+    from spectralgrasp.cell.loop import ScanFeed
+    from spectralgrasp.cell.oracle import decide
+    from spectralgrasp.devices.cup import CUP_DIAMETER_MM
+    from spectralgrasp.experiments.sorting import make_cell, make_perceiver
+    from spectralgrasp.perception.suction import SuctionConfig
+    from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
+    from spectralgrasp.world.scenes import make_scene
+
+    assert (
+        SuctionConfig().cup_diameter_mm == CupParams().diameter_mm == SortingSetup().cup_diameter_mm == CUP_DIAMETER_MM
+    )
+    scene = make_scene(seed=3, n_pieces=2)
+    # a piece whose best suction point clears its edges by 10 mm: a partial footprint (>= 0.6 x the
+    # radius) for a 30 mm cup, too little for a 40 mm one
+    piece = DetectedObject(
+        object_id=0,
+        label="linen",
+        confidence=0.9,
+        class_scores={"linen": 0.9},
+        mask=np.ones((4, 4), bool),
+        area_mm2=2000.0,
+        centroid_mm=(0.0, 0.0),
+        axes_rad=0.0,
+        axis_lengths_mm=(40.0, 40.0),
+        bbox_mm=(-20.0, -20.0, 20.0, 20.0),
+        covered=False,
+        suction=(SuctionCandidate((0.0, 0.0), score=10.0, clearance_mm=10.0, footprint_fits=False),),
+    )
+    for d in (30.0, 40.0):
+        setup = SortingSetup(executor="kinematic", cup_diameter_mm=d)
+        cell = make_cell(scene, setup.executor, setup.cup_diameter_mm)
+        assert cell.cup_params.radius_mm == d / 2
+        model = make_perceiver(setup, cell, classifier=None, bins={"linen": "bin:linen"}, feed=ScanFeed())
+        assert model.cup_radius_mm == d / 2 and model.config.suction.cup_diameter_mm == d
+        oracle = make_perceiver(dataclasses.replace(setup, perception="oracle"), cell, None, {}, ScanFeed())
+        assert oracle.cup_radius_mm == d / 2
+        picked = decide([piece], {"linen": "bin:linen"}, model.cup_radius_mm).object_id
+        assert picked == (0 if d == 30.0 else None)
+    with pytest.raises(FieldError, match="cup_diameter_mm"):
+        SortingSetup(cup_diameter_mm=0.0)
+
+
+def test_a_perceiver_whose_config_has_another_cup_than_the_cell_is_refused():
+    from spectralgrasp.cell.sensors import PerceptionPerceiver
+    from spectralgrasp.perception.pipeline import PerceptionConfig
+    from spectralgrasp.perception.suction import SuctionConfig
+
+    with pytest.raises(FieldError, match="config.suction.cup_diameter_mm"):
+        PerceptionPerceiver(None, {}, 20.0, config=PerceptionConfig(suction=SuctionConfig(cup_diameter_mm=30.0)))
+    assert PerceptionPerceiver(None, {}, 20.0).config.suction.cup_diameter_mm == 40.0
