@@ -62,7 +62,7 @@ def scan(
         _fail(
             SpectralGraspError(
                 "real hardware: use spectralgrasp.devices with your camera and servo drivers "
-                "(see README, 'Plugging in real hardware')"
+                "(see docs/hardware.md)"
             )
         )
     from spectralgrasp.cube.scanfile import write_scan

@@ -1,6 +1,6 @@
 """The corrected cube: calibrated reflectance on a metric grid, its HDF5 file, ENVI and PNG export.
 
-HDF5 layout (documented in the README):
+HDF5 layout (documented in docs/formats.md):
 
   reflectance    float32 (H, W, bands)   NaN where `valid` is False
   x_mm           float64 (W,)            uniform, increasing; reflectance[i, j] is (x_mm[j], y_mm[i])

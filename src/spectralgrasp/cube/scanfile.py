@@ -1,6 +1,6 @@
 """The raw scan: camera frames + encoder angles + dark/white references, and its HDF5 file.
 
-File layout (HDF5, documented in the README):
+File layout (HDF5, documented in docs/formats.md):
 
   frames                 uint16  (n_frames, n_spectral_rows, width)   sensor layout
   motor_angle_rad        float64 (n_frames,)   theta, paper convention (gamma = 3pi/10 - 2 theta)
