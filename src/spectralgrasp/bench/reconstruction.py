@@ -25,8 +25,8 @@ import numpy as np
 
 from spectralgrasp.bench import benchmark, timed
 
-BANDS = slice(49, 399)  # the release keeps 350 of the 448 channels (SPEC.md)
-N_BANDS, WIDTH = 448, 512  # FX10-class sensor frame (SPEC.md)
+BANDS = slice(49, 399)  # the release keeps 350 of the 448 channels (docs/reference-data.md)
+N_BANDS, WIDTH = 448, 512  # FX10-class sensor frame (docs/reference-data.md)
 RUNS = 5
 
 

@@ -2,7 +2,7 @@
 
 A Bernoulli (non-contact) gripper blows a radial jet between its face and the work: the fast flow's
 low pressure pulls the surface up, viscous and supply pressure push back at small gaps, which gives
-a stable levitation gap (Li & Kagawa 2014, J. Eng. Mech. 140(9); REFERENCE-DATA.md). The paper's cup
+a stable levitation gap (Li & Kagawa 2014, J. Eng. Mech. 140(9); docs/reference-data.md). The paper's cup
 has a screen net on its outlet, so a lifted textile rests against the net and is carried with it.
 
 Model, evaluated on `n_samples` points spread evenly over the cup's disc (radius `radius_mm`, 30 mm

@@ -13,7 +13,7 @@ workspace", Fig. "Textile experiment"):
   out of the PRISM's field of view: the bins stand there, and the arm parked over a bin does not
   shade the next scan.
 * The robot base stands on the table 280 mm from the nadir point on the -x side. With NACHI MZ04
-  kinematics (REFERENCE-DATA.md: ~541 mm reach, shoulder 340 mm up) and a downward tool, every piece
+  kinematics (docs/reference-data.md: ~541 mm reach, shoulder 340 mm up) and a downward tool, every piece
   centre (x within +-115, y within -205..215) is 165-450 mm from the base axis: inside the
   reachable ring.
 * Four bins, 130 x 130 mm, 80 mm walls, two at each end of the scan strip, just outside the field

@@ -61,8 +61,7 @@ def scan(
     if not sim:
         _fail(
             SpectralGraspError(
-                "real hardware: use spectralgrasp.devices with your camera and servo drivers "
-                "(see docs/hardware.md)"
+                "real hardware: use spectralgrasp.devices with your camera and servo drivers (see docs/hardware.md)"
             )
         )
     from spectralgrasp.cube.scanfile import write_scan

@@ -267,7 +267,7 @@ class RawDots:
 
 def detection_bands(wavelength_nm: np.ndarray, max_bands: int) -> slice:
     """A slice of bands with good signal: 450-900 nm if the camera has them (halogen light is weak
-    in the blue, REFERENCE-DATA.md "Illumination"; silicon QE falls in the NIR), at most max_bands."""
+    in the blue, docs/reference-data.md "Illumination"; silicon QE falls in the NIR), at most max_bands."""
     wl = np.asarray(wavelength_nm)
     inside = np.flatnonzero((wl >= 450.0) & (wl <= 900.0))
     lo, hi = (int(inside[0]), int(inside[-1]) + 1) if inside.size else (0, wl.size)

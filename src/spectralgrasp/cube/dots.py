@@ -1,6 +1,6 @@
 """Dot-grid calibration targets: the target JSON, and finding the dots in an image.
 
-Target JSON (SPEC.md, "File formats"):
+Target JSON (docs/reference-data.md, "File formats"):
   {"kind": "dot_grid", "rows": R, "cols": C, "pitch_mm": P, "dot_diameter_mm": D, "center_mm": [x, y]}
 dots bright on a dark ground, grid axes along the table's x and y; dot (r, c) is at
 x = x0 + (c - (C - 1) / 2) P, y = y0 + (r - (R - 1) / 2) P.

@@ -43,12 +43,12 @@ import numpy as np
 
 from spectralgrasp.errors import CalibrationError
 
-# Reference configuration: SPEC.md ("Reference configuration") and REFERENCE-DATA.md.
-_R_MM = 73.5  # prism circumradius, SPEC.md
-# Nadir footprint of one pixel: a 38 deg lens (REFERENCE-DATA.md: FX10 standard lens, unverified)
+# Reference configuration: docs/reference-data.md ("Reference configuration").
+_R_MM = 73.5  # prism circumradius, docs/reference-data.md
+# Nadir footprint of one pixel: a 38 deg lens (docs/reference-data.md: FX10 standard lens, unverified)
 # over 512 binned pixels, at the unfolded nadir ray length of the reference rig (451.1 mm):
 # 2 * 451.1 * tan(19 deg) / 512.
-# h of the reference configuration: the paper's release, optical axis to table (SPEC.md, docs/reference-data.md).
+# h of the reference configuration: the paper's release, optical axis to table (docs/reference-data.md).
 # The nominal geometry, the simulated rig and the cell's layout all default to it.
 WORKING_HEIGHT_MM = 348.0
 _NADIR_PIXEL_MM = 0.6067
@@ -60,7 +60,7 @@ class PrismGeometry:
 
     facets: int = 10
     circumradius_mm: float = _R_MM
-    # Height of the camera's optical axis relative to the prism axis (SPEC: -(sqrt 2 / 2) r).
+    # Height of the camera's optical axis relative to the prism axis (docs/reference-data.md: -(sqrt 2 / 2) r).
     camera_axis_height_mm: float = -math.sqrt(2.0) / 2.0 * _R_MM
     # Horizontal distance from the lens' projection centre to the prism axis (assumed: the lens
     # sits ~80 mm in front of the facets, a compact mount; not given by the paper).

@@ -1,8 +1,8 @@
 """Radiometric calibration: dark and white references -> reflectance, dead and saturated elements.
 
-SPEC.md ("Reference configuration", reflectance row): R = (raw - dark) / (white - dark), clipped
+docs/reference-data.md ("Reference configuration", reflectance row): R = (raw - dark) / (white - dark), clipped
 to [0, 2]. With a white panel of known reflectance rho(lambda) (`white_reflectance`, e.g. a
-Spectralon grade, REFERENCE-DATA.md "Illumination and references") the gain is
+Spectralon grade, docs/reference-data.md "Illumination and references") the gain is
 rho / (white - dark), so R is the scene's reflectance rather than its ratio to the panel.
 
 The white reference is either *static* (frames of a panel at one motor angle, averaged) or a
@@ -32,7 +32,7 @@ import numpy as np
 from spectralgrasp.cube.scanfile import RawScan
 from spectralgrasp.errors import CalibrationError
 
-REFLECTANCE_MIN = 0.0  # SPEC.md: reflectance clipped to [0, 2]
+REFLECTANCE_MIN = 0.0  # docs/reference-data.md: reflectance clipped to [0, 2]
 REFLECTANCE_MAX = 2.0
 # More unusable elements than this means the references themselves are wrong (lamps off, panel
 # missing, white saturated), not a few bad pixels: refuse instead of writing an empty cube.
@@ -47,7 +47,7 @@ class RadiometryOptions:
       median over the pixels is dead. Lens vignetting dims the sensor's ends by well under 50 %,
       so 0.2 only catches elements that are broken, not dim.
     - `min_signal_dn`: and never divide by less than this many DN of white - dark (a 12-bit
-      sensor's read noise is ~1-2 DN, REFERENCE-DATA.md "Sensor noise model").
+      sensor's read noise is ~1-2 DN, docs/reference-data.md "Sensor noise model").
     - `hot_fraction`: a dark level above the row's median dark by more than this fraction of the
       remaining dynamic range (saturation - median dark) marks a hot element.
     """

@@ -13,7 +13,7 @@ Frames -> rows: frames are sorted by encoder angle (so out-of-order delivery doe
 and a frame whose angle is within `duplicate_tolerance_steps` of the previous one is dropped
 (the same frame delivered twice). A row is interpolated linearly between the two frames that
 bracket its angle if they are at most `gap_tolerance_steps` angle steps apart; otherwise the
-row is a gap: NaN and `valid` False, never zeros (SPEC, "Known weaknesses": unfilled rows left
+row is a gap: NaN and `valid` False, never zeros (docs/reference-data.md, "Known weaknesses": unfilled rows left
 at zero). Masks say why a pixel is invalid: gap, saturated, dead (an element that could not be
 replaced), outside, off_facet (see below); and `repaired`, which does NOT make a pixel invalid:
 it used a dead sensor element, replaced by interpolating its good neighbours along the slit in

@@ -64,7 +64,7 @@ Regenerate (the same arrays, given the same software versions):
   {p["rgb_camera"]["lamp_k"] if p.get("rgb_camera") else "-"} K, CIE 1931 observer, sRGB, sensor noise), for RGB baselines.
 
 Numbers marked "assumed" in the code are choices with a stated reason, not fits to any result.
-Sources of every number: the project's REFERENCE-DATA.md and SPEC.md, and the module docstrings.
+Sources of every number: docs/reference-data.md in the SpectralGrasp repository, and the module docstrings.
 
 ## Splits: by physical sample
 

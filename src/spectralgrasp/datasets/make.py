@@ -66,7 +66,7 @@ LAYOUT_CHOICES = ("discrete", "cluttered", "mixed")
 SAMPLES_PER_CLASS = (6, 2, 3)
 SCENE_FRACTIONS = (0.6, 0.2, 0.2)
 RGB_WAVELENGTH_NM = np.arange(380.0, 781.0, 5.0)  # the RGB camera's integration grid (CIE range)
-RGB_LAMP_K = 3000.0  # halogen at 3000 K (REFERENCE-DATA.md: 2800-3400 K)
+RGB_LAMP_K = 3000.0  # halogen at 3000 K (docs/reference-data.md: 2800-3400 K)
 
 
 @dataclass

@@ -3,7 +3,7 @@
 All functions are pure and seeded: the same inputs and seed give the same split.
 
 * `split_samples` - the split this project uses for its own data: whole *physical samples* go to
-  one split (stratified by class), so no pixel of a test sample is ever seen in training (SPEC.md,
+  one split (stratified by class), so no pixel of a test sample is ever seen in training (docs/reference-data.md,
   experiment 3; the public release validated on its training set).
 * `sample_pixel_masks` - turns such a split into per-pixel masks of one scene.
 * For benchmark files (Indian Pines, Pavia, Salinas...) that are one image with a label map:

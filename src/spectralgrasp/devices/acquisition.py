@@ -17,7 +17,7 @@ from spectralgrasp.errors import DeviceError, DeviceTimeout
 
 @dataclass(frozen=True)
 class AcquisitionConfig:
-    speed_rpm: float = 3.0  # prism speed (SPEC: 3 rpm -> one facet in ~2 s)
+    speed_rpm: float = 3.0  # prism speed (docs/reference-data.md: 3 rpm -> one facet in ~2 s)
     exposure_s: float = 0.002
     n_dark: int = 16
     n_white: int = 32  # static: frames averaged; sweep: angle bins the sweep is averaged into

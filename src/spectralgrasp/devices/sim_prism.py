@@ -13,7 +13,7 @@ Clock: every device reads `SimClock.now_s`. grab() advances it to the frame's de
 move_to() by the move's duration; nothing else does, so simulated time is independent of wall time.
 
 Imperfections (all seeded; assumed magnitudes where no source is given):
-- servo: 0.01 deg positioning accuracy (SPEC: "0.01 deg control accuracy"), 0.1 % speed error,
+- servo: 0.01 deg positioning accuracy (docs/reference-data.md: "0.01 deg control accuracy"), 0.1 % speed error,
   0.3 % speed ripple at 5 Hz (gear mesh / motor cogging), finite acceleration (20 rad/s^2);
 - encoder: 2^20 counts per prism revolution (a high-precision absolute encoder: 1.2 arcsec),
   0.001 deg rms noise, 1 kHz sample stream on the rig clock, zero offset from the as-built rig;
@@ -58,7 +58,7 @@ class SimClock:
 
 @dataclass(frozen=True)
 class ServoParams:
-    control_accuracy_rad: float = math.radians(0.01)  # SPEC
+    control_accuracy_rad: float = math.radians(0.01)  # docs/reference-data.md
     speed_error_frac: float = 0.001
     ripple_frac: float = 0.003
     ripple_hz: float = 5.0

@@ -1,4 +1,4 @@
-"""Experiment 2 (SPEC.md): geometric accuracy of the corrected cube, nominal vs calibrated model.
+"""Experiment 2 (docs/reference-data.md): geometric accuracy of the corrected cube, nominal vs calibrated model.
 
 `spectralgrasp experiment geometry --json out/geometry.json [--quick]`
 

@@ -51,7 +51,7 @@ from spectralgrasp.util_io import atomic_path, write_json
 
 HEIGHTS_MM = (330.0, 380.0, 450.0, 550.0, 600.0)
 QUICK_HEIGHTS_MM = (330.0, 600.0)
-# The paper's Fig. "spatial_resolution" (SPEC.md, reference configuration).
+# The paper's Fig. "spatial_resolution" (docs/reference-data.md, reference configuration).
 PAPER = {330.0: (4.0, 0.13), 380.0: (3.56, 0.14), 450.0: (2.24, 0.22), 550.0: (1.78, 0.28), 600.0: (1.41, 0.35)}
 CONTRAST_THRESHOLD = 0.2
 SHIFT_SEARCH_LINE_WIDTHS = 0.15

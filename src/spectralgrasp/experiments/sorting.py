@@ -4,7 +4,7 @@
  --json out.json [--quick] [--perception model|oracle] [--model DIR] [--executor arm|kinematic]`
 
 Procedure (per trial):
-1. 52 black samples of the four fibres (13 each; SPEC.md "Sorting: 52 black samples of those 4
+1. 52 black samples of the four fibres (13 each; docs/reference-data.md "Sorting: 52 black samples of those 4
    materials, 4 bins, 5 trials"), new physical samples every trial (world.scenes.make_samples).
 2. They enter in batches that fit the field of view (`batch_size`, 13: a discrete layout with 10 mm
    gaps holds ~16-20 such pieces in the pick area), placed by world.scenes.make_scene in the trial's

@@ -11,7 +11,7 @@ the controller's own convention with no offsets):
     J5      0        0        +90           -120 / +120   560
     J6      72       0        0             -360 / +360   900
 
-Source: the project notes shared/REFERENCE-DATA.md ("Arm: NACHI MZ04 class"), which takes the DH table and the
+Source: docs/reference-data.md ("Arm: NACHI MZ04 class"), which takes the DH table and the
 joint ranges from the RobotKinematics project (github.com/gstorm-b/RobotKinematics,
 docs/preset_references/nachi-mz04d.md: the table reproduces 21 teach-pendant poses of a real MZ04D
 to <= 0.035 mm; the ranges were read off the same teach pendant). The joint speeds are the
@@ -56,7 +56,7 @@ JOINT_LIMITS_RAD = np.deg2rad(
         ]
     )
 )
-# Catalogue top speeds, UNVERIFIED (REFERENCE-DATA.md); for comparison a Fanuc LR Mate 200iD has
+# Catalogue top speeds, UNVERIFIED (docs/reference-data.md); for comparison a Fanuc LR Mate 200iD has
 # 450, 380, 520, 550, 545, 1000 deg/s.
 JOINT_SPEED_LIMITS_RAD_S = np.deg2rad(np.array([480.0, 460.0, 520.0, 560.0, 560.0, 900.0]))
 # Not published: ASSUMED, top speed reached in 0.25 s.

@@ -204,7 +204,7 @@ class SpectralSegmenterConfig:
     merge_angle_deg: float = 2.0
     merge_log_brightness: float = 0.35  # |log(b1 / b2)|: a flap's back face is ~15 % lighter
     # Two touching pieces of the same cloth have no spectral edge: a segment larger than one piece
-    # can be is cut by shape (watershed on its distance transform). SPEC: ~50 x 50 mm pieces; the
+    # can be is cut by shape (watershed on its distance transform). docs/reference-data.md: ~50 x 50 mm pieces; the
     # scene generator jitters sizes by 8 %, so one piece stays under ~3000 mm^2. None: never.
     max_piece_mm2: float | None = 3600.0
     shape_split_min_radius_mm: float = 12.0  # a part must hold a disk this large to be a piece

@@ -13,7 +13,7 @@ clearance; candidates are its local maxima, best first, at least `min_separation
 candidate's footprint fits when the clearance exceeds the cup radius plus `margin_mm`; when no
 pixel has that clearance there is no point and the reason says how much room there was.
 
-The cup diameter is a parameter: the paper gives none; REFERENCE-DATA.md assumes 30 mm for
+The cup diameter is a parameter: the paper gives none; docs/reference-data.md assumes 30 mm for
 ~50 mm pieces (commercial non-contact grippers come from ~20 mm to 100 mm).
 
 "centroid" reproduces the paper (one candidate at the centroid; footprint checked the same way).

@@ -1,8 +1,8 @@
 """Halogen illumination of the table: Planck spectrum x smooth spatial falloff.
 
 Spectrum: a quartz-halogen lamp is close to a grey body at its filament temperature
-(REFERENCE-DATA.md: 2800-3400 K, Planck curve, peak near 0.9-1 um, weak blue). The default is
-3000 K. Two lamps at 45 deg incidence on either side of the slit (REFERENCE-DATA.md: "two lamps at
+(docs/reference-data.md: 2800-3400 K, Planck curve, peak near 0.9-1 um, weak blue). The default is
+3000 K. Two lamps at 45 deg incidence on either side of the slit (docs/reference-data.md: "two lamps at
 45 deg is a common rig"; placed here at -x and +x, beyond the two ends of the slit - assumed,
 a placement at -y/+y would be as plausible) give the spatial falloff: irradiance = sum over lamps of
 beam(off-axis angle) x cos(incidence) / r^2 (inverse-square law + Lambert's cosine law), with a

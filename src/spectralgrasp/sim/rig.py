@@ -10,7 +10,7 @@ towards the camera. The camera's projection centre (entrance pupil) is nominally
 (0, camera_distance_mm, camera_axis_height_mm) and looks along -y with its slit along x.
 
 Camera presets (`VNIR`, `SWIR`, `QUICK`) describe the sensor + spectrograph; the lens is chosen by
-the rig for a design field of view (38 deg across the sensor's full width, REFERENCE-DATA.md:
+the rig for a design field of view (38 deg across the sensor's full width, docs/reference-data.md:
 "38 deg standard lens (unverified)"), which with 512 px at the reference rig's 451.1 mm unfolded
 nadir ray gives PrismGeometry's default nadir_pixel_mm = 0.6067 mm.
 """
@@ -26,7 +26,7 @@ import numpy as np
 from spectralgrasp.cube.geometry import WORKING_HEIGHT_MM, PrismGeometry  # only to WRITE the nominal geometry
 from spectralgrasp.errors import FieldError
 
-_R_MM = 73.5  # prism circumradius (SPEC.md, reference configuration)
+_R_MM = 73.5  # prism circumradius (docs/reference-data.md, reference configuration)
 
 
 @dataclass(frozen=True)
@@ -52,13 +52,13 @@ class CameraSpec:
     read_noise_e: float = 13.0
     dark_current_e_s: float = 125.0
     black_level_dn: float = 64.0  # pedestal so that read noise around zero is not clipped (assumed)
-    prnu_frac: float = 0.006  # photo-response non-uniformity, 1 sigma (REFERENCE-DATA: < 1 %)
+    prnu_frac: float = 0.006  # photo-response non-uniformity, 1 sigma (docs/reference-data.md: < 1 %)
     dsnu_dn: float = 1.0  # dark-signal (offset) non-uniformity, 1 sigma (assumed)
     n_dead: int = 3  # dead (stuck at 0) sensor elements (assumed: "a few")
     n_hot: int = 1  # hot (stuck at saturation) sensor elements (assumed)
     qe_model: str = "si_cmos"  # "si_cmos" (CMV4000-class) or "ingaas"
     optics_transmission: float = 0.45  # lens x spectrograph (grating) throughput (assumed)
-    image_rows: int = 871  # frames per facet sweep = rows of the reconstructed image (SPEC: 871)
+    image_rows: int = 871  # frames per facet sweep = rows of the reconstructed image (docs/reference-data.md: 871)
     # Operator's exposure: white reference at ~50-80 % of full scale. None: set automatically to put a
     # 99 % panel at 70 % of full well in the brightest band (sim.sensor.auto_exposure_s).
     default_exposure_s: float | None = 0.002
@@ -101,7 +101,7 @@ class CameraSpec:
         return self.full_width_px or self.width_px
 
 
-# Specim FX10 class (REFERENCE-DATA.md, "Cameras"): 448 rows over 400-1000 nm (1.34 nm/row), 5.5 nm
+# Specim FX10 class (docs/reference-data.md, "Cameras"): 448 rows over 400-1000 nm (1.34 nm/row), 5.5 nm
 # FWHM, 1024 px binned to 512 (pitch 2 x 5.5 um: CMV4000-class 5.5 um pixels, unverified for the FX10),
 # 12 bit; noise constants of the CMV4000 datasheet (full well 13.5 ke-, read 13 e-, dark 125 e-/s).
 VNIR = CameraSpec(
@@ -180,14 +180,14 @@ class AsBuiltRig:
     """The physical rig: nominal design values + as-built errors (all errors default to zero)."""
 
     # --- design (nominal) ---
-    facets: int = 10  # SPEC
-    circumradius_mm: float = _R_MM  # SPEC
-    facet_reflectivity: float = 0.95  # silvered facets, SPEC ("~95 %")
+    facets: int = 10  # docs/reference-data.md
+    circumradius_mm: float = _R_MM  # docs/reference-data.md
+    facet_reflectivity: float = 0.95  # silvered facets, ~95 % (docs/reference-data.md)
     prism_length_mm: float = 120.0  # along x (assumed; the slit fan needs ~70 mm at the facets)
     camera_distance_mm: float = 150.0  # projection centre to prism axis, horizontal (PrismGeometry default)
-    camera_axis_height_mm: float = -math.sqrt(2.0) / 2.0 * _R_MM  # SPEC: -(sqrt 2 / 2) r
+    camera_axis_height_mm: float = -math.sqrt(2.0) / 2.0 * _R_MM  # docs/reference-data.md: -(sqrt 2 / 2) r
     working_height_mm: float = WORKING_HEIGHT_MM  # optical axis to table (the release's H)
-    design_fov_deg: float = 38.0  # lens FOV across the sensor (REFERENCE-DATA: 38 deg, unverified)
+    design_fov_deg: float = 38.0  # lens FOV across the sensor (docs/reference-data.md: 38 deg, unverified)
     camera: CameraSpec = VNIR
     lens: Lens = Lens()
     # --- as-built errors (what geometric calibration has to find) ---

@@ -36,7 +36,7 @@ textile and Spectralon spectra (features tens of nm wide); pass a finer `spectra
 sharper spectra.
 
 Sources: QE anchors 60 % at 550 nm and 8 % at 900 nm, full well 13.5 ke-, read noise 13 e-,
-dark current 125 e-/s at 25 C, PRNU < 1 % (REFERENCE-DATA.md, CMV4000 datasheet v7); the rest of the
+dark current 125 e-/s at 25 C, PRNU < 1 % (docs/reference-data.md, CMV4000 datasheet v7); the rest of the
 QE curve's shape (front-illuminated Si CMOS with micro-lenses: rising from ~30 % at 400 nm, falling
 smoothly into the NIR) and the InGaAs curve are assumed.
 """
@@ -54,7 +54,7 @@ from scipy.special import ndtri
 from spectralgrasp.sim.illumination import C_LIGHT, H_PLANCK, Illumination
 from spectralgrasp.sim.rig import AsBuiltRig, CameraSpec
 
-# Quantum efficiency x fill factor. Si CMOS: 550 nm and 900 nm anchors from REFERENCE-DATA.md
+# Quantum efficiency x fill factor. Si CMOS: 550 nm and 900 nm anchors from docs/reference-data.md
 # (CMV4000 class); the other points shape a smooth curve through them (assumed).
 _QE_SI_CMOS = np.array(
     [

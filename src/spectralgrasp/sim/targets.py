@@ -5,11 +5,11 @@ integrates many sub-rays per pixel (sim.optics.Supersampling), as a real pixel i
 
 Printed targets are two-tone: `bright` (default 0.80: matte white print) on `dark` (default 0.04:
 matte black), spectrally flat over 400-1700 nm (assumed: carbon-black ink on a white matte
-substrate stays dark into the NIR, REFERENCE-DATA.md "Dyes: carbon black absorbs across the NIR").
+substrate stays dark into the NIR, docs/reference-data.md "Dyes: carbon black absorbs across the NIR").
 A tone can also be a measured spectrum `(wavelength_nm, reflectance)`.
 
 - FlatPanel: one reflectance everywhere (a grey or white panel filling the table).
-- DotGrid: bright dots on a dark ground; `calibration_target` is SPEC.md's JSON dict.
+- DotGrid: bright dots on a dark ground; `calibration_target` is docs/reference-data.md's JSON dict.
 - Checkerboard.
 - USAF1951: MIL-STD-150A bar targets (three bars per element, both orientations), printed at
   scale 1: line width of group g, element e = 1 / (2 x 2^(g + (e - 1) / 6)) mm.
@@ -123,7 +123,7 @@ class DotGrid(_TwoTone):
 
     @property
     def calibration_target(self) -> dict:
-        """SPEC.md's calibration-target JSON."""
+        """docs/reference-data.md's calibration-target JSON."""
         return {
             "kind": "dot_grid",
             "rows": int(self.rows),

@@ -9,7 +9,7 @@ FWHM of a few thousand 1/cm (Christie, *Colour Chemistry*, 2nd ed. 2015, ch. 2).
 absorption maxima are recalled Colour Index / literature values (marked "recalled").
 
 NIR edge: organic dyes have no electronic absorption beyond their longest-wavelength band, so dyed
-fibres regain the undyed fibre's NIR reflectance past an edge. REFERENCE-DATA.md gives ~750-800 nm
+fibres regain the undyed fibre's NIR reflectance past an edge. docs/reference-data.md gives ~750-800 nm
 for "many organic blacks" (unverified) and asks for a per-class parameter; the per-class values below
 are assumed, placed by the chromophore sizes of each class (small disperse molecules absorb bluest,
 broad 1:2 metal complexes and vat/sulphur blacks reach furthest).
@@ -59,7 +59,7 @@ DYE_CLASSES: dict[str, DyeClass] = {
 CARBON_BLACK = "carbon_black"  # pigment (dope-dyed / pigment-printed): black only, no NIR edge
 
 # assumed: "jet black" K/S 30 gives body reflectance R_inf ~1.6 %; with the surface term this lands
-# at 2-5 % (REFERENCE-DATA.md "black ~ 2-5 %", unverified). Blue/yellow: medium-deep shades.
+# at 2-5 % (docs/reference-data.md "black ~ 2-5 %", unverified). Blue/yellow: medium-deep shades.
 SHADE_KS_AT_PEAK = {"black": 30.0, "blue": 8.0, "yellow": 6.0}
 
 # assumed: hue of mixed blacks = navy main dye + orange + yellow shading dyes; the plateau dips to
@@ -72,7 +72,7 @@ _BLACK_PLATEAU_FLOOR = 0.75
 CARBON_ANGSTROM_EXPONENT = 1.0
 
 # Optical brightener (stilbene type): absorption max ~350 nm, absorbs <= 420 nm, emits 430-480 nm
-# (REFERENCE-DATA.md). Peak K/S, band width and fluorescence gain assumed. The gain is an *apparent*
+# (docs/reference-data.md). Peak K/S, band width and fluorescence gain assumed. The gain is an *apparent*
 # reflectance under the cell's halogen lamps (weak UV); under D65 it would be several times larger.
 OBA_PEAK_NM = 350.0
 OBA_FWHM_PER_CM = 4000.0

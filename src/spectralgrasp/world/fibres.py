@@ -8,7 +8,7 @@ interfaces.
 Sources (abbreviations used in the comments):
   M&H   Morton & Hearle, *Physical Properties of Textile Fibres*, 4th ed. 2008 (densities, refractive
         indices, diameters; values recalled, rounded).
-  RD    /work/shared/REFERENCE-DATA.md (band positions after Workman & Weyer 2012; ASTM D1909 regain).
+  RD    docs/reference-data.md (band positions after Workman & Weyer 2012; ASTM D1909 regain).
   W&W   Workman & Weyer, *Practical Guide and Spectral Atlas for Interpretive NIR Spectroscopy*, 2012.
   assumed: <reason>  -- a number chosen by us; its reason follows.
 
@@ -56,7 +56,7 @@ FIBRE_PROPS: dict[str, FibreProps] = {
     # yellowing: assumed -- bleached cotton near neutral, flax keeps ~2-3 % lignin (greyish-beige),
     #   wool yellow from tryptophan photo-products, degummed silk faintly cream, synthetics clear in VIS.
     # gloss: assumed -- triangular smooth silk filaments give the strongest sheen (the "silk sheen" of
-    #   SPEC.md); filament acetate (lining fabric) and PET less; staple fibres ~0.
+    #   docs/reference-data.md); filament acetate (lining fabric) and PET less; staple fibres ~0.
     # weave_contrast: assumed -- slubby coarse linen yarns > fuzzy wool > cotton > smooth filaments.
     "linen": FibreProps("linen", "cellulose", 1.50, 1.56, 20.0, 12.0, "reactive",
                         8.0, 80.0, 0.0, 0.12),

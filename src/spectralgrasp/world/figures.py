@@ -17,7 +17,7 @@ from spectralgrasp.world import materials as mat  # noqa: E402
 BLACKS = ("linen", "wool", "silk", "acetate")
 _COLOURS = {"linen": "tab:orange", "wool": "tab:red", "silk": "tab:purple", "acetate": "tab:green"}
 _DYE_COLOURS = {"black": "k", "white": "0.55", "blue": "tab:blue", "yellow": "gold"}
-# feature positions from REFERENCE-DATA.md, labelled on the plots
+# feature positions from docs/reference-data.md, labelled on the plots
 _BANDS_NM = (
     (730, "H2O"),
     (920, "C-H"),

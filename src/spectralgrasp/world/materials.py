@@ -127,7 +127,7 @@ DIFFICULTY: dict[str, Difficulty] = {
     "easy": Difficulty(0.03, 0.03, 0.03, 0.0, 0.0, 0.1, 2.0),
     # assumed: dye strength +-15 % between lots/recipes (shade tolerance within a lot is ~5 %);
     # scattering +-10 % from yarn/construction/finish; regain +-15 % over 45-65 % RH workshop air
-    # (REFERENCE-DATA.md: trade vs equilibrium regain differ by up to 40 %); 20 % of waste pieces
+    # (docs/reference-data.md: trade vs equilibrium regain differ by up to 40 %); 20 % of waste pieces
     # soiled up to 15 % cover; gloss varies x/1.6 with drape and finish; NIR edge +-10 nm between black
     # recipes of one class. Carbon-black pigment not drawn (variant option only).
     "realistic": Difficulty(0.15, 0.10, 0.15, 0.2, 0.15, 0.5, 10.0),

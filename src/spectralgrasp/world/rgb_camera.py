@@ -46,7 +46,7 @@ def cie_xyz_cmf(wavelength_nm: np.ndarray) -> np.ndarray:
 def halogen_spectrum(wavelength_nm: np.ndarray, temperature_k: float = 3000.0) -> np.ndarray:
     """Relative spectral radiance of a blackbody at `temperature_k` (Planck's law), peak 1 in range.
 
-    Quartz-halogen lamps run at 2800-3400 K (REFERENCE-DATA.md); bulb and reflector transmission are
+    Quartz-halogen lamps run at 2800-3400 K (docs/reference-data.md); bulb and reflector transmission are
     not modelled.
     """
     if not temperature_k > 0:
@@ -111,9 +111,9 @@ class RgbCameraConfig:
     read_noise_dn: float = 0.6  # std of read noise in linear raw DN (of full_scale_dn)
     shot_noise: bool = True
     full_scale_dn: float = 255.0  # linear raw DN at saturation
-    full_well_e: float = 10000.0  # electrons at full scale (CMV4000: 13.5 ke-, REFERENCE-DATA.md)
+    full_well_e: float = 10000.0  # electrons at full scale (CMV4000: 13.5 ke-, docs/reference-data.md)
     exposure_gain: float = 0.8  # a perfect white reaches this fraction of full scale
-    prnu_pct: float = 0.5  # photo-response non-uniformity std (CMV4000 < 1 %, REFERENCE-DATA.md)
+    prnu_pct: float = 0.5  # photo-response non-uniformity std (CMV4000 < 1 %, docs/reference-data.md)
 
     def __post_init__(self) -> None:
         for name in ("read_noise_dn", "prnu_pct"):

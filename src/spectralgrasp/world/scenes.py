@@ -1,6 +1,6 @@
 """Textile scenes on a table, with per-pixel ground truth.
 
-A scene is a set of ~5 x 5 cm textile pieces (SPEC.md, "textiles") lying on a grey table, either
+A scene is a set of ~5 x 5 cm textile pieces (docs/reference-data.md, "textiles") lying on a grey table, either
 *discrete* (no overlap, at least `min_gap_mm` apart) or *cluttered* (random overlaps and stacks,
 several layers). Every piece is one placement of a *physical sample* (`PhysicalSample`: fibre, dye,
 its own SampleVariation, its own cut outline and yarn texture); the same physical sample can lie in
@@ -43,13 +43,13 @@ PAPER_FIBRES = ("linen", "wool", "silk", "acetate")
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """Named parameters of the scene generator. Sizes from SPEC.md; everything else assumed (why)."""
+    """Named parameters of the scene generator. Sizes from docs/reference-data.md; everything else assumed (why)."""
 
     # Placement area (x0, x1, y0, y1), mm: inside the default corrected grid (cube.geometry
     # default_grid: x +-155, y -248..258 mm) with a margin so that no piece touches the scan's edge.
     area_mm: tuple[float, float, float, float] = (-140.0, 140.0, -230.0, 240.0)
     raster_mm: float = 0.25  # lookup raster; assumed: ~1/2.5 of a cube pixel (0.6 mm)
-    piece_size_mm: float = 50.0  # SPEC.md: "~5 x 5 cm pieces"
+    piece_size_mm: float = 50.0  # docs/reference-data.md: "~5 x 5 cm pieces"
     size_jitter_frac: float = 0.08  # assumed: hand-cut pieces, +-4 mm
     aspect_jitter_frac: float = 0.05  # assumed
     edge_points_per_side: int = 12

@@ -7,10 +7,10 @@ keeps band shapes smooth).
 Source of the table: Hale & Querry 1973, Appl. Opt. 12:555 (imaginary index k -> alpha = 4 pi k / lambda)
 above 700 nm and Pope & Fry 1997, Appl. Opt. 36:8710 below; values recalled from those tables and
 rounded, so treat them as +-20 % (approximate, not re-checked against the printed tables).
-Band positions agree with REFERENCE-DATA.md (water: 730, 970, 1450 nm).
+Band positions agree with docs/reference-data.md (water: 730, 970, 1450 nm).
 
 Water sorbed in fibres is mostly hydrogen-bonded ("bound") water whose bands sit slightly to the red:
-REFERENCE-DATA.md lists bound water at 985 and 1460 nm against 970 and 1450 nm for liquid water, so the
+docs/reference-data.md lists bound water at 985 and 1460 nm against 970 and 1450 nm for liquid water, so the
 liquid table is shifted by BOUND_WATER_SHIFT_NM.
 """
 
@@ -61,7 +61,7 @@ _LIQUID_WATER_ALPHA_PER_CM = np.array(
     ]
 )
 
-BOUND_WATER_SHIFT_NM = 12.0  # REFERENCE-DATA.md: bound water 985/1460 vs liquid 970/1450 nm
+BOUND_WATER_SHIFT_NM = 12.0  # docs/reference-data.md: bound water 985/1460 vs liquid 970/1450 nm
 WATER_DENSITY_G_CM3 = 1.0
 
 

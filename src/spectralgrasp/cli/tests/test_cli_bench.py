@@ -1,4 +1,4 @@
-"""`spectralgrasp bench` writes the SPEC's JSON: machine once, per benchmark the statistics,
+"""`spectralgrasp bench` writes one JSON: machine once, per benchmark the statistics,
 the size of the work and the ratios the issues ask for. Timings are not asserted (benchmarks,
 not timed tests); their consistency is."""
 

@@ -134,7 +134,7 @@ def test_calibration_on_a_simulated_dot_grid(tmp_path):
 
 def test_gaps_are_where_the_camera_counter_skipped():
     """The camera's frame counter, not the angles, says which frames were lost: rows are gaps
-    exactly where two or more consecutive frames are missing (one lost frame is bridged, SPEC's
+    exactly where two or more consecutive frames are missing (one lost frame is bridged, the reconstruction's
     tolerance of 2.5 angle steps), and nowhere else."""
     from spectralgrasp.cube.reconstruct import assemble_raw
 

@@ -65,7 +65,7 @@ def test_exact_model_matches_vector_reflection(theta_frac, u):
 
 
 def test_reflection_point_is_the_vertex_at_both_ends():
-    # SPEC: the optical axis at -(sqrt2/2) r meets the facet chord; at the sweep ends it meets
+    # docs/reference-data.md: the optical axis at -(sqrt2/2) r meets the facet chord; at the sweep ends it meets
     # the vertex at -45 deg, so the whole facet is used.
     from spectralgrasp.cube.geometry import _reflection_y
 

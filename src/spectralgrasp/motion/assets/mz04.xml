@@ -10,7 +10,7 @@
       4   280     0       -90
       5   0       0       +90
       6   72      0       0
-  Source: the project notes shared/REFERENCE-DATA.md ("Arm: NACHI MZ04 class"), which cites the
+  Source: docs/reference-data.md ("Arm: NACHI MZ04 class"), which cites the
   RobotKinematics project, docs/preset_references/nachi-mz04d.md (fit to 21 teach-pendant poses,
   <= 0.035 mm). Each body below sits at frame i-1 of the DH chain, its hinge about local z; its
   child is at pos = (a_i, 0, d_i), quat = Rx(alpha_i). Lengths in metres (MuJoCo), angles as quats

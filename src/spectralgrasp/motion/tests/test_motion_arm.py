@@ -19,7 +19,7 @@ from spectralgrasp.motion.arm import (
 # Teach-pendant readings of a NACHI MZ04D, tool offset zero: joints (deg) -> flange x, y, z (mm) and
 # the pendant's orientation triple (deg), R = Rz(first) Ry(second) Rx(third). From the RobotKinematics
 # project, docs/preset_references/nachi-mz04d.md (points 1, 4, 6, 8, 10, 12, 15, 19, 20, 21), the data
-# the REFERENCE-DATA DH table was fitted to. Independent of our model: measured on a robot.
+# the docs/reference-data.md DH table was fitted to. Independent of our model: measured on a robot.
 TEACH_POINTS = [
     (
         (28.1579, -18.8069, 163.839, -0.710019, 35.8922, 152.731),

@@ -42,7 +42,7 @@ def test_srf_weights_preserve_a_flat_spectrum_and_blue_is_weak():
     resp = sensor.spectral_response(rig, Illumination(), sensor.render_wavelengths(VNIR))
     np.testing.assert_allclose(resp.node_weight.sum(axis=1), 1.0, rtol=1e-6)
     k = resp.k_e_per_s
-    # Halogen x Si: weak blue (REFERENCE-DATA: expect poor SNR below ~450 nm), peak in the red.
+    # Halogen x Si: weak blue (docs/reference-data.md: expect poor SNR below ~450 nm), peak in the red.
     assert k[0] < 0.1 * k.max()
     assert 600 < VNIR.wavelength_nm[np.argmax(k)] < 800
 
