@@ -33,6 +33,10 @@ class CubeFormatError(FieldError):
     """A corrected-cube file is malformed."""
 
 
+class RecordFormatError(FieldError):
+    """A run record cannot be read (not MCAP, or not a spectralgrasp run)."""
+
+
 class CalibrationError(SpectralGraspError):
     """A geometric or radiometric calibration could not be computed or loaded."""
 
@@ -54,6 +58,18 @@ class DeviceError(SpectralGraspError):
 
 class DeviceTimeout(DeviceError, TimeoutError):
     """A device did not answer in time."""
+
+
+class EStopError(DeviceError):
+    """The software e-stop is engaged: the controller refuses set-points."""
+
+
+class WorkspaceError(DeviceError):
+    """A set-point would take the tool outside the workspace limits."""
+
+
+class DroppedPieceError(DeviceError):
+    """The cup lost its piece before the release."""
 
 
 class MotionError(SpectralGraspError, ValueError):

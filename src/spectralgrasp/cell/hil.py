@@ -44,7 +44,7 @@ import numpy as np
 
 from spectralgrasp.devices.fake_robot_controller import FakeArmConfig, FakeRobotController, Faults, _Arm, _Connection
 from spectralgrasp.devices.robot import RobotAction
-from spectralgrasp.errors import DeviceError
+from spectralgrasp.errors import DeviceError, FieldError
 
 
 class LoopbackCell:
@@ -246,7 +246,7 @@ class SimArmController(FakeRobotController):
         lifetime_s: float = 300.0,
     ):
         if not time_scale > 0:
-            raise ValueError("SimArmController: time_scale must be > 0")
+            raise FieldError("cell.hil.SimArmController", "time_scale", "SimArmController: time_scale must be > 0")
         rate = 1.0 / world.control_dt_s
         q0 = world.raw.robot.get_observation().joint_positions_rad
         super().__init__(port=port, config=mz04_arm_config(q0, rate), faults=faults, lifetime_s=lifetime_s)

@@ -45,19 +45,14 @@ import numpy as np
 from spectralgrasp.cell.sim_cell import SimSuctionCup
 from spectralgrasp.cell.streaming import stream_positions, with_vias
 from spectralgrasp.devices.robot import RobotAction, RobotObservation
-from spectralgrasp.errors import DeviceError, DeviceTimeout, SpectralGraspError
-
-
-class EStopError(DeviceError):
-    """The software e-stop is engaged: the controller refuses set-points."""
-
-
-class WorkspaceError(DeviceError):
-    """A set-point would take the tool outside the workspace limits."""
-
-
-class DroppedPieceError(DeviceError):
-    """The cup lost its piece before the release."""
+from spectralgrasp.errors import (
+    DeviceError,
+    DeviceTimeout,
+    DroppedPieceError,
+    EStopError,
+    SpectralGraspError,
+    WorkspaceError,
+)
 
 
 # -- timeouts ---------------------------------------------------------------------------------------

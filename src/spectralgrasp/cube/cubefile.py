@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from spectralgrasp.errors import CubeFormatError
+from spectralgrasp.errors import CubeFormatError, FieldError
 from spectralgrasp.util_io import HDF5_DAMAGE_ERRORS, atomic_path, checksummed_text, open_hdf5, read_dataset
 
 FORMAT_NAME = "spectralgrasp.corrected_cube"
@@ -268,7 +268,9 @@ def pseudo_rgb(
         idx = list(band_indices)
         bad = [i for i in idx if not 0 <= i < cube.reflectance.shape[2]]
         if bad:
-            raise ValueError(f"band indices {bad} outside 0..{cube.reflectance.shape[2] - 1}")
+            raise FieldError(
+                "cube.cubefile.pseudo_rgb", "cube", f"band indices {bad} outside 0..{cube.reflectance.shape[2] - 1}"
+            )
     else:
         idx = [int(np.argmin(np.abs(cube.wavelength_nm - w))) for w in wavelengths_nm]
     img = np.zeros(cube.valid.shape + (3,), dtype=np.float64)

@@ -41,7 +41,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from spectralgrasp.errors import CalibrationError
+from spectralgrasp.errors import CalibrationError, FieldError
 
 # Reference configuration: docs/reference-data.md ("Reference configuration").
 _R_MM = 73.5  # prism circumradius, docs/reference-data.md
@@ -77,13 +77,19 @@ class PrismGeometry:
 
     def __post_init__(self) -> None:
         if self.facets < 3:
-            raise ValueError(f"facets must be >= 3, got {self.facets}")
+            raise FieldError("cube.geometry.PrismGeometry", "facets", f"facets must be >= 3, got {self.facets}")
         for name in ("circumradius_mm", "working_height_mm", "nadir_pixel_mm"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {v}")
+                raise FieldError(
+                    "cube.geometry.PrismGeometry", "(argument)", f"{name} must be a positive finite number, got {v}"
+                )
         if self.width_px < 1 or self.rows < 2:
-            raise ValueError(f"width_px >= 1 and rows >= 2 needed, got {self.width_px}, {self.rows}")
+            raise FieldError(
+                "cube.geometry.PrismGeometry",
+                "width_px",
+                f"width_px >= 1 and rows >= 2 needed, got {self.width_px}, {self.rows}",
+            )
 
     # --- derived quantities -------------------------------------------------------------
     @property
@@ -295,7 +301,11 @@ class ExactModel(_TabulatedInverse):
         _ON_FACET_TOL_MM absorbs rounding (theta_for_y's table: ~2e-9 rad, ~3e-7 mm along the facet).
         """
         if not (math.isfinite(margin_mm) and margin_mm >= 0):
-            raise ValueError(f"margin_mm must be a finite number >= 0, got {margin_mm}")
+            raise FieldError(
+                "cube.geometry.ExactModel.on_facet",
+                "margin_mm",
+                f"margin_mm must be a finite number >= 0, got {margin_mm}",
+            )
         g = self.geometry
         half_chord = g.circumradius_mm * math.sin(math.pi / g.facets)
         reach = np.abs(self.facet_offset_mm(theta_rad))
@@ -347,7 +357,9 @@ def make_model(geometry: PrismGeometry, name: ModelName = "exact") -> Projection
         return PaperModel(geometry)
     if name == "exact":
         return ExactModel(geometry)
-    raise ValueError(f"unknown projection model {name!r}; choose 'paper' or 'exact'")
+    raise FieldError(
+        "cube.geometry.make_model", "name", f"unknown projection model {name!r}; choose 'paper' or 'exact'"
+    )
 
 
 @dataclass(frozen=True)

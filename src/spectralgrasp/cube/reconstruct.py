@@ -46,7 +46,7 @@ from spectralgrasp.cube.radiometry import (
     calibration_from_scan,
 )
 from spectralgrasp.cube.scanfile import RawScan
-from spectralgrasp.errors import StreamError
+from spectralgrasp.errors import FieldError, StreamError
 
 
 @dataclass(frozen=True)
@@ -175,12 +175,20 @@ def bracket_rows(
 
 def _band_index(n_bands: int, bands: slice | None) -> np.ndarray:
     if bands is not None and not isinstance(bands, slice):
-        raise ValueError(f"bands must be a slice of sensor rows (e.g. slice(49, 399)), got {bands!r}")
+        raise FieldError(
+            "cube.reconstruct._band_index",
+            "bands",
+            f"bands must be a slice of sensor rows (e.g. slice(49, 399)), got {bands!r}",
+        )
     idx = np.arange(n_bands)[bands if bands is not None else slice(None)]
     if idx.size == 0:
-        raise ValueError(f"bands={bands} selects no band of {n_bands}")
+        raise FieldError("cube.reconstruct._band_index", "bands", f"bands={bands} selects no band of {n_bands}")
     if np.any(np.diff(idx) <= 0):
-        raise ValueError(f"bands={bands} must select sensor rows in increasing wavelength order (positive step)")
+        raise FieldError(
+            "cube.reconstruct._band_index",
+            "bands",
+            f"bands={bands} must select sensor rows in increasing wavelength order (positive step)",
+        )
     return idx.astype(np.int64)
 
 

@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from spectralgrasp.devices.config import DeviceConfig, HardwareConfig
-from spectralgrasp.errors import DeviceError, SpectralGraspError
+from spectralgrasp.errors import DeviceError, FieldError, SpectralGraspError
 
 LATENCY_SAMPLES = 5
 
@@ -112,7 +112,9 @@ def open_device(cfg: DeviceConfig, sim_prism=None):
         from spectralgrasp.devices.sim_suction import SimulatedSuctionCup
 
         return SimulatedSuctionCup()
-    raise ValueError(f"no driver for {cfg.section}.kind = {cfg.kind!r}")  # config validation rules this out
+    raise FieldError(
+        "devices.check.open_device", "cfg", f"no driver for {cfg.section}.kind = {cfg.kind!r}"
+    )  # config validation rules this out
 
 
 def _target(cfg: DeviceConfig) -> str:

@@ -46,6 +46,8 @@ from pymodbus.pdu.device import ModbusDeviceIdentification
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
+from spectralgrasp.errors import FieldError
+
 Fault = Literal["none", "silent", "exception", "drop", "stuck"]
 FAULTS: tuple[str, ...] = ("none", "silent", "exception", "drop", "stuck")
 _LOOPBACK = ("127.0.0.1", "localhost")
@@ -85,10 +87,16 @@ async def serve(
 ) -> None:
     """Serve on loopback TCP (RTU framing), or on `serial_port` (a tty: RTU as on RS-485, 38400 baud)."""
     if host not in _LOOPBACK:
-        raise ValueError(f"the fake relay binds to loopback only, got host={host!r} (use 127.0.0.1)")
+        raise FieldError(
+            "devices.fake_modbus_relay.serve",
+            "host",
+            f"the fake relay binds to loopback only, got host={host!r} (use 127.0.0.1)",
+        )
     state = state if state is not None else RelayState(fault=fault)
     if state.fault not in FAULTS:
-        raise ValueError(f"unknown fault {state.fault!r}; one of {', '.join(FAULTS)}")
+        raise FieldError(
+            "devices.fake_modbus_relay.serve", "fault", f"unknown fault {state.fault!r}; one of {', '.join(FAULTS)}"
+        )
     server: ModbusTcpServer | None = None
 
     async def action(function_code, start_address, address, count, current_registers, set_values):

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spectralgrasp.devices.line_server import LineConnection, LineServer
+from spectralgrasp.errors import FieldError
 
 PROTOCOL = "SGARM/1"
 N_JOINTS = 6
@@ -72,9 +73,17 @@ class FakeArmConfig:
     def __post_init__(self) -> None:
         for name in ("q_min_rad", "q_max_rad", "v_max_rad_s", "q_start_rad"):
             if len(getattr(self, name)) != N_JOINTS:
-                raise ValueError(f"FakeArmConfig: {name} needs {N_JOINTS} values")
+                raise FieldError(
+                    "devices.fake_robot_controller.FakeArmConfig",
+                    "(argument)",
+                    f"FakeArmConfig: {name} needs {N_JOINTS} values",
+                )
         if not all(lo < s < hi for lo, s, hi in zip(self.q_min_rad, self.q_start_rad, self.q_max_rad)):
-            raise ValueError("FakeArmConfig: need q_min < q_start < q_max for every joint")
+            raise FieldError(
+                "devices.fake_robot_controller.FakeArmConfig",
+                "(argument)",
+                "FakeArmConfig: need q_min < q_start < q_max for every joint",
+            )
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ import numpy as np
 
 from spectralgrasp.cube.geometry import PrismGeometry
 from spectralgrasp.devices.line_server import LineConnection, LineServer
+from spectralgrasp.errors import FieldError
 
 PROTOCOL = "SGSERVO/1"
 _MAX_LINE_BYTES = 256  # no valid command is longer; a longer line is garbage, not a command
@@ -67,10 +68,18 @@ class FakeServoConfig:
 
     def __post_init__(self) -> None:
         if not self.theta_min_rad < self.theta_start_rad < self.theta_max_rad:
-            raise ValueError("FakeServoConfig: need theta_min_rad < theta_start_rad < theta_max_rad")
+            raise FieldError(
+                "devices.fake_servo_server.FakeServoConfig",
+                "theta_min_rad",
+                "FakeServoConfig: need theta_min_rad < theta_start_rad < theta_max_rad",
+            )
         for name in ("max_speed_rad_s", "lag_time_constant_s", "in_position_rad", "stream_rate_hz"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"FakeServoConfig: {name} must be > 0, got {getattr(self, name)}")
+                raise FieldError(
+                    "devices.fake_servo_server.FakeServoConfig",
+                    "self",
+                    f"FakeServoConfig: {name} must be > 0, got {getattr(self, name)}",
+                )
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,8 @@ import threading
 import time
 from typing import Self
 
+from spectralgrasp.errors import FieldError
+
 
 class LineConnection:
     """One client: a command thread (`_serve`) and a stream thread (`_stream`) writing to one socket."""
@@ -120,7 +122,11 @@ class LineServer:
 
     def __init__(self, host: str, port: int, lifetime_s: float):
         if host not in LOOPBACK_HOSTS:  # a stand-in must never be reachable from the network
-            raise ValueError(f"{type(self).__name__} binds to loopback only, got host={host!r} (use 127.0.0.1)")
+            raise FieldError(
+                "devices.line_server.LineServer",
+                "self",
+                f"{type(self).__name__} binds to loopback only, got host={host!r} (use 127.0.0.1)",
+            )
         self._lifetime_s = float(lifetime_s)
         self._listener = socket.create_server((host, port))
         self._listener.settimeout(0.05)

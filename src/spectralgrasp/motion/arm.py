@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
+
 JOINT_NAMES: tuple[str, ...] = ("J1", "J2", "J3", "J4", "J5", "J6")
 
 # Standard DH table (mm, rad), one row per joint: d, a, alpha. No joint offsets.
@@ -84,7 +86,11 @@ def arm_spec(tool_length_mm: float = DEFAULT_TOOL_LENGTH_MM):
     import mujoco
 
     if not (_CUP_THICKNESS_MM + 1.0 <= tool_length_mm <= 500.0):
-        raise ValueError(f"tool_length_mm: {tool_length_mm} is outside [{_CUP_THICKNESS_MM + 1:.0f}, 500] mm")
+        raise FieldError(
+            "motion.arm.arm_spec",
+            "tool_length_mm",
+            f"tool_length_mm: {tool_length_mm} is outside [{_CUP_THICKNESS_MM + 1:.0f}, 500] mm",
+        )
     spec = mujoco.MjSpec.from_file(str(ASSET_PATH))
     L = tool_length_mm / 1000.0
     cup = _CUP_THICKNESS_MM / 1000.0

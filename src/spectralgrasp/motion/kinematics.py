@@ -30,6 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
 from spectralgrasp.motion.arm import (
     DEFAULT_TOOL_LENGTH_MM,
     FLANGE_MM,
@@ -183,7 +184,11 @@ class DownwardIK:
             )
         q0 = azimuth_seed(p, yaw_rad) if q_init is None else np.asarray(q_init, dtype=float).reshape(-1)
         if q0.shape != (6,) or not np.all(np.isfinite(q0)):
-            raise ValueError(f"q_init: expected 6 finite joint angles in rad, got {q_init!r}")
+            raise FieldError(
+                "motion.kinematics.DownwardIK.solve",
+                "q_init",
+                f"q_init: expected 6 finite joint angles in rad, got {q_init!r}",
+            )
         for reason in (self.workspace.violation(p), reach_violation(p, self.tool_length_mm)):
             if reason:
                 return IKResult(q0.copy(), False, reason, math.inf)

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from spectralgrasp.errors import FieldError
+
 DEFAULT_RATE_HZ = 100.0
 
 
@@ -92,11 +94,17 @@ def waypoint_steps(times_s, rate_hz: float = DEFAULT_RATE_HZ) -> np.ndarray:
     """Step index of each waypoint time (rounded to the sample grid; strictly increasing)."""
     steps = np.rint(np.asarray(times_s, float) * rate_hz).astype(np.int64)
     if steps[0] != 0:
-        raise ValueError(f"times_s: the first waypoint is the start and must be at t = 0, got {times_s[0]}")
+        raise FieldError(
+            "motion.lqt.waypoint_steps",
+            "times_s",
+            f"times_s: the first waypoint is the start and must be at t = 0, got {times_s[0]}",
+        )
     if np.any(np.diff(steps) < 1):
-        raise ValueError(
+        raise FieldError(
+            "motion.lqt.waypoint_steps",
+            "times_s",
             "times_s: waypoint times must increase by at least one sample "
-            f"({1 / rate_hz:.3f} s), got {list(np.round(times_s, 4))}"
+            f"({1 / rate_hz:.3f} s), got {list(np.round(times_s, 4))}",
         )
     return steps
 
@@ -188,10 +196,16 @@ def track_waypoints(
     the path starts at rest on waypoint 0). `stops` (M,) bool: come to rest there (default: all)."""
     W = np.asarray(waypoints_mm, dtype=float)
     if W.ndim != 2 or W.shape[0] < 2 or not np.all(np.isfinite(W)):
-        raise ValueError(f"waypoints_mm: expected (M >= 2, D) finite positions, got shape {W.shape}")
+        raise FieldError(
+            "motion.lqt.track_waypoints",
+            "waypoints_mm",
+            f"waypoints_mm: expected (M >= 2, D) finite positions, got shape {W.shape}",
+        )
     steps = waypoint_steps(times_s, rate_hz)
     if steps.shape[0] != W.shape[0]:
-        raise ValueError(f"times_s: {steps.shape[0]} times for {W.shape[0]} waypoints")
+        raise FieldError(
+            "motion.lqt.track_waypoints", "times_s", f"times_s: {steps.shape[0]} times for {W.shape[0]} waypoints"
+        )
     stops = np.ones(W.shape[0], bool) if stops is None else np.asarray(stops, bool)
     dt = 1.0 / rate_hz
     qdiag, r = cost_matrices(steps, stops, weights, dt)

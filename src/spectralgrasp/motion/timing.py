@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
 from spectralgrasp.motion.arm import JOINT_ACCEL_LIMITS_RAD_S2, JOINT_SPEED_LIMITS_RAD_S
 
 # Peaks of the minimum-jerk (quintic) rest-to-rest profile over unit distance and unit time.
@@ -187,7 +188,11 @@ def segment_times_s(
     d = np.linalg.norm(np.diff(W, axis=0), axis=1)
     seg_lim = [limits] * d.shape[0] if segment_limits is None else [x or limits for x in segment_limits]
     if len(seg_lim) != d.shape[0]:
-        raise ValueError(f"segment_limits: expected {d.shape[0]} entries (one per segment), got {len(seg_lim)}")
+        raise FieldError(
+            "motion.timing.segment_times_s",
+            "segment_limits",
+            f"segment_limits: expected {d.shape[0]} entries (one per segment), got {len(seg_lim)}",
+        )
     stop = np.ones(W.shape[0], bool) if stops is None else np.asarray(stops, bool).copy()
     stop[0] = stop[-1] = True
     grid = 1.0 / rate_hz
@@ -234,11 +239,17 @@ def ruckig_segment(start_mm, end_mm, limits: CartesianLimits, rate_hz: float = 1
     inp.max_jerk = [limits.jerk_mm_s3]
     # A duration on the sample grid: ask ruckig for at least that long (it slows the profile).
     if otg.calculate(inp, traj) not in (Result.Working, Result.Finished):
-        raise ValueError(f"ruckig could not time a {d:.1f} mm segment under {limits}")
+        raise FieldError(
+            "motion.timing.ruckig_segment", "limits", f"ruckig could not time a {d:.1f} mm segment under {limits}"
+        )
     n = int(math.ceil(traj.duration * rate_hz - 1e-9))
     inp.minimum_duration = n / rate_hz
     if otg.calculate(inp, traj) not in (Result.Working, Result.Finished):
-        raise ValueError(f"ruckig could not time a {d:.1f} mm segment in {n / rate_hz:.2f} s")
+        raise FieldError(
+            "motion.timing.ruckig_segment",
+            "rate_hz",
+            f"ruckig could not time a {d:.1f} mm segment in {n / rate_hz:.2f} s",
+        )
     s = np.zeros((n + 1, 3))
     for k in range(n + 1):
         pos, vel, acc = traj.at_time(min(k / rate_hz, traj.duration))

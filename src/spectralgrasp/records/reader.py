@@ -16,12 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spectralgrasp.errors import FieldError
+from spectralgrasp.errors import RecordFormatError
 from spectralgrasp.records.schemas import FORMAT
-
-
-class RecordFormatError(FieldError):
-    """A run record cannot be read (not MCAP, or not a spectralgrasp run)."""
 
 
 @dataclass

@@ -202,7 +202,11 @@ def table_frame(rig: AsBuiltRig) -> TableFrame:
     theta_n = brentq(lambda t: principal(t)[7], lo + inset, hi - inset, xtol=1e-14)
     r = principal(theta_n)
     if r[10] < 0:
-        raise ValueError("the principal ray does not reach the table: rig parameters are implausible")
+        raise FieldError(
+            "sim.optics.table_frame",
+            "rig",
+            "the principal ray does not reach the table: rig parameters are implausible",
+        )
     normal = rig.table_normal()
     x_axis = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
     x_axis /= np.linalg.norm(x_axis)

@@ -51,6 +51,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.special import ndtri
 
+from spectralgrasp.errors import FieldError
 from spectralgrasp.sim.illumination import C_LIGHT, H_PLANCK, Illumination
 from spectralgrasp.sim.rig import AsBuiltRig, CameraSpec
 
@@ -215,7 +216,9 @@ class SensorModel:
         c = self.camera
         n, w, s = weights.shape
         if w != c.width_px:
-            raise ValueError(f"weights width {w} != camera width {c.width_px}")
+            raise FieldError(
+                "sim.sensor.SensorModel.expose", "weights", f"weights width {w} != camera width {c.width_px}"
+            )
         out = np.empty((n, c.n_bands, c.width_px), dtype=np.uint16)
         if n == 0:
             return out

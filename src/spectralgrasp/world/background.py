@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
+
 # name -> (earthlib NAME, what it stands for, earthlib SOURCE / NOTES)
 BACKGROUNDS: dict[str, tuple[str, str]] = {
     "table": ("ppawof.002-", "grey painted surface, flat ~0.2 (asd, Santa Barbara urban spectra)"),
@@ -61,14 +63,18 @@ def _earthlib() -> tuple[np.ndarray, tuple[str, ...], np.ndarray, tuple[str, ...
 
 def _check_range(wl: np.ndarray, lo: float, hi: float, what: str) -> None:
     if wl.size and (wl.min() < lo or wl.max() > hi):
-        raise ValueError(f"{what} covers {lo:g}-{hi:g} nm; got {wl.min():g}-{wl.max():g} nm")
+        raise FieldError(
+            "world.background._check_range", "what", f"{what} covers {lo:g}-{hi:g} nm; got {wl.min():g}-{wl.max():g} nm"
+        )
 
 
 def earthlib_spectrum(earthlib_name: str, wavelength_nm: np.ndarray) -> np.ndarray:
     """One earthlib spectrum by its NAME, resampled (linear; edge value held below 400 nm)."""
     wl_lib, names, spectra, _ = _earthlib()
     if earthlib_name not in names:
-        raise ValueError(f"no earthlib spectrum named {earthlib_name!r}")
+        raise FieldError(
+            "world.background.earthlib_spectrum", "earthlib_name", f"no earthlib spectrum named {earthlib_name!r}"
+        )
     return np.interp(wavelength_nm, wl_lib, spectra[names.index(earthlib_name)])
 
 
@@ -86,7 +92,11 @@ def soil_reflectance(wavelength_nm: np.ndarray) -> np.ndarray:
 def background_reflectance(name: str, wavelength_nm: np.ndarray) -> np.ndarray:
     """Measured reflectance of a background surface (see BACKGROUNDS), 380-1720 nm."""
     if name not in BACKGROUNDS:
-        raise ValueError(f"unknown background {name!r}; choose one of {sorted(BACKGROUNDS)}")
+        raise FieldError(
+            "world.background.background_reflectance",
+            "name",
+            f"unknown background {name!r}; choose one of {sorted(BACKGROUNDS)}",
+        )
     wl = np.asarray(wavelength_nm, float)
     _check_range(wl, 380.0, 2450.0, "background_reflectance")
     return np.clip(earthlib_spectrum(BACKGROUNDS[name][0], wl), 0.0, 1.0)
@@ -117,7 +127,11 @@ def spectralon_reflectance(wavelength_nm: np.ndarray, grade: str = "R90") -> np.
     """Measured Spectralon reflectance from hylite's data files, resampled linearly."""
     grades = spectralon_grades()
     if grade not in grades:
-        raise ValueError(f"unknown Spectralon grade {grade!r}; hylite ships {list(grades)}")
+        raise FieldError(
+            "world.background.spectralon_reflectance",
+            "grade",
+            f"unknown Spectralon grade {grade!r}; hylite ships {list(grades)}",
+        )
     wl_tab, r = _spectralon_table(grade)
     wl = np.asarray(wavelength_nm, float)
     _check_range(wl, wl_tab[0], wl_tab[-1], f"Spectralon {grade}")

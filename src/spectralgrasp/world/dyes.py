@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
+
 
 @dataclass(frozen=True)
 class DyeClass:
@@ -115,7 +117,9 @@ def dye_ks(dye: str, dye_class: str, wavelength_nm: np.ndarray, edge_shift_nm: f
         return OBA_KS_AT_PEAK * wavenumber_band(wl, OBA_PEAK_NM, OBA_FWHM_PER_CM)
     if dye_class == CARBON_BLACK:
         if dye != "black":
-            raise ValueError("carbon_black is a black pigment; it applies to dye 'black' only")
+            raise FieldError(
+                "world.dyes.dye_ks", "dye", "carbon_black is a black pigment; it applies to dye 'black' only"
+            )
         return SHADE_KS_AT_PEAK["black"] * (550.0 / wl) ** CARBON_ANGSTROM_EXPONENT
     cls = DYE_CLASSES[dye_class]
     edge = nir_edge(wl, cls.nir_edge_nm + edge_shift_nm, cls.edge_width_nm)

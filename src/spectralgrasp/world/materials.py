@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
 from spectralgrasp.world import background, dyes, fibres, water
 from spectralgrasp.world.background import background_reflectance, spectralon_reflectance
 from spectralgrasp.world.fibres import default_gloss, weave_contrast
@@ -93,18 +94,32 @@ class SampleVariation:
     def __post_init__(self) -> None:
         for name in ("dye_load", "moisture_scale", "gloss_scale"):
             if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+                raise FieldError(
+                    "world.materials.SampleVariation", "self", f"{name} must be >= 0, got {getattr(self, name)}"
+                )
         if not self.fibre_density > 0.0:
-            raise ValueError(f"fibre_density must be > 0, got {self.fibre_density}")
+            raise FieldError(
+                "world.materials.SampleVariation",
+                "fibre_density",
+                f"fibre_density must be > 0, got {self.fibre_density}",
+            )
         if not 0.0 <= self.soiling <= 1.0:
-            raise ValueError(f"soiling must be in [0, 1], got {self.soiling}")
+            raise FieldError(
+                "world.materials.SampleVariation", "soiling", f"soiling must be in [0, 1], got {self.soiling}"
+            )
         if self.moisture_regain_pct is not None and not self.moisture_regain_pct >= 0.0:
-            raise ValueError("moisture_regain_pct must be >= 0")
+            raise FieldError(
+                "world.materials.SampleVariation", "moisture_regain_pct", "moisture_regain_pct must be >= 0"
+            )
         if self.gloss is not None and not 0.0 <= self.gloss <= 1.0:
-            raise ValueError("gloss must be in [0, 1]")
+            raise FieldError("world.materials.SampleVariation", "gloss", "gloss must be in [0, 1]")
         valid = (*dyes.DYE_CLASSES, dyes.CARBON_BLACK)
         if self.dye_class is not None and self.dye_class not in valid:
-            raise ValueError(f"unknown dye_class {self.dye_class!r}; choose one of {list(valid)}")
+            raise FieldError(
+                "world.materials.SampleVariation",
+                "dye_class",
+                f"unknown dye_class {self.dye_class!r}; choose one of {list(valid)}",
+            )
 
 
 @dataclass(frozen=True)
@@ -136,9 +151,11 @@ DIFFICULTY: dict[str, Difficulty] = {
 
 def _check_names(fibre: str, dye: str) -> None:
     if fibre not in FIBRES:
-        raise ValueError(f"unknown fibre {fibre!r}; choose one of {list(FIBRES)}")
+        raise FieldError(
+            "world.materials._check_names", "fibre", f"unknown fibre {fibre!r}; choose one of {list(FIBRES)}"
+        )
     if dye not in DYES:
-        raise ValueError(f"unknown dye {dye!r}; choose one of {list(DYES)}")
+        raise FieldError("world.materials._check_names", "dye", f"unknown dye {dye!r}; choose one of {list(DYES)}")
 
 
 def material_id(fibre: str, dye: str) -> int:
@@ -162,10 +179,16 @@ def dye_class_of(fibre: str) -> tuple[str, ...]:
 def _as_wavelengths(wavelength_nm: np.ndarray) -> np.ndarray:
     wl = np.asarray(wavelength_nm, dtype=float)
     if wl.ndim != 1 or wl.size == 0 or not np.all(np.isfinite(wl)):
-        raise ValueError("wavelength_nm must be a non-empty 1-D array of finite values")
+        raise FieldError(
+            "world.materials._as_wavelengths",
+            "wavelength_nm",
+            "wavelength_nm must be a non-empty 1-D array of finite values",
+        )
     if wl.min() < WL_MIN_NM or wl.max() > WL_MAX_NM:
-        raise ValueError(
-            f"the material library covers {WL_MIN_NM:g}-{WL_MAX_NM:g} nm; got {wl.min():g}-{wl.max():g} nm"
+        raise FieldError(
+            "world.materials._as_wavelengths",
+            "(argument)",
+            f"the material library covers {WL_MIN_NM:g}-{WL_MAX_NM:g} nm; got {wl.min():g}-{wl.max():g} nm",
         )
     return wl
 
@@ -258,7 +281,11 @@ def sample_variation(rng: np.random.Generator, difficulty: str | Difficulty = "r
     """Draw one physical sample's variation. Always draws the same count of numbers (reproducible)."""
     if isinstance(difficulty, str):
         if difficulty not in DIFFICULTY:
-            raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {list(DIFFICULTY)}")
+            raise FieldError(
+                "world.materials.sample_variation",
+                "difficulty",
+                f"unknown difficulty {difficulty!r}; choose one of {list(DIFFICULTY)}",
+            )
         difficulty = DIFFICULTY[difficulty]
     d = difficulty
     z = rng.standard_normal(5)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
+
 # Wyman, Sloan & Shirley 2013, eq. 2: (weight, mu_nm, sigma_left_nm, sigma_right_nm) per lobe.
 _WSS_LOBES = {
     "x": ((1.056, 599.8, 37.9, 31.0), (0.362, 442.0, 16.0, 26.7), (-0.065, 501.1, 20.4, 26.2)),
@@ -50,10 +52,14 @@ def halogen_spectrum(wavelength_nm: np.ndarray, temperature_k: float = 3000.0) -
     not modelled.
     """
     if not temperature_k > 0:
-        raise ValueError(f"temperature_k must be > 0, got {temperature_k}")
+        raise FieldError(
+            "world.rgb_camera.halogen_spectrum", "temperature_k", f"temperature_k must be > 0, got {temperature_k}"
+        )
     lam_m = np.asarray(wavelength_nm, float) * 1e-9
     if lam_m.size == 0 or np.any(lam_m <= 0):
-        raise ValueError("wavelength_nm must be non-empty and positive")
+        raise FieldError(
+            "world.rgb_camera.halogen_spectrum", "wavelength_nm", "wavelength_nm must be non-empty and positive"
+        )
     radiance = lam_m**-5 / np.expm1(_H_J_S * _C_M_S / (lam_m * _KB_J_K * temperature_k))
     return radiance / radiance.max()
 
@@ -61,10 +67,14 @@ def halogen_spectrum(wavelength_nm: np.ndarray, temperature_k: float = 3000.0) -
 def _integration_weights(wl: np.ndarray) -> np.ndarray:
     """Trapezoid weights (nm) for a possibly non-uniform wavelength grid."""
     if wl.size < 2:
-        raise ValueError("need at least two wavelengths to integrate")
+        raise FieldError(
+            "world.rgb_camera._integration_weights", "(argument)", "need at least two wavelengths to integrate"
+        )
     d = np.diff(wl)
     if np.any(d <= 0):
-        raise ValueError("wavelength_nm must be strictly increasing")
+        raise FieldError(
+            "world.rgb_camera._integration_weights", "(argument)", "wavelength_nm must be strictly increasing"
+        )
     w = np.zeros_like(wl)
     w[:-1] += d / 2
     w[1:] += d / 2
@@ -76,16 +86,26 @@ def spectra_to_linear_rgb_matrix(wavelength_nm: np.ndarray, illuminant: np.ndarr
     wl = np.asarray(wavelength_nm, float)
     e = np.asarray(illuminant, float)
     if wl.ndim != 1 or e.shape != wl.shape:
-        raise ValueError(f"wavelength_nm and illuminant must be 1-D of equal length; got {wl.shape} and {e.shape}")
+        raise FieldError(
+            "world.rgb_camera.spectra_to_linear_rgb_matrix",
+            "wavelength_nm",
+            f"wavelength_nm and illuminant must be 1-D of equal length; got {wl.shape} and {e.shape}",
+        )
     if wl.min() > 420.0 or wl.max() < 680.0:
-        raise ValueError(
-            f"an RGB camera needs the visible range covered (at least 420-680 nm); got {wl.min():g}-{wl.max():g} nm"
+        raise FieldError(
+            "world.rgb_camera.spectra_to_linear_rgb_matrix",
+            "(argument)",
+            f"an RGB camera needs the visible range covered (at least 420-680 nm); got {wl.min():g}-{wl.max():g} nm",
         )
     m_xyz = (_integration_weights(wl) * e)[:, None] * cie_xyz_cmf(wl)  # (n_wl, 3)
     m_rgb = m_xyz @ XYZ_TO_LINEAR_SRGB.T
     white = m_rgb.sum(axis=0)  # linear RGB of a perfect white under this illuminant
     if np.any(white <= 0):
-        raise ValueError("the illuminant gives no signal in some channel; cannot white balance")
+        raise FieldError(
+            "world.rgb_camera.spectra_to_linear_rgb_matrix",
+            "illuminant",
+            "the illuminant gives no signal in some channel; cannot white balance",
+        )
     return m_rgb / white
 
 
@@ -100,7 +120,11 @@ def spectra_to_srgb(reflectance: np.ndarray, wavelength_nm: np.ndarray, illumina
     m = spectra_to_linear_rgb_matrix(wavelength_nm, illuminant)
     r = np.asarray(reflectance, float)
     if r.shape[-1] != m.shape[0]:
-        raise ValueError(f"reflectance has {r.shape[-1]} bands, wavelength_nm {m.shape[0]}")
+        raise FieldError(
+            "world.rgb_camera.spectra_to_srgb",
+            "reflectance",
+            f"reflectance has {r.shape[-1]} bands, wavelength_nm {m.shape[0]}",
+        )
     return srgb_encode(r @ m)
 
 
@@ -118,10 +142,10 @@ class RgbCameraConfig:
     def __post_init__(self) -> None:
         for name in ("read_noise_dn", "prnu_pct"):
             if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0")
+                raise FieldError("world.rgb_camera.RgbCameraConfig", "(argument)", f"{name} must be >= 0")
         for name in ("full_scale_dn", "full_well_e", "exposure_gain"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0")
+                raise FieldError("world.rgb_camera.RgbCameraConfig", "(argument)", f"{name} must be > 0")
 
 
 def render_rgb(
@@ -139,10 +163,18 @@ def render_rgb(
     cfg = config or RgbCameraConfig()
     img = np.asarray(reflectance_image, float)
     if img.ndim != 3:
-        raise ValueError(f"reflectance_image must be (H, W, n_wl); got shape {img.shape}")
+        raise FieldError(
+            "world.rgb_camera.render_rgb",
+            "reflectance_image",
+            f"reflectance_image must be (H, W, n_wl); got shape {img.shape}",
+        )
     m = spectra_to_linear_rgb_matrix(wavelength_nm, illuminant)
     if img.shape[-1] != m.shape[0]:
-        raise ValueError(f"reflectance_image has {img.shape[-1]} bands, wavelength_nm {m.shape[0]}")
+        raise FieldError(
+            "world.rgb_camera.render_rgb",
+            "reflectance_image",
+            f"reflectance_image has {img.shape[-1]} bands, wavelength_nm {m.shape[0]}",
+        )
     linear = np.clip(img @ m, 0.0, None) * cfg.exposure_gain  # fraction of full scale
     if cfg.prnu_pct:
         linear = linear * (1.0 + cfg.prnu_pct / 100.0 * rng.standard_normal(linear.shape))

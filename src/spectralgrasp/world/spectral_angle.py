@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spectralgrasp.errors import FieldError
+
 _EPS = 1e-12
 
 
@@ -45,9 +47,13 @@ def fit_class_means(spectra: np.ndarray, labels: np.ndarray) -> ClassMeans:
     x = np.asarray(spectra, float)
     y = np.asarray(labels)
     if x.ndim != 2 or y.shape != (x.shape[0],):
-        raise ValueError(f"need spectra (n, n_features) and labels (n,); got {x.shape} and {y.shape}")
+        raise FieldError(
+            "world.spectral_angle.fit_class_means",
+            "spectra",
+            f"need spectra (n, n_features) and labels (n,); got {x.shape} and {y.shape}",
+        )
     if x.shape[0] == 0:
-        raise ValueError("no spectra to fit")
+        raise FieldError("world.spectral_angle.fit_class_means", "spectra", "no spectra to fit")
     classes = np.unique(y)
     xu = _unit(x)
     means = np.stack([xu[y == c].mean(axis=0) for c in classes])

@@ -13,18 +13,10 @@ import numpy as np
 import pytest
 
 from spectralgrasp.cell.layout import CellLayout
-from spectralgrasp.cell.safety import (
-    EStopError,
-    GuardedCell,
-    GuardedRobot,
-    Safety,
-    SafetyLimits,
-    WorkspaceError,
-    call_with_timeout,
-)
+from spectralgrasp.cell.safety import GuardedCell, GuardedRobot, Safety, SafetyLimits, call_with_timeout
 from spectralgrasp.cell.sim_cell import SimSuctionCup
 from spectralgrasp.devices.robot import RobotAction
-from spectralgrasp.errors import DeviceError, DeviceTimeout, StreamError
+from spectralgrasp.errors import DeviceError, DeviceTimeout, EStopError, StreamError, WorkspaceError
 from spectralgrasp.records.tests._cellrun import BINS, GridScanner, tiny_run
 
 SAFE_XY = CellLayout().ready_xy_mm

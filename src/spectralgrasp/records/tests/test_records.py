@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from spectralgrasp.cell.replay import replay
-from spectralgrasp.records.reader import RecordFormatError, read_record
+from spectralgrasp.errors import RecordFormatError
+from spectralgrasp.records.reader import read_record
 from spectralgrasp.records.tests._cellrun import GridScanner, tiny_run
 
 
