@@ -25,8 +25,8 @@ test-fast: setup
 # The house rules (docs/developing.md): lint and format (ruff), types (mypy), and the layers of the
 # data flow with no import cycles (import-linter; contracts in pyproject.toml). CI runs it first.
 lint: setup
-	uv run --frozen ruff check src tools
-	uv run --frozen ruff format --check src tools
+	uv run --frozen ruff check src tools studies
+	uv run --frozen ruff format --check src tools studies
 	uv run --frozen lint-imports
 	uv run --frozen mypy
 

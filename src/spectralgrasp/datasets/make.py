@@ -169,7 +169,7 @@ def plan_dataset(
     return DatasetPlan({s.sample_id: s for s in pool}, sample_split, scene_splits, scene_seeds, layouts)
 
 
-def _scene_samples(plan: DatasetPlan, index: int, config: SceneConfig) -> list[PhysicalSample]:
+def scene_samples(plan: DatasetPlan, index: int, config: SceneConfig) -> list[PhysicalSample]:
     """The samples of scene `index`: balanced over classes, each physical sample at most once."""
     split = plan.scene_splits[index]
     layout = plan.scene_layouts[index]
@@ -254,7 +254,7 @@ def generate_scene(
     config = config or SceneConfig()
     seed = plan.scene_seeds[index]
     layout = plan.scene_layouts[index]
-    scene = make_scene(seed=seed, layout=layout, samples=_scene_samples(plan, index, config), config=config)  # type: ignore[arg-type]
+    scene = make_scene(seed=seed, layout=layout, samples=scene_samples(plan, index, config), config=config)  # type: ignore[arg-type]
     cube, meta, references = image_scene(scene, seed, quick, references)
     gt = scene.ground_truth(cube.x_mm, cube.y_mm)
     picture = render_rgb_on_grid(scene, cube.x_mm, cube.y_mm, seed) if rgb else None

@@ -82,7 +82,7 @@ def standard_dataset(cache: Path | None, quick: bool, console=None) -> Path:
     return folder
 
 
-def _timing_image(source) -> tuple[np.ndarray, np.ndarray, str]:
+def timing_image(source) -> tuple[np.ndarray, np.ndarray, str]:
     split = "test" if source.images.get("test") else "train"
     im = source.images[split][0]
     spectra = im.read_rows(0, im.shape[0])
@@ -424,7 +424,7 @@ def run(
     t0 = time.perf_counter()
     mnf = fit_source_mnf(source, cfg_of("ours"))
     mnf_s = time.perf_counter() - t0
-    spectra, mask, image_name = _timing_image(source)
+    spectra, mask, image_name = timing_image(source)
     models_dir = json_path.parent / (json_path.stem + "_models")
     out: dict[str, dict[str, Any]] = {}
     by_sample = cube is None and scene is None

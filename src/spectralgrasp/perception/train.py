@@ -63,7 +63,7 @@ class TrainConfig:
     n_components: int | float | None = None  # MNF rule of perception/mnf.py when None
     # > 0: validate and keep an exponential moving average of the weights (and BatchNorm statistics),
     # updated after every step with this decay, instead of the last step's weights (off by default;
-    # tools/ours_recipe_study.py measures it)
+    # studies/ours_recipe_study.py measures it)
     ema_decay: float = 0.0
     block_rows: int = 32
     # Early stopping cannot end training before this many supervised optimiser steps: on a small
@@ -196,7 +196,7 @@ def _draw(counts: list[np.ndarray], cap: int, rng: np.random.Generator) -> list[
     return out
 
 
-def _image_features(im: LabelledImage, mnf: MNFTransform, rows: int) -> np.ndarray:
+def image_features(im: LabelledImage, mnf: MNFTransform, rows: int) -> np.ndarray:
     """(H, W, k) MNF features of the image's usable pixels (its `context`, else those with a target;
     0 elsewhere), streamed by row blocks. Patches are cut from this."""
     h, w, _ = im.shape
@@ -240,7 +240,7 @@ def gather_pool(
     draws_u = _draw(n_unl, cap_unlabelled, rng)
     xs, ys, xu = [], [], []
     for i, im in enumerate(images):
-        feats = _image_features(im, mnf, rows)
+        feats = image_features(im, mnf, rows)
         _add_pieces(pieces, im, feats)
         flat_t = im.targets.ravel()
         width = im.shape[1]
@@ -545,7 +545,7 @@ def evaluate(
     conf = np.zeros((n_classes, n_classes), np.int64)
     per_sample: dict[str, list[int]] = {}
     for im in images:
-        feats = _image_features(im, mnf, rows)
+        feats = image_features(im, mnf, rows)
         _add_pieces(pieces, im, feats)
         lab = im.targets >= 0
         probs = predict_features(feats, lab, run, n_classes, input_kind, patch_px)

@@ -1,4 +1,4 @@
-"""tools/classifier_runs_merge.py: two runs of one seed become one comparison only when a model they
+"""studies/classifier_runs_merge.py: two runs of one seed become one comparison only when a model they
 share gives the same figures in both, and the merged file takes each model from the right run."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-_TOOL = Path(__file__).resolve().parents[4] / "tools" / "classifier_runs_merge.py"
+_TOOL = Path(__file__).resolve().parents[4] / "studies" / "classifier_runs_merge.py"
 spec = importlib.util.spec_from_file_location("classifier_runs_merge", _TOOL)
 merge_tool = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(merge_tool)

@@ -1,4 +1,4 @@
-"""tools/real_data_tables.py: the real-data tables say what the runs hold -- the per-seed OA, the mean
+"""studies/real_data_tables.py: the real-data tables say what the runs hold -- the per-seed OA, the mean
 and sd, and which networks fall below the classical references."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-_TOOL = Path(__file__).resolve().parents[4] / "tools" / "real_data_tables.py"
+_TOOL = Path(__file__).resolve().parents[4] / "studies" / "real_data_tables.py"
 spec = importlib.util.spec_from_file_location("real_data_tables", _TOOL)
 tables = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(tables)

@@ -9,7 +9,7 @@ In front of the stack, the input is standardised per MNF component (BatchNorm1d 
 parameters: batch statistics in training, the running ones at evaluation). Why: MNF components
 have unit noise variance, not unit signal variance; their signal variances run from ~1 to a few
 hundred (the SNR eigenvalues), and one convolution kernel slides across all of them. Chosen on
-validation over five seeds (`tools/ours_recipe_study.py`, docs/perception-classifiers.md); at
+validation over five seeds (`studies/ours_recipe_study.py`, docs/perception-classifiers.md); at
 inference it is a fixed affine map folded into the first layer, so it costs nothing. Model dirs
 saved before it (their state_dict has no `standardise.*`) load without it, as they were trained.
 """

@@ -5,7 +5,7 @@ in the experiment's own run; this tool, the study that led to that flag, adds th
 over pieces beside those over samples, and each model's best validation AA.
 
     uv run --frozen spectralgrasp dataset make --out NEW --scenes 10 --seed 7 --no-rgb
-    uv run --frozen python tools/classifier_new_samples.py --new NEW [--json out.json]
+    uv run --frozen python studies/classifier_new_samples.py --new NEW [--json out.json]
 
 `experiment classifiers` tests on the standard dataset's test split: 3 physical samples per class
 (12 in all). Pixels of one piece are not independent, so its per-pixel confidence interval says
@@ -37,11 +37,11 @@ def piece_counts(images, mnf, run, n_classes: int, input_kind: str, patch_px: in
     import numpy as np
 
     from spectralgrasp.perception.classify import predict_features
-    from spectralgrasp.perception.train import _image_features
+    from spectralgrasp.perception.train import image_features
 
     out, conf = {}, np.zeros((n_classes, n_classes), np.int64)
     for im in images:
-        feats = _image_features(im, mnf, 32)
+        feats = image_features(im, mnf, 32)
         lab = im.targets >= 0
         truth = im.targets[lab].astype(np.int64)
         pred = np.argmax(predict_features(feats, lab, run, n_classes, input_kind, patch_px)[lab], axis=1)

@@ -1,7 +1,7 @@
 """The models a finished `experiment classifiers` run saved, scored on datasets of new physical samples
 (no training), in the run's own format, so that `experiment classifiers-seeds` can combine seeds.
 
-    uv run --frozen python tools/classifier_run_new_samples.py RUN.json --new NEW7 --new NEW8 --new NEW9 -o OUT.json
+    uv run --frozen python studies/classifier_run_new_samples.py RUN.json --new NEW7 --new NEW8 --new NEW9 -o OUT.json
     uv run --frozen spectralgrasp experiment classifiers-seeds OUT_seed*.json --json seeds_new.json
 
 `experiment classifiers --new-samples` does the same inside a run (it retrains). This reads the models

@@ -1,6 +1,6 @@
 """Coarse-to-fine segmentation against the full-resolution one, on labelled dataset scenes.
 
-    uv run --frozen python tools/segment_downsample_study.py [--data DATASET] [--split train] [--scenes 8]
+    uv run --frozen python studies/segment_downsample_study.py [--data DATASET] [--split train] [--scenes 8]
 
 For each scene: the default segmenter (perception/segment.py) with downsample 1 and 2, its CPU time
 (`time.process_time`) and its instances against the ground truth (experiments.recognition.match:

@@ -1,6 +1,6 @@
 """Which object model for black cloth: the study behind the shipped one (docs/perception-scene.md).
 
-    uv run --frozen python tools/piece_model_study.py --train TRAIN.npz --test TEST.npz [--test ...]
+    uv run --frozen python studies/piece_model_study.py --train TRAIN.npz --test TEST.npz [--test ...]
         [--sizes 12,24,48,96,192] [--json out.json]
 
 Piece sets from `spectralgrasp dataset pieces` (one mean reflectance per piece, new physical

@@ -1,7 +1,7 @@
 """Training recipes, widths and the input standardisation of our model, compared over several seeds
 on validation (prompted by ours' seed-to-seed spread in `experiment classifiers-seeds`).
 
-    uv run --frozen python tools/ours_recipe_study.py [--data DATASET] [--seeds 0,1,2,3,4] [--json out.json]
+    uv run --frozen python studies/ours_recipe_study.py [--data DATASET] [--seeds 0,1,2,3,4] [--json out.json]
 
 Why: in `experiment classifiers` ours' validation AA swings by several points from one epoch to
 the next (0.87-0.94 at seed 1) while its training loss barely moves, and its test OA moves by ~5 pp

@@ -1,6 +1,6 @@
 """Would a little spatial context close ours' gap to Mei et al.? Asked on the validation split only.
 
-    uv run --frozen python tools/ours_spatial_study.py [--data DATASET] [--json out.json]
+    uv run --frozen python studies/ours_spatial_study.py [--data DATASET] [--json out.json]
 
 In the classifier comparison (docs/perception-classifiers.md) Mei et al. 2019, the best model, sees
 a 5 x 5 patch; the three spectrum-only models lie within 0.6 pp of each other and 1.2-1.8 pp below

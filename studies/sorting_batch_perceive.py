@@ -1,6 +1,6 @@
 """How perception sees one batch of the sorting experiment: segments per piece, labels, suction.
 
-    uv run --frozen python tools/sorting_batch_perceive.py --trial 1 --sample T1-08-005 [--scenario discrete]
+    uv run --frozen python studies/sorting_batch_perceive.py --trial 1 --sample T1-08-005 [--scenario discrete]
 
 Re-makes the scene of the batch that holds the sample (experiments.sorting: same seeds, so the same
 pieces in the same places before the first pick), scans it with the experiment's simulated PRISM,
@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 
 def main() -> None:
-    from spectralgrasp.experiments.sorting import SortingSetup, _scanner, trial_samples
+    from spectralgrasp.experiments.sorting import SortingSetup, make_scanner, trial_samples
     from spectralgrasp.perception.classify import load_classifier
     from spectralgrasp.perception.pipeline import perceive
     from spectralgrasp.world.scenes import make_scene
@@ -48,7 +48,7 @@ def main() -> None:
         layout=a.scenario,
         samples=samples[b : b + setup.batch_size],
     )
-    cube, _ = _scanner(setup)(scene)
+    cube, _ = make_scanner(setup)(scene)
     gt = scene.ground_truth(cube.x_mm, cube.y_mm)
     i = next(k for k, p in enumerate(scene.pieces) if p.sample_id == a.sample)
     p = perceive(cube, load_classifier(None))

@@ -1,6 +1,6 @@
 """The tables of docs/real-data.md, from saved `experiment classifiers` runs on a public scene.
 
-    uv run python tools/real_data_tables.py out/ip/mnf_seed0.json out/ip/mnf_seed1.json out/ip/mnf_seed2.json
+    uv run python studies/real_data_tables.py out/ip/mnf_seed0.json out/ip/mnf_seed1.json out/ip/mnf_seed2.json
 
 Reads runs that differ only in --seed (checked by `experiment classifier_seeds.combine`'s rules) and
 prints, per model: OA per seed, mean ± sd, AA and kappa means, the mean 95 % interval over test pixels,

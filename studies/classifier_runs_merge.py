@@ -1,6 +1,6 @@
 """One comparison from two `experiment classifiers` runs of the same seed, when only some models changed.
 
-    uv run --frozen python tools/classifier_runs_merge.py UPDATE.json BASE.json -o OUT.json \
+    uv run --frozen python studies/classifier_runs_merge.py UPDATE.json BASE.json -o OUT.json \
         [--changed ours] [--new-base BASE_NEW.json --new-out OUT_NEW.json]
 
 Why: after a change to one model (ours' input standardisation) the other models' training
@@ -14,7 +14,7 @@ and MNF, and every unchanged model in both gives the same test figures (OA, AA, 
 counts) in both: it was trained the same way, so the runs' conditions agree. The times of a merged file come
 from two runs (two phases of a shared machine): compare ours with a model of the same run (Li).
 
-With --new-base (a file of `tools/classifier_run_new_samples.py` for BASE) and UPDATE run with
+With --new-base (a file of `studies/classifier_run_new_samples.py` for BASE) and UPDATE run with
 `--new-samples`, OUT_NEW is the same merge of the new-sample figures, in that tool's format; a model
 in both, unchanged, must give the same new-sample figures too.
 """
@@ -110,7 +110,7 @@ def main() -> None:
     ap.add_argument("base", type=Path, help="a full run of the same seed from before the change")
     ap.add_argument("-o", "--out", type=Path, required=True)
     ap.add_argument("--changed", default="ours", help="comma-separated: the models whose code changed")
-    ap.add_argument("--new-base", type=Path, help="BASE's new-sample file (tools/classifier_run_new_samples.py)")
+    ap.add_argument("--new-base", type=Path, help="BASE's new-sample file (studies/classifier_run_new_samples.py)")
     ap.add_argument("--new-out", type=Path, help="where the merged new-sample figures go (with --new-base)")
     a = ap.parse_args()
     if (a.new_base is None) != (a.new_out is None):

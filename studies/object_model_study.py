@@ -1,6 +1,6 @@
 """Why the default model labels a piece from its mean spectrum: the study behind that choice.
 
-    uv run --frozen python tools/object_model_study.py [--data DATASET] [--model DIR ...] [--json out.json]
+    uv run --frozen python studies/object_model_study.py [--data DATASET] [--model DIR ...] [--json out.json]
 
 For the pieces of a dataset's validation and test scenes (physical samples no model saw; pieces with
 >= MIN_INTERIOR_PX interior pixels, as the object model is fitted), per dye (black vs the others):

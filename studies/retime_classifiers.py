@@ -1,6 +1,6 @@
 """Re-time the inference of an `experiment classifiers` run's saved models with today's code.
 
-    uv run --frozen python tools/retime_classifiers.py RUN_models/ [--data DATASET] [--rounds 3] [--json out.json]
+    uv run --frozen python studies/retime_classifiers.py RUN_models/ [--data DATASET] [--rounds 3] [--json out.json]
 
 `experiment classifiers --json X.json` keeps the models it trained in `X_models/<name>/`. Training
 takes most of that hour; inference is what later code changes speed up (streamed `classify`, the
@@ -54,13 +54,13 @@ def main() -> None:
 
     import torch
 
-    from spectralgrasp.experiments.classifiers import _timing_image
+    from spectralgrasp.experiments.classifiers import timing_image
     from spectralgrasp.perception.classify import Classifier
     from spectralgrasp.perception.modeldir import ModelDir
     from spectralgrasp.perception.pixels import open_source
 
     torch.set_num_threads(2)
-    spectra, mask, image = _timing_image(open_source(a.data))
+    spectra, mask, image = timing_image(open_source(a.data))
     names = sorted(p.name for p in a.models_dir.iterdir() if (p / "config.json").exists())
     clfs, check = {}, {}
     with tempfile.TemporaryDirectory() as t:

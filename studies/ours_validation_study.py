@@ -1,6 +1,6 @@
 """Does our model's validation accuracy respond to simple training changes? (The test split is not used.)
 
-    uv run --frozen python tools/ours_validation_study.py [--data DATASET] [--json out.json]
+    uv run --frozen python studies/ours_validation_study.py [--data DATASET] [--json out.json]
 
 On the standard simulated dataset (`experiment classifiers`' default), one MNF fitted once on the
 training pixels (the SNR rule, as the experiment does), then `ours` trained with the default

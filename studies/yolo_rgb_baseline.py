@@ -5,11 +5,11 @@ can be had on this machine, so it is not a dependency of SpectralGrasp (MIT): th
 a separate environment the user makes, and trains it from scratch (`yolo11n-seg.yaml`, random
 initial weights) on RGB renders of simulated scenes. Four steps, two environments:
 
-    uv run python tools/yolo_rgb_baseline.py export OUT [--train-scenes 48] [--test-scenes 10] [--seed 0]
+    uv run python studies/yolo_rgb_baseline.py export OUT [--train-scenes 48] [--test-scenes 10] [--seed 0]
     uv venv /tmp/yv && uv pip install --python /tmp/yv/bin/python ultralytics
-    /tmp/yv/bin/python tools/yolo_rgb_baseline.py train OUT [--epochs 60] [--imgsz 512] [--batch 8] [--threads 2]
-    /tmp/yv/bin/python tools/yolo_rgb_baseline.py predict OUT
-    uv run python tools/yolo_rgb_baseline.py score OUT [--json out.json]
+    /tmp/yv/bin/python studies/yolo_rgb_baseline.py train OUT [--epochs 60] [--imgsz 512] [--batch 8] [--threads 2]
+    /tmp/yv/bin/python studies/yolo_rgb_baseline.py predict OUT
+    uv run python studies/yolo_rgb_baseline.py score OUT [--json out.json]
 
 With the defaults: export 47 s, training 24.7 min (24 s per epoch), 0.14 s per image to predict, on
 the 2-core machine (figures: docs/perception-scene.md).
@@ -53,13 +53,13 @@ from spectralgrasp.util_io import write_json  # noqa: E402  (stdlib only: atomic
 def _export(out: Path, n_train: int, n_test: int, seed: int) -> None:
     import cv2
 
-    from spectralgrasp.bench.scene import _scene_cube
-    from spectralgrasp.datasets.make import _scene_samples, render_rgb_on_grid
+    from spectralgrasp.bench.scene import scene_cube
+    from spectralgrasp.datasets.make import render_rgb_on_grid, scene_samples
     from spectralgrasp.experiments.recognition import MIN_VISIBLE_MM2, Setup, make_plan, target_lut
     from spectralgrasp.world import materials
     from spectralgrasp.world.scenes import SceneConfig, make_scene
 
-    cube, _ = _scene_cube(0, "discrete")  # only for the full sensor's metric grid
+    cube, _ = scene_cube(0, "discrete")  # only for the full sensor's metric grid
     x_mm, y_mm = cube.x_mm, cube.y_mm
     del cube
     half = lambda n: {"discrete": (n + 1) // 2, "cluttered": n // 2}  # noqa: E731
@@ -73,7 +73,7 @@ def _export(out: Path, n_train: int, n_test: int, seed: int) -> None:
     t0 = time.perf_counter()
     for i in range(len(plan.scene_seeds)):
         split, lay, s = plan.scene_splits[i], plan.scene_layouts[i], plan.scene_seeds[i]
-        scene = make_scene(seed=s, layout=lay, samples=_scene_samples(plan, i, config), config=config)
+        scene = make_scene(seed=s, layout=lay, samples=scene_samples(plan, i, config), config=config)
         gt = scene.ground_truth(x_mm, y_mm)
         rgb = render_rgb_on_grid(scene, x_mm, y_mm, s)
         name = f"{split}_{i:03d}_{lay}"
