@@ -8,13 +8,26 @@ The modules that define benchmarks are imported when the registry is first asked
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable
 
+from spectralgrasp.errors import FieldError
 from spectralgrasp.provenance import git_state, machine_info, timed
 
-__all__ = ["available", "benchmark", "git_state", "machine_info", "run_benchmarks", "timed"]
+__all__ = ["OPTIONS", "BenchOptions", "available", "benchmark", "git_state", "machine_info", "run_benchmarks", "timed"]
 
 _REGISTRY: dict[str, Callable[[], dict[str, Any]]] = {}
+
+
+@dataclass
+class BenchOptions:
+    """What a run of the benchmarks was asked for (`spectralgrasp bench --model DIR`), read by them."""
+
+    model_dir: Path | None = None  # the perception benchmarks' classifier; None: the shipped default model
+
+
+OPTIONS = BenchOptions()
 
 
 def benchmark(name: str):
@@ -32,12 +45,13 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def run_benchmarks(only: list[str] | None = None) -> dict[str, Any]:
+def run_benchmarks(only: list[str] | None = None, model_dir: Path | None = None) -> dict[str, Any]:
+    OPTIONS.model_dir = model_dir
     names = available()
     if only:
         unknown = [n for n in only if n not in names]
         if unknown:
-            raise ValueError(f"unknown benchmark(s) {unknown}; available: {names}")
+            raise FieldError("bench", "--only", f"unknown benchmark(s) {unknown}", f"choose from {names}")
         names = [n for n in names if n in only]
     out: dict[str, Any] = {"machine": machine_info()}
     for n in names:
