@@ -4,8 +4,8 @@
 demo's (871 x 512 x 448 float32, a cluttered textile scene through the simulated PRISM):
 segmentation -> classification (with its band reduction) -> objects -> suction points ->
 decision, per-stage medians in `stages_median_s`. Target (issue 7): median <= 0.5 s on the
-2-core machine. The classifier is the model folder in `SPECTRALGRASP_MODEL` when that is set,
-else the shipped default model (MNF + 1-D CNN, the default runtime: numba for it, 2 threads); which
+2-core machine. The classifier is the model folder of `spectralgrasp bench --model DIR` when
+given, else the shipped default model (MNF + 1-D CNN, the default runtime: numba for it, 2 threads); which
 one ran, and its runtime, is in the entry. `classify_stride_2` repeats the run classifying one foreground pixel in two.
 
 `decision_per_pick`: `perception.decide.decide` on that scene's objects (the choice of the next
@@ -14,18 +14,17 @@ pick from objects already found). Target <= 20 ms.
 
 from __future__ import annotations
 
-import os
 import statistics
 from typing import Any
 
-from spectralgrasp.bench import benchmark, timed
+from spectralgrasp.bench import OPTIONS, benchmark, timed
 
 TARGET_FULL_S = 0.5
 TARGET_DECISION_S = 0.020
 _CACHE: dict[str, Any] = {}
 
 
-def _scene_cube(seed: int, layout: str):
+def scene_cube(seed: int, layout: str):
     from spectralgrasp.cube.reconstruct import reconstruct
     from spectralgrasp.devices.sim_prism import simulate_scan
     from spectralgrasp.world.scenes import make_scene
@@ -38,9 +37,9 @@ def _scene_cube(seed: int, layout: str):
 def _setup() -> dict[str, Any]:
     if _CACHE:
         return _CACHE
-    cube, _ = _scene_cube(1, "cluttered")
-    model_dir = os.environ.get("SPECTRALGRASP_MODEL")
-    if model_dir:
+    cube, _ = scene_cube(1, "cluttered")
+    model_dir = OPTIONS.model_dir
+    if model_dir is not None:
         from spectralgrasp.perception.model_io import load_model
 
         clf, kind = load_model(model_dir), f"model folder {model_dir}"

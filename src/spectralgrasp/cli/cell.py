@@ -24,9 +24,10 @@ def experiment_sorting(
     perception: str = typer.Option(
         "model", help="model (segment + classify + decide) or oracle (ground truth: upper bound)."
     ),
-    model: Optional[str] = typer.Option(
-        None, "--model", help="Model folder, or 'gaussian' (fit the baseline here); default: the shipped textile model."
+    model: Optional[Path] = typer.Option(
+        None, "--model", help="A trained model folder; default: the shipped textile model."
     ),
+    gaussian: bool = typer.Option(False, "--gaussian", help="Fit the Gaussian baseline here instead of a network."),
     executor: str = typer.Option("arm", help="arm (simulated 6-axis arm) or kinematic (the cup alone, no arm)."),
     batch_size: int = typer.Option(13, help="Pieces that enter the field of view at once."),
     seed: int = typer.Option(0),
@@ -54,7 +55,8 @@ def experiment_sorting(
             seed=seed,
             batch_size=batch_size,
             perception=perception,
-            model_dir=str(model) if model else None,
+            model_dir=model,
+            gaussian=gaussian,
             executor=executor,
             quick=quick,
             last_resort=last_resort,

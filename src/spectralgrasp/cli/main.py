@@ -209,13 +209,16 @@ def experiment_textile_separability(
 def bench(
     only: Optional[list[str]] = typer.Option(None, "--only", help="Run only these benchmarks (repeatable)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the results here."),
+    model: Optional[Path] = typer.Option(
+        None, "--model", help="The perception benchmarks' classifier (a model folder); default: the shipped model."
+    ),
 ) -> None:
     """Run the benchmarks (median of several runs) and print/write JSON."""
     from spectralgrasp.bench import run_benchmarks
     from spectralgrasp.util_io import write_json
 
     try:
-        result = run_benchmarks(only)
+        result = run_benchmarks(only, model_dir=model)
     except ValueError as e:
         _fail(e)
     text = json.dumps(result, indent=2, default=str)

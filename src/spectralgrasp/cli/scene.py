@@ -150,18 +150,26 @@ def perceive(
 def experiment_recognition(
     json_path: Path = typer.Option(Path("out/recognition.json"), "--json"),
     quick: bool = typer.Option(False, help="Reduced version for tests."),
-    model: Optional[str] = typer.Option(
-        None,
-        help="HSI classifier: a model folder, 'default' (the shipped model for "
-        "the cube's bands; the default) or 'gaussian' (baseline trained here).",
+    model: Optional[Path] = typer.Option(
+        None, help="HSI classifier: a trained model folder; default: the shipped model for the cube's bands."
     ),
+    gaussian: bool = typer.Option(False, "--gaussian", help="HSI classifier: the Gaussian baseline, trained here."),
     save_models: Optional[Path] = typer.Option(None, help="Save the trained baselines here (hsi/, rgb/)."),
 ) -> None:
     """Textile recognition on the by-sample test split: pixel, object, segmentation, suction; HSI and RGB."""
     from spectralgrasp.experiments.recognition import run
 
     try:
-        result = run(json_path, quick=quick, model_dir=model, save_models=save_models, progress=console.print)
+        if model is not None and gaussian:
+            raise FieldError(
+                "experiment recognition",
+                "--gaussian",
+                "a model folder and the Gaussian baseline both given",
+                "give one",
+            )
+        result = run(
+            json_path, quick=quick, model_dir=model, save_models=save_models, progress=console.print, gaussian=gaussian
+        )
     except SpectralGraspError as e:
         _fail(e)
     typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))

@@ -13,11 +13,11 @@ them: it was trained on another draw (seed 1, perception/default_model/README.md
 baselines trained here use only this pool's training samples. Classifiers (nothing tuned on the test split):
 
 * hsi: `--model DIR` (a spectral model folder), or by default the shipped model for the cube's
-  band count (MNF + 1-D CNN, perception/default_model), or `--model gaussian`: the Gaussian
+  band count (MNF + 1-D CNN, perception/default_model), or `--gaussian`: the Gaussian
   baseline (PCA 20 + QDA, perception/baselines.py) trained here on the training scenes;
 * rgb: the Gaussian baseline on the RGB render's log channels (an RGB pixel classifier trained
   on the same training scenes). YOLO11 (the paper's RGB detector) is AGPL-3.0 with no weights
-  here: not a dependency; `tools/yolo_rgb_baseline.py` trains it from scratch on RGB renders of
+  here: not a dependency; `studies/yolo_rgb_baseline.py` trains it from scratch on RGB renders of
   this plan's training samples from a separate environment and scores it the same way (match).
 
 The same pipeline (perception/pipeline.py: segmentation, classification, objects, suction points)
@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from spectralgrasp.experiments.textile_separability import interior_pixels
+from spectralgrasp.perception.modeldir import ModelDir
 from spectralgrasp.util_io import atomic_path, write_json
 
 MIN_VISIBLE_MM2 = 100.0  # assumed: under ~1 cm^2 visible a piece is neither detectable nor pickable
@@ -306,9 +307,11 @@ def _fit_gaussian(x: np.ndarray, y: np.ndarray, names, wl, rgb: bool):
     return clf.fit(x, y, names, wavelength_nm=wl)
 
 
-def _hsi_classifier(model: str | Path | None, n_bands: int):
+def _hsi_classifier(model: Path | ModelDir | None, gaussian: bool, n_bands: int):
     """(classifier or None for 'train the Gaussian baseline', description)."""
-    if model is None or str(model) == "default":
+    if gaussian:
+        return None, "Gaussian baseline: PCA 20 + QDA on cube spectra (perception/baselines.py)"
+    if model is None:
         from spectralgrasp.errors import FieldError
         from spectralgrasp.perception.classify import load_classifier
 
@@ -318,8 +321,6 @@ def _hsi_classifier(model: str | Path | None, n_bands: int):
             ), f"shipped default model for {n_bands}-band cubes (MNF + 1-D CNN)"
         except FieldError:
             return None, f"Gaussian baseline (no shipped model for {n_bands}-band cubes): PCA 20 + QDA on cube spectra"
-    if str(model) == "gaussian":
-        return None, "Gaussian baseline: PCA 20 + QDA on cube spectra (perception/baselines.py)"
     from spectralgrasp.perception.model_io import load_model
 
     return load_model(model), f"spectral model from {model}"
@@ -328,10 +329,11 @@ def _hsi_classifier(model: str | Path | None, n_bands: int):
 def run(
     json_path: Path,
     quick: bool = False,
-    model_dir: Path | str | None = None,
+    model_dir: Path | ModelDir | None = None,
     save_models: Path | None = None,
     setup: Setup | None = None,
     progress=None,
+    gaussian: bool = False,
 ) -> dict[str, Any]:
     """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON.
     `progress(str)` is told about every scene."""
@@ -379,7 +381,7 @@ def run(
         )
         say(f"train scene {len(scenes_log)} ({rec.layout}): {scenes_log[-1]['seconds']} s")
         del rec
-    hsi, hsi_kind = _hsi_classifier(model_dir, int(wl.size))
+    hsi, hsi_kind = _hsi_classifier(model_dir, gaussian, int(wl.size))
     if hsi is not None:
         names = tuple(hsi.labels)  # score in the model's classes (fibres, or fibre/dye)
     lut = target_lut(names)

@@ -16,7 +16,7 @@ Procedure (per trial):
 Perception:
 * `model` (default): perception.pipeline.perceive with a pixel classifier: HSI — the shipped default
   textile model (perception/default_model, the paper's network, trained on the full VNIR sensor), or
-  a trained model `--model DIR`, or `--model gaussian`: the Gaussian (PCA + QDA) baseline of
+  a trained model `--model DIR`, or `--gaussian`: the Gaussian (PCA + QDA) baseline of
   perception.baselines fitted here on `train_scenes` scans of OTHER physical samples (never the
   trial's). RGB — the same pipeline reads an RGB render (sensors.RgbScanner) with a Gaussian
   classifier on log RGB fitted on renders of the training samples (no RGB network is shipped).
@@ -70,7 +70,8 @@ class SortingSetup:
     seed: int = 0
     batch_size: int = 13
     perception: str = "model"
-    model_dir: str | None = None
+    model_dir: Path | None = None  # a trained model folder; None: the shipped default model
+    gaussian: bool = False  # the Gaussian baseline, fitted here, instead of a trained network
     executor: str = "arm"
     train_scenes: int = 4
     quick: bool = False
@@ -91,6 +92,17 @@ class SortingSetup:
                     f"unknown {name} {getattr(self, name)!r}",
                     f"choose one of {list(allowed)}",
                 )
+        if self.model_dir is not None and str(self.model_dir) == "gaussian":
+            raise FieldError(
+                "experiment sorting",
+                "model_dir",
+                "'gaussian' is not a model folder",
+                "ask for the Gaussian baseline with gaussian=True (--gaussian)",
+            )
+        if self.gaussian and self.model_dir is not None:
+            raise FieldError(
+                "experiment sorting", "gaussian", "a model folder and the Gaussian baseline both given", "give one"
+            )
         if self.pieces < 1 or self.trials < 1 or self.batch_size < 1:
             raise FieldError("experiment sorting", "pieces/trials/batch_size", "must be >= 1")
         if not 0 < self.cup_diameter_mm < 200:  # a cup wider than the pieces' bins is a typo
@@ -128,10 +140,10 @@ def trial_samples(setup: SortingSetup, trial: int):
 
 
 def _uses_gaussian(setup: SortingSetup) -> bool:
-    return setup.sensor == "rgb" or setup.model_dir == "gaussian" or (setup.model_dir is None and setup.quick)
+    return setup.sensor == "rgb" or setup.gaussian or (setup.model_dir is None and setup.quick)
 
 
-def _scanner(setup: SortingSetup):
+def make_scanner(setup: SortingSetup):
     from spectralgrasp.cell.sensors import HsiScanner, RgbScanner, binned_vnir
 
     if setup.sensor == "rgb":
@@ -243,7 +255,7 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         setup = SortingSetup(**{**setup.__dict__, "trials": 1, "pieces": min(setup.pieces, 13)})
     bins = fibre_bins(CellLayout())
     fibres = _fibres()
-    scanner = _scanner(setup) if setup.perception == "model" else None
+    scanner = make_scanner(setup) if setup.perception == "model" else None
     classifier = None
     classifier_name = "oracle (ground truth): an upper bound, no classifier"
     if setup.perception == "model":

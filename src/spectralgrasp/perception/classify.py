@@ -26,12 +26,14 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.mnf import MNFTransform
+from spectralgrasp.perception.modeldir import ModelDir, default_model_dir
 from spectralgrasp.perception.types import PixelProbabilities
 
 DEFAULT_RUNTIME = "auto"  # "numba" where the model dir allows it (ours with weights.npz), else "onnx"
@@ -144,8 +146,7 @@ def grid_difference_nm(wavelength_nm: np.ndarray, reference_nm: np.ndarray) -> f
 class Classifier:
     """A trained model dir ready to classify cubes; implements perception.types.PixelClassifier."""
 
-    def __init__(self, model_dir, runtime: str = DEFAULT_RUNTIME, threads: int | None = None):
-        from spectralgrasp.perception.modeldir import ModelDir
+    def __init__(self, model_dir: ModelDir, runtime: str = DEFAULT_RUNTIME, threads: int | None = None):
 
         self.model_dir: ModelDir = model_dir
         self.labels: tuple[str, ...] = tuple(model_dir.labels)
@@ -265,12 +266,16 @@ class Classifier:
 
 
 def load_classifier(
-    model_dir=None, runtime: str = DEFAULT_RUNTIME, threads: int | None = None, n_bands: int | None = None
+    model_dir: Path | ModelDir | None = None,
+    runtime: str = DEFAULT_RUNTIME,
+    threads: int | None = None,
+    n_bands: int | None = None,
 ) -> Classifier:
-    """The classifier of `model_dir`, or when None the shipped default textile model: the full
-    sensor's (448 bands), or the one for `n_bands`-band cubes (e.g. 24: the quick sensor)."""
-    from spectralgrasp.perception.modeldir import ModelDir, default_model_dir
-
+    """The classifier of `model_dir` (a model folder, or one already loaded), or when None the shipped
+    default textile model: the full sensor's (448 bands), or the one for `n_bands`-band cubes (e.g. 24:
+    the quick sensor)."""
+    if isinstance(model_dir, ModelDir):
+        return Classifier(model_dir, runtime, threads)
     return Classifier(ModelDir.load(default_model_dir(n_bands) if model_dir is None else model_dir), runtime, threads)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.baselines import GaussianPixelClassifier
+from spectralgrasp.perception.modeldir import ModelDir
 from spectralgrasp.util_io import atomic_path, write_json
 
 BASELINE_KIND = "spectralgrasp.gaussian_baseline"
@@ -43,8 +44,13 @@ def save_baseline(folder: str | Path, clf: GaussianPixelClassifier, input_kind: 
     return folder
 
 
-def load_model(folder: str | Path) -> Any:
-    """The pixel classifier saved in `folder` (either kind, module docstring)."""
+def load_model(folder: Path | ModelDir) -> Any:
+    """The pixel classifier saved in `folder` (either kind, module docstring), or the network of an
+    already loaded ModelDir."""
+    from spectralgrasp.perception.classify import load_classifier  # ONNX Runtime: only when a network is loaded
+
+    if isinstance(folder, ModelDir):
+        return load_classifier(folder)
     folder = Path(folder)
     if not folder.exists():
         raise FieldError(
@@ -64,8 +70,6 @@ def load_model(folder: str | Path) -> Any:
         with np.load(npz) as z:
             arrays = {k: z[k] for k in z.files}
         return GaussianPixelClassifier.from_arrays(arrays, m["labels"])
-    from spectralgrasp.perception.classify import load_classifier  # ONNX Runtime: only when a network is loaded
-
     return load_classifier(folder)
 
 

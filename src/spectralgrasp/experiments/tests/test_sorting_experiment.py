@@ -122,3 +122,20 @@ def test_a_perceiver_whose_config_has_another_cup_than_the_cell_is_refused():
     with pytest.raises(FieldError, match="config.suction.cup_diameter_mm"):
         PerceptionPerceiver(None, {}, 20.0, config=PerceptionConfig(suction=SuctionConfig(cup_diameter_mm=30.0)))
     assert PerceptionPerceiver(None, {}, 20.0).config.suction.cup_diameter_mm == 40.0
+
+
+def test_a_model_is_a_folder_and_the_gaussian_baseline_its_own_option(tmp_path):
+    from pathlib import Path
+
+    from spectralgrasp.experiments.sorting import _uses_gaussian
+    from spectralgrasp.perception.classify import load_classifier
+    from spectralgrasp.perception.modeldir import ModelDir, default_model_dir
+
+    with pytest.raises(FieldError, match="gaussian=True"):
+        SortingSetup(model_dir=Path("gaussian"))
+    with pytest.raises(FieldError, match="both given"):
+        SortingSetup(model_dir=tmp_path, gaussian=True)
+    assert _uses_gaussian(SortingSetup(gaussian=True)) and not _uses_gaussian(SortingSetup())
+    # a model folder or the ModelDir it loads to: the same classifier
+    folder = default_model_dir()
+    assert load_classifier(ModelDir.load(folder)).labels == load_classifier(folder).labels
