@@ -100,8 +100,8 @@ def test_recognition_experiment_is_a_command(monkeypatch, tmp_path):
 
     seen = {}
 
-    def fake_run(json_path, quick, model_dir, save_models, progress):
-        seen.update(quick=quick, model_dir=model_dir, save_models=save_models)
+    def fake_run(json_path, quick, model_dir, save_models, progress, gaussian):
+        seen.update(quick=quick, model_dir=model_dir, save_models=save_models, gaussian=gaussian)
         progress("test scene 1 (discrete): 1.0 s")
         return {"summary": {"discrete_hsi_object_accuracy": 1.0}}
 
@@ -119,7 +119,7 @@ def test_recognition_experiment_is_a_command(monkeypatch, tmp_path):
         ],
     )
     assert res.exit_code == 0, res.output
-    assert seen == {"quick": True, "model_dir": None, "save_models": tmp_path / "m"}
+    assert seen == {"quick": True, "model_dir": None, "save_models": tmp_path / "m", "gaussian": False}
     assert "discrete_hsi_object_accuracy" in res.output
 
 
