@@ -41,8 +41,10 @@ from spectralgrasp.cell.oracle import decide as fallback_decide
 from spectralgrasp.cell.oracle import fibre_of
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
-from spectralgrasp.perception.pipeline import PerceptionConfig, perceive
-from spectralgrasp.perception.suction import SuctionConfig
+from spectralgrasp.perception.pipeline import Perception, PerceptionConfig, perceive
+from spectralgrasp.perception.segment import Segmenter
+from spectralgrasp.perception.suction import SuctionConfig, best_point, cover_window
+from spectralgrasp.perception.types import DetectedObject, PickDecision, PixelClassifier
 
 
 def binned_vnir():
@@ -140,14 +142,14 @@ class RgbScanner:
 class PerceptionPerceiver:
     """The real scene understanding (perception.pipeline.perceive) as the loop's perceiver."""
 
-    classifier: Any
+    classifier: PixelClassifier
     bins: dict[str, str]  # fibre -> bin
     cup_radius_mm: float = CUP_DIAMETER_MM / 2  # the cell's cup (SimCell.cup_params.radius_mm)
-    segmenter: Any = None
-    config: Any = None
+    segmenter: Segmenter | None = None  # None: perception's default (the spectral segmenter)
+    config: PerceptionConfig | None = None  # None: perception's defaults, for this cup
     name: str = "perception"
-    last: Any = None  # the last Perception (for the report)
-    timings_s: dict = field(default_factory=dict)
+    last: Perception | None = None  # the last Perception (for the report)
+    timings_s: dict[str, float] = field(default_factory=dict)
     last_resort: bool = True  # module docstring
     last_resort_clearance_frac: float = 0.6  # as cell.oracle.decide's partial footprints
 
@@ -165,6 +167,7 @@ class PerceptionPerceiver:
             )
 
     def __call__(self, cube, excluded_xy_mm: Sequence[tuple[float, float]] = ()):
+        assert self.config is not None  # set for the cell's cup in __post_init__
         t = time.perf_counter()
         p = perceive(cube, self.classifier, self.segmenter, self.config)
         self.timings_s["perceive_s"] = self.timings_s.get("perceive_s", 0.0) + time.perf_counter() - t
@@ -187,15 +190,13 @@ class PerceptionPerceiver:
                 return objects, replace(d, bin_name=self.bins[fib])
         return objects, fallback_decide(objects, self.bins, self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
 
-    def _last_resort(self, p, excluded_xy_mm: Sequence[tuple[float, float]]):
+    def _last_resort(self, p: Perception, excluded_xy_mm: Sequence[tuple[float, float]]) -> PickDecision | None:
         """The best pick among labelled pieces the decider left, or None (module docstring)."""
-        from spectralgrasp.perception.suction import best_point, cover_window
-        from spectralgrasp.perception.types import PickDecision
-
         need = self.last_resort_clearance_frac * self.cup_radius_mm
-        tries: list[tuple[int, float, Any, tuple[float, float], str]] = []
+        tries: list[tuple[int, float, DetectedObject, tuple[float, float], str, str]] = []
         for o in p.objects:
-            if o.label is None or fibre_of(o.label) not in self.bins:
+            fib = fibre_of(o.label)
+            if fib is None or fib not in self.bins:
                 continue
             if o.suction:  # the whole cup fits, clear of the piece(s) on top
                 xy, cl, kind = o.suction[0].xy_mm, o.suction[0].clearance_mm, "under another piece, cup clear of it"
@@ -207,14 +208,14 @@ class PerceptionPerceiver:
                 (xy, cl), kind, rank = point, "partial footprint", 1
             if any((xy[0] - x) ** 2 + (xy[1] - y) ** 2 < self.cup_radius_mm**2 for x, y in excluded_xy_mm):
                 continue
-            tries.append((rank, -cl, o, xy, kind))
+            tries.append((rank, -cl, o, xy, kind, self.bins[fib]))
         if not tries:
             return None
-        rank, neg_cl, o, xy, kind = min(tries, key=lambda t: (t[0], t[1], t[2].object_id))
+        rank, neg_cl, o, xy, kind, bin_name = min(tries, key=lambda t: (t[0], t[1], t[2].object_id))
         return PickDecision(
             o.object_id,
             o.label,
-            self.bins[fibre_of(o.label)],
+            bin_name,
             xy,
             f"last resort ({kind}), clearance {-neg_cl:.1f} mm",
             p.decision.skipped,

@@ -42,7 +42,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Literal, get_args
 
 import numpy as np
 
@@ -50,10 +50,14 @@ from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
 from spectralgrasp.util_io import atomic_path, write_json
 
-SCENARIOS = ("discrete", "cluttered")
-SENSORS = ("hsi", "rgb")
-PERCEPTIONS = ("model", "oracle")
-EXECUTORS = ("arm", "kinematic")
+Scenario = Literal["discrete", "cluttered"]
+Sensor = Literal["hsi", "rgb"]
+PerceptionKind = Literal["model", "oracle"]
+Executor = Literal["arm", "kinematic"]
+SCENARIOS: tuple[Scenario, ...] = get_args(Scenario)
+SENSORS: tuple[Sensor, ...] = get_args(Sensor)
+PERCEPTIONS: tuple[PerceptionKind, ...] = get_args(PerceptionKind)
+EXECUTORS: tuple[Executor, ...] = get_args(Executor)
 DYES = ("black",)
 PAPER_NOTE = (
     "paper: discrete HSI near-perfect; cluttered HSI 27-45 % lower per textile; RGB discrete "
@@ -63,16 +67,16 @@ PAPER_NOTE = (
 
 @dataclass(frozen=True)
 class SortingSetup:
-    scenario: str = "discrete"
-    sensor: str = "hsi"
+    scenario: Scenario = "discrete"
+    sensor: Sensor = "hsi"
     pieces: int = 52
     trials: int = 5
     seed: int = 0
     batch_size: int = 13
-    perception: str = "model"
+    perception: PerceptionKind = "model"
     model_dir: Path | None = None  # a trained model folder; None: the shipped default model
     gaussian: bool = False  # the Gaussian baseline, fitted here, instead of a trained network
-    executor: str = "arm"
+    executor: Executor = "arm"
     train_scenes: int = 4
     quick: bool = False
     last_resort: bool = True  # cell.sensors.PerceptionPerceiver.last_resort: try what the decider left
