@@ -33,9 +33,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from spectralgrasp.cell.oracle import decide, fibre_of
+from spectralgrasp.cell.oracle import fibre_of
 from spectralgrasp.cell.pick import PickExecution, PickExecutor
 from spectralgrasp.errors import MotionError, SpectralGraspError
+from spectralgrasp.perception.decide import cell_rules, decide
 from spectralgrasp.perception.types import DetectedObject, PickDecision
 from spectralgrasp.world.scenes import TextileScene
 
@@ -249,7 +250,10 @@ def run_sorting(
         ):
             # this scan just used up the retries at the chosen spot: the loop's own rule picks again
             decision = decide(
-                objects, bins, cell.cup_params.radius_mm, excluded_xy_mm=tuple(excluded + unreachable_spots)
+                objects,
+                cell_rules(bins),
+                cup_radius_mm=cell.cup_params.radius_mm,
+                excluded_xy_mm=tuple(excluded + unreachable_spots),
             )
         if recorder is not None:
             recorder.on_decision(cycle, clock, objects, decision)

@@ -9,9 +9,8 @@ classifier can reach, and labelled "oracle" wherever it is used.
 Suction candidates: the distance transform of the visible part gives each pixel's clearance (distance
 to the nearest edge of the visible part, which includes the edge of any piece lying on it); the
 candidates are the clearance maxima, best first; `footprint_fits` when the clearance is at least the
-cup radius. Decider: pieces with nothing on them whose cup footprint fits, largest clearance first;
-if none fits, the uncovered piece with the largest clearance if at least `min_clearance_frac` of the
-cup radius; otherwise nothing is pickable (and the reason says why).
+cup radius. The decision is perception's own decider under the cell's rules
+(`perception.decide.cell_rules`: largest clearance first, a partial footprint when none fits).
 """
 
 from __future__ import annotations
@@ -23,7 +22,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
-from spectralgrasp.perception.types import DetectedObject, PickDecision, SuctionCandidate
+from spectralgrasp.perception.decide import cell_rules, decide
+from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
 from spectralgrasp.world import materials
 from spectralgrasp.world.scenes import TextileScene
 
@@ -105,66 +105,6 @@ def ground_truth_objects(
     return objects
 
 
-def decide(
-    objects: Sequence[DetectedObject],
-    bins: dict[str, str],
-    cup_radius_mm: float,
-    min_clearance_frac: float = 0.6,
-    excluded_xy_mm: Sequence[tuple[float, float]] = (),
-    exclusion_radius_mm: float | None = None,
-) -> PickDecision:
-    """Next pick: uncovered, labelled, footprint fits, largest clearance first (see the module).
-    A suction point closer than `exclusion_radius_mm` (default: the cup's radius: the cup would land
-    on the same cloth) to a spot in `excluded_xy_mm`, whose retries are used up, is that spot."""
-    if exclusion_radius_mm is None:
-        exclusion_radius_mm = cup_radius_mm
-    skipped: list[tuple[int, str]] = []
-    ok: list[tuple[float, DetectedObject]] = []
-    fallback: list[tuple[float, DetectedObject]] = []
-    for o in objects:
-        if o.label is None:
-            skipped.append((o.object_id, f"abstained: {o.reason}"))
-            continue
-        if fibre_of(o.label) not in bins:
-            skipped.append((o.object_id, f"no bin for {o.label}"))
-            continue
-        if o.covered:
-            skipped.append((o.object_id, "covered"))
-            continue
-        if not o.suction:
-            skipped.append((o.object_id, "no suction point"))
-            continue
-        s = o.suction[0]
-        if any(math.hypot(s.xy_mm[0] - ex, s.xy_mm[1] - ey) < exclusion_radius_mm for ex, ey in excluded_xy_mm):
-            skipped.append((o.object_id, "retries used up here"))
-            continue
-        if s.footprint_fits:
-            ok.append((s.clearance_mm, o))
-        elif s.clearance_mm >= min_clearance_frac * cup_radius_mm:
-            fallback.append((s.clearance_mm, o))
-        else:
-            skipped.append(
-                (o.object_id, f"clearance {s.clearance_mm:.1f} mm < {min_clearance_frac * cup_radius_mm:.1f}")
-            )
-    pool = ok or fallback
-    if not pool:
-        why = "table empty" if not objects else "nothing pickable (" + "; ".join(sorted({r for _, r in skipped})) + ")"
-        return PickDecision(None, None, None, None, why, tuple(skipped))
-    pool.sort(key=lambda t: -t[0])
-    o = pool[0][1]
-    for _, other in pool[1:]:
-        skipped.append((other.object_id, "later"))
-    fit = "footprint fits" if pool is ok else "best partial footprint"
-    return PickDecision(
-        o.object_id,
-        o.label,
-        bins[fibre_of(o.label)],
-        o.suction[0].xy_mm,
-        f"uncovered, {fit}, clearance {pool[0][0]:.1f} mm",
-        tuple(skipped),
-    )
-
-
 @dataclass
 class OraclePerceiver:
     """(cube or None) -> (objects, decision) from the scene's ground truth (ORACLE, an upper bound).
@@ -188,4 +128,5 @@ class OraclePerceiver:
             x = np.arange(x0, x1, self.grid_mm) + self.grid_mm / 2
             y = np.arange(y0, y1, self.grid_mm) + self.grid_mm / 2
         objects = ground_truth_objects(self.scene_source(), x, y, self.cup_radius_mm)
-        return objects, decide(objects, self.bins, self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
+        rules = cell_rules(self.bins)
+        return objects, decide(objects, rules, cup_radius_mm=self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)

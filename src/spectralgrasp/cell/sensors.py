@@ -13,7 +13,7 @@ simulated time:
 
 `PerceptionPerceiver` wraps perception.pipeline.perceive (segment -> classify -> objects -> suction
 -> decide) for the loop; if the decider's pick falls where the loop has used up its retries, the
-loop's own rule (cell.oracle.decide) picks among the same objects.
+decider picks again among the same objects under the cell's rules (perception.decide.cell_rules).
 
 `last_resort` (on by default; `experiment sorting --no-last-resort` turns it off): when the decider
 finds nothing pickable but labelled pieces are left, the loop would stop and leave them. Instead it
@@ -37,10 +37,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from spectralgrasp.cell.oracle import decide as fallback_decide
 from spectralgrasp.cell.oracle import fibre_of
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
+from spectralgrasp.perception.decide import cell_rules, decide
 from spectralgrasp.perception.pipeline import Perception, PerceptionConfig, perceive
 from spectralgrasp.perception.segment import Segmenter
 from spectralgrasp.perception.suction import SuctionConfig, best_point, cover_window
@@ -151,7 +151,7 @@ class PerceptionPerceiver:
     last: Perception | None = None  # the last Perception (for the report)
     timings_s: dict[str, float] = field(default_factory=dict)
     last_resort: bool = True  # module docstring
-    last_resort_clearance_frac: float = 0.6  # as cell.oracle.decide's partial footprints
+    last_resort_clearance_frac: float = 0.6  # as the cell's rules' partial footprints (perception.decide.cell_rules)
 
     def __post_init__(self) -> None:
         # one cup: perception places suction points for the cup the cell carries
@@ -188,7 +188,8 @@ class PerceptionPerceiver:
             fib = fibre_of(d.label)
             if fib in self.bins:  # the cell's bins are named by fibre
                 return objects, replace(d, bin_name=self.bins[fib])
-        return objects, fallback_decide(objects, self.bins, self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
+        rules = cell_rules(self.bins)
+        return objects, decide(objects, rules, cup_radius_mm=self.cup_radius_mm, excluded_xy_mm=excluded_xy_mm)
 
     def _last_resort(self, p: Perception, excluded_xy_mm: Sequence[tuple[float, float]]) -> PickDecision | None:
         """The best pick among labelled pieces the decider left, or None (module docstring)."""

@@ -93,5 +93,10 @@ def test_hw_sort_drives_the_configured_drivers_against_the_loopback_rig(tmp_path
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
     assert d["devices"].startswith("TcpRobot (SGARM/1, 127.0.0.1:") and "ModbusSuctionCup (rtu+tcp://" in d["devices"]
-    assert d["success"] == 2 and d["accounted_for"] and d["stop_reason"] == "table empty" and not d["faults"]
+    assert (
+        d["success"] == 2
+        and d["accounted_for"]
+        and d["stop_reason"] == "nothing to pick: no pieces seen"
+        and not d["faults"]
+    )
     assert all(o["where"].startswith("bin:") for o in d["outcomes"])

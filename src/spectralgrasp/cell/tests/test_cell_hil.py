@@ -92,7 +92,7 @@ def test_the_loop_on_the_real_drivers_sorts_every_piece_into_its_bin():
         res, safety = _sort(rig)
         n_set = rig.controller.setpoints_received
     assert not safety.faults, safety.faults
-    assert res.stop_reason == "table empty" and res.accounted_for
+    assert res.stop_reason == "nothing to pick: no pieces seen" and res.accounted_for
     assert res.n_success == 2 and all(p.where == f"bin:{BINS[p.fibre]}" for p in res.pieces)
     assert [len(r.carried) for r in res.picks] == [1, 1]
     assert all(0.0 < r.tracking_error_mm < 25.0 for r in res.picks)
@@ -105,7 +105,7 @@ def test_the_loop_sorts_four_pieces_on_a_free_running_controller_clock():
     with loopback_rig(_scene(4, seed=3), lockstep=False, time_scale=1.0) as rig:
         res, safety = _sort(rig)
     assert not safety.faults, safety.faults
-    assert res.accounted_for and res.n_success == 4 and res.stop_reason == "table empty"
+    assert res.accounted_for and res.n_success == 4 and res.stop_reason == "nothing to pick: no pieces seen"
 
 
 def test_a_muted_controller_times_out_and_the_cell_ends_safe():
@@ -144,7 +144,7 @@ def test_a_modbus_exception_mid_pick_ends_safe_then_resumes_and_sorts_everything
     assert any(s.startswith("cup off (valve read back off)") for s in f["steps"])
     assert "arm at the safe pose (ready, out of the field of view)" in f["steps"]
     np.testing.assert_allclose(f["tool_mm"], SAFE, atol=3.0)
-    assert res.accounted_for and res.n_success == 2 and res.stop_reason == "table empty"
+    assert res.accounted_for and res.n_success == 2 and res.stop_reason == "nothing to pick: no pieces seen"
 
 
 def test_a_blocked_joint_is_caught_through_the_wire_and_ends_safe():

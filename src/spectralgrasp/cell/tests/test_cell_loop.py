@@ -30,10 +30,10 @@ class Wrapped:
         self.change = change
 
     def __call__(self, cube, excluded_xy_mm=()):
-        from spectralgrasp.cell.oracle import decide
+        from spectralgrasp.perception.decide import cell_rules, decide
 
         objects = [self.change(o, self.feed.scene) for o in self.oracle(cube)[0]]
-        return objects, decide(objects, BINS, 15.0, excluded_xy_mm=excluded_xy_mm)
+        return objects, decide(objects, cell_rules(BINS), cup_radius_mm=15.0, excluded_xy_mm=excluded_xy_mm)
 
 
 def _run(cell, perceiver, feed, **kw):
@@ -44,7 +44,7 @@ def test_loop_sorts_everything_and_stops_on_the_empty_table():
     scene, cell = _cell()
     feed = ScanFeed()
     res = _run(cell, OraclePerceiver(lambda: feed.scene, BINS, grid_mm=2.0), feed)
-    assert res.stop_reason == "table empty"
+    assert res.stop_reason == "nothing to pick: no pieces seen"
     assert res.n_success == 3 and res.accounted_for
     assert all(p.where == f"bin:{BINS[p.fibre]}" for p in res.pieces)
     assert [r.verified for r in res.picks] == ["gone"] * 3
@@ -61,7 +61,7 @@ def test_loop_stops_on_a_piece_perception_abstains_on_and_says_so():
         return dataclasses.replace(o, label=None, reason="low confidence") if sid == bad else o
 
     res = _run(cell, Wrapped(feed, abstain), feed)
-    assert res.stop_reason.startswith("nothing pickable") and "abstained" in res.stop_reason
+    assert res.stop_reason.startswith("nothing to pick: all") and "abstained" in res.stop_reason
     out = {p.sample_id: p for p in res.pieces}
     assert out[bad].cause == "abstained" and out[bad].where == "table"
     assert res.n_success == 2 and res.accounted_for

@@ -87,7 +87,7 @@ def test_modbus_timeout_resumes_and_sorts_everything():
     res, cell, safety, dev = _run_with_suction({3: _timeout()}, n=2)  # the second pick's cup-on
     f = assert_safe(res, safety, cell, "device timeout", n=2)
     assert f["resumed"] and f["during"] == "pick 1"
-    assert res.stop_reason == "table empty" and res.n_success == 2
+    assert res.stop_reason == "nothing to pick: no pieces seen" and res.n_success == 2
 
 
 def test_modbus_exception_stops_safe_when_resumes_are_used_up():
@@ -258,7 +258,7 @@ def test_estop_holds_the_arm_then_an_operator_resumes():
     res2 = run_sorting(
         cell, perceiver, KinematicToolExecutor(raw.layout), BINS, feed=feed, config=LoopConfig(), safety=safety
     )
-    assert res2.accounted_for and res2.n_success >= 2 and res2.stop_reason == "table empty"
+    assert res2.accounted_for and res2.n_success >= 2 and res2.stop_reason == "nothing to pick: no pieces seen"
 
 
 # -- the arm ------------------------------------------------------------------------------------------

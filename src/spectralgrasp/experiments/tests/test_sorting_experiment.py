@@ -73,9 +73,9 @@ def test_one_cup_diameter_reaches_the_cell_perception_and_the_decider():
 
     from spectralgrasp.cell.cup import CupParams
     from spectralgrasp.cell.loop import ScanFeed
-    from spectralgrasp.cell.oracle import decide
     from spectralgrasp.devices.cup import CUP_DIAMETER_MM
     from spectralgrasp.experiments.sorting import make_cell, make_perceiver
+    from spectralgrasp.perception.decide import cell_rules, decide
     from spectralgrasp.perception.suction import SuctionConfig
     from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
     from spectralgrasp.world.scenes import make_scene
@@ -108,7 +108,7 @@ def test_one_cup_diameter_reaches_the_cell_perception_and_the_decider():
         assert model.cup_radius_mm == d / 2 and model.config.suction.cup_diameter_mm == d
         oracle = make_perceiver(dataclasses.replace(setup, perception="oracle"), cell, None, {}, ScanFeed())
         assert oracle.cup_radius_mm == d / 2
-        picked = decide([piece], {"linen": "bin:linen"}, model.cup_radius_mm).object_id
+        picked = decide([piece], cell_rules({"linen": "bin:linen"}), cup_radius_mm=model.cup_radius_mm).object_id
         assert picked == (0 if d == 30.0 else None)
     with pytest.raises(FieldError, match="cup_diameter_mm"):
         SortingSetup(cup_diameter_mm=0.0)

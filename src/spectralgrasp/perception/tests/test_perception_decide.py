@@ -1,5 +1,6 @@
 """Target decider: confident, uncovered, top-most first; the others left with a reason."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -87,3 +88,30 @@ def test_decision_is_fast():
     for _ in range(20):
         decide(objs)
     assert (time.perf_counter() - t0) / 20 < 0.02
+
+
+def _partial(i, label, clearance, xy=(0.0, 0.0)):
+    o = _obj(i, label, 1.0, xy=xy, clearance=clearance)
+    return dataclasses.replace(o, suction=(SuctionCandidate(xy, clearance, clearance, False),))
+
+
+def test_cell_rules_largest_clearance_first_then_partial_footprints_and_used_up_spots():
+    from spectralgrasp.perception.decide import cell_rules
+
+    bins = {"wool": "B_wool", "silk": "B_silk"}
+    rules = cell_rules(bins)
+    a, b = _obj(1, "wool/black", 0.6, clearance=18.0), _obj(2, "silk/black", 0.99, clearance=25.0, xy=(50.0, 0.0))
+    d = decide([a, b], rules, cup_radius_mm=15.0)
+    assert d.object_id == 2 and d.bin_name == "B_silk"  # clearance, not confidence, decides; bins by fibre
+    # a whole footprint beats any partial one; partial ones only when no piece has a whole footprint
+    p = _partial(3, "wool/black", 12.0, xy=(0.0, 80.0))
+    assert decide([p, a], rules, cup_radius_mm=15.0).object_id == 1
+    d = decide([p, _partial(4, "wool/black", 8.0)], rules, cup_radius_mm=15.0)
+    assert d.object_id == 3 and "partial" in d.reason and "8.0 mm < 9.0" in dict(d.skipped)[4]
+    # a spot whose retries are used up is left; within a cup radius of it is the same spot
+    d = decide([a, b], rules, cup_radius_mm=15.0, excluded_xy_mm=[(52.0, 3.0)])
+    assert d.object_id == 1 and dict(d.skipped)[2] == "retries used up here"
+    # perception's default rules never take a partial footprint
+    assert decide([p]).object_id is None
+    with pytest.raises(FieldError, match="cup_radius_mm"):
+        decide([p], rules)
