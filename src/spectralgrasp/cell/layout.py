@@ -30,6 +30,11 @@ import numpy as np
 
 from spectralgrasp.cube.geometry import WORKING_HEIGHT_MM
 from spectralgrasp.errors import FieldError
+from spectralgrasp.world.scenes import SceneConfig
+
+# x0, x1, y0, y1 (mm, table frame): the extent of the default corrected grid
+# (cube.geometry.default_grid of the reference rig: x -155.0..155.0, y -247.7..257.9), rounded.
+FIELD_OF_VIEW_MM: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)
 
 
 @dataclass(frozen=True)
@@ -60,8 +65,8 @@ def _default_bins() -> tuple[Bin, ...]:
 class CellLayout:
     table_mm: tuple[float, float, float, float] = (-420.0, 200.0, -460.0, 470.0)  # x0, x1, y0, y1 of the table top
     table_thickness_mm: float = 30.0
-    pick_area_mm: tuple[float, float, float, float] = (-140.0, 140.0, -230.0, 240.0)  # = SceneConfig.area_mm
-    field_of_view_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)  # corrected grid
+    pick_area_mm: tuple[float, float, float, float] = SceneConfig.area_mm  # where the scenes lay pieces
+    field_of_view_mm: tuple[float, float, float, float] = FIELD_OF_VIEW_MM
     robot_base_mm: tuple[float, float, float] = (-280.0, 0.0, 0.0)  # base frame origin, table frame
     robot_base_yaw_rad: float = 0.0  # base x axis along table +x
     prism_height_mm: float = WORKING_HEIGHT_MM  # the rig's working height (cube.geometry)

@@ -21,6 +21,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from spectralgrasp.cell.layout import FIELD_OF_VIEW_MM
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.perception.decide import cell_rules, decide
 from spectralgrasp.perception.types import DetectedObject, SuctionCandidate
@@ -117,7 +118,7 @@ class OraclePerceiver:
     bins: dict[str, str]
     cup_radius_mm: float = CUP_DIAMETER_MM / 2
     grid_mm: float = 1.0
-    field_of_view_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)
+    field_of_view_mm: tuple[float, float, float, float] = FIELD_OF_VIEW_MM
     name: str = "oracle (ground truth)"
 
     def __call__(self, cube=None, excluded_xy_mm: Sequence[tuple[float, float]] = ()):

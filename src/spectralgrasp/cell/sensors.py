@@ -37,6 +37,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from spectralgrasp.cell.layout import FIELD_OF_VIEW_MM
 from spectralgrasp.cell.oracle import fibre_of
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
@@ -112,7 +113,7 @@ class RgbImage:
         return (float(self.y_mm[1] - self.y_mm[0]), float(self.x_mm[1] - self.x_mm[0]))
 
 
-def rgb_grid(pixel_mm: float = 0.6, fov_mm: tuple[float, float, float, float] = (-155.0, 155.0, -248.0, 258.0)):
+def rgb_grid(pixel_mm: float = 0.6, fov_mm: tuple[float, float, float, float] = FIELD_OF_VIEW_MM):
     x0, x1, y0, y1 = fov_mm
     return np.arange(x0, x1, pixel_mm) + pixel_mm / 2, np.arange(y0, y1, pixel_mm) + pixel_mm / 2
 
