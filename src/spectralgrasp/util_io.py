@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -106,4 +107,6 @@ def _json_default(o: Any) -> Any:
         return o.tolist()
     if isinstance(o, Path):
         return str(o)
+    if isinstance(o, Mapping):  # e.g. experiments.result.ExperimentResult
+        return dict(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")

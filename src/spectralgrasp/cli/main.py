@@ -8,6 +8,7 @@ registers them on the apps of `cli/common.py`.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional
 
@@ -168,7 +169,8 @@ def _experiment(run, json_path: Path, quick: bool) -> None:
         result = run(json_path, quick=quick)
     except SpectralGraspError as e:
         _fail(e)
-    typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))
+    summary = result.get("summary", result)
+    typer.echo(json.dumps(dict(summary) if isinstance(summary, Mapping) else summary, indent=2, default=str))
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional
 
@@ -172,5 +173,6 @@ def experiment_recognition(
         )
     except SpectralGraspError as e:
         _fail(e)
-    typer.echo(json.dumps(result.get("summary", result), indent=2, default=str))
+    summary = result.get("summary", result)
+    typer.echo(json.dumps(dict(summary) if isinstance(summary, Mapping) else summary, indent=2, default=str))
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.util_io import atomic_path, write_json
 
 PAPER = {  # the paper's Table (Comparative Experiments): training time, inference per image, accuracy
@@ -379,7 +380,7 @@ def run(
     features: str = "mnf",
     train_overrides: dict[str, Any] | None = None,
     console=None,
-) -> dict[str, Any]:
+) -> ExperimentResult:
     import torch
 
     from spectralgrasp.perception.classical import CLASSICAL_NAMES
@@ -549,7 +550,7 @@ def run(
     write_json(json_path, result)
     json_path.with_suffix(".partial.json").unlink(missing_ok=True)
     plot(result, json_path.with_suffix(".png"))
-    return result
+    return ExperimentResult("classifiers", result, json_path)
 
 
 def _infer_s(clf, spectra: np.ndarray, mask: np.ndarray, quick: bool) -> float:

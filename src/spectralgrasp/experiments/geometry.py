@@ -27,6 +27,7 @@ from spectralgrasp.cube.cubefile import Cube
 from spectralgrasp.cube.dots import DotGridTarget, band_mean, detect_dots, parse_target
 from spectralgrasp.cube.geometry import ExactModel, PaperModel, default_grid
 from spectralgrasp.cube.reconstruct import reconstruct
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.util_io import atomic_path, write_json
 
 TARGET_RMS_PX = 0.3  # the acceptance figures
@@ -86,7 +87,7 @@ def error_figures(found: np.ndarray, known: np.ndarray, pixel_mm: tuple[float, f
     }
 
 
-def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
+def run(json_path: Path, quick: bool = False, seed: int = 0) -> ExperimentResult:
     from spectralgrasp.devices.sim_prism import simulate_scan
 
     t0 = time.perf_counter()
@@ -153,7 +154,7 @@ def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
     }
     write_json(json_path, result)
     _plot(json_path.with_suffix(".png"), vectors, per_model, grid)
-    return result
+    return ExperimentResult("geometry", result, json_path)
 
 
 def _plot(path: Path, vectors: dict, figures: dict, grid) -> None:

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.experiments.textile_separability import interior_pixels
 from spectralgrasp.perception.modeldir import ModelDir
 from spectralgrasp.util_io import atomic_path, write_json
@@ -334,7 +335,7 @@ def run(
     setup: Setup | None = None,
     progress=None,
     gaussian: bool = False,
-) -> dict[str, Any]:
+) -> ExperimentResult:
     """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON.
     `progress(str)` is told about every scene."""
     say = progress or (lambda msg: None)
@@ -494,7 +495,7 @@ def run(
     }
     write_json(json_path, out)
     _picture(json_path.with_suffix(".png"), out, examples)
-    return out
+    return ExperimentResult("recognition", out, json_path)
 
 
 def _picture(path: Path, out: dict[str, Any], examples: dict) -> None:

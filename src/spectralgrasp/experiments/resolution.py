@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.sim.optics import Supersampling
 from spectralgrasp.sim.rig import VNIR, AsBuiltRig, CameraSpec, as_built, nominal_geometry
 from spectralgrasp.sim.targets import USAF1951
@@ -301,7 +302,7 @@ def _figure(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
-def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
+def run(json_path: Path, quick: bool = False, seed: int = 0) -> ExperimentResult:
     """Run the experiment, write the JSON and a PNG beside it; returns the JSON's content."""
     json_path = Path(json_path)
     heights = QUICK_HEIGHTS_MM if quick else HEIGHTS_MM
@@ -365,4 +366,4 @@ def run(json_path: Path, quick: bool = False, seed: int = 0) -> dict:
     }
     write_json(json_path, result)
     _figure(json_path.with_suffix(".png"), rows)
-    return result
+    return ExperimentResult("resolution", result, json_path)

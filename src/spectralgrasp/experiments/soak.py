@@ -35,9 +35,10 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 from spectralgrasp.errors import DeviceTimeout, FieldError
+from spectralgrasp.experiments.result import ExperimentResult
 
 
 @dataclass(frozen=True)
@@ -161,7 +162,7 @@ def trim_heap() -> bool:
 
 def run(
     setup: SoakSetup, progress: Callable[[str], None] | None = None, record_dir: str | Path | None = None
-) -> dict[str, Any]:
+) -> ExperimentResult:
     import tracemalloc
 
     from spectralgrasp.cell.layout import CellLayout, fibre_bins
@@ -290,7 +291,7 @@ def run(
         and growth is not None
         and growth < 5.0
     )
-    return {
+    figures = {
         "picks": picks,
         "picks_asked": setup.picks,
         "stopped_early": stopped_early,
@@ -337,3 +338,4 @@ def run(
         "wall_time_s": round(time.perf_counter() - t0, 1),
         "note": "wall time on a machine shared with other jobs",
     }
+    return ExperimentResult("soak", figures)

@@ -48,6 +48,7 @@ import numpy as np
 
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.util_io import atomic_path, write_json
 
 Scenario = Literal["discrete", "cluttered"]
@@ -249,7 +250,7 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> ExperimentResult:
     from spectralgrasp.cell.layout import CellLayout, fibre_bins
     from spectralgrasp.cell.loop import FAILURE_CAUSES
     from spectralgrasp.world.scenes import make_scene
@@ -339,7 +340,7 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
             "success_rate_std": fs,
             "per_trial": [t["per_material"][f] for t in per_trial],
         }
-    return {
+    figures = {
         "scenario": setup.scenario,
         "sensor": setup.sensor,
         "pieces": setup.pieces,
@@ -368,6 +369,7 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> d
         "paper": PAPER_NOTE,
         "per_trial": per_trial,
     }
+    return ExperimentResult("sorting", figures)
 
 
 def plot(results: list[dict[str, Any]], path: Path) -> None:
@@ -415,11 +417,11 @@ def plot(results: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def run_and_write(setup: SortingSetup, json_path: Path, compare: list[Path] = (), progress=None) -> dict[str, Any]:
+def run_and_write(setup: SortingSetup, json_path: Path, compare: list[Path] = (), progress=None) -> ExperimentResult:
     import json
 
     result = run(setup, progress)
     write_json(json_path, result)
     others = [json.loads(Path(p).read_text()) for p in compare]
-    plot([result] + others, Path(json_path).with_suffix(".png"))
-    return result
+    plot([result.to_json()] + others, Path(json_path).with_suffix(".png"))
+    return ExperimentResult("sorting", result.figures, Path(json_path))

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from spectralgrasp.experiments.result import ExperimentResult
 from spectralgrasp.util_io import atomic_path, write_json
 
 FIBRES = ("linen", "wool", "silk", "acetate")
@@ -142,7 +143,7 @@ def _score(train_x, train_y, test_x, test_y, classes: list[int]) -> dict[str, An
     }
 
 
-def run(json_path: Path, quick: bool = False) -> dict[str, Any]:
+def run(json_path: Path, quick: bool = False) -> ExperimentResult:
     """Run the experiment; write the JSON at `json_path` and a PNG beside it; return the JSON."""
     from spectralgrasp.world import materials
 
@@ -183,7 +184,7 @@ def run(json_path: Path, quick: bool = False) -> dict[str, Any]:
     }
     write_json(json_path, out)
     _picture(json_path.with_suffix(".png"), out, d)
-    return out
+    return ExperimentResult("textile-separability", out, json_path)
 
 
 def _picture(path: Path, out: dict[str, Any], d: dict[str, Any]) -> None:

@@ -9,7 +9,7 @@ def test_quick_run_writes_json_and_png(tmp_path):
     from spectralgrasp.experiments.textile_separability import run
 
     out = run(tmp_path / "sep.json", quick=True)
-    assert json.loads((tmp_path / "sep.json").read_text()) == json.loads(json.dumps(out))
+    assert json.loads((tmp_path / "sep.json").read_text()) == json.loads(json.dumps(out.to_json()))
     assert (tmp_path / "sep.png").stat().st_size > 10_000
     s = out["summary"]
     assert set(s) == {"accuracy_noise_free", "accuracy_cube", "accuracy_rgb", "chance"}
