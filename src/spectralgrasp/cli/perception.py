@@ -220,6 +220,7 @@ def classify(
 
     from spectralgrasp.cube.cubefile import read_cube
     from spectralgrasp.perception.classify import load_classifier
+    from spectralgrasp.perception.inputs import inspect_reflectance, with_valid
     from spectralgrasp.perception.labelsfile import label_picture, write_probabilities
 
     try:
@@ -229,6 +230,8 @@ def classify(
             cube = read_image_cube(cube_file)
         else:
             cube = read_cube(cube_file)
+        checked = inspect_reflectance(cube, str(cube_file))
+        cube = with_valid(cube, checked.valid)
         clf = load_classifier(
             model, runtime=runtime, threads=threads, n_bands=None if model else cube.reflectance.shape[2]
         )
@@ -251,6 +254,9 @@ def classify(
     typer.echo(
         f"wrote {out}: {n} pixels classified in {dt:.2f} s ({n / max(dt, 1e-9) / 1e6:.2f} Mpx/s, {clf.runtime}); {share}"
     )
+    left_out = checked.nonfinite_px + probs.dropped_px
+    if left_out:
+        typer.echo(f"left out: {left_out} valid pixels with NaN or inf values (not classified)")
 
 
 @experiment_app.command("classifiers-plot")

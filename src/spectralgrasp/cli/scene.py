@@ -145,6 +145,11 @@ def perceive(
             else d.reason
         )
     )
+    left_out = result.input_checks.get("nonfinite_px_removed", 0) + result.input_checks.get(
+        "nonfinite_probabilities_px", 0
+    )
+    if left_out:
+        typer.echo(f"left out: {left_out} valid pixels with NaN or inf values (not part of any object)")
 
 
 @experiment_app.command("recognition")

@@ -143,6 +143,17 @@ def grid_difference_nm(wavelength_nm: np.ndarray, reference_nm: np.ndarray) -> f
     return float(np.max(np.abs(wl - ref))) if wl.shape == ref.shape and wl.size else float("inf")
 
 
+def _finite_only(p: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, int]:
+    """(the mask without the pixels whose probabilities are not finite, how many those were), and those
+    pixels' probabilities set to NaN: a NaN in a spectrum must not become a class through an argmax."""
+    bad = m & ~np.isfinite(p).all(axis=2)
+    n = int(bad.sum())
+    if n:
+        p[bad] = np.nan
+        return m & ~bad, n
+    return m, 0
+
+
 class Classifier:
     """A trained model dir ready to classify cubes; implements perception.types.PixelClassifier."""
 
@@ -251,18 +262,19 @@ class Classifier:
                 raise FieldError("classify", "mask", f"shape {mask.shape} differs from the cube's {m.shape}")
             m &= mask
         if self.object_model is None:
-            return PixelProbabilities(self.predict_array(cube.reflectance, m), m, self.labels)
+            p = self.predict_array(cube.reflectance, m)
+            m, dropped = _finite_only(p, m)
+            return PixelProbabilities(p, m, self.labels, dropped_px=dropped)
         if self.object_model.input == "log_reflectance":  # averages the cube itself: no features kept
+            p = self.predict_array(cube.reflectance, m)
+            m, dropped = _finite_only(p, m)
             return PixelProbabilities(
-                self.predict_array(cube.reflectance, m),
-                m,
-                self.labels,
-                object_model=self.object_model,
-                spectra=cube.reflectance,
+                p, m, self.labels, object_model=self.object_model, spectra=cube.reflectance, dropped_px=dropped
             )
         feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32)
         p = self.predict_array(cube.reflectance, m, features_out=feats)
-        return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model)
+        m, dropped = _finite_only(p, m)
+        return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model, dropped_px=dropped)
 
 
 def load_classifier(

@@ -19,6 +19,7 @@ import numpy as np
 
 from spectralgrasp.errors import FieldError
 from spectralgrasp.perception.decide import DecisionConfig, decide
+from spectralgrasp.perception.inputs import inspect_reflectance, with_valid
 from spectralgrasp.perception.objects import Grid, ObjectConfig, detect_objects, with_suction
 from spectralgrasp.perception.segment import Segmenter, SpectralSegmenter
 from spectralgrasp.perception.suction import SuctionConfig, cover_window, suction_candidates
@@ -58,6 +59,7 @@ class Perception:
     timings_s: dict[str, float]
     segmentation_info: dict[str, Any] = field(default_factory=dict)
     class_labels: tuple[str, ...] = ()
+    input_checks: dict[str, int] = field(default_factory=dict)  # perception.inputs: what was taken out
 
 
 def check_cube(cube: Any, classifier: PixelClassifier, source: str = "cube") -> None:
@@ -103,6 +105,9 @@ def perceive(
 ) -> Perception:
     """Run the whole scene understanding on one corrected cube (module docstring)."""
     check_cube(cube, classifier)
+    checked = inspect_reflectance(cube)
+    if checked.nonfinite_px:  # those pixels are not part of the scene: out of the valid mask, counted
+        cube = with_valid(cube, checked.valid)
     segmenter = segmenter if segmenter is not None else SpectralSegmenter()
     t: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -129,7 +134,8 @@ def perceive(
     decision = decide(with_points, config.decision, labels=probs.labels)
     t["decide_s"] = time.perf_counter() - t0
     t["total_s"] = sum(t.values())
-    return Perception(tuple(with_points), decision, labels, grid, t, dict(seg.info), tuple(probs.labels))
+    checks = {**checked.to_json(), "nonfinite_probabilities_px": probs.dropped_px}
+    return Perception(tuple(with_points), decision, labels, grid, t, dict(seg.info), tuple(probs.labels), checks)
 
 
 # --- JSON ------------------------------------------------------------------------------------------
@@ -215,6 +221,7 @@ def to_json(p: Perception, source: str = "", with_masks: bool = True) -> dict[st
         },
         "timings_s": {k: round(v, 4) for k, v in p.timings_s.items()},
         "segmentation": {k: v for k, v in p.segmentation_info.items() if isinstance(v, (int, float, str, bool))},
+        "input_checks": dict(p.input_checks),
     }
 
 

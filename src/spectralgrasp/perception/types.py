@@ -35,6 +35,7 @@ class PixelProbabilities:
     features: np.ndarray | None = None
     object_model: object | None = None  # has .input and predict_proba(mean input (k,)) -> (C,)
     spectra: np.ndarray | None = None
+    dropped_px: int = 0  # pixels asked for whose probabilities came out NaN or inf: not in `mask`
 
     def object_input(self) -> np.ndarray | None:
         """The (H, W, k) array the object model averages, or None when there is no object model."""
