@@ -63,7 +63,7 @@ def check(
         cfg = load_config(config)
     except SpectralGraspError as e:
         _fail(e)
-    reports = check_devices(cfg)
+    reports = check_devices(cfg) + [_calibration_report(cfg)]
     table = Table(title=f"hardware check: {config}")
     for col in ("device", "kind", "where", "reachable", "model", "firmware", "latency", "found"):
         table.add_column(col)
@@ -85,6 +85,27 @@ def check(
         write_json(json_path, {"config": str(config), "devices": [r.to_dict() for r in reports]})
     if any(r.reachable is False for r in reports):
         raise typer.Exit(1)
+
+
+def _calibration_report(cfg):
+    """hw check's row for the camera-robot calibration a real arm needs (what hw sort will load)."""
+    from spectralgrasp.cell.hardware import robot_calibration
+    from spectralgrasp.devices.check import DeviceReport
+
+    where = str(cfg.robot.get("calibration") or "-")
+    if cfg.robot.kind == "sim":
+        return DeviceReport("calibration", "-", where, None, detail="simulated arm: none needed")
+    try:
+        cal = robot_calibration(cfg)
+    except SpectralGraspError as e:
+        return DeviceReport("calibration", "robot", where, False, error=str(e))
+    return DeviceReport(
+        "calibration",
+        "robot",
+        where,
+        True,
+        detail=f"{cal.n_points} pairs, RMS residual {cal.rms_residual_mm:.2f} mm, worst {cal.max_residual_mm:.2f} mm",
+    )
 
 
 @hw_app.command("scan")

@@ -19,6 +19,7 @@ import typer
 
 from spectralgrasp.cli.common import _fail, app, calibrate_app
 from spectralgrasp.errors import FieldError, SpectralGraspError
+from spectralgrasp.motion.calibration import MAX_RMS_MM
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -92,17 +93,26 @@ def calibrate_robot(
         ..., help='JSON with "table_mm" and "robot_mm": the same marks as lists of x, y, z (mm).'
     ),
     output: Path = typer.Option(..., "--output", "-o", help="Robot calibration JSON to write."),
+    max_rms_mm: float = typer.Option(
+        MAX_RMS_MM, help="Refuse the fit when the RMS residual of the pairs kept is over this (mm)."
+    ),
 ) -> None:
-    """Fit the table-frame -> robot-base transform (Kabsch) from point pairs; report the residual."""
-    from spectralgrasp.motion.calibration import fit_table_to_robot, parse_points
+    """Fit the table-frame -> robot-base transform (Kabsch) from point pairs, checked: units, handedness,
+    outliers dropped and named, the residual within --max-rms-mm; report the residual of every pair."""
+    from spectralgrasp.motion.calibration import calibrate, parse_points
 
     try:
         P, Q, w = parse_points(_read_json(points_file, "points"), str(points_file))
-        cal = fit_table_to_robot(P, Q, w, source=str(points_file))
+        cal, dropped = calibrate(P, Q, w, max_rms_mm=max_rms_mm, source=str(points_file))
         cal.save(output)
     except (SpectralGraspError, ValueError) as e:
         _fail(e)
+    kept = [i for i in range(P.shape[0]) if i not in dropped]
+    for i, row in zip(kept, cal.points):
+        typer.echo(f"  pair {i}: residual {row[6]:.3f} mm")
+    for i in dropped:
+        typer.echo(f"  pair {i}: dropped as an outlier")
     typer.echo(
-        f"wrote {output}: {cal.n_points} pairs, RMS residual {cal.rms_residual_mm:.3f} mm, "
-        f"worst {cal.max_residual_mm:.3f} mm"
+        f"wrote {output}: {cal.n_points} pairs kept of {P.shape[0]}, RMS residual {cal.rms_residual_mm:.3f} mm, "
+        f"worst {cal.max_residual_mm:.3f} mm (tolerance {max_rms_mm:g} mm)"
     )

@@ -15,6 +15,18 @@ The residual (RMS and worst distance between R p_table + t and p_robot) says how
 agree: with independent noise sigma per axis on the pairs' difference, the expected RMS distance is
 sigma * sqrt(3 - 6/n) (3n numbers, 6 fitted); a residual far above that means a mismatched pair.
 
+`calibrate` (what `spectralgrasp calibrate robot` runs) does not trust the pairs blindly:
+* units: both point sets must have the same spread about their centroids (a rigid fit keeps
+  distances); robot points in metres (0.001 x), inches (1/25.4) or any scale off by more than
+  `MAX_SCALE_ERROR` are refused, naming the likely unit;
+* handedness: a frame with one axis flipped fits a reflection far better than any rotation; that is
+  refused (a rotation cannot represent it, so the fit would be silently wrong by tens of mm);
+* outliers: a pair whose residual is more than `OUTLIER_FACTOR` x the median residual of the others
+  (and over `OUTLIER_FLOOR_MM`) is dropped and named, one at a time, at most a third of the pairs;
+* tolerance: the RMS residual of the pairs kept must be at most `max_rms_mm` (default
+  `MAX_RMS_MM`), else the fit is refused. Loading a file checks its recorded residual against the
+  same tolerance (`hw check`, `hw sort`).
+
 The file (JSON, written atomically) has:
   format "spectralgrasp.robot_calibration", format_version 1,
   rotation_matrix (3 x 3), translation_mm (3), quaternion_xyzw (4),
@@ -35,6 +47,10 @@ from spectralgrasp.util_io import write_json
 
 FORMAT_NAME = "spectralgrasp.robot_calibration"
 FORMAT_VERSION = 1
+MAX_RMS_MM = 2.0  # a suction point this far off still lands the 30 mm cup on a ~50 mm piece
+MAX_SCALE_ERROR = 0.05  # the two spreads may differ by 5 % (touching noise on a small pattern)
+OUTLIER_FACTOR = 5.0
+OUTLIER_FLOOR_MM = 1.0
 
 
 @dataclass(frozen=True)
@@ -105,15 +121,27 @@ class RobotCalibration:
     def save(self, path: str | os.PathLike) -> None:
         write_json(path, self.to_dict())
 
+    def check(self, max_rms_mm: float = MAX_RMS_MM, source: str = "robot calibration") -> None:
+        """Refuse a calibration whose recorded residual is over the tolerance."""
+        if not np.isfinite(self.rms_residual_mm) or self.rms_residual_mm > max_rms_mm:
+            raise CalibrationError(
+                f"{source}: field 'rms_residual_mm': {self.rms_residual_mm:.2f} mm is over the tolerance "
+                f"of {max_rms_mm:g} mm (fix: touch the marks again and run spectralgrasp calibrate robot)"
+            )
 
-def load_robot_calibration(path: str | os.PathLike) -> RobotCalibration:
+
+def load_robot_calibration(path: str | os.PathLike, max_rms_mm: float | None = MAX_RMS_MM) -> RobotCalibration:
+    """The calibration in `path`, checked against `max_rms_mm` (None: not checked)."""
     try:
         d = json.loads(open(path).read())
     except OSError as e:
         raise CalibrationError(f"{path}: cannot read the robot calibration ({e.strerror})") from e
     except json.JSONDecodeError as e:
         raise CalibrationError(f"{path}: not valid JSON ({e})") from e
-    return RobotCalibration.from_dict(d, str(path))
+    cal = RobotCalibration.from_dict(d, str(path))
+    if max_rms_mm is not None:
+        cal.check(max_rms_mm, str(path))
+    return cal
 
 
 def fit_table_to_robot(table_mm, robot_mm, weights=None, source: str = "points") -> RobotCalibration:
@@ -152,6 +180,64 @@ def fit_table_to_robot(table_mm, robot_mm, weights=None, source: str = "points")
     return RobotCalibration(
         R, t, float(np.sqrt(np.mean(res**2))), float(res.max()), int(P.shape[0]), np.column_stack([P, Q, res])
     )
+
+
+def _spread(X: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((X - X.mean(0)) ** 2, axis=1))))
+
+
+_UNITS = ((1e-3, "metres"), (1e-2, "centimetres"), (1 / 25.4, "inches"), (1e3, "micrometres"))
+
+
+def calibrate(
+    table_mm, robot_mm, weights=None, max_rms_mm: float = MAX_RMS_MM, source: str = "points"
+) -> tuple[RobotCalibration, list[int]]:
+    """The checked fit (module docstring): (calibration of the pairs kept, indices of the outliers dropped)."""
+    P = np.asarray(table_mm, float)
+    Q = np.asarray(robot_mm, float)
+    cal = fit_table_to_robot(P, Q, weights, source)  # shape, count, finiteness, collinearity
+    if not (np.isfinite(max_rms_mm) and max_rms_mm > 0):
+        raise CalibrationError(f"{source}: field 'max_rms_mm': must be a positive number of mm, got {max_rms_mm}")
+    scale = _spread(Q) / _spread(P)
+    if abs(scale - 1.0) > MAX_SCALE_ERROR:
+        unit = min(_UNITS, key=lambda u: abs(np.log(scale / u[0])))
+        likely = f"; the robot points look like {unit[1]}" if abs(np.log(scale / unit[0])) < 0.1 else ""
+        raise CalibrationError(
+            f"{source}: field 'robot_mm': its points spread {scale:.4g} x as far as the table points{likely} "
+            "(a rigid fit keeps distances; fix: give both in millimetres)"
+        )
+    # handedness: the best orthogonal map (reflections allowed) against the best rotation
+    cp, cq = P.mean(0), Q.mean(0)
+    u, _, vt = np.linalg.svd((Q - cq).T @ (P - cp))
+    if np.linalg.det(u @ vt) < 0:
+        M = u @ vt
+        mirrored_rms = float(np.sqrt(np.mean(np.sum(((P - cp) @ M.T - (Q - cq)) ** 2, axis=1))))
+        if mirrored_rms < 0.5 * cal.rms_residual_mm and cal.rms_residual_mm > max_rms_mm:
+            raise CalibrationError(
+                f"{source}: field 'robot_mm': the pairs fit a mirrored frame (RMS {mirrored_rms:.2f} mm) far better "
+                f"than any rotation ({cal.rms_residual_mm:.2f} mm): one axis is flipped (fix: check the robot "
+                "frame's axes, or the order of x and y)"
+            )
+    keep = list(range(P.shape[0]))
+    w = None if weights is None else np.asarray(weights, float)
+    dropped: list[int] = []
+    while len(keep) > 3 and len(dropped) < P.shape[0] // 3:
+        assert cal.points is not None  # fit_table_to_robot always records them
+        res = cal.points[:, 6]
+        worst = int(np.argmax(res))
+        others = np.delete(res, worst)
+        if res[worst] <= max(OUTLIER_FACTOR * float(np.median(others)), OUTLIER_FLOOR_MM):
+            break
+        dropped.append(keep.pop(worst))
+        cal = fit_table_to_robot(P[keep], Q[keep], None if w is None else w[keep], source)
+    if cal.rms_residual_mm > max_rms_mm:
+        raise CalibrationError(
+            f"{source}: field 'robot_mm': RMS residual {cal.rms_residual_mm:.2f} mm over the tolerance of "
+            f"{max_rms_mm:g} mm (worst pair {cal.max_residual_mm:.2f} mm"
+            + (f", after dropping pairs {dropped}" if dropped else "")
+            + "; fix: touch the marks again, or check that the pairs are in the same order)"
+        )
+    return cal, dropped
 
 
 def parse_points(d: dict, source: str = "points.json") -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -129,7 +130,11 @@ coil = 3
 kind = "tcp"
 host = "127.0.0.1"
 port = {arm.port}
+calibration = "robot.json"
 """)
+        from spectralgrasp.motion.calibration import RobotCalibration
+
+        RobotCalibration(np.eye(3), np.zeros(3), 0.4, 0.7, 6).save(tmp_path / "robot.json")
         out = tmp_path / "report.json"
         res = runner.invoke(app, ["hw", "check", str(cfg), "--json", str(out)])
     reports = {r["section"]: r for r in json.loads(out.read_text())["devices"]}
@@ -142,6 +147,8 @@ port = {arm.port}
     assert "state at 100 Hz, no fault (not moved)" in robot["detail"]
     for r in (reports["servo"], reports["suction"], robot):
         assert 0 < r["latency_ms"] < 100
+    # the calibration hw sort will load is checked too (a file over the tolerance is reported as not usable)
+    assert reports["calibration"]["reachable"] and "RMS residual 0.40 mm" in reports["calibration"]["detail"]
     if NO_ARAVIS is None:
         assert res.exit_code == 0, res.output
         cam = reports["camera"]

@@ -85,3 +85,56 @@ def test_noise_free_pairs_give_the_transform_exactly(seed, n):
     cal = fit_table_to_robot(P, P @ R.T + t)
     assert np.allclose(cal.rotation, R, atol=1e-9) and np.allclose(cal.translation_mm, t, atol=1e-6)
     assert cal.rms_residual_mm < 1e-6 and np.linalg.det(cal.rotation) > 0
+
+
+def _pairs(n=10, noise_mm=0.2, seed=0):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    P = np.column_stack([rng.uniform(-140, 140, n), rng.uniform(-230, 240, n), rng.uniform(0, 20, n)])
+    R = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    Q = P @ R.T + np.array([-280.0, 0.0, 0.0]) + rng.normal(0, noise_mm, P.shape)
+    return P, Q
+
+
+def test_calibrate_keeps_a_good_fit_and_names_the_pairs_it_drops():
+    from spectralgrasp.motion.calibration import calibrate
+
+    P, Q = _pairs()
+    cal, dropped = calibrate(P, Q)
+    assert dropped == [] and cal.rms_residual_mm < 0.5
+    Q2 = Q.copy()
+    Q2[4] += [60.0, -40.0, 0.0]  # one pair touched at the wrong mark
+    cal2, dropped2 = calibrate(P, Q2)
+    assert dropped2 == [4] and cal2.n_points == 9 and cal2.rms_residual_mm < 0.5
+
+
+def test_calibrate_refuses_wrong_units_a_mirrored_frame_and_a_bad_residual():
+    from spectralgrasp.errors import CalibrationError
+    from spectralgrasp.motion.calibration import calibrate
+
+    P, Q = _pairs()
+    with pytest.raises(CalibrationError, match="metres"):
+        calibrate(P, Q / 1000.0)  # robot points in metres
+    mirrored = Q.copy()
+    mirrored[:, 1] = -mirrored[:, 1]  # the robot's y axis flipped
+    with pytest.raises(CalibrationError, match="mirrored"):
+        calibrate(P, mirrored)
+    noisy = _pairs(noise_mm=4.0)[1]
+    with pytest.raises(CalibrationError, match="over the tolerance"):
+        calibrate(P, noisy)
+    calibrate(P, noisy, max_rms_mm=20.0)  # a looser tolerance, said explicitly, accepts it
+    with pytest.raises(CalibrationError, match="max_rms_mm"):
+        calibrate(P, Q, max_rms_mm=float("nan"))
+
+
+def test_a_calibration_file_over_the_tolerance_is_refused_when_loaded(tmp_path):
+    from spectralgrasp.errors import CalibrationError
+    from spectralgrasp.motion.calibration import load_robot_calibration
+
+    P, Q = _pairs(noise_mm=4.0)
+    cal = fit_table_to_robot(P, Q)  # unchecked: as an old file, or one written by hand
+    cal.save(tmp_path / "robot.json")
+    with pytest.raises(CalibrationError, match="rms_residual_mm"):
+        load_robot_calibration(tmp_path / "robot.json")
+    assert load_robot_calibration(tmp_path / "robot.json", max_rms_mm=None).n_points == 10
