@@ -10,6 +10,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Iterator
 
+from spectralgrasp.errors import FieldError
+
 
 def _file_mode() -> int:
     """The mode a plain open() would give a new file (mkstemp's are private, 0600)."""
@@ -28,6 +30,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     A crash or exception while writing leaves any previous file untouched and no partial file.
     """
     final = Path(path)
+    for folder in (final.parent, *final.parent.parents):
+        if folder.exists() and not folder.is_dir():
+            raise FieldError(
+                str(final), "(path)", f"{folder} is a file, not a folder", "write the output into a folder"
+            )
+    if final.is_dir():
+        raise FieldError(str(final), "(path)", "is a folder", "give a file name")
     final.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".part", dir=final.parent)
     os.close(fd)

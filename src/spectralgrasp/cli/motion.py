@@ -13,6 +13,7 @@ spectralgrasp calibrate robot points.json -o robot.json
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import typer
@@ -31,6 +32,16 @@ def _read_json(path: Path, what: str) -> dict:
         raise FieldError(str(path), "(file)", f"not valid JSON ({e})") from e
 
 
+MAX_WAYPOINTS = 10_000
+
+
+def _check_number(option: str, value: float, positive: bool = False) -> None:
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise FieldError(
+            "trajectory", option, f"must be a finite number{' > 0' if positive else ''}, got {value}", "give a number"
+        )
+
+
 @app.command()
 def trajectory(
     waypoints_file: Path = typer.Argument(
@@ -42,9 +53,9 @@ def trajectory(
     max_speed_mm_s: float = typer.Option(1000.0, help="Tool speed limit."),
     max_accel_mm_s2: float = typer.Option(5000.0, help="Tool acceleration limit."),
     max_jerk_mm_s3: float = typer.Option(100000.0, help="Tool jerk limit."),
+    max_waypoints: int = typer.Option(MAX_WAYPOINTS, help="Refuse files with more waypoints than this."),
 ) -> None:
     """Sparse waypoints -> LQT (100 Hz) -> IK per sample -> ROS-style joint trajectory."""
-    import math
 
     import numpy as np
 
@@ -69,10 +80,20 @@ def trajectory(
             raise FieldError(
                 str(waypoints_file), "waypoints_mm", f"expected at least two [x, y, z] points, got shape {W.shape}"
             )
+        if W.shape[0] > max_waypoints:
+            raise FieldError(
+                str(waypoints_file),
+                "waypoints_mm",
+                f"{W.shape[0]} waypoints, more than --max-waypoints {max_waypoints} (a pick has about ten; "
+                "planning grows with the path: this many would run for hours)",
+                "split the path, or raise --max-waypoints if it is meant",
+            )
+        _check_number("--yaw-deg", yaw_deg)
+        _check_number("--tool-length-mm", tool_length_mm, positive=True)
         limits = CartesianLimits(max_speed_mm_s, max_accel_mm_s2, max_jerk_mm_s3)
         traj = plan_trajectory(W, yaw_rad=math.radians(yaw_deg), tool_length_mm=tool_length_mm, cartesian_limits=limits)
         write_json(output, traj.to_dict())
-    except (SpectralGraspError, ValueError) as e:
+    except (SpectralGraspError, ValueError, OSError) as e:
         _fail(e)
     cr, jr = traj.cartesian_report, traj.joint_report
     typer.echo(

@@ -52,6 +52,14 @@ class CartesianLimits:
     acceleration_mm_s2: float = 5000.0
     jerk_mm_s3: float = 100000.0
 
+    def __post_init__(self) -> None:
+        for name in ("velocity_mm_s", "acceleration_mm_s2", "jerk_mm_s3"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise FieldError(
+                    "CartesianLimits", name, f"must be a finite number > 0, got {v}", "give the limit in its unit"
+                )
+
     def scaled(self, v: float, a: float, j: float) -> "CartesianLimits":
         return CartesianLimits(self.velocity_mm_s * v, self.acceleration_mm_s2 * a, self.jerk_mm_s3 * j)
 

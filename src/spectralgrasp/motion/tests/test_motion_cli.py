@@ -52,3 +52,33 @@ def test_calibrate_robot_command(tmp_path):
     pts.write_text(json.dumps({"table_mm": P[:2].tolist(), "robot_mm": Q[:2].tolist()}))
     res = CliRunner().invoke(app, ["calibrate", "robot", str(pts), "-o", str(out)])
     assert res.exit_code == 2 and "at least 3" in res.output
+
+
+def test_trajectory_options_are_checked_before_anything_is_planned(tmp_path):
+    wp = tmp_path / "waypoints.json"
+    wp.write_text(json.dumps({"waypoints_mm": [[300, 0, 150], [350, 50, 40]]}))
+    out = tmp_path / "t.json"
+    for option, value in (
+        ("--max-speed-mm-s", "0"),
+        ("--max-speed-mm-s", "nan"),
+        ("--max-speed-mm-s", "-1000"),
+        ("--max-accel-mm-s2", "inf"),
+        ("--max-jerk-mm-s3", "-1"),
+        ("--yaw-deg", "inf"),
+        ("--tool-length-mm", "-5"),
+    ):
+        res = CliRunner().invoke(app, ["trajectory", str(wp), "-o", str(out), option, value])
+        text = " ".join(res.output.split())
+        assert res.exit_code == 2 and "Traceback" not in text, (option, value, text)
+        assert "must be a finite number" in text, (option, value, text)
+        assert not out.exists()
+
+
+def test_trajectory_refuses_a_huge_file_and_an_output_inside_a_file(tmp_path):
+    wp = tmp_path / "waypoints.json"
+    wp.write_text(json.dumps({"waypoints_mm": [[300, 0, 150]] * 20_001}))
+    res = CliRunner().invoke(app, ["trajectory", str(wp), "-o", str(tmp_path / "t.json")])
+    assert res.exit_code == 2 and "--max-waypoints" in " ".join(res.output.split())
+    wp.write_text(json.dumps({"waypoints_mm": [[300, 0, 150], [350, 50, 40]]}))
+    res = CliRunner().invoke(app, ["trajectory", str(wp), "-o", str(wp / "t.json")])  # through a file
+    assert res.exit_code == 2 and "is a file, not a folder" in " ".join(res.output.split())
