@@ -24,10 +24,12 @@ the field.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -40,6 +42,49 @@ from spectralgrasp.perception.mnf import MNFTransform
 FORMAT_NAME = "spectralgrasp.model_dir"
 FORMAT_VERSION = 1
 FILES = ("config.json", "labels.json", "mnf.npz", "weights.pt", "model.onnx", "README.md")
+# The files whose SHA-256 config.json records ("sha256") and ModelDir.load checks: a truncated or
+# swapped weights file is named as such instead of failing deep in torch or ONNX Runtime.
+HASHED = ("labels.json", "mnf.npz", "weights.pt", "weights.npz", "model.onnx", "objects.npz")
+OPTIONAL = ("weights.npz",)
+
+
+def file_hashes(folder: Path) -> dict[str, str]:
+    """SHA-256 of each of HASHED that `folder` holds."""
+    return {f: hashlib.sha256((folder / f).read_bytes()).hexdigest() for f in HASHED if (folder / f).is_file()}
+
+
+def record_hashes(folder: Path) -> None:
+    """Write the current files' hashes into `folder`/config.json (after any of them changed)."""
+    from spectralgrasp.util_io import write_json
+
+    cfg = json.loads((folder / "config.json").read_text())
+    cfg["sha256"] = file_hashes(folder)
+    write_json(folder / "config.json", cfg)
+
+
+def check_hashes(folder: Path, cfg: dict[str, Any]) -> None:
+    """Refuse a model dir whose files differ from the hashes its config.json records (none: not checked,
+    a model dir written before they were recorded)."""
+    recorded = cfg.get("sha256")
+    if recorded is None:
+        return
+    for name, want in sorted(recorded.items()):
+        f = folder / name
+        if not f.is_file() and name in OPTIONAL:
+            continue  # weights.npz may be left out: the numba runtime is then not offered
+        if not f.is_file():
+            raise FieldError(str(f), "(file)", "missing (config.json records its hash)", "copy the complete model dir")
+        got = hashlib.sha256(f.read_bytes()).hexdigest()
+        if got != want:
+            raise FieldError(
+                str(f),
+                "sha256",
+                f"{got[:12]}... differs from config.json's {want[:12]}... (the file is damaged, cut short, or "
+                "from another model)",
+                "copy the model dir again, or retrain",
+            )
+
+
 # The shipped textile models (fibre labels, the paper's four fibres), one per simulated sensor:
 # the full PRISM sensor (871 x 512 x 448 cubes) and the quick one (`--quick`, 24 bands). How each
 # was made is in its README.md and in docs/perception-classifiers.md.
@@ -225,6 +270,7 @@ def write_model_dir(
         )
         export_onnx(get_spec(cfg["model"]).for_inference(model, mnf.n_components), tmp / "model.onnx", shape)
         (tmp / "README.md").write_text(card)
+        record_hashes(tmp)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
             os.replace(out, old / "old")
@@ -236,6 +282,16 @@ def write_model_dir(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def _npz(path: Path):
+    """np.load of a model dir's .npz, or a FieldError naming the file when it is not a readable archive."""
+    try:
+        return np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        raise FieldError(
+            str(path), "(file)", f"not a readable .npz ({e})", "copy the model dir again, or retrain"
+        ) from e
 
 
 @dataclass(frozen=True)
@@ -263,6 +319,7 @@ class ModelDir:
             raise FieldError(str(p), "config.json/labels.json", f"not valid JSON ({e})") from e
         if cfg.get("format") != FORMAT_NAME:
             raise FieldError(str(p / "config.json"), "format", f"expected {FORMAT_NAME!r}, got {cfg.get('format')!r}")
+        check_hashes(p, cfg)
         for k in ("model", "input", "labels", "n_bands", "n_features"):
             if k not in cfg:
                 raise FieldError(str(p / "config.json"), k, "missing", "retrain the model")
@@ -270,7 +327,7 @@ class ModelDir:
             raise FieldError(
                 str(p / "labels.json"), "labels", f"{list(labels)} differ from config.json's {cfg['labels']}"
             )
-        with np.load(p / "mnf.npz", allow_pickle=False) as z:
+        with _npz(p / "mnf.npz") as z:
             mnf = MNFTransform.from_arrays(z, str(p / "mnf.npz"))
         if mnf.n_bands != cfg["n_bands"]:
             raise FieldError(
@@ -306,7 +363,7 @@ class ModelDir:
                     "file missing (config.json names an object model)",
                     "retrain or copy the complete model dir",
                 )
-            with np.load(p / "objects.npz", allow_pickle=False) as z:
+            with _npz(p / "objects.npz") as z:
                 obj = load_object_model(z, str(p / "objects.npz"))
             want = mnf.n_components if obj.input == "mnf" else mnf.n_bands
             if obj.labels != labels or obj.n_features != want:

@@ -113,7 +113,7 @@ def train_objects(
     model_dir: str | Path, train: PieceSet, validation: PieceSet | None = None, command: str = ""
 ) -> dict[str, Any]:
     """Fit, score and write (module docstring). Returns the figures."""
-    from spectralgrasp.perception.modeldir import ModelDir, object_model_config
+    from spectralgrasp.perception.modeldir import ModelDir, object_model_config, record_hashes
     from spectralgrasp.perception.objects import ObjectConfig
     from spectralgrasp.util_io import atomic_path, write_json
 
@@ -145,6 +145,7 @@ def train_objects(
     card = card.split(CARD_HEADING)[0].rstrip() + "\n\n" + _card_section(figures, command)
     with atomic_path(path / "README.md") as tmp:
         Path(tmp).write_text(card)
+    record_hashes(path)  # objects.npz changed
     ModelDir.load(path)  # what was written reads back
     return figures
 
