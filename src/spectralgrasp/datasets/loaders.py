@@ -232,7 +232,7 @@ def _read_mat(path: Path) -> dict[str, np.ndarray]:
         mat = scipy.io.loadmat(src)
     except NotImplementedError as e:  # v7.3 without an HDF5 signature we could see
         raise FieldError(src, "(file)", f"unsupported MAT version ({e})", "re-save with -v7 or -v7.3") from e
-    except (ValueError, OSError, TypeError) as e:
+    except (ValueError, OSError, TypeError, scipy.io.matlab.MatReadError) as e:
         raise FieldError(src, "(file)", f"not a readable MATLAB file ({e})", "check the file is a complete .mat") from e
     return {k: v for k, v in mat.items() if not k.startswith("__")}
 

@@ -610,6 +610,13 @@ def train_model(
     spec = get_spec(cfg.model)
     say = on_stage or (lambda s: None)
     t0 = time.perf_counter()
+    if len(source.labels) < 2:
+        raise FieldError(
+            "train",
+            "labels",
+            f"{len(source.labels)} class ({list(source.labels)}): a classifier needs at least two",
+            "label pixels of at least two materials",
+        )
     if mnf is None:
         say("fitting MNF on the training pixels")
         mnf = fit_source_mnf(source, cfg)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -315,3 +317,19 @@ def test_early_stopping_keeps_a_validated_epoch_whatever_the_score(select_on):
         3,
     )
     assert 0 <= res.best_epoch < 4 and all("val_nll" in h for h in res.history if h["phase"] == "train")
+
+
+def test_a_text_file_named_mat_and_a_one_class_scene_are_refused_by_name(tmp_path):
+    from spectralgrasp.datasets.loaders import read_image_cube
+    from spectralgrasp.perception import train as T
+    from spectralgrasp.perception.pixels import labelled_image_source
+
+    fake = tmp_path / "cube.mat"
+    fake.write_text("this is not MATLAB\n")
+    with pytest.raises(FieldError, match="cube.mat.*not a readable MATLAB file"):
+        read_image_cube(fake)
+    lc = _fields()
+    one = dataclasses.replace(lc, labels=np.where(lc.labels > 0, 1, 0).astype(np.int32))
+    src = labelled_image_source(one, "random:0.5", 0)
+    with pytest.raises(FieldError, match="labels.*at least two"):
+        T.train_model(src, T.TrainConfig.quick(model="ours"))
