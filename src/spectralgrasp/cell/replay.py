@@ -90,7 +90,12 @@ def _result(log: RunLog):
             for p in log.meta.get("pieces", [])
         ]
         t = max((p.start_s + p.duration_s for p in picks), default=0.0)
-        res = ReplayedResult(pieces, picks, "record cut short (the run did not finish)", t, 0.0, len(log.scans))
+        why = (
+            "record damaged: read up to the damage (see the notes)"
+            if log.damaged and not log.cut_short
+            else "record cut short (the run did not finish)"
+        )
+        res = ReplayedResult(pieces, picks, why, t, 0.0, len(log.scans))
         res.complete = False
     return res
 
@@ -113,6 +118,7 @@ def summary(log: RunLog, res) -> dict[str, Any]:
         "record": log.path,
         "complete": log.complete,
         "cut_short": log.cut_short,
+        "damaged": log.damaged,
         "finished": log.end is not None,
         "settings": log.meta.get("settings", {}),
         "started_utc": log.meta.get("started_utc"),
@@ -147,6 +153,10 @@ def replay(record: str | Path, out_dir: str | Path) -> dict[str, Any]:
         f"Replayed from {Path(record).name} ({log.messages} messages; "
         f"{'complete file' if log.complete else 'no footer: the run was cut short, read up to its last whole record'})."
     ]
+    for d in log.damaged:
+        where = f"bytes {d['bytes'][0]}-{d['bytes'][1]}" if "bytes" in d else f"byte {d['at_byte']}"
+        what = f"message {d['sequence']} on {d['topic']}" if "topic" in d else "a record"
+        notes.append(f"DAMAGED: {what} at {where} ({d['what']}); skipped, the rest was read.")
     for f in log.faults:
         notes.append(
             f"Fault at {f['clock_s']:.1f} s during {f['during']} ({f['cause']}): {f['error']} -> "

@@ -6,12 +6,20 @@ the data section front to back with mcap's `StreamReader` (the non-seeking reade
 first record that is incomplete, keeping everything before it. `RunLog.complete` says whether the
 footer was there; `RunLog.cut_short` whether reading stopped at the end of an unfinished file
 or at a torn record (dropped).
+
+Damage is told apart from a crash. Each message carries its CRC-32 (records.writer): a message whose
+bytes do not match it is listed in `RunLog.damaged` (its topic, sequence number and byte range) and
+skipped, and reading goes on, so every intact pick after it is kept. A record that cannot be parsed in
+a file that still ends with MCAP's closing magic was not cut short by a crash: it is reported as
+damage at that byte, not as a run that did not finish. Records written before messages carried a
+CRC are read as they were.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +41,7 @@ class RunLog:
     complete: bool = False  # the MCAP footer and closing magic are there (the writer finished)
     cut_short: bool = False  # no footer: the file ends mid-stream (a torn last record is dropped)
     messages: int = 0
+    damaged: list[dict[str, Any]] = field(default_factory=list)  # messages whose CRC or framing is bad
 
 
 def read_record(path: str | os.PathLike) -> RunLog:
@@ -47,6 +56,7 @@ def read_record(path: str | os.PathLike) -> RunLog:
     channels: dict[int, str] = {}
     by_cycle: dict[int, int] = {}
     saw_footer = False
+    ends_with_magic = _ends_with_magic(p)
     with open(p, "rb") as f:
         try:
             reader = StreamReader(f, skip_magic=False, validate_crcs=True)
@@ -59,18 +69,28 @@ def read_record(path: str | os.PathLike) -> RunLog:
                     break
                 except InvalidMagic:
                     raise
-                except Exception:  # noqa: BLE001 -- EndOfFile, a short struct, a bad CRC: the torn tail of a crash
-                    log.cut_short = True
+                except Exception as e:  # noqa: BLE001 -- EndOfFile, a short struct: a torn tail, or damage
+                    if ends_with_magic:  # the writer finished: this is damage in the middle, not a crash
+                        log.damaged.append({"at_byte": f.tell(), "what": f"unreadable record ({type(e).__name__})"})
+                    else:
+                        log.cut_short = True
                     break
                 if isinstance(r, Channel):
                     channels[r.id] = r.topic
                 elif isinstance(r, Message):
                     topic = channels.get(r.channel_id)
-                    try:
-                        payload = json.loads(r.data)
-                    except ValueError:
-                        log.cut_short = True
-                        break
+                    payload = _checked(r.data)
+                    if payload is None:  # a bad CRC or not JSON: this message is damaged; the rest may not be
+                        end = f.tell()
+                        log.damaged.append(
+                            {
+                                "topic": topic,
+                                "sequence": r.sequence,
+                                "bytes": [max(0, end - len(r.data)), end],
+                                "what": "the message's CRC-32 does not match its bytes",
+                            }
+                        )
+                        continue
                     log.messages += 1
                     _add(log, topic, payload, by_cycle)
                 elif isinstance(r, Footer):
@@ -85,6 +105,45 @@ def read_record(path: str | os.PathLike) -> RunLog:
             "give the .mcap that `--record` wrote",
         )
     return log
+
+
+MAGIC = b"\x89MCAP0\r\n"
+CRC_MEMBER = b', "crc32": '
+
+
+def _ends_with_magic(p: Path) -> bool:
+    with open(p, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() < 2 * len(MAGIC):
+            return False
+        f.seek(-len(MAGIC), os.SEEK_END)
+        return f.read() == MAGIC
+
+
+def _checked(data: bytes) -> dict[str, Any] | None:
+    """The message's JSON object, or None when its CRC-32 (records.writer.with_crc) does not match or
+    it is not JSON. A message without a CRC (an older record) is read as it is."""
+    head, sep, tail = data.rpartition(CRC_MEMBER)
+    if sep:
+        body = head + b"}"
+        try:
+            crc = int(tail[:-1])
+        except ValueError:
+            return None
+        if not tail.endswith(b"}") or zlib.crc32(body) != crc:
+            return None
+        data = body
+    elif data.startswith(b'{"crc32": '):  # an empty payload with its CRC
+        try:
+            crc = int(data[len(b'{"crc32": ') : -1])
+        except ValueError:
+            return None
+        return {} if zlib.crc32(b"{}") == crc else None
+    try:
+        out = json.loads(data)
+    except ValueError:
+        return None
+    return out if isinstance(out, dict) else None
 
 
 def _add(log: RunLog, topic: str | None, m: dict[str, Any], by_cycle: dict[int, int]) -> None:

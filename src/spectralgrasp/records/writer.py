@@ -8,6 +8,11 @@ fsync) leaves a file whose end -- the summary section and footer that `finish()`
 missing, and perhaps a torn last record; `records.reader.read_record` reads such a prefix record
 by record and stops at the first incomplete one, so at most the pick in progress is lost.
 
+Integrity: unchunked MCAP has no data CRC (MCAP keeps CRCs per chunk), so each message carries its
+own: the JSON object ends with `"crc32": N`, the CRC-32 of the message's bytes without that member
+(`records.reader` checks it). A flipped byte in a message is then reported as a damaged message
+instead of being read as data (a `bin:linen` that reads `bin:winen`).
+
 The recorder is an event sink of `cell.loop.run_sorting` (`recorder=`): the loop calls `on_scan`,
 `on_decision`, `on_pick`, `on_fault`, `on_end`. It holds no cube: a scan is written as its summary
 and a pseudo-RGB PNG (three bands of the cube, or the RGB render), unless `keep_cubes` is set.
@@ -20,6 +25,7 @@ import io
 import json
 import os
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +35,15 @@ from spectralgrasp.records.schemas import FORMAT, SCHEMAS, schema_bytes
 from spectralgrasp.util_io import _json_default
 
 PATH_POINTS = 200  # tool path points kept per pick (downsampled evenly; the ends always kept)
+
+
+CRC_MEMBER = b', "crc32": '
+
+
+def with_crc(data: bytes) -> bytes:
+    """A JSON object's bytes with its CRC-32 appended as its last member (module docstring)."""
+    crc = zlib.crc32(data)
+    return data[:-1] + CRC_MEMBER + str(crc).encode() + b"}" if data != b"{}" else b'{"crc32": %d}' % crc
 
 
 def _finite(o: Any) -> Any:
@@ -156,6 +171,7 @@ class RunRecorder:
             data = json.dumps(payload, default=_json_default, allow_nan=False).encode()
         except ValueError:  # a NaN or inf (a failed measurement): JSON has none, write null
             data = json.dumps(_finite(payload), default=_json_default, allow_nan=False).encode()
+        data = with_crc(data)
         self._w.add_message(self._ch[topic], log_time=t, data=data, publish_time=t, sequence=self._seq)
         self._seq += 1
 

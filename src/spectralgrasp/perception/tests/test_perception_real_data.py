@@ -4,9 +4,8 @@ classical references."""
 
 from __future__ import annotations
 
-import json
-
 import dataclasses
+import json
 
 import numpy as np
 import pytest

@@ -150,3 +150,34 @@ def test_kill_9_mid_pick_loses_at_most_that_pick(tmp_path):
     s = replay(path, tmp_path / "report")
     assert s["picks"] == 3 and not s["accounted_for"] and s["stop_reason"].startswith("record cut short")
     assert all(p["where"] == "unknown" for p in s["pieces"])
+
+
+def test_a_flipped_byte_is_reported_as_damage_and_the_intact_picks_after_it_are_kept(finished, tmp_path):
+    data = bytearray(Path(finished[0]).read_bytes())
+    full = read_record(finished[0])
+    i = data.find(b'"bin_name": "')  # inside the first pick's message
+    assert i > 0
+    data[i + 13] ^= 0x01  # 'l'inen -> 'm'inen, say: a payload byte, the framing intact
+    p = tmp_path / "flipped.mcap"
+    p.write_bytes(bytes(data))
+    log = read_record(p)
+    assert log.complete and not log.cut_short  # the footer is there: not a crash
+    assert len(log.damaged) == 1 and log.damaged[0]["topic"] in ("/pick", "/decision")
+    lo, hi = log.damaged[0]["bytes"]
+    assert lo <= i < hi  # the range names where the damage is
+    kept = {(m["cycle"], m["start_s"]) for m in log.picks}
+    assert len(kept) >= len(full.picks) - 1  # only the damaged message is lost; the later picks are read
+    assert full.picks[-1]["cycle"] in {c for c, _ in kept}
+    out = replay(p, tmp_path / "report")
+    assert out["damaged"] and "DAMAGED" in (tmp_path / "report" / "index.html").read_text()
+
+
+def test_a_broken_record_in_a_finished_file_is_damage_not_a_crash(finished, tmp_path):
+    data = bytearray(Path(finished[0]).read_bytes())
+    i = data.find(b'"cycle": 1')
+    # bytes just before a message's payload (its record header: lengths, channel, times) made absurd
+    data[i - 40 : i - 32] = b"\xff" * 8
+    p = tmp_path / "broken.mcap"
+    p.write_bytes(bytes(data))
+    log = read_record(p)
+    assert not log.cut_short and len(log.damaged) >= 1  # reported as damage where it is, not as a crash
