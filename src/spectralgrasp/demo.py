@@ -95,6 +95,7 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
     from spectralgrasp.cell.sensors import HsiScanner, PerceptionPerceiver, binned_vnir
     from spectralgrasp.cell.sim_robot import arm_cell
     from spectralgrasp.cube.cubefile import pseudo_rgb
+    from spectralgrasp.records.writer import RunRecorder
 
     cell = step("build the MuJoCo cell (arm, cup, bins, pieces)", lambda: arm_cell(scene))
     cell.settle(0.3)
@@ -138,10 +139,25 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         console.print(f"  pick {r.cycle + 1}: {r.label or '-'} -> {r.bin_name or '-'} {r.reason}")
 
     ex = ArmExecutor(cell)
-    res = step(
-        "sort: scan, perceive, pick, place, verify by the next scan",
-        lambda: run_sorting(cell, perceiver, ex, bins, scanner=scan, feed=feed, config=LoopConfig(), on_cycle=on_cycle),
-    )
+    written["run record"] = out / "run.mcap"
+    recorder = RunRecorder(written["run record"], {"demo": {"seed": seed, "quick": quick}}, cell, bins)
+    try:
+        res = step(
+            "sort: scan, perceive, pick, place, verify by the next scan",
+            lambda: run_sorting(
+                cell,
+                perceiver,
+                ex,
+                bins,
+                scanner=scan,
+                feed=feed,
+                config=LoopConfig(),
+                on_cycle=on_cycle,
+                recorder=recorder,
+            ),
+        )
+    finally:
+        recorder.close()
     renders["after (overview)"] = cell.render("overview")
     renders["after (top)"] = cell.render("top")
     view = first.get("cube") if first.get("cube") is not None else cube

@@ -42,6 +42,10 @@ def experiment_sorting(
     cup_diameter_mm: float = typer.Option(
         CUP_DIAMETER_MM, help="The cup's diameter: the cell's force model, perception's suction points and the decider."
     ),
+    record: Optional[Path] = typer.Option(
+        None, "--record", help="Folder for the run records, one per batch (default: beside --json, NAME_records/)."
+    ),
+    no_record: bool = typer.Option(False, "--no-record", help="Write no run records."),
 ) -> None:
     """The paper's sorting experiment in the simulated cell: success per material, failures by cause."""
     from spectralgrasp.experiments.sorting import SortingSetup, run_and_write
@@ -62,7 +66,10 @@ def experiment_sorting(
             last_resort=last_resort,
             cup_diameter_mm=cup_diameter_mm,
         )
-        result = run_and_write(setup, json_path, compare or [], progress=lambda s: console.print(s))
+        record_dir = None if no_record else (record or json_path.parent / f"{json_path.stem}_records")
+        result = run_and_write(
+            setup, json_path, compare or [], progress=lambda s: console.print(s), record_dir=record_dir
+        )
     except (SpectralGraspError, OSError) as e:
         _fail(e)
     summary = {
@@ -83,6 +90,8 @@ def experiment_sorting(
     summary["per_material"] = {f: round(v["success_rate_mean"], 4) for f, v in result["per_material"].items()}
     typer.echo(json.dumps(summary, indent=2))
     typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+    if record_dir is not None:
+        typer.echo(f"run records (one per batch; spectralgrasp replay FILE -o DIR): {record_dir}/")
 
 
 @experiment_app.command("sorting-plot")
@@ -137,6 +146,8 @@ def hw_sort(
         1.0, "--time-scale", help="Loopback rig: simulated seconds per wall second when the arm is not streaming."
     ),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the outcome here."),
+    record: Path = typer.Option(Path("out/hw_sort.mcap"), "--record", help="The run record (MCAP) to write."),
+    no_record: bool = typer.Option(False, "--no-record", help="Write no run record."),
 ) -> None:
     """Run the sorting loop on the arm and valve CONFIG names (oracle perception, simulated world).
 
@@ -150,6 +161,7 @@ def hw_sort(
     from spectralgrasp.cell.oracle import OraclePerceiver
     from spectralgrasp.cell.safety import Safety
     from spectralgrasp.devices.config import load_config
+    from spectralgrasp.records.writer import RunRecorder
     from spectralgrasp.util_io import write_json
     from spectralgrasp.world.scenes import make_scene
 
@@ -162,15 +174,22 @@ def hw_sort(
             console.print(f"sorting {pieces} pieces: {hw.description}")
             feed = ScanFeed()
             safety = Safety(hw.cell)
-            res = run_sorting(
-                hw.cell,
-                OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0),
-                hw.executor,
-                bins,
-                feed=feed,
-                config=LoopConfig(),
-                safety=safety,
-            )
+            settings = {"config": str(config), "pieces": pieces, "seed": seed, "loopback": loopback}
+            recorder = None if no_record else RunRecorder(record, {"hw_sort": settings}, hw.cell, bins)
+            try:
+                res = run_sorting(
+                    hw.cell,
+                    OraclePerceiver(lambda: feed.scene, bins, grid_mm=2.0),
+                    hw.executor,
+                    bins,
+                    feed=feed,
+                    config=LoopConfig(),
+                    safety=safety,
+                    recorder=recorder,
+                )
+            finally:
+                if recorder is not None:
+                    recorder.close()
     except (SpectralGraspError, OSError) as e:
         _fail(e)
     out = {
@@ -214,5 +233,7 @@ def hw_sort(
     )
     for f in out["faults"]:
         typer.echo(f"fault during {f['during']} ({f['cause']}): {f['error']}; " + "; ".join(f["steps"]))
+    if not no_record:
+        typer.echo(f"run record: {record} (spectralgrasp replay {record} -o DIR)")
     if res.n_success != pieces:
         raise typer.Exit(1)

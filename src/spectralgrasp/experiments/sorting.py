@@ -225,23 +225,40 @@ def make_perceiver(setup: SortingSetup, cell, classifier, bins: dict[str, str], 
     return PerceptionPerceiver(classifier, bins, cell.cup_params.radius_mm, last_resort=setup.last_resort)
 
 
-def run_batch(scene, setup: SortingSetup, scanner, classifier, bins: dict[str, str], loop_config=None):
+def run_batch(
+    scene,
+    setup: SortingSetup,
+    scanner,
+    classifier,
+    bins: dict[str, str],
+    loop_config=None,
+    record_path: Path | None = None,
+):
+    """One batch in the cell; with `record_path`, the run record (MCAP, records.writer) is written there."""
     from spectralgrasp.cell.loop import LoopConfig, ScanFeed, run_sorting
+    from spectralgrasp.records.writer import RunRecorder
 
     cell = make_cell(scene, setup.executor, setup.cup_diameter_mm)
     cell.settle(0.5)
     feed = ScanFeed()
     perceiver = make_perceiver(setup, cell, classifier, bins, feed)
     scan = None if setup.perception == "oracle" else scanner
-    result = run_sorting(
-        cell,
-        perceiver,
-        make_executor(setup.executor, cell),
-        bins,
-        scanner=scan,
-        feed=feed,
-        config=loop_config or LoopConfig(),
-    )
+    settings = {k: str(v) if isinstance(v, Path) else v for k, v in setup.__dict__.items()}
+    recorder = RunRecorder(record_path, {"sorting": settings}, cell, bins) if record_path is not None else None
+    try:
+        result = run_sorting(
+            cell,
+            perceiver,
+            make_executor(setup.executor, cell),
+            bins,
+            scanner=scan,
+            feed=feed,
+            config=loop_config or LoopConfig(),
+            recorder=recorder,
+        )
+    finally:
+        if recorder is not None:
+            recorder.close()
     return cell, result
 
 
@@ -250,7 +267,10 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> ExperimentResult:
+def run(
+    setup: SortingSetup, progress: Callable[[str], None] | None = None, record_dir: Path | None = None
+) -> ExperimentResult:
+    """The experiment; with `record_dir`, one run record per batch there (trial{t}_batch{b}.mcap)."""
     from spectralgrasp.cell.layout import CellLayout, fibre_bins
     from spectralgrasp.cell.loop import FAILURE_CAUSES
     from spectralgrasp.world.scenes import make_scene
@@ -291,7 +311,8 @@ def run(setup: SortingSetup, progress: Callable[[str], None] | None = None) -> E
             scene = make_scene(
                 seed=setup.seed * 1000 + trial * 50 + b // setup.batch_size, layout=setup.scenario, samples=batch
             )
-            cell, res = run_batch(scene, setup, scanner, classifier, bins)
+            rec = None if record_dir is None else Path(record_dir) / f"trial{trial}_batch{b // setup.batch_size}.mcap"
+            cell, res = run_batch(scene, setup, scanner, classifier, bins, record_path=rec)
             accounted &= res.accounted_for and len(res.pieces) == len(batch)
             outcomes += res.pieces
             stops.append(res.stop_reason)
@@ -417,10 +438,12 @@ def plot(results: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def run_and_write(setup: SortingSetup, json_path: Path, compare: list[Path] = (), progress=None) -> ExperimentResult:
+def run_and_write(
+    setup: SortingSetup, json_path: Path, compare: list[Path] = (), progress=None, record_dir: Path | None = None
+) -> ExperimentResult:
     import json
 
-    result = run(setup, progress)
+    result = run(setup, progress, record_dir)
     write_json(json_path, result)
     others = [json.loads(Path(p).read_text()) for p in compare]
     plot([result.to_json()] + others, Path(json_path).with_suffix(".png"))

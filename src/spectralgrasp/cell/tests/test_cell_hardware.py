@@ -88,10 +88,17 @@ def test_hw_sort_drives_the_configured_drivers_against_the_loopback_rig(tmp_path
     out = tmp_path / "sort.json"
     res = runner.invoke(
         app,
-        ["hw", "sort", str(cfg), "--loopback", "--pieces", "2", "--seed", "1", "--time-scale", "4", "--json", str(out)],
-    )
+        [
+            "hw", "sort", str(cfg), "--loopback", "--pieces", "2", "--seed", "1", "--time-scale", "4",
+            "--json", str(out), "--record", str(tmp_path / "run.mcap"),
+        ],
+    )  # fmt: skip
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
+    from spectralgrasp.records.reader import read_record
+
+    log = read_record(tmp_path / "run.mcap")  # hw sort leaves a record replay reads
+    assert log.complete and log.end is not None and len(log.picks) == d["picks"]
     assert d["devices"].startswith("TcpRobot (SGARM/1, 127.0.0.1:") and "ModbusSuctionCup (rtu+tcp://" in d["devices"]
     assert (
         d["success"] == 2

@@ -139,3 +139,20 @@ def test_a_model_is_a_folder_and_the_gaussian_baseline_its_own_option(tmp_path):
     # a model folder or the ModelDir it loads to: the same classifier
     folder = default_model_dir()
     assert load_classifier(ModelDir.load(folder)).labels == load_classifier(folder).labels
+
+
+def test_a_sorting_batch_leaves_a_record_replay_reads(tmp_path):
+    from spectralgrasp.cell.layout import CellLayout, fibre_bins
+    from spectralgrasp.cell.replay import replay
+    from spectralgrasp.experiments.sorting import run_batch
+    from spectralgrasp.records.reader import read_record
+    from spectralgrasp.world.scenes import make_scene
+
+    setup = SortingSetup(perception="oracle", executor="kinematic", pieces=2)
+    scene = make_scene(seed=5, n_pieces=2)
+    path = tmp_path / "records" / "trial0_batch0.mcap"
+    _, res = run_batch(scene, setup, None, None, fibre_bins(CellLayout()), record_path=path)
+    log = read_record(path)
+    assert log.complete and not log.damaged and len(log.picks) == len(res.picks) and log.end is not None
+    assert log.meta["settings"]["sorting"]["perception"] == "oracle"
+    assert replay(path, tmp_path / "report")["n_success"] == res.n_success
