@@ -19,13 +19,12 @@ from __future__ import annotations
 
 import json
 import os
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from spectralgrasp.errors import RecordFormatError
-from spectralgrasp.records.schemas import FORMAT
+from spectralgrasp.records.schemas import FORMAT, without_crc
 
 
 @dataclass
@@ -108,7 +107,6 @@ def read_record(path: str | os.PathLike) -> RunLog:
 
 
 MAGIC = b"\x89MCAP0\r\n"
-CRC_MEMBER = b', "crc32": '
 
 
 def _ends_with_magic(p: Path) -> bool:
@@ -121,26 +119,12 @@ def _ends_with_magic(p: Path) -> bool:
 
 
 def _checked(data: bytes) -> dict[str, Any] | None:
-    """The message's JSON object, or None when its CRC-32 (records.writer.with_crc) does not match or
-    it is not JSON. A message without a CRC (an older record) is read as it is."""
-    head, sep, tail = data.rpartition(CRC_MEMBER)
-    if sep:
-        body = head + b"}"
-        try:
-            crc = int(tail[:-1])
-        except ValueError:
-            return None
-        if not tail.endswith(b"}") or zlib.crc32(body) != crc:
-            return None
-        data = body
-    elif data.startswith(b'{"crc32": '):  # an empty payload with its CRC
-        try:
-            crc = int(data[len(b'{"crc32": ') : -1])
-        except ValueError:
-            return None
-        return {} if zlib.crc32(b"{}") == crc else None
+    """The message's JSON object, or None when its CRC-32 does not match or it is not a JSON object."""
+    body = without_crc(data)
+    if body is None:
+        return None
     try:
-        out = json.loads(data)
+        out = json.loads(body)
     except ValueError:
         return None
     return out if isinstance(out, dict) else None

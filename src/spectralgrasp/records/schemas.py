@@ -20,6 +20,7 @@ Topics, in the order a run writes them:
 from __future__ import annotations
 
 import json
+import zlib
 
 _NUM = {"type": "number"}
 _STR = {"type": "string"}
@@ -127,3 +128,30 @@ FORMAT = "spectralgrasp-run/1"
 
 def schema_bytes(topic: str) -> bytes:
     return json.dumps(SCHEMAS[topic]).encode()
+
+
+# Each message's own CRC-32 (unchunked MCAP carries none): the JSON object's last member,
+# `"crc32": N`, over the object's bytes without it. Written by records.writer, checked by records.reader.
+CRC_MEMBER = b', "crc32": '
+_EMPTY_WITH_CRC = b'{"crc32": '
+
+
+def with_crc(data: bytes) -> bytes:
+    """A JSON object's bytes with its CRC-32 appended as its last member."""
+    crc = str(zlib.crc32(data)).encode()
+    return _EMPTY_WITH_CRC + crc + b"}" if data == b"{}" else data[:-1] + CRC_MEMBER + crc + b"}"
+
+
+def without_crc(data: bytes) -> bytes | None:
+    """The object's bytes without its CRC member, or None when the CRC does not match. Bytes without a
+    CRC member (a record written before messages carried one) are returned as they are."""
+    if data.startswith(_EMPTY_WITH_CRC):
+        head, tail = b"{}", data[len(_EMPTY_WITH_CRC) :]
+    else:
+        before, sep, tail = data.rpartition(CRC_MEMBER)
+        if not sep:
+            return data
+        head = before + b"}"
+    if not tail.endswith(b"}") or not tail[:-1].isdigit():
+        return None
+    return head if zlib.crc32(head) == int(tail[:-1]) else None

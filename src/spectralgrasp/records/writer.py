@@ -25,25 +25,15 @@ import io
 import json
 import os
 import time
-import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from spectralgrasp.records.schemas import FORMAT, SCHEMAS, schema_bytes
+from spectralgrasp.records.schemas import FORMAT, SCHEMAS, schema_bytes, with_crc
 from spectralgrasp.util_io import _json_default
 
 PATH_POINTS = 200  # tool path points kept per pick (downsampled evenly; the ends always kept)
-
-
-CRC_MEMBER = b', "crc32": '
-
-
-def with_crc(data: bytes) -> bytes:
-    """A JSON object's bytes with its CRC-32 appended as its last member (module docstring)."""
-    crc = zlib.crc32(data)
-    return data[:-1] + CRC_MEMBER + str(crc).encode() + b"}" if data != b"{}" else b'{"crc32": %d}' % crc
 
 
 def _finite(o: Any) -> Any:
