@@ -261,20 +261,21 @@ class Classifier:
             if mask.shape != m.shape:
                 raise FieldError("classify", "mask", f"shape {mask.shape} differs from the cube's {m.shape}")
             m &= mask
-        if self.object_model is None:
-            p = self.predict_array(cube.reflectance, m)
-            m, dropped = _finite_only(p, m)
-            return PixelProbabilities(p, m, self.labels, dropped_px=dropped)
-        if self.object_model.input == "log_reflectance":  # averages the cube itself: no features kept
-            p = self.predict_array(cube.reflectance, m)
-            m, dropped = _finite_only(p, m)
-            return PixelProbabilities(
-                p, m, self.labels, object_model=self.object_model, spectra=cube.reflectance, dropped_px=dropped
-            )
-        feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32)
+        om = self.object_model
+        # an object model on MNF features needs them kept; one on the log reflectance averages the cube itself
+        on_cube = om is not None and om.input == "log_reflectance"
+        feats = np.zeros(m.shape + (self.mnf.n_components,), np.float32) if om is not None and not on_cube else None
         p = self.predict_array(cube.reflectance, m, features_out=feats)
         m, dropped = _finite_only(p, m)
-        return PixelProbabilities(p, m, self.labels, features=feats, object_model=self.object_model, dropped_px=dropped)
+        return PixelProbabilities(
+            p,
+            m,
+            self.labels,
+            features=feats,
+            object_model=om,
+            spectra=cube.reflectance if on_cube else None,
+            dropped_px=dropped,
+        )
 
 
 def load_classifier(
