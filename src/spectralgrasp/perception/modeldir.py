@@ -32,7 +32,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -48,9 +48,9 @@ HASHED = ("labels.json", "mnf.npz", "weights.pt", "weights.npz", "model.onnx", "
 OPTIONAL = ("weights.npz",)
 
 
-def file_hashes(folder: Path) -> dict[str, str]:
-    """SHA-256 of each of HASHED that `folder` holds."""
-    return {f: hashlib.sha256((folder / f).read_bytes()).hexdigest() for f in HASHED if (folder / f).is_file()}
+def file_hashes(folder: Path, names: Sequence[str] = HASHED) -> dict[str, str]:
+    """SHA-256 of each of `names` that `folder` holds."""
+    return {f: hashlib.sha256((folder / f).read_bytes()).hexdigest() for f in names if (folder / f).is_file()}
 
 
 def record_hashes(folder: Path) -> None:
@@ -68,13 +68,14 @@ def check_hashes(folder: Path, cfg: dict[str, Any]) -> None:
     recorded = cfg.get("sha256")
     if recorded is None:
         return
+    found = file_hashes(folder, tuple(recorded))
     for name, want in sorted(recorded.items()):
         f = folder / name
-        if not f.is_file() and name in OPTIONAL:
+        if name not in found and name in OPTIONAL:
             continue  # weights.npz may be left out: the numba runtime is then not offered
-        if not f.is_file():
+        if name not in found:
             raise FieldError(str(f), "(file)", "missing (config.json records its hash)", "copy the complete model dir")
-        got = hashlib.sha256(f.read_bytes()).hexdigest()
+        got = found[name]
         if got != want:
             raise FieldError(
                 str(f),
