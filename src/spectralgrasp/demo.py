@@ -162,12 +162,6 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
     renders["after (top)"] = cell.render("top")
     view = first.get("cube") if first.get("cube") is not None else cube
     objects, decision = first.get("objects", ()), first.get("decision")
-    if scan is None:  # the oracle's view of the first scene, for the picture
-        from spectralgrasp.cell.oracle import ground_truth_objects
-        from spectralgrasp.perception.decide import cell_rules, decide
-
-        objects = ground_truth_objects(scene, view.x_mm, view.y_mm, cell.cup_params.radius_mm)
-        decision = decide(objects, cell_rules(bins), cup_radius_mm=cell.cup_params.radius_mm)
     run = CellRun(
         title="SpectralGrasp demo: the simulated sorting cell",
         result=res,
@@ -181,9 +175,7 @@ def _sort(scene, raw, cube, seed, quick, out, step, written, rerun, console, tim
         decision=decision,
         renders=renders,
         timings_s=dict(timings),
-        notes=[
-            f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM." if scan is not None else ""
-        ],
+        notes=[f"Loop scans: {getattr(scanner.camera, 'name', 'VNIR')} on the simulated PRISM."],
     )
     if "perception" in first:  # what `spectralgrasp perceive` writes, for the first scan of the table
         from spectralgrasp.cube.cubefile import save_png
