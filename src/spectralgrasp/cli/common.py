@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
 import typer
 from rich.console import Console
 from rich.markup import escape
@@ -30,3 +34,10 @@ def _fail(e: Exception) -> None:
     # Messages quote user data such as "[x, y]": print them as plain text, not rich markup.
     console.print("[bold red]error:[/] " + escape(str(e)))
     raise typer.Exit(2)
+
+
+def echo_written(result: Mapping, json_path: Path) -> None:
+    """An experiment's summary (the whole result where it has none) as JSON, and the files it wrote."""
+    summary = result.get("summary", result)
+    typer.echo(json.dumps(dict(summary) if isinstance(summary, Mapping) else summary, indent=2, default=str))
+    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")

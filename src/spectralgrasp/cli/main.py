@@ -8,13 +8,12 @@ registers them on the apps of `cli/common.py`.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from spectralgrasp.cli.common import _fail, app, calibrate_app, console, dataset_app, experiment_app
+from spectralgrasp.cli.common import _fail, app, calibrate_app, console, dataset_app, echo_written, experiment_app
 from spectralgrasp.errors import FieldError, SpectralGraspError
 
 
@@ -169,9 +168,7 @@ def _experiment(run, json_path: Path, quick: bool) -> None:
         result = run(json_path, quick=quick)
     except SpectralGraspError as e:
         _fail(e)
-    summary = result.get("summary", result)
-    typer.echo(json.dumps(dict(summary) if isinstance(summary, Mapping) else summary, indent=2, default=str))
-    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+    echo_written(result, json_path)
 
 
 @experiment_app.command("resolution")

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from spectralgrasp.cli.common import _fail, app, console, experiment_app
+from spectralgrasp.cli.common import _fail, app, console, echo_written, experiment_app
 from spectralgrasp.devices.cup import CUP_DIAMETER_MM
 from spectralgrasp.errors import FieldError, SpectralGraspError
 
@@ -178,6 +177,4 @@ def experiment_recognition(
         )
     except SpectralGraspError as e:
         _fail(e)
-    summary = result.get("summary", result)
-    typer.echo(json.dumps(dict(summary) if isinstance(summary, Mapping) else summary, indent=2, default=str))
-    typer.echo(f"wrote {json_path} and {json_path.with_suffix('.png')}")
+    echo_written(result, json_path)

@@ -38,6 +38,7 @@ Both are the simulated PRISM; every scan after the first reuses the session's da
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -447,4 +448,4 @@ def run_and_write(
     write_json(json_path, result)
     others = [json.loads(Path(p).read_text()) for p in compare]
     plot([result.to_json()] + others, Path(json_path).with_suffix(".png"))
-    return ExperimentResult("sorting", result.figures, Path(json_path))
+    return dataclasses.replace(result, json_path=Path(json_path))
